@@ -1,0 +1,55 @@
+# objectworld — set-up, demo, tests and benchmarks.
+# `make demo` and `make test` work on a fresh Debian/Ubuntu machine with Python 3.11.
+
+PYTHON ?= python3
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+
+.PHONY: all install sysdeps demo test test-fast lint fuzz bench bench-ingest up clean
+
+all: install
+
+# open3d 0.20 links against libusb-1.0 (ImportError: libusb-1.0.so.0 otherwise).
+sysdeps:
+	@if ! /sbin/ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then \
+		echo "installing Debian package libusb-1.0-0 (needed by open3d)"; \
+		$(SUDO) apt-get update -q && $(SUDO) apt-get install -y -q libusb-1.0-0; \
+	fi
+
+$(STAMP): pyproject.toml | sysdeps
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e '.[test]'
+	@touch $@
+
+install: sysdeps $(STAMP)
+
+demo: install
+	$(BIN)/objectworld demo
+
+test: install
+	$(BIN)/python -m pytest -q -ra $(PYTEST_ARGS)
+
+test-fast: install
+	$(BIN)/python -m pytest -q -m "not slow" $(PYTEST_ARGS)
+
+lint: install
+	$(BIN)/ruff check .
+	$(BIN)/mypy
+
+fuzz: install
+	$(BIN)/pip install -q -e '.[fuzz]'
+	$(BIN)/python -m bench.fuzz_api
+
+bench-ingest: install
+	$(BIN)/python -m bench.ingest $(BENCH_ARGS)
+
+bench: bench-ingest
+
+up: install
+	$(BIN)/objectworld up
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache

@@ -1,0 +1,1 @@
+"""FastAPI app of objectworld: routers, auth dependencies, error handlers."""

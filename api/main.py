@@ -1,0 +1,73 @@
+"""The FastAPI application factory (``uvicorn --factory api.main:create_app``)."""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import AsyncIterator
+from typing import Any
+
+from fastapi import FastAPI
+
+from api.deps import AppContext
+from api.errors import install_error_handlers
+from api.middleware import BodyLimitMiddleware, MetricsMiddleware, RequestMetrics
+from api.routes import admin, frames, health, jobs
+from service.bootstrap import prepare_database
+from service.db import open_database
+from service.ingest import IngestService
+from service.queue.manager import JobManager
+from service.settings import Settings, load_settings
+from service.store import Store
+
+VERSION = "0.1.0"
+
+
+def build_context(settings: Settings, db: Any, metrics: RequestMetrics | None = None) -> AppContext:
+    """Repositories, queue and ingest service over one database."""
+    store = Store(db)
+    jobs_manager = JobManager(
+        db, lease_s=settings.job_lease_s, default_max_attempts=settings.job_max_attempts
+    )
+    return AppContext(
+        settings=settings,
+        store=store,
+        jobs=jobs_manager,
+        ingest=IngestService(store, jobs_manager, settings),
+        metrics=metrics or RequestMetrics(),
+    )
+
+
+def create_app(settings: Settings | None = None, *, context: AppContext | None = None) -> FastAPI:
+    """Build the app. With ``context`` (tests) it uses that database as is; otherwise the
+    lifespan connects per ``settings``, applies migrations and bootstraps the admin key."""
+    if settings is None:
+        settings = context.settings if context is not None else load_settings()
+    metrics = context.metrics if context is not None else RequestMetrics()
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        if context is not None:
+            app.state.ctx = context
+            yield
+            return
+        with open_database(settings, appname="objectworld-api") as conn:
+            prepare_database(conn.db, settings)
+            app.state.ctx = build_context(settings, conn.db, metrics)
+            yield
+            app.state.ctx = None
+
+    app = FastAPI(
+        title="objectworld",
+        version=VERSION,
+        description=(
+            "Persistent world model that discovers objects from a robot's localized RGB-D "
+            "frames. Authenticate with the `X-API-Key` header."
+        ),
+        lifespan=lifespan,
+    )
+    install_error_handlers(app)
+    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    app.add_middleware(MetricsMiddleware, metrics=metrics)
+    for module in (frames, jobs, admin, health):
+        app.include_router(module.router)
+    return app

@@ -1,0 +1,143 @@
+"""``/v1/frames``: ingest (robot) and frame queries (operator)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Query, Request, Response
+from starlette.concurrency import run_in_threadpool
+from starlette.datastructures import UploadFile
+
+from api.deps import IngestDep, Operator, Robot, StoreDep
+from api.errors import ApiError
+from api.pagination import CursorQuery, LimitQuery, next_cursor
+from models.common import ErrorResponse, Page
+from models.frames import FrameAccepted, FramePublic, FrameState
+from service.errors import NotFound, ValidationFailed
+
+router = APIRouter(prefix="/v1/frames", tags=["frames"])
+
+#: Largest ``meta`` part (JSON text) accepted.
+MAX_META_BYTES = 64 * 1024
+
+_MULTIPART_BODY: dict[str, Any] = {
+    "requestBody": {
+        "required": True,
+        "content": {
+            "multipart/form-data": {
+                "schema": {
+                    "type": "object",
+                    "required": ["meta", "color", "depth"],
+                    "properties": {
+                        "meta": {
+                            "type": "string",
+                            "description": "FrameMeta as JSON text (see the FrameMeta schema)",
+                        },
+                        "color": {
+                            "type": "string",
+                            "format": "binary",
+                            "description": "PNG or JPEG, 8-bit RGB",
+                        },
+                        "depth": {
+                            "type": "string",
+                            "format": "binary",
+                            "description": "16-bit PNG, depth_scale units per metre",
+                        },
+                    },
+                }
+            }
+        },
+    }
+}
+
+_ERRORS: dict[int | str, dict[str, Any]] = {
+    s: {"model": ErrorResponse} for s in (401, 403, 404, 409, 413, 415, 422, 429)
+}
+
+
+async def _part(value: Any, name: str, *, file_only: bool) -> bytes:
+    if value is None:
+        raise ValidationFailed(f"missing multipart part {name!r}", field=name)
+    if isinstance(value, UploadFile):
+        return await value.read()
+    if file_only:
+        raise ValidationFailed(f"{name} must be sent as a file part", field=name)
+    return str(value).encode("utf-8")
+
+
+@router.post(
+    "",
+    status_code=202,
+    response_model=FrameAccepted,
+    responses=_ERRORS,
+    openapi_extra=_MULTIPART_BODY,
+    summary="Ingest one localized RGB-D frame",
+)
+async def ingest_frame(request: Request, ingest: IngestDep, key: Robot) -> FrameAccepted:
+    """Validate the whole frame, store it and queue its processing; idempotent on
+    ``meta.frame_id`` (same content: the first answer again; other content: 409)."""
+    content_type = request.headers.get("content-type", "")
+    if not content_type.startswith("multipart/form-data"):
+        raise ApiError(415, "POST /v1/frames takes multipart/form-data", field="content-type")
+    form = await request.form(max_files=3, max_fields=3, max_part_size=MAX_META_BYTES)
+    try:
+        meta = await _part(form.get("meta"), "meta", file_only=False)
+        color = await _part(form.get("color"), "color", file_only=True)
+        depth = await _part(form.get("depth"), "depth", file_only=True)
+    finally:
+        await form.close()
+    if len(meta) > MAX_META_BYTES:
+        raise ValidationFailed(f"meta exceeds {MAX_META_BYTES} bytes", field="meta")
+    return await run_in_threadpool(ingest.ingest, meta_raw=meta, color=color, depth=depth, key=key)
+
+
+@router.get("", response_model=Page[FramePublic])
+def list_frames(
+    store: StoreDep,
+    _: Operator,
+    map_id: Annotated[str | None, Query(max_length=128)] = None,
+    state: FrameState | None = None,
+    limit: LimitQuery = 50,
+    cursor: CursorQuery = None,
+) -> Page[FramePublic]:
+    docs = store.frames.page(map_id=map_id, state=state, limit=limit, after=cursor)
+    return Page[FramePublic](
+        data=[d.to_public() for d in docs],
+        count=len(docs),
+        next_cursor=next_cursor([d.id for d in docs], limit),
+    )
+
+
+def _frame(store: Any, frame_id: str) -> Any:
+    doc = store.frames.get(frame_id)
+    if doc is None:
+        raise NotFound(f"frame {frame_id!r} not found", field="frame_id")
+    return doc
+
+
+@router.get("/{frame_id}", response_model=FramePublic, responses=_ERRORS)
+def get_frame(frame_id: str, store: StoreDep, _: Operator) -> FramePublic:
+    """Meta, stored image info and processing state of one frame."""
+    return _frame(store, frame_id).to_public()
+
+
+@router.get(
+    "/{frame_id}/color",
+    responses={200: {"content": {"image/png": {}, "image/jpeg": {}}}, **_ERRORS},
+    response_class=Response,
+)
+def get_color(frame_id: str, store: StoreDep, _: Operator) -> Response:
+    """The colour image exactly as it was posted."""
+    doc = _frame(store, frame_id)
+    return Response(store.blobs.get(doc.color_blob), media_type=f"image/{doc.color.format}")
+
+
+@router.get(
+    "/{frame_id}/depth",
+    responses={200: {"content": {"image/png": {}}}, **_ERRORS},
+    response_class=Response,
+)
+def get_depth(frame_id: str, store: StoreDep, _: Operator) -> Response:
+    """The 16-bit depth PNG exactly as it was posted."""
+    doc = _frame(store, frame_id)
+    return Response(store.blobs.get(doc.depth_blob), media_type="image/png")

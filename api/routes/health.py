@@ -1,0 +1,98 @@
+"""Operations endpoints: ``/healthz`` (alive), ``/readyz`` (database + migrations), ``/metrics``."""
+
+from __future__ import annotations
+
+import math
+
+from fastapi import APIRouter
+from fastapi.responses import JSONResponse, PlainTextResponse
+from pymongo.errors import PyMongoError
+
+from api.deps import ContextDep
+from migrations.runner import pending
+from service.store.stats import StatsRepository
+
+router = APIRouter(tags=["operations"])
+
+#: A worker whose heartbeat is older than this is not counted as alive.
+WORKER_ALIVE_S = 60.0
+
+
+@router.get("/healthz")
+def healthz() -> dict[str, str]:
+    """The process is up (no database check: that is ``/readyz``)."""
+    return {"status": "ok"}
+
+
+@router.get("/readyz", responses={503: {"description": "not ready"}})
+def readyz(ctx: ContextDep) -> JSONResponse:
+    """Ready when the database answers and every migration is applied."""
+    try:
+        ctx.store.ping()
+        missing = [m.id for m in pending(ctx.store.db)]
+    except PyMongoError as exc:
+        return JSONResponse(
+            {"status": "unavailable", "database": f"unreachable: {exc}"}, status_code=503
+        )
+    if missing:
+        return JSONResponse(
+            {"status": "unavailable", "database": "ok", "pending_migrations": missing},
+            status_code=503,
+        )
+    return JSONResponse({"status": "ok", "database": "ok", "pending_migrations": []})
+
+
+def _histogram(lines: list[str], stats: StatsRepository, stat: str, name: str, text: str) -> None:
+    rows, count, total = stats.histogram(stat)
+    lines += [f"# HELP {name} {text}", f"# TYPE {name} histogram"]
+    for bound, n in rows:
+        le = "+Inf" if math.isinf(bound) else f"{bound:g}"
+        lines.append(f'{name}_bucket{{le="{le}"}} {n}')
+    lines += [f"{name}_sum {total:.6f}", f"{name}_count {count}"]
+
+
+@router.get("/metrics", response_class=PlainTextResponse)
+def metrics(ctx: ContextDep) -> PlainTextResponse:
+    """Prometheus text format: frames, jobs by state, latency histograms, HTTP requests."""
+    lines = [
+        "# HELP objectworld_frames_received_total Frames accepted by this API process.",
+        "# TYPE objectworld_frames_received_total counter",
+        f"objectworld_frames_received_total {ctx.ingest.accepted_total}",
+        "# HELP objectworld_frames Frames stored, by processing state.",
+        "# TYPE objectworld_frames gauge",
+    ]
+    for state, n in sorted(ctx.store.frames.count_by_state().items()):
+        lines.append(f'objectworld_frames{{state="{state}"}} {n}')
+    lines += ["# HELP objectworld_jobs Jobs by state.", "# TYPE objectworld_jobs gauge"]
+    for state, n in sorted(ctx.jobs.count_by_state().items()):
+        lines.append(f'objectworld_jobs{{state="{state}"}} {n}')
+    alive = len(ctx.jobs.live_workers(WORKER_ALIVE_S))
+    lines += [
+        "# HELP objectworld_workers_alive Workers that heart-beat recently.",
+        "# TYPE objectworld_workers_alive gauge",
+        f"objectworld_workers_alive {alive}",
+    ]
+    _histogram(
+        lines, ctx.store.stats, "frame_latency", "objectworld_frame_latency_seconds",
+        "Seconds from a frame's receipt to the end of its processing.",
+    )  # fmt: skip
+    _histogram(
+        lines, ctx.store.stats, "job_run", "objectworld_job_run_seconds",
+        "Seconds a worker spent running one job.",
+    )  # fmt: skip
+    lines += [
+        "# HELP objectworld_http_requests_total HTTP requests served by this process.",
+        "# TYPE objectworld_http_requests_total counter",
+    ]
+    counts = dict(ctx.metrics.count)
+    for (method, route, status), n in sorted(counts.items()):
+        labels = f'method="{method}",route="{route}",status="{status}"'
+        lines.append(f"objectworld_http_requests_total{{{labels}}} {n}")
+    lines += [
+        "# HELP objectworld_http_request_seconds_total Seconds spent serving HTTP requests.",
+        "# TYPE objectworld_http_request_seconds_total counter",
+    ]
+    for (method, route, status), s in sorted(dict(ctx.metrics.seconds).items()):
+        labels = f'method="{method}",route="{route}",status="{status}"'
+        lines.append(f"objectworld_http_request_seconds_total{{{labels}}} {s:.6f}")
+    return PlainTextResponse("\n".join(lines) + "\n", media_type="text/plain; version=0.0.4")

@@ -1,0 +1,1 @@
+"""Pydantic schemas: wire formats (``*In``/``*Public``) and stored documents (``*Doc``)."""

@@ -1,0 +1,150 @@
+"""Frame contract (robot -> service) and what the service answers about frames."""
+
+from __future__ import annotations
+
+import math
+from datetime import UTC, datetime
+from enum import StrEnum
+from typing import Annotated, Any
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from models.common import ClientId, FiniteFloat, Intrinsics, Pose, StrictModel, Vec3
+
+#: Stamps outside this window are almost certainly a unit error (ms or ns sent as seconds).
+MIN_STAMP = datetime(1990, 1, 1, tzinfo=UTC)
+MAX_STAMP = datetime(2200, 1, 1, tzinfo=UTC)
+
+
+def parse_stamp(value: Any) -> datetime:
+    """RFC 3339 string with an offset, or float seconds since the epoch -> aware UTC datetime."""
+    if isinstance(value, bool):
+        raise ValueError("stamp must be an RFC 3339 string or seconds since the epoch")
+    if isinstance(value, int | float):
+        if not math.isfinite(value):
+            raise ValueError("stamp must be finite")
+        stamp = datetime.fromtimestamp(float(value), tz=UTC)
+    elif isinstance(value, datetime):
+        stamp = value
+    elif isinstance(value, str):
+        try:
+            stamp = datetime.fromisoformat(value.strip())
+        except ValueError as exc:
+            raise ValueError(f"stamp {value!r} is not RFC 3339") from exc
+    else:
+        raise ValueError("stamp must be an RFC 3339 string or seconds since the epoch")
+    if stamp.tzinfo is None:
+        raise ValueError("stamp must carry a UTC offset (RFC 3339), e.g. 2026-12-14T10:31:07Z")
+    stamp = stamp.astimezone(UTC)
+    if not (MIN_STAMP <= stamp < MAX_STAMP):
+        raise ValueError(f"stamp {stamp.isoformat()} is outside 1990..2200 (unit error?)")
+    return stamp
+
+
+class FrameMeta(StrictModel):
+    """The ``meta`` part of ``POST /v1/frames``."""
+
+    robot_id: ClientId
+    map_id: ClientId
+    frame_id: ClientId | None = Field(
+        default=None, description="client idempotency key; kept as the frame's id"
+    )
+    stamp: datetime = Field(description="UTC, RFC 3339 string or float seconds since the epoch")
+    intrinsics: Intrinsics
+    depth_scale: Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False)] = Field(
+        default=1000.0, description="depth image units per metre (1000 = millimetres)"
+    )
+    pose: Pose
+    pose_covariance: list[FiniteFloat] | None = Field(
+        default=None, min_length=36, max_length=36, description="6x6 row-major, optional"
+    )
+
+    @field_validator("stamp", mode="before")
+    @classmethod
+    def _stamp(cls, value: Any) -> datetime:
+        return parse_stamp(value)
+
+
+class FrameState(StrEnum):
+    RECEIVED = "received"  # stored, job not yet confirmed
+    QUEUED = "queued"
+    PROCESSING = "processing"
+    PROCESSED = "processed"
+    FAILED = "failed"
+
+
+class FrameAccepted(BaseModel):
+    """``202`` answer of ``POST /v1/frames``."""
+
+    frame_id: str
+    job_id: str
+
+
+class ImageInfo(BaseModel):
+    format: str
+    bytes: int
+    sha256: str
+    width: int
+    height: int
+
+
+class FrameSummary(BaseModel):
+    """What processing found in the frame (the foundation's placeholder body stores this)."""
+
+    point_count: int
+    bbox_min: Vec3 | None = None
+    bbox_max: Vec3 | None = None
+
+
+class FramePublic(BaseModel):
+    """``GET /v1/frames/{id}``: meta, stored images and processing state."""
+
+    frame_id: str
+    robot_id: str
+    map_id: str
+    stamp: datetime
+    received_at: datetime
+    intrinsics: Intrinsics
+    depth_scale: float
+    pose: Pose
+    pose_covariance: list[float] | None = None
+    color: ImageInfo
+    depth: ImageInfo
+    state: FrameState
+    job_id: str
+    processed_at: datetime | None = None
+    error: str | None = None
+    summary: FrameSummary | None = None
+
+
+class FrameDoc(BaseModel):
+    """A ``frames`` document as stored."""
+
+    model_config = ConfigDict(populate_by_name=True)
+
+    id: str = Field(alias="_id")
+    robot_id: str
+    map_id: str
+    stamp: datetime
+    received_at: datetime
+    intrinsics: Intrinsics
+    depth_scale: float
+    pose: Pose
+    pose_covariance: list[float] | None = None
+    color: ImageInfo
+    depth: ImageInfo
+    color_blob: str
+    depth_blob: str
+    content_hash: str
+    job_id: str
+    state: FrameState
+    processed_at: datetime | None = None
+    error: str | None = None
+    summary: FrameSummary | None = None
+
+    def to_mongo(self) -> dict[str, Any]:
+        return self.model_dump(by_alias=True, mode="python")
+
+    def to_public(self) -> FramePublic:
+        data = self.model_dump(exclude={"id", "color_blob", "depth_blob", "content_hash"})
+        return FramePublic(frame_id=self.id, **data)

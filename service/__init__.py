@@ -1,0 +1,1 @@
+"""Settings, database, repositories, job queue, embedded database and CLI of objectworld."""

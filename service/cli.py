@@ -1,0 +1,215 @@
+"""The ``objectworld`` command: up, api, worker, migrate, db, keys, demo (and later more)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from service.errors import ServiceError
+from service.logs import configure_logging
+from service.settings import Settings, load_settings
+
+log = logging.getLogger("objectworld")
+
+Command = Callable[[argparse.Namespace, Settings], int]
+
+
+def _settings(args: argparse.Namespace) -> Settings:
+    overrides = {}
+    for name in ("host", "port", "workers", "data_dir"):
+        value = getattr(args, name, None)
+        if value is not None:
+            overrides[name] = value
+    return load_settings(args.config, **overrides)
+
+
+def cmd_up(args: argparse.Namespace, settings: Settings) -> int:
+    from service.supervisor import Supervisor
+
+    return Supervisor(settings, config_file=args.config).run()
+
+
+def cmd_api(args: argparse.Namespace, settings: Settings) -> int:
+    import uvicorn
+
+    from api.main import create_app
+
+    uvicorn.run(
+        create_app(settings),
+        host=settings.host,
+        port=settings.port,
+        log_level=settings.log_level.lower(),
+        access_log=False,
+    )
+    return 0
+
+
+def cmd_worker(args: argparse.Namespace, settings: Settings) -> int:
+    from migrations.runner import pending
+    from service.db import open_database
+    from service.queue.manager import JobManager
+    from service.queue.retry import RetryPolicy
+    from service.store import Store
+    from worker.jobs import build_registry
+    from worker.main import Worker, install_signal_handlers
+
+    with open_database(settings, appname="objectworld-worker") as conn:
+        if missing := pending(conn.db):
+            log.error("migrations pending (%s): run `objectworld migrate`", missing[0].id)
+            return 2
+        worker = Worker(
+            Store(conn.db),
+            JobManager(
+                conn.db,
+                lease_s=settings.job_lease_s,
+                default_max_attempts=settings.job_max_attempts,
+            ),
+            build_registry(),
+            policy=RetryPolicy(
+                max_attempts=settings.job_max_attempts,
+                base_delay_s=settings.retry_base_delay_s,
+                max_delay_s=settings.retry_max_delay_s,
+            ),
+            poll_interval_s=settings.poll_interval_s,
+            heartbeat_interval_s=settings.heartbeat_interval_s,
+        )
+        install_signal_handlers(worker)
+        worker.run(max_jobs=args.max_jobs, idle_exit=args.idle_exit)
+    return 0
+
+
+def cmd_migrate(args: argparse.Namespace, settings: Settings) -> int:
+    from migrations.runner import applied_ids, discover
+    from service.bootstrap import prepare_database
+    from service.db import open_database
+
+    with open_database(settings, appname="objectworld-migrate") as conn:
+        if args.status:
+            done = applied_ids(conn.db)
+            for m in discover():
+                print(f"{'applied' if m.id in done else 'pending'}  {m.id}  {m.description}")
+            return 0
+        applied = prepare_database(conn.db, settings)
+        print(
+            f"applied {len(applied)} migration(s)" + (": " + ", ".join(applied) if applied else "")
+        )
+    return 0
+
+
+def cmd_db(args: argparse.Namespace, settings: Settings) -> int:
+    import signal
+    import threading
+
+    from service.embedded import EmbeddedMongo
+
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    with EmbeddedMongo(settings.data_dir, port=args.db_port) as server:
+        print(f"embedded database at {server.uri} (data in {server.data_dir}); Ctrl-C stops it")
+        while not stop.wait(0.5):
+            if server.process is None or server.process.poll() is not None:
+                return 1
+    return 0
+
+
+def cmd_keys(args: argparse.Namespace, settings: Settings) -> int:
+    from models.keys import Role
+    from service.bootstrap import prepare_database
+    from service.db import open_database
+    from service.store.keys import ApiKeyRepository
+
+    with open_database(settings, appname="objectworld-keys") as conn:
+        prepare_database(conn.db, settings)
+        keys = ApiKeyRepository(conn.db)
+        if args.keys_command == "create":
+            if args.robot and args.role != "robot":
+                raise ServiceError("--robot applies to robot keys only", field="robot")
+            plaintext, doc = keys.create(Role(args.role), name=args.name, robot_id=args.robot)
+            print(plaintext)
+            print(
+                f"# key {doc.id}, role {doc.role.value}: shown once, store it now", file=sys.stderr
+            )
+        elif args.keys_command == "list":
+            for doc in keys.list_all():
+                state = "revoked" if doc.revoked_at else "active"
+                robot = f" robot={doc.robot_id}" if doc.robot_id else ""
+                print(f"{doc.id}  {doc.role.value:8s}  {state:7s}  {doc.name}{robot}")
+        elif args.keys_command == "revoke":
+            if not keys.revoke(args.key_id):
+                print(f"no active key {args.key_id}", file=sys.stderr)
+                return 1
+            print(f"revoked {args.key_id}")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace, settings: Settings) -> int:
+    from service.demo import run_demo
+
+    return run_demo(settings, keep_data=args.keep, port=args.port)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="objectworld", description="objectworld: object discovery world model service"
+    )
+    parser.add_argument("--config", type=Path, help="TOML settings file (OBJECTWORLD_CONFIG)")
+    parser.add_argument("--data-dir", type=Path, help="data dir of the embedded database")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def add(name: str, func: Command, help_text: str) -> argparse.ArgumentParser:
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.set_defaults(func=func)
+        return p
+
+    p = add("up", cmd_up, "run database (embedded if no URI), API and workers until Ctrl-C")
+    p.add_argument("--host")
+    p.add_argument("--port", type=int)
+    p.add_argument("--workers", type=int)
+    p = add("api", cmd_api, "run the HTTP API only")
+    p.add_argument("--host")
+    p.add_argument("--port", type=int)
+    p = add("worker", cmd_worker, "run one worker process")
+    p.add_argument("--max-jobs", type=int, help="exit after this many jobs")
+    p.add_argument("--idle-exit", action="store_true", help="exit when the queue is empty")
+    p = add("migrate", cmd_migrate, "apply pending migrations")
+    p.add_argument("--status", action="store_true", help="list migrations and their state")
+    p = add("db", cmd_db, "run only the embedded database in the foreground")
+    p.add_argument("--db-port", type=int, default=27017)
+    p = add("keys", cmd_keys, "manage API keys (talks to the database directly)")
+    keys_sub = p.add_subparsers(dest="keys_command", required=True)
+    k = keys_sub.add_parser("create", help="create a key and print it")
+    k.add_argument("--role", required=True, choices=["robot", "operator", "admin"])
+    k.add_argument("--name", default="")
+    k.add_argument("--robot", help="robot keys: only this robot_id may be posted")
+    keys_sub.add_parser("list", help="list keys")
+    k = keys_sub.add_parser("revoke", help="revoke a key")
+    k.add_argument("key_id")
+    p = add("demo", cmd_demo, "start the service, post frames, print what it found, stop")
+    p.add_argument("--keep", action="store_true", help="keep the demo's data dir")
+    p.add_argument("--port", type=int, default=0, help="API port (0: a free one)")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        settings = _settings(args)
+    except ServiceError as exc:
+        print(f"objectworld: {exc.message}", file=sys.stderr)
+        return 2
+    except ValueError as exc:  # pydantic ValidationError of settings
+        print(f"objectworld: invalid settings: {exc}", file=sys.stderr)
+        return 2
+    configure_logging(settings.log_level, settings.log_format, process=args.command)
+    try:
+        return int(args.func(args, settings))
+    except ServiceError as exc:
+        print(f"objectworld {args.command}: {exc.message}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130

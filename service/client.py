@@ -1,0 +1,224 @@
+"""Python client of the objectworld HTTP API, used by the demo, the simulator and the tests.
+
+from service.client import Client
+with Client("http://127.0.0.1:8000", api_key="ow_...") as client:
+    accepted = client.post_frame(meta, color_png, depth_png)
+    client.wait_for_jobs([accepted.job_id])
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Iterable, Iterator
+from typing import Any, TypeVar
+
+import httpx
+from pydantic import BaseModel
+
+from models.frames import FrameAccepted, FrameMeta, FramePublic
+from models.jobs import JobPublic, JobState
+from models.keys import ApiKeyCreated, ApiKeyPublic, Role
+
+M = TypeVar("M", bound=BaseModel)
+
+DEFAULT_URL = "http://127.0.0.1:8000"
+FINISHED = {JobState.DONE, JobState.DEAD, JobState.CANCELLED}
+
+
+class ApiError(Exception):
+    """An error answer of the API, with its status, code, message and field."""
+
+    def __init__(self, status: int, code: str, message: str, field: str | None = None) -> None:
+        super().__init__(f"{status} {code}: {message}" + (f" (field {field})" if field else ""))
+        self.status = status
+        self.code = code
+        self.message = message
+        self.field = field
+
+
+class Client:
+    """Typed methods for ingest and every query. Retries 429 answers after Retry-After."""
+
+    def __init__(
+        self,
+        base_url: str = DEFAULT_URL,
+        api_key: str | None = None,
+        *,
+        timeout_s: float = 30.0,
+        max_429_retries: int = 20,
+        transport: httpx.BaseTransport | None = None,
+    ) -> None:
+        headers = {"X-API-Key": api_key} if api_key else {}
+        self._http = httpx.Client(
+            base_url=base_url.rstrip("/"), headers=headers, timeout=timeout_s, transport=transport
+        )
+        self.max_429_retries = max_429_retries
+
+    # -- plumbing ----------------------------------------------------------------------------
+    def close(self) -> None:
+        self._http.close()
+
+    def __enter__(self) -> Client:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def request(self, method: str, path: str, **kwargs: Any) -> httpx.Response:
+        """Send a request; raise ApiError on an error answer (after retrying 429s)."""
+        for attempt in range(self.max_429_retries + 1):
+            response = self._http.request(method, path, **kwargs)
+            if response.status_code != 429 or attempt == self.max_429_retries:
+                break
+            time.sleep(float(response.headers.get("Retry-After", "1")))
+        if response.status_code >= 400:
+            raise _error(response)
+        return response
+
+    def _get(self, path: str, model: type[M], **params: Any) -> M:
+        clean = {k: v for k, v in params.items() if v is not None}
+        return model.model_validate(self.request("GET", path, params=clean).json())
+
+    def _pages(self, path: str, **params: Any) -> Iterator[dict[str, Any]]:
+        cursor = None
+        while True:
+            query = {k: v for k, v in {**params, "cursor": cursor}.items() if v is not None}
+            page = self.request("GET", path, params=query).json()
+            yield from page["data"]
+            cursor = page.get("next_cursor")
+            if not cursor:
+                return
+
+    # -- ingest ------------------------------------------------------------------------------
+    def post_frame(
+        self, meta: FrameMeta | dict[str, Any], color: bytes, depth: bytes
+    ) -> FrameAccepted:
+        """POST one frame (multipart ``meta`` JSON + ``color`` + ``depth``)."""
+        if isinstance(meta, FrameMeta):
+            meta_json = meta.model_dump_json(exclude_none=True)
+        else:
+            meta_json = json.dumps(meta)
+        color_type = "image/jpeg" if color.startswith(b"\xff\xd8") else "image/png"
+        files = {
+            "color": ("color", color, color_type),
+            "depth": ("depth.png", depth, "image/png"),
+        }
+        response = self.request("POST", "/v1/frames", data={"meta": meta_json}, files=files)
+        return FrameAccepted.model_validate(response.json())
+
+    # -- frames and jobs ---------------------------------------------------------------------
+    def get_frame(self, frame_id: str) -> FramePublic:
+        return self._get(f"/v1/frames/{frame_id}", FramePublic)
+
+    def get_frame_color(self, frame_id: str) -> bytes:
+        return self.request("GET", f"/v1/frames/{frame_id}/color").content
+
+    def get_frame_depth(self, frame_id: str) -> bytes:
+        return self.request("GET", f"/v1/frames/{frame_id}/depth").content
+
+    def list_frames(
+        self, *, map_id: str | None = None, state: str | None = None
+    ) -> list[FramePublic]:
+        return [
+            FramePublic.model_validate(d)
+            for d in self._pages("/v1/frames", map_id=map_id, state=state, limit=500)
+        ]
+
+    def get_job(self, job_id: str) -> JobPublic:
+        return self._get(f"/v1/jobs/{job_id}", JobPublic)
+
+    def list_jobs(self, *, state: str | None = None, kind: str | None = None) -> list[JobPublic]:
+        return [
+            JobPublic.model_validate(d)
+            for d in self._pages("/v1/jobs", state=state, kind=kind, limit=500)
+        ]
+
+    def wait_for_jobs(
+        self, job_ids: Iterable[str], *, timeout_s: float = 300.0, poll_s: float = 0.25
+    ) -> list[JobPublic]:
+        """Poll until every job is finished (done, dead or cancelled); TimeoutError otherwise."""
+        pending = list(dict.fromkeys(job_ids))
+        done: dict[str, JobPublic] = {}
+        deadline = time.monotonic() + timeout_s
+        while pending:
+            still = []
+            for job_id in pending:
+                job = self.get_job(job_id)
+                if job.state in FINISHED:
+                    done[job_id] = job
+                else:
+                    still.append(job_id)
+            pending = still
+            if pending:
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"{len(pending)} jobs unfinished after {timeout_s} s")
+                time.sleep(poll_s)
+        return [done[j] for j in dict.fromkeys(job_ids)]
+
+    def wait_idle(self, *, timeout_s: float = 600.0, poll_s: float = 0.5) -> None:
+        """Wait until no job is queued or running (the queue has drained)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            counts = self.job_counts()
+            if counts.get("queued", 0) == 0 and counts.get("running", 0) == 0:
+                return
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"queue not drained after {timeout_s} s: {counts}")
+            time.sleep(poll_s)
+
+    def job_counts(self) -> dict[str, int]:
+        """Jobs by state, read from ``/metrics``."""
+        counts: dict[str, int] = {}
+        for line in self.metrics().splitlines():
+            if line.startswith("objectworld_jobs{state="):
+                state = line.split('"')[1]
+                counts[state] = int(float(line.rsplit(" ", 1)[1]))
+        return counts
+
+    # -- operations --------------------------------------------------------------------------
+    def health(self) -> dict[str, Any]:
+        return dict(self.request("GET", "/healthz").json())
+
+    def ready(self) -> dict[str, Any]:
+        """``/readyz`` answer; raises ApiError(503) while not ready."""
+        return dict(self.request("GET", "/readyz").json())
+
+    def wait_ready(self, *, timeout_s: float = 60.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                self.ready()
+                return
+            except (httpx.TransportError, ApiError):
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
+
+    def metrics(self) -> str:
+        return self.request("GET", "/metrics").text
+
+    # -- admin -------------------------------------------------------------------------------
+    def create_key(
+        self, role: Role | str, *, name: str = "", robot_id: str | None = None
+    ) -> ApiKeyCreated:
+        body: dict[str, Any] = {"role": str(role), "name": name}
+        if robot_id is not None:
+            body["robot_id"] = robot_id
+        return ApiKeyCreated.model_validate(
+            self.request("POST", "/v1/admin/keys", json=body).json()
+        )
+
+    def list_keys(self) -> list[ApiKeyPublic]:
+        return [ApiKeyPublic.model_validate(d) for d in self._pages("/v1/admin/keys")]
+
+    def revoke_key(self, key_id: str) -> None:
+        self.request("DELETE", f"/v1/admin/keys/{key_id}")
+
+
+def _error(response: httpx.Response) -> ApiError:
+    try:
+        body = response.json()["error"]
+        return ApiError(response.status_code, body["code"], body["message"], body.get("field"))
+    except (ValueError, KeyError, TypeError):
+        return ApiError(response.status_code, "http_error", response.text[:500])

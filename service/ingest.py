@@ -1,0 +1,204 @@
+"""Frame ingest: strict validation of the whole frame contract before any write, then one
+idempotent store-and-enqueue keyed by the client's frame_id."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import threading
+import time
+from datetime import timedelta
+from typing import Any
+
+from pydantic import ValidationError
+
+from models.frames import FrameAccepted, FrameDoc, FrameMeta, FrameState, ImageInfo
+from models.jobs import JobKind
+from service.errors import AlreadyExists, Conflict, PermissionDenied, QueueFull, ValidationFailed
+from service.images import decode_color, decode_depth
+from service.queue.manager import JobManager
+from service.settings import Settings
+from service.store import Store
+from service.store.keys import ApiKeyDoc
+from service.store.util import new_id, utcnow
+
+log = logging.getLogger(__name__)
+
+#: How long a queue-length reading is reused before counting again.
+QUEUE_COUNT_TTL_S = 0.5
+#: A frame still ``received`` after this long lost its enqueue (the API died): repair it.
+REPAIR_AFTER_S = 30.0
+
+
+def field_of(loc: tuple[Any, ...], prefix: str = "meta") -> str:
+    return ".".join([prefix, *(str(part) for part in loc)]) if loc else prefix
+
+
+def parse_meta(raw: bytes | str) -> FrameMeta:
+    """JSON text -> FrameMeta; every error names its field as ``meta.<path>``."""
+    try:
+        data = json.loads(raw)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ValidationFailed(f"meta is not valid JSON: {exc}", field="meta") from exc
+    if not isinstance(data, dict):
+        raise ValidationFailed("meta must be a JSON object", field="meta")
+    try:
+        return FrameMeta.model_validate(data)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        field = field_of(tuple(first["loc"]))
+        raise ValidationFailed(f"{field}: {first['msg']}", field=field) from exc
+
+
+def content_hash(meta: FrameMeta, color: bytes, depth: bytes) -> str:
+    """Identity of a frame's content, for idempotent repeats."""
+    canonical = json.dumps(meta.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+    digest = hashlib.sha256(canonical.encode())
+    digest.update(hashlib.sha256(color).digest())
+    digest.update(hashlib.sha256(depth).digest())
+    return digest.hexdigest()
+
+
+class IngestService:
+    """Validates and stores frames; one per API process (caches queue length and registry)."""
+
+    def __init__(self, store: Store, jobs: JobManager, settings: Settings) -> None:
+        self.store = store
+        self.jobs = jobs
+        self.settings = settings
+        self._lock = threading.Lock()
+        self._queued = 0
+        self._queued_at = 0.0
+        self._known: set[tuple[str, str]] = set()
+        self.accepted_total = 0
+
+    def ingest(
+        self, *, meta_raw: bytes | str, color: bytes, depth: bytes, key: ApiKeyDoc
+    ) -> FrameAccepted:
+        meta = parse_meta(meta_raw)
+        if key.robot_id is not None and meta.robot_id != key.robot_id:
+            raise PermissionDenied(
+                f"this key may only post frames for robot {key.robot_id!r}", field="meta.robot_id"
+            )
+        color_rgb, color_fmt = decode_color(color)
+        depth_img = decode_depth(depth)
+        self._check_sizes(meta, color_rgb.shape[:2], depth_img.shape[:2])
+        digest = content_hash(meta, color, depth)
+
+        if meta.frame_id is not None:
+            existing = self.store.frames.get(meta.frame_id)
+            if existing is not None:
+                return self._repeat(existing, digest)
+        self._check_queue()
+
+        frame_id = meta.frame_id or new_id("f")
+        color_blob = self.store.blobs.put(color, content_type=f"image/{color_fmt}")
+        depth_blob = self.store.blobs.put(depth, content_type="image/png")
+        height, width = depth_img.shape
+        doc = FrameDoc(
+            _id=frame_id,
+            robot_id=meta.robot_id,
+            map_id=meta.map_id,
+            stamp=meta.stamp,
+            received_at=utcnow(),
+            intrinsics=meta.intrinsics,
+            depth_scale=meta.depth_scale,
+            pose=meta.pose,
+            pose_covariance=meta.pose_covariance,
+            color=_info(color, color_fmt, width, height),
+            depth=_info(depth, "png", width, height),
+            color_blob=color_blob,
+            depth_blob=depth_blob,
+            content_hash=digest,
+            job_id=new_id("j"),
+            state=FrameState.RECEIVED,
+        )
+        try:
+            self.store.frames.insert(doc)
+        except AlreadyExists:  # a concurrent request with the same frame_id won the insert
+            self.store.blobs.delete(color_blob)
+            self.store.blobs.delete(depth_blob)
+            existing = self.store.frames.get(frame_id)
+            assert existing is not None
+            return self._repeat(existing, digest)
+        self._enqueue(doc)
+        self._touch(meta.robot_id, meta.map_id)
+        with self._lock:
+            self._queued += 1
+            self.accepted_total += 1
+        log.debug("frame accepted", extra={"action": "ingest", "frame_id": frame_id})
+        return FrameAccepted(frame_id=frame_id, job_id=doc.job_id)
+
+    def _check_sizes(
+        self, meta: FrameMeta, color_hw: tuple[int, ...], depth_hw: tuple[int, ...]
+    ) -> None:
+        if color_hw != depth_hw:
+            raise ValidationFailed(
+                f"depth is {depth_hw[1]}x{depth_hw[0]} but color is {color_hw[1]}x{color_hw[0]}",
+                field="depth",
+            )
+        intr = meta.intrinsics
+        if (intr.width, intr.height) != (depth_hw[1], depth_hw[0]):
+            raise ValidationFailed(
+                f"intrinsics say {intr.width}x{intr.height} but the images are "
+                f"{depth_hw[1]}x{depth_hw[0]}",
+                field="meta.intrinsics.width",
+            )
+
+    def _repeat(self, existing: FrameDoc, digest: str) -> FrameAccepted:
+        if existing.content_hash != digest:
+            raise Conflict(
+                f"frame_id {existing.id!r} was already used for different content",
+                field="meta.frame_id",
+            )
+        if existing.state == FrameState.RECEIVED:
+            self._enqueue(existing)
+        return FrameAccepted(frame_id=existing.id, job_id=existing.job_id)
+
+    def _enqueue(self, doc: FrameDoc) -> None:
+        self.jobs.enqueue(
+            JobKind.PROCESS_FRAME.value,
+            {"frame_id": doc.id},
+            job_id=doc.job_id,
+            max_attempts=self.settings.job_max_attempts,
+        )
+        self.store.frames.set_state(doc.id, FrameState.QUEUED, only_from=FrameState.RECEIVED)
+
+    def _check_queue(self) -> None:
+        now = time.monotonic()
+        with self._lock:
+            stale = now - self._queued_at > QUEUE_COUNT_TTL_S
+        if stale:
+            count = self.jobs.count_queued()
+            with self._lock:
+                self._queued, self._queued_at = count, now
+        if self._queued >= self.settings.max_queue_length:
+            raise QueueFull(
+                f"{self._queued} jobs queued (limit {self.settings.max_queue_length})",
+                retry_after_s=self.settings.queue_retry_after_s,
+            )
+
+    def _touch(self, robot_id: str, map_id: str) -> None:
+        if (robot_id, map_id) in self._known:
+            return
+        self.store.registry.touch_robot(robot_id)
+        self.store.registry.touch_map(map_id)
+        self._known.add((robot_id, map_id))
+
+
+def _info(data: bytes, fmt: str, width: int, height: int) -> ImageInfo:
+    return ImageInfo(
+        format=fmt, bytes=len(data), sha256=hashlib.sha256(data).hexdigest(),
+        width=width, height=height,
+    )  # fmt: skip
+
+
+def repair_unqueued(store: Store, jobs: JobManager, *, older_than_s: float = REPAIR_AFTER_S) -> int:
+    """Enqueue frames stored without a job (API killed between the two writes)."""
+    repaired = 0
+    for frame in store.frames.received_before(utcnow() - timedelta(seconds=older_than_s)):
+        jobs.enqueue(JobKind.PROCESS_FRAME.value, {"frame_id": frame.id}, job_id=frame.job_id)
+        store.frames.set_state(frame.id, FrameState.QUEUED, only_from=FrameState.RECEIVED)
+        repaired += 1
+    return repaired

@@ -1,0 +1,113 @@
+"""Service settings from ``OBJECTWORLD_*`` environment variables and an optional TOML file."""
+
+from __future__ import annotations
+
+import os
+from contextvars import ContextVar
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, SecretStr, model_validator
+from pydantic_settings import (
+    BaseSettings,
+    PydanticBaseSettingsSource,
+    SettingsConfigDict,
+    TomlConfigSettingsSource,
+)
+
+from service.errors import ConfigError
+
+#: Secrets that must never protect a deployment outside development.
+PLACEHOLDER_SECRETS = frozenset({"changeme", "change-me", "admin", "secret", "password", "test"})
+MIN_SECRET_LENGTH = 16
+CONFIG_ENV = "OBJECTWORLD_CONFIG"
+#: The TOML file passed to load_settings (takes the place of OBJECTWORLD_CONFIG).
+_config_file: ContextVar[str | None] = ContextVar("objectworld_config_file", default=None)
+
+
+class Settings(BaseSettings):
+    """Everything configurable; see README "Configuration" for the variable names."""
+
+    model_config = SettingsConfigDict(env_prefix="OBJECTWORLD_", extra="ignore")
+
+    environment: Literal["development", "test", "production"] = "development"
+    mongodb_uri: str = Field(default="", description="empty: start the embedded database")
+    database: str = "objectworld"
+    data_dir: Path = Path("objectworld-data")
+    host: str = "127.0.0.1"
+    port: int = Field(default=8000, ge=0, le=65535)
+    admin_key: SecretStr | None = None
+
+    workers: int = Field(default=2, ge=0, le=64)
+    max_body_bytes: int = Field(default=16 * 1024 * 1024, ge=1024)
+    max_queue_length: int = Field(default=1000, ge=1)
+    queue_retry_after_s: int = Field(default=2, ge=1)
+
+    job_lease_s: float = Field(default=30.0, gt=0)
+    heartbeat_interval_s: float = Field(default=10.0, gt=0)
+    job_max_attempts: int = Field(default=5, ge=1)
+    retry_base_delay_s: float = Field(default=2.0, ge=0)
+    retry_max_delay_s: float = Field(default=300.0, ge=0)
+    poll_interval_s: float = Field(default=0.2, gt=0)
+    shutdown_grace_s: float = Field(default=30.0, ge=0)
+
+    log_level: str = "INFO"
+    log_format: Literal["text", "json"] = "text"
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Settings:
+        if self.heartbeat_interval_s >= self.job_lease_s:
+            raise ValueError("heartbeat_interval_s must be shorter than job_lease_s")
+        return self
+
+    @classmethod
+    def settings_customise_sources(
+        cls,
+        settings_cls: type[BaseSettings],
+        init_settings: PydanticBaseSettingsSource,
+        env_settings: PydanticBaseSettingsSource,
+        dotenv_settings: PydanticBaseSettingsSource,
+        file_secret_settings: PydanticBaseSettingsSource,
+    ) -> tuple[PydanticBaseSettingsSource, ...]:
+        sources: list[PydanticBaseSettingsSource] = [init_settings, env_settings]
+        config = _config_file.get() or os.environ.get(CONFIG_ENV)
+        if config:
+            sources.append(TomlConfigSettingsSource(settings_cls, toml_file=Path(config)))
+        return tuple(sources)
+
+    @property
+    def embedded(self) -> bool:
+        return not self.mongodb_uri
+
+
+def load_settings(config_file: Path | None = None, **overrides: object) -> Settings:
+    """Build settings at start-up (never at import): env > TOML file > defaults.
+
+    Refuses a placeholder admin key outside development.
+    """
+    if config_file is not None and not config_file.is_file():
+        raise ConfigError(f"config file {config_file} does not exist", field="config")
+    if config_file is None and (path := os.environ.get(CONFIG_ENV)) and not Path(path).is_file():
+        raise ConfigError(f"{CONFIG_ENV}={path} does not exist", field="config")
+    token = _config_file.set(str(config_file) if config_file is not None else None)
+    try:
+        settings = Settings(**overrides)  # type: ignore[arg-type]
+    finally:
+        _config_file.reset(token)
+    check_secrets(settings)
+    return settings
+
+
+def check_secrets(settings: Settings) -> None:
+    """Outside development an admin key must be set, long and not a placeholder."""
+    if settings.environment == "development":
+        return
+    key = settings.admin_key.get_secret_value() if settings.admin_key else ""
+    if settings.environment == "production" and not key:
+        raise ConfigError("OBJECTWORLD_ADMIN_KEY must be set in production", field="admin_key")
+    if key and (key.lower() in PLACEHOLDER_SECRETS or len(key) < MIN_SECRET_LENGTH):
+        raise ConfigError(
+            f"OBJECTWORLD_ADMIN_KEY is a placeholder or shorter than {MIN_SECRET_LENGTH} "
+            f"characters; refusing to start in {settings.environment}",
+            field="admin_key",
+        )

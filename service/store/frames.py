@@ -1,0 +1,104 @@
+"""The ``frames`` aggregate: meta, pose, intrinsics, blob ids and processing state."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any
+
+from pymongo.database import Database
+from pymongo.errors import DuplicateKeyError
+
+from models.frames import FrameDoc, FrameState, FrameSummary
+from service.errors import AlreadyExists
+from service.store.util import encode, ts, utcnow
+
+
+class FrameRepository:
+    def __init__(self, db: Database[dict[str, Any]]) -> None:
+        self._col = db["frames"]
+
+    def insert(self, doc: FrameDoc) -> None:
+        """Insert a new frame; raises AlreadyExists when the id is taken."""
+        try:
+            self._col.insert_one(encode(doc.to_mongo()))
+        except DuplicateKeyError as exc:
+            raise AlreadyExists(f"frame {doc.id} exists", field="meta.frame_id") from exc
+
+    def get(self, frame_id: str) -> FrameDoc | None:
+        raw = self._col.find_one({"_id": frame_id})
+        return FrameDoc.model_validate(raw) if raw else None
+
+    def get_many(self, frame_ids: list[str]) -> dict[str, FrameDoc]:
+        return {
+            raw["_id"]: FrameDoc.model_validate(raw)
+            for raw in self._col.find({"_id": {"$in": frame_ids}})
+        }
+
+    def set_state(
+        self, frame_id: str, state: FrameState, *, only_from: FrameState | None = None
+    ) -> bool:
+        """Move a frame to ``state`` (optionally only from ``only_from``); True if it moved."""
+        query: dict[str, Any] = {"_id": frame_id}
+        if only_from is not None:
+            query["state"] = only_from.value
+        return self._col.update_one(query, {"$set": {"state": state.value}}).modified_count == 1
+
+    def mark_processed(
+        self, frame_id: str, summary: FrameSummary, *, processed_at: datetime | None = None
+    ) -> None:
+        self._col.update_one(
+            {"_id": frame_id},
+            {
+                "$set": {
+                    "state": FrameState.PROCESSED.value,
+                    "summary": summary.model_dump(),
+                    "processed_at": ts(processed_at or utcnow()),
+                    "error": None,
+                }
+            },
+        )
+
+    def mark_failed(self, frame_id: str, error: str) -> None:
+        self._col.update_one(
+            {"_id": frame_id},
+            {
+                "$set": {
+                    "state": FrameState.FAILED.value,
+                    "error": error,
+                    "processed_at": ts(utcnow()),
+                }
+            },
+        )
+
+    def received_before(self, cutoff: datetime, limit: int = 100) -> list[FrameDoc]:
+        """Frames stored but never confirmed queued (the API died between the two writes)."""
+        cursor = self._col.find(
+            {"state": FrameState.RECEIVED.value, "received_at": {"$lt": ts(cutoff)}}
+        ).limit(limit)
+        return [FrameDoc.model_validate(raw) for raw in cursor]
+
+    def page(
+        self,
+        *,
+        map_id: str | None = None,
+        state: FrameState | None = None,
+        limit: int = 50,
+        after: str | None = None,
+    ) -> list[FrameDoc]:
+        """Frames in id order, ``limit`` after the cursor id ``after``."""
+        query: dict[str, Any] = {}
+        if map_id is not None:
+            query["map_id"] = map_id
+        if state is not None:
+            query["state"] = state.value
+        if after is not None:
+            query["_id"] = {"$gt": after}
+        cursor = self._col.find(query).sort("_id", 1).limit(limit)
+        return [FrameDoc.model_validate(raw) for raw in cursor]
+
+    def count(self, **query: Any) -> int:
+        return self._col.count_documents(query)
+
+    def count_by_state(self) -> dict[str, int]:
+        rows = self._col.aggregate([{"$group": {"_id": "$state", "n": {"$sum": 1}}}])
+        return {row["_id"]: int(row["n"]) for row in rows}

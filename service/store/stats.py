@@ -1,0 +1,51 @@
+"""Prometheus-style histograms kept in MongoDB, so every process contributes to one view."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from pymongo.database import Database
+
+#: Upper bounds in seconds of the latency histogram buckets (Prometheus ``le``).
+LATENCY_BUCKETS_S = (0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0, 300.0)
+
+
+def _bucket_key(bound: float) -> str:
+    return "le_" + (f"{bound:g}".replace(".", "_") if math.isfinite(bound) else "inf")
+
+
+class StatsRepository:
+    def __init__(self, db: Database[dict[str, Any]]) -> None:
+        self._col = db["stats"]
+        self._ensured: set[str] = set()
+
+    def _ensure(self, name: str) -> None:
+        """Create the histogram document with zeroed buckets. An upsert with dotted ``$inc``
+        paths makes literal "buckets.le_1" keys on nx-27017 0.8.1, so the document must exist
+        before the first ``$inc``."""
+        if name in self._ensured:
+            return
+        zeros = {_bucket_key(b): 0 for b in (*LATENCY_BUCKETS_S, math.inf)}
+        self._col.update_one(
+            {"_id": name},
+            {"$setOnInsert": {"count": 0, "sum": 0.0, "buckets": zeros}},
+            upsert=True,
+        )
+        self._ensured.add(name)
+
+    def observe(self, name: str, value_s: float) -> None:
+        """Add one observation to histogram ``name`` (one atomic ``$inc``)."""
+        self._ensure(name)
+        inc: dict[str, float] = {"count": 1, "sum": float(value_s)}
+        for bound in (*LATENCY_BUCKETS_S, math.inf):
+            if value_s <= bound:
+                inc[f"buckets.{_bucket_key(bound)}"] = 1
+        self._col.update_one({"_id": name}, {"$inc": inc})
+
+    def histogram(self, name: str) -> tuple[list[tuple[float, int]], int, float]:
+        """Cumulative buckets [(le, count)], total count and sum."""
+        doc = self._col.find_one({"_id": name}) or {}
+        buckets = doc.get("buckets", {})
+        rows = [(b, int(buckets.get(_bucket_key(b), 0))) for b in (*LATENCY_BUCKETS_S, math.inf)]
+        return rows, int(doc.get("count", 0)), float(doc.get("sum", 0.0))

@@ -1,0 +1,55 @@
+"""Small helpers shared by repositories.
+
+Times are stored as float seconds since the epoch (UTC), not BSON dates: nx-27017 0.8.1
+stores a datetime written by ``$set``/``$max`` as a string (measured, see
+tests/service/test_backend_compat.py), which breaks range queries. Floats behave the same
+on every backend and sort and compare correctly. Repositories convert at their boundary.
+"""
+
+from __future__ import annotations
+
+import secrets
+from datetime import UTC, datetime
+from enum import Enum
+from typing import Any
+
+
+def utcnow() -> datetime:
+    """Aware UTC now."""
+    return datetime.now(UTC)
+
+
+def ts(value: datetime) -> float:
+    """Aware (or UTC-naive) datetime -> float seconds since the epoch."""
+    return as_utc(value).timestamp()
+
+
+def from_ts(value: float | datetime) -> datetime:
+    """Stored time (float seconds, or a datetime from older data) -> aware UTC datetime."""
+    if isinstance(value, datetime):
+        return as_utc(value)
+    return datetime.fromtimestamp(float(value), tz=UTC)
+
+
+def encode(value: Any) -> Any:
+    """A document ready for storage: datetimes -> float seconds, enums -> values, tuples ->
+    lists, recursively."""
+    if isinstance(value, datetime):
+        return ts(value)
+    if isinstance(value, Enum):
+        return value.value
+    if isinstance(value, dict):
+        return {k: encode(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [encode(v) for v in value]
+    return value
+
+
+def new_id(prefix: str) -> str:
+    """A random string id such as ``f_3f9c...`` (96 random bits)."""
+    return f"{prefix}_{secrets.token_hex(12)}"
+
+
+def as_utc(value: datetime) -> datetime:
+    """Aware UTC datetime; naive values are taken as UTC."""
+    return value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)

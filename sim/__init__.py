@@ -1,0 +1,1 @@
+"""Synthetic world and robot client that drives the real HTTP API."""

@@ -1,0 +1,187 @@
+"""Every bad input to POST /v1/frames: 4xx naming the field, and nothing stored."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from models.keys import Role
+from tests.conftest import collection_counts
+from tests.helpers import frames as f
+
+GOOD_COLOR = f.color_png()
+GOOD_DEPTH = f.depth_png()
+
+
+def _meta(**over):
+    return f.meta(**over)
+
+
+def _pose(position=None, orientation=None):
+    pose = f.meta()["pose"]
+    if position is not None:
+        pose["position"] = position
+    if orientation is not None:
+        pose["orientation"] = orientation
+    return pose
+
+
+def _intr(**over):
+    intr = dict(f.meta()["intrinsics"])
+    intr.update(over)
+    return intr
+
+
+def _png8_depth() -> bytes:
+    return cv2.imencode(".png", np.full((f.HEIGHT, f.WIDTH), 200, np.uint8))[1].tobytes()
+
+
+def _gray_color() -> bytes:
+    return cv2.imencode(".png", np.zeros((f.HEIGHT, f.WIDTH), np.uint8))[1].tobytes()
+
+
+def _jpeg_depth() -> bytes:
+    return cv2.imencode(".jpg", np.zeros((f.HEIGHT, f.WIDTH, 3), np.uint8))[1].tobytes()
+
+
+def _no_intrinsics():
+    meta = _meta()
+    del meta["intrinsics"]
+    return meta
+
+
+CASES = {
+    "meta not json": ("{not json", GOOD_COLOR, GOOD_DEPTH, 422, "meta"),
+    "meta not an object": ("[1, 2]", GOOD_COLOR, GOOD_DEPTH, 422, "meta"),
+    "truncated color png": (_meta(), GOOD_COLOR[:-40], GOOD_DEPTH, 422, "color"),
+    "color not an image": (_meta(), b"hello world" * 10, GOOD_DEPTH, 422, "color"),
+    "grayscale color": (_meta(), _gray_color(), GOOD_DEPTH, 422, "color"),
+    "8-bit depth": (_meta(), GOOD_COLOR, _png8_depth(), 422, "depth"),
+    "jpeg depth": (_meta(), GOOD_COLOR, _jpeg_depth(), 422, "depth"),
+    "truncated depth png": (_meta(), GOOD_COLOR, GOOD_DEPTH[: len(GOOD_DEPTH) // 2], 422, "depth"),
+    "color/depth size mismatch": (_meta(), GOOD_COLOR, f.depth_png(32, 24), 422, "depth"),
+    "intrinsics/image size mismatch": (
+        _meta(intrinsics=_intr(width=80, cx=40.0)), GOOD_COLOR, GOOD_DEPTH, 422,
+        "meta.intrinsics.width",
+    ),
+    "non-unit quaternion": (
+        _meta(pose=_pose(orientation={"x": 0, "y": 0, "z": 0.5, "w": 1})),
+        GOOD_COLOR, GOOD_DEPTH, 422, "meta.pose.orientation",
+    ),
+    "NaN in pose": (
+        _meta(pose=_pose(position={"x": float("nan"), "y": 0, "z": 0})),
+        GOOD_COLOR, GOOD_DEPTH, 422, "meta.pose.position.x",
+    ),
+    "infinite z in pose": (
+        _meta(pose=_pose(position={"x": 0, "y": 0, "z": float("inf")})),
+        GOOD_COLOR, GOOD_DEPTH, 422, "meta.pose.position.z",
+    ),
+    "missing intrinsics": (_no_intrinsics(), GOOD_COLOR, GOOD_DEPTH, 422, "meta.intrinsics"),
+    "negative focal length": (
+        _meta(intrinsics=_intr(fx=-50.0)), GOOD_COLOR, GOOD_DEPTH, 422, "meta.intrinsics.fx",
+    ),
+    "principal point outside image": (
+        _meta(intrinsics=_intr(cx=500.0)), GOOD_COLOR, GOOD_DEPTH, 422, "meta.intrinsics",
+    ),
+    "stamp without offset": (
+        _meta(stamp="2026-12-14T10:31:07"), GOOD_COLOR, GOOD_DEPTH, 422, "meta.stamp",
+    ),
+    "stamp in milliseconds": (_meta(stamp=1.7e12), GOOD_COLOR, GOOD_DEPTH, 422, "meta.stamp"),
+    "unknown meta field": (_meta(colour="red"), GOOD_COLOR, GOOD_DEPTH, 422, "meta.colour"),
+    "bad frame_id": (_meta(frame_id="../etc"), GOOD_COLOR, GOOD_DEPTH, 422, "meta.frame_id"),
+    "missing robot_id": (
+        {k: v for k, v in _meta().items() if k != "robot_id"}, GOOD_COLOR, GOOD_DEPTH, 422,
+        "meta.robot_id",
+    ),
+    "zero depth_scale": (_meta(depth_scale=0), GOOD_COLOR, GOOD_DEPTH, 422, "meta.depth_scale"),
+    "short covariance": (
+        _meta(pose_covariance=[0.0] * 35), GOOD_COLOR, GOOD_DEPTH, 422, "meta.pose_covariance",
+    ),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_bad_frame_is_rejected_and_nothing_stored(api, case):
+    meta, color, depth, status, field = CASES[case]
+    before = collection_counts(api.ctx.store.db)
+    response = api.http.post(
+        "/v1/frames", headers=api.headers("robot"), **f.multipart(meta, color, depth)
+    )
+    assert response.status_code == status, response.text
+    error = response.json()["error"]
+    assert error["field"] == field, error
+    assert error["message"]
+    assert collection_counts(api.ctx.store.db) == before
+
+
+def _post_raw(api, role, files, data=None):
+    return api.http.post("/v1/frames", headers=api.headers(role), files=files, data=data or {})
+
+
+@pytest.mark.parametrize("missing", ["meta", "color", "depth"])
+def test_missing_part(api, missing):
+    parts = f.multipart(_meta(), GOOD_COLOR, GOOD_DEPTH)
+    data, files = dict(parts["data"]), dict(parts["files"])
+    (data if missing == "meta" else files).pop(missing)
+    before = collection_counts(api.ctx.store.db)
+    response = _post_raw(api, "robot", files, data)
+    assert response.status_code == 422 and response.json()["error"]["field"] == missing
+    assert collection_counts(api.ctx.store.db) == before
+
+
+def test_images_must_be_file_parts(api):
+    response = api.http.post(
+        "/v1/frames",
+        headers=api.headers("robot"),
+        data={"meta": json.dumps(_meta()), "color": "abc"},
+        files={"depth": ("d.png", GOOD_DEPTH, "image/png")},
+    )
+    assert response.status_code == 422 and response.json()["error"]["field"] == "color"
+
+
+def test_oversize_body_is_413(api):
+    big = b"\x89PNG\r\n\x1a\n" + b"\x00" * (api.ctx.settings.max_body_bytes + 10)
+    before = collection_counts(api.ctx.store.db)
+    response = api.http.post(
+        "/v1/frames", headers=api.headers("robot"), **f.multipart(_meta(), big, GOOD_DEPTH)
+    )
+    assert response.status_code == 413
+    assert response.json()["error"] == {
+        "code": "payload_too_large",
+        "message": response.json()["error"]["message"],
+        "field": "body",
+    }
+    assert collection_counts(api.ctx.store.db) == before
+
+
+def test_wrong_content_type_is_415(api):
+    response = api.http.post("/v1/frames", headers=api.headers("robot"), json=_meta())
+    assert response.status_code == 415 and response.json()["error"]["field"] == "content-type"
+
+
+def test_auth_missing_wrong_and_bound_keys(api):
+    parts = f.multipart(_meta(), GOOD_COLOR, GOOD_DEPTH)
+    bound, _ = api.ctx.store.keys.create(Role.ROBOT, robot_id="r2")
+    before = collection_counts(api.ctx.store.db)
+    assert api.http.post("/v1/frames", **parts).status_code == 401
+    bad = api.http.post("/v1/frames", headers={"X-API-Key": "ow_nope"}, **parts)
+    assert bad.status_code == 401 and bad.json()["error"]["field"] == "X-API-Key"
+    assert api.http.post("/v1/frames", headers=api.headers("operator"), **parts).status_code == 403
+    response = api.http.post("/v1/frames", headers={"X-API-Key": bound}, **parts)
+    assert response.status_code == 403 and response.json()["error"]["field"] == "meta.robot_id"
+    assert collection_counts(api.ctx.store.db) == before
+
+
+def test_unknown_role_for_new_key_is_rejected(api):
+    response = api.http.post(
+        "/v1/admin/keys", headers=api.headers("admin"), json={"role": "robut", "name": "x"}
+    )
+    assert response.status_code == 422 and response.json()["error"]["field"] == "role"
+    response = api.http.post(
+        "/v1/admin/keys", headers=api.headers("admin"),
+        json={"role": "operator", "robot_id": "r1"},
+    )  # fmt: skip
+    assert response.status_code == 422 and response.json()["error"]["field"] == "robot_id"

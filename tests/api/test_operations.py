@@ -1,0 +1,69 @@
+"""/healthz, /readyz, /metrics, OpenAPI and the error format of unknown routes."""
+
+from __future__ import annotations
+
+from tests.helpers import frames as f
+from tests.helpers.app import process_all
+
+
+def test_healthz_needs_no_key(api):
+    assert api.http.get("/healthz").json() == {"status": "ok"}
+
+
+def test_readyz_reports_pending_migrations(api):
+    assert api.http.get("/readyz").json()["status"] == "ok"
+    api.ctx.store.db["migrations"].delete_many({})
+    response = api.http.get("/readyz")
+    assert response.status_code == 503 and "0001_initial" in response.json()["pending_migrations"]
+
+
+def test_metrics_counts_frames_jobs_and_latency(api):
+    for seed in range(2):
+        api.http.post(
+            "/v1/frames",
+            headers=api.headers("robot"),
+            **f.multipart(f.meta(), f.color_png(seed=seed), f.depth_png()),
+        )
+    process_all(api)
+    text = api.http.get("/metrics").text
+    assert "objectworld_frames_received_total 2" in text
+    assert 'objectworld_frames{state="processed"} 2' in text
+    assert 'objectworld_jobs{state="done"} 2' in text
+    assert 'objectworld_jobs{state="queued"} 0' in text
+    assert "objectworld_frame_latency_seconds_count 2" in text
+    assert 'objectworld_frame_latency_seconds_bucket{le="+Inf"} 2' in text
+    assert 'route="/v1/frames",status="202"} 2' in text
+
+
+def test_unknown_route_and_method_use_the_error_format(api):
+    response = api.http.get("/v1/nothing-here")
+    assert response.status_code == 404 and response.json()["error"]["code"] == "not_found"
+    response = api.http.delete("/healthz")
+    assert response.status_code == 405
+    assert response.json()["error"]["code"] == "method_not_allowed"
+
+
+def test_openapi_documents_the_frame_contract(api):
+    schema = api.http.get("/openapi.json").json()
+    body = schema["paths"]["/v1/frames"]["post"]["requestBody"]["content"]
+    assert set(body["multipart/form-data"]["schema"]["required"]) == {"meta", "color", "depth"}
+    assert "/v1/jobs/{job_id}" in schema["paths"]
+    assert schema["components"]["securitySchemes"]["APIKeyHeader"]["name"] == "X-API-Key"
+
+
+def test_admin_key_endpoints(api):
+    admin = api.headers("admin")
+    created = api.http.post("/v1/admin/keys", headers=admin,
+                            json={"role": "robot", "name": "r9", "robot_id": "r9"})  # fmt: skip
+    assert created.status_code == 201
+    key = created.json()
+    assert key["api_key"].startswith("ow_") and key["robot_id"] == "r9"
+    listed = api.http.get("/v1/admin/keys", headers=admin).json()
+    assert key["key_id"] in [k["key_id"] for k in listed["data"]]
+    assert all("api_key" not in k for k in listed["data"])
+    assert api.http.get("/v1/admin/keys", headers=api.headers("operator")).status_code == 403
+    assert api.http.delete(f"/v1/admin/keys/{key['key_id']}", headers=admin).status_code == 204
+    parts = f.multipart(f.meta(robot_id="r9"), f.color_png(), f.depth_png())
+    revoked = api.http.post("/v1/frames", headers={"X-API-Key": key["api_key"]}, **parts)
+    assert revoked.status_code == 401
+    assert api.http.delete(f"/v1/admin/keys/{key['key_id']}", headers=admin).status_code == 404

@@ -1,0 +1,109 @@
+"""``objectworld up`` as a user runs it: ingest through HTTP, processing by worker processes,
+Ctrl-C/SIGTERM without losing queued jobs, restart with all data, a killed worker replaced."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pymongo
+import pytest
+
+from service.client import Client
+from service.embedded import discover, free_port
+from tests.helpers import frames as f
+
+ADMIN_KEY = "e2e-admin-key-0123456789"
+ROOT = Path(__file__).resolve().parents[2]
+
+
+class Up:
+    def __init__(self, data_dir: Path, port: int) -> None:
+        self.data_dir, self.port = data_dir, port
+        self.url = f"http://127.0.0.1:{port}"
+        self.proc: subprocess.Popen[bytes] | None = None
+
+    def start(self, workers: int = 2) -> None:
+        env = dict(os.environ, OBJECTWORLD_ADMIN_KEY=ADMIN_KEY, OBJECTWORLD_MONGODB_URI="",
+                   OBJECTWORLD_JOB_LEASE_S="4", OBJECTWORLD_HEARTBEAT_INTERVAL_S="1")  # fmt: skip
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "service", "--data-dir", str(self.data_dir), "up",
+             "--port", str(self.port), "--workers", str(workers)],
+            env=env, cwd=ROOT,
+        )  # fmt: skip
+        with Client(self.url, ADMIN_KEY) as client:
+            client.wait_ready(timeout_s=60)
+
+    def stop(self, sig: int = signal.SIGTERM) -> int:
+        assert self.proc is not None
+        self.proc.send_signal(sig)
+        code = self.proc.wait(60)
+        self.proc = None
+        return code
+
+
+@pytest.fixture
+def up(tmp_path):
+    service = Up(tmp_path / "data", free_port())
+    yield service
+    if service.proc is not None and service.proc.poll() is None:
+        service.proc.kill()
+        service.proc.wait()
+
+
+def _post(client: Client, n: int, offset: int = 0) -> list[str]:
+    return [
+        client.post_frame(
+            f.meta(frame_id=f"e{offset + i}"), f.color_png(seed=i), f.depth_png()
+        ).job_id
+        for i in range(n)
+    ]
+
+
+def test_up_ingest_stop_restart(up):
+    up.start()
+    with Client(up.url, ADMIN_KEY) as admin:
+        robot_key = admin.create_key("robot", name="e2e").api_key
+        with Client(up.url, robot_key) as robot:
+            first = _post(robot, 4)
+        jobs = admin.wait_for_jobs(first, timeout_s=60)
+        assert {j.state.value for j in jobs} == {"done"}
+        assert admin.get_frame("e0").summary.point_count == f.WIDTH * f.HEIGHT
+        with Client(up.url, robot_key) as robot:
+            _post(robot, 30, offset=100)  # a burst: some still queued at the stop
+    assert up.stop(signal.SIGINT) == 0  # Ctrl-C
+    assert discover(up.data_dir) is None  # the embedded database stopped too
+
+    up.start()
+    with Client(up.url, ADMIN_KEY) as admin:
+        admin.wait_idle(timeout_s=90)
+        frames = admin.list_frames()
+        assert len(frames) == 34  # every frame survived the restart
+        assert {fr.state.value for fr in frames} == {"processed"}  # and no queued job was lost
+        assert admin.job_counts()["done"] == 34
+        assert admin.get_frame_color("e1") == f.color_png(seed=1)
+    assert up.stop() == 0
+
+
+def test_killed_worker_process_is_replaced(up):
+    up.start(workers=1)
+    uri = discover(up.data_dir)
+    db = pymongo.MongoClient(uri)["objectworld"]
+    deadline = time.monotonic() + 30
+    while not (workers := list(db["workers"].find())):
+        assert time.monotonic() < deadline
+        time.sleep(0.1)
+    os.kill(int(workers[0]["pid"]), signal.SIGKILL)
+    deadline = time.monotonic() + 30
+    while not any(w["pid"] != workers[0]["pid"] for w in db["workers"].find()):
+        assert time.monotonic() < deadline, "the supervisor did not restart the worker"
+        time.sleep(0.2)
+    with Client(up.url, ADMIN_KEY) as admin:
+        jobs = admin.wait_for_jobs(_post(admin, 2), timeout_s=60)
+        assert {j.state.value for j in jobs} == {"done"}
+    db.client.close()
+    assert up.stop() == 0

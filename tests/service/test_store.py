@@ -1,0 +1,145 @@
+"""Repositories on every backend (mongomock, embedded server, real MongoDB if configured)."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime, timedelta
+
+import pymongo
+import pytest
+
+from migrations.runner import apply_all
+from models.common import Intrinsics, Pose, Quaternion, Vec3
+from models.frames import FrameDoc, FrameState, FrameSummary, ImageInfo
+from models.keys import Role
+from service.errors import AlreadyExists, NotFound
+from service.store import Store
+from service.store import blobs as blobs_module
+
+
+@pytest.fixture
+def store(db):
+    apply_all(db)
+    return Store(db)
+
+
+def frame_doc(frame_id: str = "f1", **over) -> FrameDoc:
+    image = ImageInfo(format="png", bytes=10, sha256="0" * 64, width=64, height=48)
+    data = dict(
+        _id=frame_id,
+        robot_id="r1",
+        map_id="m1",
+        stamp=datetime(2026, 12, 14, 10, 31, 7, 250000, tzinfo=UTC),
+        received_at=datetime(2026, 12, 14, 10, 31, 8, tzinfo=UTC),
+        intrinsics=Intrinsics(fx=50, fy=50, cx=31.5, cy=23.5, width=64, height=48),
+        depth_scale=1000.0,
+        pose=Pose(position=Vec3(x=1, y=2, z=3), orientation=Quaternion(x=0, y=0, z=0, w=1)),
+        color=image,
+        depth=image,
+        color_blob="b_1",
+        depth_blob="b_2",
+        content_hash="abc",
+        job_id="j_1",
+        state=FrameState.RECEIVED,
+    )
+    data.update(over)
+    return FrameDoc(**data)
+
+
+def test_frame_round_trip_keeps_exact_times(store):
+    doc = frame_doc()
+    store.frames.insert(doc)
+    got = store.frames.get("f1")
+    assert got == doc
+    assert got.stamp == datetime(2026, 12, 14, 10, 31, 7, 250000, tzinfo=UTC)
+
+
+def test_frame_duplicate_id_raises(store):
+    store.frames.insert(frame_doc())
+    with pytest.raises(AlreadyExists):
+        store.frames.insert(frame_doc())
+
+
+def test_frame_state_transitions(store):
+    store.frames.insert(frame_doc())
+    assert store.frames.set_state("f1", FrameState.QUEUED, only_from=FrameState.RECEIVED)
+    assert not store.frames.set_state("f1", FrameState.QUEUED, only_from=FrameState.RECEIVED)
+    summary = FrameSummary(
+        point_count=7, bbox_min=Vec3(x=0, y=0, z=0), bbox_max=Vec3(x=1, y=1, z=1)
+    )
+    store.frames.mark_processed("f1", summary)
+    got = store.frames.get("f1")
+    assert got.state == FrameState.PROCESSED and got.summary == summary
+    assert got.processed_at is not None
+    store.frames.mark_failed("f1", "boom")
+    assert store.frames.get("f1").error == "boom"
+    assert store.frames.count_by_state() == {"failed": 1}
+
+
+def test_frames_received_before_and_paging(store):
+    old = datetime.now(UTC) - timedelta(minutes=5)
+    for i in range(5):
+        store.frames.insert(frame_doc(f"f{i}", received_at=old))
+    store.frames.set_state("f2", FrameState.QUEUED)
+    stuck = store.frames.received_before(datetime.now(UTC) - timedelta(seconds=30))
+    assert sorted(f.id for f in stuck) == ["f0", "f1", "f3", "f4"]
+    assert store.frames.received_before(old - timedelta(seconds=1)) == []
+    first = store.frames.page(limit=2)
+    second = store.frames.page(limit=2, after=first[-1].id)
+    assert [f.id for f in first + second] == ["f0", "f1", "f2", "f3"]
+    assert [f.id for f in store.frames.page(state=FrameState.QUEUED)] == ["f2"]
+
+
+def test_blobs_inline_and_gridfs(store, db, monkeypatch):
+    small = bytes(range(256)) * 10
+    blob = store.blobs.put(small, content_type="image/png")
+    assert blob.startswith("b_") and store.blobs.get(blob) == small
+    store.blobs.delete(blob)
+    missing_ids = [blob]
+    if isinstance(db, pymongo.database.Database):  # GridFS needs a real client, not mongomock
+        monkeypatch.setattr(blobs_module, "INLINE_MAX_BYTES", 100)
+        big = b"\x00\xff" * 5000
+        gblob = store.blobs.put(big, content_type="application/octet-stream")
+        assert gblob.startswith("g_") and store.blobs.get(gblob) == big
+        store.blobs.delete(gblob)
+        missing_ids += [gblob, "g_notanid"]
+    for missing in missing_ids:
+        with pytest.raises(NotFound):
+            store.blobs.get(missing)
+
+
+def test_keys_are_hashed_and_revocable(store, db):
+    plaintext, doc = store.keys.create(Role.ROBOT, name="r", robot_id="r1")
+    raw = db["api_keys"].find_one({"_id": doc.id})
+    assert plaintext not in str(raw)
+    assert store.keys.lookup(plaintext).role == Role.ROBOT
+    assert store.keys.lookup("ow_wrong") is None
+    assert store.keys.revoke(doc.id) and not store.keys.revoke(doc.id)
+    assert store.keys.lookup(plaintext).revoked_at is not None
+    admin = store.keys.ensure("a-long-bootstrap-secret", Role.ADMIN, name="b", key_id="k_b")
+    again = store.keys.ensure("a-long-bootstrap-secret", Role.ADMIN, name="b", key_id="k_b")
+    assert admin.id == again.id == "k_b" and len(store.keys.list_all()) == 2
+
+
+def test_counters_are_sequential(store):
+    assert [store.counters.next("class") for _ in range(3)] == [1, 2, 3]
+    assert store.counters.next("class", n=5) == 4
+    assert store.counters.current("class") == 8
+    assert store.counters.next("instance") == 1
+
+
+def test_stats_histogram(store):
+    for value in (0.01, 0.2, 0.2, 3.0, 1000.0):
+        store.stats.observe("lat", value)
+    rows, count, total = store.stats.histogram("lat")
+    buckets = dict(rows)
+    assert count == 5 and total == pytest.approx(1003.41)
+    assert buckets[0.05] == 1 and buckets[0.25] == 3 and buckets[5.0] == 4
+    assert buckets[float("inf")] == 5
+
+
+def test_registry(store):
+    store.registry.touch_robot("r2")
+    store.registry.touch_robot("r1")
+    store.registry.touch_robot("r1")
+    store.registry.touch_map("m")
+    assert store.registry.robot_ids() == ["r1", "r2"] and store.registry.map_ids() == ["m"]

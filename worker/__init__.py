@@ -1,0 +1,1 @@
+"""The perception pipeline (pure functions over numpy arrays) and the worker main loop."""

@@ -1,0 +1,107 @@
+"""Camera geometry: poses as matrices, depth back-projection, rigid transforms."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def quaternion_to_matrix(q: tuple[float, float, float, float] | np.ndarray) -> np.ndarray:
+    """3x3 rotation of a quaternion in ROS order (x, y, z, w); normalised first."""
+    x, y, z, w = np.asarray(q, dtype=np.float64)
+    norm = np.sqrt(x * x + y * y + z * z + w * w)
+    if not np.isfinite(norm) or norm == 0:
+        raise ValueError("q must be a finite, non-zero quaternion")
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def matrix_to_quaternion(rotation: np.ndarray) -> np.ndarray:
+    """Quaternion (x, y, z, w) with w >= 0 of a 3x3 rotation matrix (Shepperd's method)."""
+    m = np.asarray(rotation, dtype=np.float64)
+    if m.shape != (3, 3):
+        raise ValueError("rotation must be 3x3")
+    trace = np.trace(m)
+    if trace > 0:
+        s = 2.0 * np.sqrt(trace + 1.0)
+        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4]
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = [s / 4, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = [(m[0, 1] + m[1, 0]) / s, s / 4, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
+    else:
+        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4, (m[1, 0] - m[0, 1]) / s]
+    out = np.asarray(q)
+    out /= np.linalg.norm(out)
+    return -out if out[3] < 0 else out
+
+
+def pose_matrix(
+    position: tuple[float, float, float] | np.ndarray,
+    orientation: tuple[float, float, float, float] | np.ndarray,
+) -> np.ndarray:
+    """4x4 homogeneous transform map <- camera from a position and an (x, y, z, w) quaternion."""
+    transform = np.eye(4)
+    transform[:3, :3] = quaternion_to_matrix(orientation)
+    transform[:3, 3] = np.asarray(position, dtype=np.float64)
+    return transform
+
+
+def transform_points(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Apply a 4x4 rigid transform to (N, 3) points."""
+    if transform.shape != (4, 4):
+        raise ValueError("transform must be 4x4")
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError("points must be (N, 3)")
+    return pts @ transform[:3, :3].T + transform[:3, 3]
+
+
+def depth_to_metres(depth: np.ndarray, depth_scale: float) -> np.ndarray:
+    """Sensor units -> metres (float32); 0 (no reading) stays 0."""
+    if depth_scale <= 0:
+        raise ValueError("depth_scale must be positive")
+    return depth.astype(np.float32) / np.float32(depth_scale)
+
+
+def backproject(
+    depth_m: np.ndarray,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    *,
+    min_depth_m: float = 0.0,
+    max_depth_m: float = np.inf,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-frame points of valid depth pixels (optical frame: x right, y down, z forward).
+
+    Returns
+    -------
+    points : (N, 3) float64, metres
+    index : (N,) int64, flat pixel index ``v * width + u`` of each point
+    """
+    if depth_m.ndim != 2:
+        raise ValueError("depth_m must be (H, W)")
+    if fx <= 0 or fy <= 0:
+        raise ValueError("fx and fy must be positive")
+    height, width = depth_m.shape
+    z = depth_m.reshape(-1).astype(np.float64)
+    valid = np.isfinite(z) & (z > max(min_depth_m, 0.0)) & (z <= max_depth_m)
+    index = np.flatnonzero(valid)
+    z = z[index]
+    u = (index % width).astype(np.float64)
+    v = (index // width).astype(np.float64)
+    points = np.empty((index.size, 3))
+    points[:, 0] = (u - cx) * z / fx
+    points[:, 1] = (v - cy) * z / fy
+    points[:, 2] = z
+    return points, index
