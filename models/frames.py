@@ -66,7 +66,6 @@ class FrameMeta(StrictModel):
 
 
 class FrameState(StrEnum):
-    RECEIVED = "received"  # stored, job not yet confirmed
     QUEUED = "queued"
     PROCESSING = "processing"
     PROCESSED = "processed"

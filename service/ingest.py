@@ -27,7 +27,8 @@ log = logging.getLogger(__name__)
 
 #: How long a queue-length reading is reused before counting again.
 QUEUE_COUNT_TTL_S = 0.5
-#: A frame still ``received`` after this long lost its enqueue (the API died): repair it.
+#: A queued frame whose job is still missing after this long lost its enqueue (the API died
+#: between the two writes): repair it.
 REPAIR_AFTER_S = 30.0
 
 
@@ -51,12 +52,12 @@ def parse_meta(raw: bytes | str) -> FrameMeta:
         raise ValidationFailed(f"{field}: {first['msg']}", field=field) from exc
 
 
-def content_hash(meta: FrameMeta, color: bytes, depth: bytes) -> str:
-    """Identity of a frame's content, for idempotent repeats."""
+def content_hash(meta: FrameMeta, color_sha256: str, depth_sha256: str) -> str:
+    """Identity of a frame's content (meta and both images), for idempotent repeats."""
     canonical = json.dumps(meta.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
     digest = hashlib.sha256(canonical.encode())
-    digest.update(hashlib.sha256(color).digest())
-    digest.update(hashlib.sha256(depth).digest())
+    digest.update(bytes.fromhex(color_sha256))
+    digest.update(bytes.fromhex(depth_sha256))
     return digest.hexdigest()
 
 
@@ -84,7 +85,10 @@ class IngestService:
         color_rgb, color_fmt = decode_color(color)
         depth_img = decode_depth(depth)
         self._check_sizes(meta, color_rgb.shape[:2], depth_img.shape[:2])
-        digest = content_hash(meta, color, depth)
+        height, width = depth_img.shape
+        color_info = _info(color, color_fmt, width, height)
+        depth_info = _info(depth, "png", width, height)
+        digest = content_hash(meta, color_info.sha256, depth_info.sha256)
 
         if meta.frame_id is not None:
             existing = self.store.frames.get(meta.frame_id)
@@ -93,9 +97,10 @@ class IngestService:
         self._check_queue()
 
         frame_id = meta.frame_id or new_id("f")
-        color_blob = self.store.blobs.put(color, content_type=f"image/{color_fmt}")
-        depth_blob = self.store.blobs.put(depth, content_type="image/png")
-        height, width = depth_img.shape
+        color_blob = self.store.blobs.put(
+            color, content_type=f"image/{color_fmt}", sha256=color_info.sha256
+        )
+        depth_blob = self.store.blobs.put(depth, content_type="image/png", sha256=depth_info.sha256)
         doc = FrameDoc(
             _id=frame_id,
             robot_id=meta.robot_id,
@@ -106,13 +111,13 @@ class IngestService:
             depth_scale=meta.depth_scale,
             pose=meta.pose,
             pose_covariance=meta.pose_covariance,
-            color=_info(color, color_fmt, width, height),
-            depth=_info(depth, "png", width, height),
+            color=color_info,
+            depth=depth_info,
             color_blob=color_blob,
             depth_blob=depth_blob,
             content_hash=digest,
             job_id=new_id("j"),
-            state=FrameState.RECEIVED,
+            state=FrameState.QUEUED,
         )
         try:
             self.store.frames.insert(doc)
@@ -152,8 +157,8 @@ class IngestService:
                 f"frame_id {existing.id!r} was already used for different content",
                 field="meta.frame_id",
             )
-        if existing.state == FrameState.RECEIVED:
-            self._enqueue(existing)
+        if existing.state == FrameState.QUEUED:
+            self._enqueue(existing)  # idempotent; heals a frame whose enqueue was lost
         return FrameAccepted(frame_id=existing.id, job_id=existing.job_id)
 
     def _enqueue(self, doc: FrameDoc) -> None:
@@ -163,7 +168,6 @@ class IngestService:
             job_id=doc.job_id,
             max_attempts=self.settings.job_max_attempts,
         )
-        self.store.frames.set_state(doc.id, FrameState.QUEUED, only_from=FrameState.RECEIVED)
 
     def _check_queue(self) -> None:
         now = time.monotonic()
@@ -195,10 +199,15 @@ def _info(data: bytes, fmt: str, width: int, height: int) -> ImageInfo:
 
 
 def repair_unqueued(store: Store, jobs: JobManager, *, older_than_s: float = REPAIR_AFTER_S) -> int:
-    """Enqueue frames stored without a job (API killed between the two writes)."""
-    repaired = 0
-    for frame in store.frames.received_before(utcnow() - timedelta(seconds=older_than_s)):
-        jobs.enqueue(JobKind.PROCESS_FRAME.value, {"frame_id": frame.id}, job_id=frame.job_id)
-        store.frames.set_state(frame.id, FrameState.QUEUED, only_from=FrameState.RECEIVED)
-        repaired += 1
-    return repaired
+    """Enqueue queued frames that have no job (API killed between frame and job insert).
+
+    The frame insert is the commit point of an ingest; its job follows in the next write.
+    """
+    cutoff = utcnow() - timedelta(seconds=older_than_s)
+    waiting = store.frames.queued_job_ids(received_before=cutoff)
+    missing = set(waiting) - jobs.existing_ids(list(waiting))
+    for job_id in sorted(missing):
+        frame_id = waiting[job_id]
+        jobs.enqueue(JobKind.PROCESS_FRAME.value, {"frame_id": frame_id}, job_id=job_id)
+        log.warning("re-queued frame %s", frame_id, extra={"action": "repair", "job_id": job_id})
+    return len(missing)

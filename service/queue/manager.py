@@ -84,6 +84,12 @@ class JobManager:
         doc = self._jobs.find_one({"_id": job_id})
         return Job.from_doc(doc) if doc else None
 
+    def existing_ids(self, job_ids: list[str]) -> set[str]:
+        """Which of ``job_ids`` exist."""
+        if not job_ids:
+            return set()
+        return {d["_id"] for d in self._jobs.find({"_id": {"$in": job_ids}}, {"_id": 1})}
+
     # -- consuming ---------------------------------------------------------------------------
     def claim(self, worker_id: str, kinds: Iterable[str]) -> Job | None:
         """Take the best due job: queued and due, highest priority then oldest."""

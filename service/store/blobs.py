@@ -4,6 +4,11 @@ Blobs up to ``INLINE_MAX_BYTES`` are single documents with a binary field in ``b
 larger ones go to GridFS. Measured on nx-27017 0.8.1 (4 writer threads, 0.5 + 0.3 MB per
 frame): 36 frames/s as binary documents against 28 frames/s through GridFS, and a binary
 document is one round trip on read. Ids say where a blob lives (``b_`` or ``g_``).
+
+A new blob is written with an upsert (``$setOnInsert`` on a fresh random id), which is an
+insert on every backend: nx-27017 0.8.1 formats the whole insert command into a debug
+f-string (``repr`` of the payload) before it looks at the log level, which costs ~10 ms
+per 585 KB image; the update path does not (insert 20.9 ms vs upsert 11.9 ms per image).
 """
 
 from __future__ import annotations
@@ -34,20 +39,18 @@ class BlobStore:
             self._fs = gridfs.GridFS(self._db)
         return self._fs
 
-    def put(self, data: bytes, *, content_type: str) -> str:
-        """Store ``data``; returns the blob id."""
+    def put(self, data: bytes, *, content_type: str, sha256: str | None = None) -> str:
+        """Store ``data`` (``sha256``: its digest, if the caller has it); returns the blob id."""
         if len(data) <= INLINE_MAX_BYTES:
             blob_id = new_id("b")
-            self._col.insert_one(
-                {
-                    "_id": blob_id,
-                    "data": Binary(data),
-                    "size": len(data),
-                    "sha256": hashlib.sha256(data).hexdigest(),
-                    "content_type": content_type,
-                    "created_at": ts(utcnow()),
-                }
-            )
+            fields = {
+                "data": Binary(data),
+                "size": len(data),
+                "sha256": hashlib.sha256(data).hexdigest() if sha256 is None else sha256,
+                "content_type": content_type,
+                "created_at": ts(utcnow()),
+            }
+            self._col.update_one({"_id": blob_id}, {"$setOnInsert": fields}, upsert=True)
             return blob_id
         oid = self._gridfs.put(data, content_type=content_type)
         return f"g_{oid}"

@@ -70,12 +70,13 @@ class FrameRepository:
             },
         )
 
-    def received_before(self, cutoff: datetime, limit: int = 100) -> list[FrameDoc]:
-        """Frames stored but never confirmed queued (the API died between the two writes)."""
+    def queued_job_ids(self, *, received_before: datetime, limit: int = 500) -> dict[str, str]:
+        """{job_id: frame_id} of the oldest frames still queued, received before the cutoff."""
         cursor = self._col.find(
-            {"state": FrameState.RECEIVED.value, "received_at": {"$lt": ts(cutoff)}}
+            {"state": FrameState.QUEUED.value, "received_at": {"$lt": ts(received_before)}},
+            {"job_id": 1},
         ).limit(limit)
-        return [FrameDoc.model_validate(raw) for raw in cursor]
+        return {raw["job_id"]: raw["_id"] for raw in cursor}
 
     def page(
         self,

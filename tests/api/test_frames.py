@@ -172,3 +172,24 @@ def test_dead_frame_job_marks_frame_failed(api):
     assert retry.status_code == 403
     retry = api.http.post(f"/v1/jobs/{job['job_id']}/retry", headers=api.headers("admin"))
     assert retry.status_code == 200 and retry.json()["state"] == "queued"
+
+
+def test_frame_whose_enqueue_was_lost_is_repaired(api):
+    from service.ingest import repair_unqueued
+
+    r = api.http.post(
+        "/v1/frames",
+        headers=api.headers("robot"),
+        **f.multipart(f.meta(frame_id="lost"), f.color_png(), f.depth_png()),
+    )
+    job_id = r.json()["job_id"]
+    api.ctx.store.db["jobs"].delete_one({"_id": job_id})  # as if the API died before enqueue
+    assert repair_unqueued(api.ctx.store, api.ctx.jobs) == 0  # too recent to judge
+    frame = api.ctx.store.frames.get("lost")
+    api.ctx.store.db["frames"].update_one(
+        {"_id": "lost"}, {"$set": {"received_at": frame.received_at.timestamp() - 60}}
+    )
+    assert repair_unqueued(api.ctx.store, api.ctx.jobs) == 1
+    assert api.ctx.jobs.get(job_id).params == {"frame_id": "lost"}
+    assert repair_unqueued(api.ctx.store, api.ctx.jobs) == 0
+    assert process_all(api) == 1 and api.ctx.store.frames.get("lost").state == FrameState.PROCESSED

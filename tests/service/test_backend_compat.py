@@ -94,3 +94,13 @@ def test_nx_upsert_with_dotted_inc_defect(wire_db):
     col = wire_db["compat"]
     col.update_one({"_id": "h"}, {"$inc": {"b.k": 1}}, upsert=True)
     assert col.find_one({"_id": "h"}) == {"_id": "h", "b.k": 1}
+
+
+def test_nx_replace_one_upsert_defect(wire_db):
+    """nx-27017 0.8.1: ``replace_one(..., upsert=True)`` on a missing id inserts nothing;
+    the store upserts with ``update_one`` + ``$setOnInsert`` instead."""
+    col = wire_db["compat"]
+    col.replace_one({"_id": "r"}, {"v": 1}, upsert=True)
+    assert col.find_one({"_id": "r"}) is None
+    col.update_one({"_id": "u"}, {"$setOnInsert": {"v": 1}}, upsert=True)
+    assert col.find_one({"_id": "u"}) == {"_id": "u", "v": 1}

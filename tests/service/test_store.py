@@ -39,7 +39,7 @@ def frame_doc(frame_id: str = "f1", **over) -> FrameDoc:
         depth_blob="b_2",
         content_hash="abc",
         job_id="j_1",
-        state=FrameState.RECEIVED,
+        state=FrameState.QUEUED,
     )
     data.update(over)
     return FrameDoc(**data)
@@ -61,8 +61,8 @@ def test_frame_duplicate_id_raises(store):
 
 def test_frame_state_transitions(store):
     store.frames.insert(frame_doc())
-    assert store.frames.set_state("f1", FrameState.QUEUED, only_from=FrameState.RECEIVED)
-    assert not store.frames.set_state("f1", FrameState.QUEUED, only_from=FrameState.RECEIVED)
+    assert store.frames.set_state("f1", FrameState.PROCESSING, only_from=FrameState.QUEUED)
+    assert not store.frames.set_state("f1", FrameState.PROCESSING, only_from=FrameState.QUEUED)
     summary = FrameSummary(
         point_count=7, bbox_min=Vec3(x=0, y=0, z=0), bbox_max=Vec3(x=1, y=1, z=1)
     )
@@ -75,18 +75,18 @@ def test_frame_state_transitions(store):
     assert store.frames.count_by_state() == {"failed": 1}
 
 
-def test_frames_received_before_and_paging(store):
+def test_frames_queued_before_and_paging(store):
     old = datetime.now(UTC) - timedelta(minutes=5)
     for i in range(5):
-        store.frames.insert(frame_doc(f"f{i}", received_at=old))
-    store.frames.set_state("f2", FrameState.QUEUED)
-    stuck = store.frames.received_before(datetime.now(UTC) - timedelta(seconds=30))
-    assert sorted(f.id for f in stuck) == ["f0", "f1", "f3", "f4"]
-    assert store.frames.received_before(old - timedelta(seconds=1)) == []
+        store.frames.insert(frame_doc(f"f{i}", received_at=old, job_id=f"j{i}"))
+    store.frames.set_state("f2", FrameState.PROCESSED)
+    waiting = store.frames.queued_job_ids(received_before=datetime.now(UTC) - timedelta(seconds=30))
+    assert waiting == {"j0": "f0", "j1": "f1", "j3": "f3", "j4": "f4"}
+    assert store.frames.queued_job_ids(received_before=old - timedelta(seconds=1)) == {}
     first = store.frames.page(limit=2)
     second = store.frames.page(limit=2, after=first[-1].id)
     assert [f.id for f in first + second] == ["f0", "f1", "f2", "f3"]
-    assert [f.id for f in store.frames.page(state=FrameState.QUEUED)] == ["f2"]
+    assert [f.id for f in store.frames.page(state=FrameState.PROCESSED)] == ["f2"]
 
 
 def test_blobs_inline_and_gridfs(store, db, monkeypatch):
