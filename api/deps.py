@@ -19,6 +19,7 @@ from service.queue.manager import JobManager
 from service.settings import Settings
 from service.store import Store
 from service.store.keys import ApiKeyDoc
+from service.world import WorldQueries
 
 API_KEY_HEADER = "X-API-Key"
 #: A looked-up key is trusted this long before the database is asked again (revocation delay).
@@ -57,6 +58,7 @@ class AppContext:
     store: Store
     jobs: JobManager
     ingest: IngestService
+    world: WorldQueries
     metrics: RequestMetrics = field(default_factory=RequestMetrics)
     keys: KeyCache = field(default_factory=KeyCache)
 
@@ -87,10 +89,15 @@ def get_ingest(ctx: ContextDep) -> IngestService:
     return ctx.ingest
 
 
+def get_world(ctx: ContextDep) -> WorldQueries:
+    return ctx.world
+
+
 StoreDep = Annotated[Store, Depends(get_store)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 JobsDep = Annotated[JobManager, Depends(get_jobs)]
 IngestDep = Annotated[IngestService, Depends(get_ingest)]
+WorldDep = Annotated[WorldQueries, Depends(get_world)]
 
 _header = APIKeyHeader(name=API_KEY_HEADER, auto_error=False, description="API key")
 

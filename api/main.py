@@ -11,13 +11,14 @@ from fastapi import FastAPI
 from api.deps import AppContext
 from api.errors import install_error_handlers
 from api.middleware import BodyLimitMiddleware, MetricsMiddleware, RequestMetrics
-from api.routes import admin, frames, health, jobs
+from api.routes import admin, classes, frames, health, instances, jobs, maps, segments
 from service.bootstrap import prepare_database
 from service.db import open_database
 from service.ingest import IngestService
 from service.queue.manager import JobManager
 from service.settings import Settings, load_settings
 from service.store import Store
+from service.world import WorldQueries
 
 VERSION = "0.1.0"
 
@@ -33,6 +34,7 @@ def build_context(settings: Settings, db: Any, metrics: RequestMetrics | None = 
         store=store,
         jobs=jobs_manager,
         ingest=IngestService(store, jobs_manager, settings),
+        world=WorldQueries(store),
         metrics=metrics or RequestMetrics(),
     )
 
@@ -68,6 +70,6 @@ def create_app(settings: Settings | None = None, *, context: AppContext | None =
     install_error_handlers(app)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     app.add_middleware(MetricsMiddleware, metrics=metrics)
-    for module in (frames, jobs, admin, health):
+    for module in (frames, segments, instances, classes, maps, jobs, admin, health):
         app.include_router(module.router)
     return app

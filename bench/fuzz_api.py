@@ -20,14 +20,19 @@ def main() -> int:
     args = parser.parse_args()
     with running_service(workers=1) as service:
         cmd = [
-            str(Path(sys.executable).with_name("schemathesis")), "run",
+            str(Path(sys.executable).with_name("schemathesis")),
+            "run",
             f"{service.url}/openapi.json",
-            "--header", f"X-API-Key: {service.admin_key}",
-            "--checks", "not_a_server_error",
-            "--max-examples", str(args.max_examples),
+            "--header",
+            f"X-API-Key: {service.admin_key}",
+            "--checks",
+            "not_a_server_error",
+            "--max-examples",
+            str(args.max_examples),
             "--generation-deterministic",
-            "--suppress-health-check", "all",
-        ]  # fmt: skip
+            "--suppress-health-check",
+            "all",
+        ]
         print(
             "running:", " ".join(c if service.admin_key not in c else "X-API-Key: ***" for c in cmd)
         )

@@ -36,14 +36,24 @@ def textured_frame(seed: int) -> tuple[bytes, bytes]:
 
 def meta(frame_id: str) -> dict[str, object]:
     return {
-        "robot_id": "bench", "map_id": "bench", "frame_id": frame_id,
+        "robot_id": "bench",
+        "map_id": "bench",
+        "frame_id": frame_id,
         "stamp": datetime.now(UTC).isoformat(),
-        "intrinsics": {"fx": 525.0, "fy": 525.0, "cx": 319.5, "cy": 239.5,
-                       "width": WIDTH, "height": HEIGHT},
+        "intrinsics": {
+            "fx": 525.0,
+            "fy": 525.0,
+            "cx": 319.5,
+            "cy": 239.5,
+            "width": WIDTH,
+            "height": HEIGHT,
+        },
         "depth_scale": 1000.0,
-        "pose": {"position": {"x": 0.0, "y": 0.0, "z": 1.2},
-                 "orientation": {"x": -0.5, "y": 0.5, "z": -0.5, "w": 0.5}},
-    }  # fmt: skip
+        "pose": {
+            "position": {"x": 0.0, "y": 0.0, "z": 1.2},
+            "orientation": {"x": -0.5, "y": 0.5, "z": -0.5, "w": 0.5},
+        },
+    }
 
 
 def run(duration_s: float, clients: int, workers: int) -> dict[str, float]:
@@ -112,14 +122,20 @@ def main() -> None:
     if args.json:
         print(json.dumps(result))
         return
-    print(f"ingest benchmark: {result['clients']} clients x {result['duration_s']} s, "
-          f"{result['workers']} workers, colour PNG {result['color_png_kb']} KB, "
-          f"depth PNG {result['depth_png_kb']} KB")  # fmt: skip
-    print(f"  accepted      {result['accepted']} frames ({result['accepted_fps']} frames/s), "
-          f"{result['rejected_429']} answered 429")  # fmt: skip
+    print(
+        f"ingest benchmark: {result['clients']} clients x {result['duration_s']} s, "
+        f"{result['workers']} workers, colour PNG {result['color_png_kb']} KB, "
+        f"depth PNG {result['depth_png_kb']} KB"
+    )
+    print(
+        f"  accepted      {result['accepted']} frames ({result['accepted_fps']} frames/s), "
+        f"{result['rejected_429']} answered 429"
+    )
     print(f"  latency       p50 {result['p50_ms']} ms, p95 {result['p95_ms']} ms")
-    print(f"  API memory    {result['api_rss_start_mb']} MiB at start, "
-          f"{result['api_rss_end_mb']} MiB at end")  # fmt: skip
+    print(
+        f"  API memory    {result['api_rss_start_mb']} MiB at start, "
+        f"{result['api_rss_end_mb']} MiB at end"
+    )
 
 
 if __name__ == "__main__":

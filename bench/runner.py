@@ -75,8 +75,18 @@ def running_service(
     admin_key = secrets.token_urlsafe(24)
     env = dict(os.environ, OBJECTWORLD_ADMIN_KEY=admin_key, OBJECTWORLD_MONGODB_URI="")
     env.update(extra_env or {})
-    cmd = [sys.executable, "-m", "service", "--data-dir", str(data_dir), "up",
-           "--port", str(port), "--workers", str(workers)]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "service",
+        "--data-dir",
+        str(data_dir),
+        "up",
+        "--port",
+        str(port),
+        "--workers",
+        str(workers),
+    ]
     log = open(data_dir / "service.log", "wb")  # noqa: SIM115 - closed below
     proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
     url = f"http://127.0.0.1:{port}"

@@ -64,9 +64,11 @@ def apply_all(db: Database[dict[str, Any]]) -> list[str]:
     applied = []
     for migration in pending(db):
         log.info(
-            "applying migration %s: %s", migration.id, migration.description,
+            "applying migration %s: %s",
+            migration.id,
+            migration.description,
             extra={"action": "migrate", "migration": migration.id},
-        )  # fmt: skip
+        )
         migration.up(db)
         db["migrations"].update_one(
             {"_id": migration.id},

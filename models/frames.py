@@ -88,11 +88,16 @@ class ImageInfo(BaseModel):
 
 
 class FrameSummary(BaseModel):
-    """What processing found in the frame (the foundation's placeholder body stores this)."""
+    """What processing found in the frame."""
 
     point_count: int
     bbox_min: Vec3 | None = None
     bbox_max: Vec3 | None = None
+    plane_ids: list[int] = Field(default_factory=list)
+    segment_ids: list[str] = Field(default_factory=list)
+    icp_runs: int = 0
+    icp_cache_hits: int = 0
+    timings_ms: dict[str, float] = Field(default_factory=dict)
 
 
 class FramePublic(BaseModel):
@@ -140,10 +145,13 @@ class FrameDoc(BaseModel):
     processed_at: datetime | None = None
     error: str | None = None
     summary: FrameSummary | None = None
+    icp_cloud_blob: str | None = None  # downsampled map-frame cloud for ICP against it
 
     def to_mongo(self) -> dict[str, Any]:
         return self.model_dump(by_alias=True, mode="python")
 
     def to_public(self) -> FramePublic:
-        data = self.model_dump(exclude={"id", "color_blob", "depth_blob", "content_hash"})
+        data = self.model_dump(
+            exclude={"id", "color_blob", "depth_blob", "content_hash", "icp_cloud_blob"}
+        )
         return FramePublic(frame_id=self.id, **data)

@@ -152,6 +152,25 @@ def cmd_demo(args: argparse.Namespace, settings: Settings) -> int:
     return run_demo(settings, keep_data=args.keep, port=args.port)
 
 
+def cmd_bench_discovery(args: argparse.Namespace, settings: Settings) -> int:
+    import json
+
+    from bench.discovery import format_table, run
+
+    resolution = tuple(int(v) for v in args.resolution.split("x")) if args.resolution else None
+    result = run(
+        args.world,
+        url=args.url,
+        api_key=args.api_key,
+        workers=args.workers or 2,
+        resolution=resolution,
+        limit=args.limit,
+        show_progress=not args.json,
+    )  # type: ignore[arg-type]
+    print(json.dumps(result, indent=1) if args.json else format_table(result))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="objectworld", description="objectworld: object discovery world model service"
@@ -188,6 +207,17 @@ def build_parser() -> argparse.ArgumentParser:
     keys_sub.add_parser("list", help="list keys")
     k = keys_sub.add_parser("revoke", help="revoke a key")
     k.add_argument("key_id")
+    p = add("bench", lambda a, s: 2, "benchmarks that print figures")
+    bench_sub = p.add_subparsers(dest="bench_command", required=True)
+    b = bench_sub.add_parser("discovery", help="patrol a simulated world, score discovery")
+    b.set_defaults(func=cmd_bench_discovery)
+    b.add_argument("world", help="tiny, office, warehouse-shelves or a world TOML file")
+    b.add_argument("--url", help="use this running service instead of starting one")
+    b.add_argument("--api-key", help="admin key of the service given by --url")
+    b.add_argument("--workers", type=int, help="workers of the service started (default 2)")
+    b.add_argument("--resolution", help="WIDTHxHEIGHT, e.g. 320x240 (default: the world's)")
+    b.add_argument("--limit", type=int, help="post only the first N frames")
+    b.add_argument("--json", action="store_true", help="print the figures as JSON")
     p = add("demo", cmd_demo, "start the service, post frames, print what it found, stop")
     p.add_argument("--keep", action="store_true", help="keep the demo's data dir")
     p.add_argument("--port", type=int, default=0, help="API port (0: a free one)")

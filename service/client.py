@@ -19,6 +19,19 @@ from pydantic import BaseModel
 from models.frames import FrameAccepted, FrameMeta, FramePublic
 from models.jobs import JobPublic, JobState
 from models.keys import ApiKeyCreated, ApiKeyPublic, Role
+from models.world import (
+    ChangesPublic,
+    ClassPublic,
+    InstancePublic,
+    LastSeen,
+    MapPublic,
+    MapSettings,
+    ObjectsAtPublic,
+    PlanePublic,
+    RegionPublic,
+    SegmentPublic,
+    Sighting,
+)
 
 M = TypeVar("M", bound=BaseModel)
 
@@ -175,6 +188,108 @@ class Client:
                 state = line.split('"')[1]
                 counts[state] = int(float(line.rsplit(" ", 1)[1]))
         return counts
+
+    # -- the discovered world ------------------------------------------------------------------
+    def get_frame_segments(self, frame_id: str) -> list[SegmentPublic]:
+        page = self.request("GET", f"/v1/frames/{frame_id}/segments").json()
+        return [SegmentPublic.model_validate(d) for d in page["data"]]
+
+    def get_segment(self, segment_id: str) -> SegmentPublic:
+        return self._get(f"/v1/segments/{segment_id}", SegmentPublic)
+
+    def get_segment_crop(self, segment_id: str) -> bytes:
+        return self.request("GET", f"/v1/segments/{segment_id}/crop.png").content
+
+    def get_segment_points(self, segment_id: str) -> bytes:
+        return self.request("GET", f"/v1/segments/{segment_id}/points.ply").content
+
+    def list_instances(
+        self, *, map_id: str | None = None, class_id: int | None = None
+    ) -> list[InstancePublic]:
+        return [
+            InstancePublic.model_validate(d)
+            for d in self._pages("/v1/instances", map_id=map_id, class_id=class_id, limit=500)
+        ]
+
+    def get_instance(self, instance_id: int) -> InstancePublic:
+        return self._get(f"/v1/instances/{instance_id}", InstancePublic)
+
+    def instance_last_seen(self, instance_id: int) -> LastSeen:
+        return self._get(f"/v1/instances/{instance_id}/last-seen", LastSeen)
+
+    def instance_history(
+        self, instance_id: int, *, start: str | None = None, end: str | None = None
+    ) -> list[Sighting]:
+        return [
+            Sighting.model_validate(d)
+            for d in self._pages(
+                f"/v1/instances/{instance_id}/history", limit=500, **{"from": start, "to": end}
+            )
+        ]
+
+    def list_classes(self) -> list[ClassPublic]:
+        return [ClassPublic.model_validate(d) for d in self._pages("/v1/classes", limit=500)]
+
+    def get_class(self, class_id: int) -> ClassPublic:
+        return self._get(f"/v1/classes/{class_id}", ClassPublic)
+
+    def class_last_seen(self, class_id: int) -> LastSeen:
+        return self._get(f"/v1/classes/{class_id}/last-seen", LastSeen)
+
+    def class_history(
+        self, class_id: int, *, start: str | None = None, end: str | None = None
+    ) -> list[Sighting]:
+        return [
+            Sighting.model_validate(d)
+            for d in self._pages(
+                f"/v1/classes/{class_id}/history", limit=500, **{"from": start, "to": end}
+            )
+        ]
+
+    def list_maps(self) -> list[MapPublic]:
+        return [MapPublic.model_validate(d) for d in self._pages("/v1/maps")]
+
+    def get_map(self, map_id: str) -> MapPublic:
+        return self._get(f"/v1/maps/{map_id}", MapPublic)
+
+    def put_map_settings(self, map_id: str, settings: MapSettings | dict[str, Any]) -> MapPublic:
+        body = settings.model_dump() if isinstance(settings, MapSettings) else settings
+        return MapPublic.model_validate(
+            self.request("PUT", f"/v1/maps/{map_id}/settings", json=body).json()
+        )
+
+    def list_planes(self, map_id: str) -> list[PlanePublic]:
+        return [PlanePublic.model_validate(d) for d in self._pages(f"/v1/maps/{map_id}/planes")]
+
+    def put_region(
+        self,
+        map_id: str,
+        name: str,
+        polygon: list[list[float]],
+        *,
+        z_min: float | None = None,
+        z_max: float | None = None,
+    ) -> RegionPublic:
+        body = {"polygon": polygon, "z_min": z_min, "z_max": z_max}
+        return RegionPublic.model_validate(
+            self.request("PUT", f"/v1/maps/{map_id}/regions/{name}", json=body).json()
+        )
+
+    def list_regions(self, map_id: str) -> list[RegionPublic]:
+        return [RegionPublic.model_validate(d) for d in self._pages(f"/v1/maps/{map_id}/regions")]
+
+    def objects_at(
+        self,
+        map_id: str,
+        *,
+        at: str | None = None,
+        bbox: tuple[float, float, float, float] | None = None,
+    ) -> ObjectsAtPublic:
+        params = {"at": at, "bbox": ",".join(map(str, bbox)) if bbox else None}
+        return self._get(f"/v1/maps/{map_id}/objects", ObjectsAtPublic, **params)
+
+    def changes(self, map_id: str, *, start: str, end: str | None = None) -> ChangesPublic:
+        return self._get(f"/v1/maps/{map_id}/changes", ChangesPublic, **{"from": start, "to": end})
 
     # -- operations --------------------------------------------------------------------------
     def health(self) -> dict[str, Any]:

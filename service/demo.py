@@ -44,8 +44,18 @@ def run_demo(settings: Settings, *, keep_data: bool = False, port: int = 0, fram
     port = port or free_port()
     admin_key = secrets.token_urlsafe(24)
     env = dict(os.environ, OBJECTWORLD_ADMIN_KEY=admin_key, OBJECTWORLD_MONGODB_URI="")
-    cmd = [sys.executable, "-m", "service", "--data-dir", str(data_dir), "up",
-           "--port", str(port), "--workers", "2"]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "service",
+        "--data-dir",
+        str(data_dir),
+        "up",
+        "--port",
+        str(port),
+        "--workers",
+        "2",
+    ]
     print(f"starting: objectworld up (data in {data_dir}, port {port})", flush=True)
     service = subprocess.Popen(cmd, env=env)
     url = f"http://127.0.0.1:{port}"
@@ -62,12 +72,20 @@ def run_demo(settings: Settings, *, keep_data: bool = False, port: int = 0, fram
                         "map_id": "demo",
                         "frame_id": f"demo_{i:03d}",
                         "stamp": datetime.now(UTC).isoformat(),
-                        "intrinsics": {"fx": FOCAL, "fy": FOCAL, "cx": 319.5, "cy": 239.5,
-                                       "width": WIDTH, "height": HEIGHT},
+                        "intrinsics": {
+                            "fx": FOCAL,
+                            "fy": FOCAL,
+                            "cx": 319.5,
+                            "cy": 239.5,
+                            "width": WIDTH,
+                            "height": HEIGHT,
+                        },
                         "depth_scale": 1000.0,
-                        "pose": {"position": {"x": 0.1 * i, "y": 0.0, "z": 1.2},
-                                 "orientation": {"x": -0.5, "y": 0.5, "z": -0.5, "w": 0.5}},
-                    }  # fmt: skip
+                        "pose": {
+                            "position": {"x": 0.1 * i, "y": 0.0, "z": 1.2},
+                            "orientation": {"x": -0.5, "y": 0.5, "z": -0.5, "w": 0.5},
+                        },
+                    }
                     accepted.append(
                         robot.post_frame(meta, encode_color_png(color), encode_depth_png(depth))
                     )
@@ -82,10 +100,13 @@ def run_demo(settings: Settings, *, keep_data: bool = False, port: int = 0, fram
                 box = (
                     f"({s.bbox_min.x:.2f}, {s.bbox_min.y:.2f}, {s.bbox_min.z:.2f}) .. "
                     f"({s.bbox_max.x:.2f}, {s.bbox_max.y:.2f}, {s.bbox_max.z:.2f})"
-                    if s and s.bbox_min and s.bbox_max else "-"
-                )  # fmt: skip
-                print(f"{frame.frame_id:10s} {frame.state.value:10s} "
-                      f"{s.point_count if s else 0:7d}  {box}")  # fmt: skip
+                    if s and s.bbox_min and s.bbox_max
+                    else "-"
+                )
+                print(
+                    f"{frame.frame_id:10s} {frame.state.value:10s} "
+                    f"{s.point_count if s else 0:7d}  {box}"
+                )
             counts = admin.job_counts()
             print("jobs by state:", ", ".join(f"{k}={v}" for k, v in sorted(counts.items())))
         return 0

@@ -135,17 +135,28 @@ class EmbeddedMongo:
 
     def _spawn(self, port: int, timeout_s: float) -> bool:
         cmd = [
-            sys.executable, "-m", "nx_27017.nx_27017",
-            "--data-dir", str(self.data_dir / "db"),
-            "--host", self.host, "--port", str(port),
-            "--log-file", str(self.data_dir / "nx-27017.log"),
-            "--pid-file", str(self.data_dir / "nx-27017.pid"),
-        ]  # fmt: skip
+            sys.executable,
+            "-m",
+            "nx_27017.nx_27017",
+            "--data-dir",
+            str(self.data_dir / "db"),
+            "--host",
+            self.host,
+            "--port",
+            str(port),
+            "--log-file",
+            str(self.data_dir / "nx-27017.log"),
+            "--pid-file",
+            str(self.data_dir / "nx-27017.pid"),
+        ]
         out = open(self.data_dir / "nx-27017.out", "ab")  # noqa: SIM115 - owned by the child
         self.process = subprocess.Popen(
-            cmd, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+            cmd,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
             preexec_fn=_die_with_parent,
-        )  # fmt: skip
+        )
         out.close()
         uri = f"mongodb://{self.host}:{port}/"
         deadline = time.monotonic() + timeout_s

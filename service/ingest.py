@@ -187,15 +187,18 @@ class IngestService:
         if (robot_id, map_id) in self._known:
             return
         self.store.registry.touch_robot(robot_id)
-        self.store.registry.touch_map(map_id)
+        self.store.maps.touch(map_id)
         self._known.add((robot_id, map_id))
 
 
 def _info(data: bytes, fmt: str, width: int, height: int) -> ImageInfo:
     return ImageInfo(
-        format=fmt, bytes=len(data), sha256=hashlib.sha256(data).hexdigest(),
-        width=width, height=height,
-    )  # fmt: skip
+        format=fmt,
+        bytes=len(data),
+        sha256=hashlib.sha256(data).hexdigest(),
+        width=width,
+        height=height,
+    )
 
 
 def repair_unqueued(store: Store, jobs: JobManager, *, older_than_s: float = REPAIR_AFTER_S) -> int:

@@ -68,10 +68,12 @@ class Supervisor:
             self._spawn_children()
             log.info(
                 "objectworld is up: http://%s:%d (docs at /docs), %d worker(s), database %s",
-                self.settings.host, self.settings.port, self.settings.workers,
+                self.settings.host,
+                self.settings.port,
+                self.settings.workers,
                 "embedded in " + str(self.settings.data_dir) if self.embedded else "external",
                 extra={"action": "up"},
-            )  # fmt: skip
+            )
             return self._watch()
         finally:
             self._stop_children()

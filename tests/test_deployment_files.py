@@ -38,8 +38,12 @@ def test_dockerfile_installs_with_the_makefile():
     dockerfile = (ROOT / "Dockerfile").read_text()
     assert "make install" in dockerfile and "FROM python:3.11" in dockerfile
     copied = {line.split()[1] for line in dockerfile.splitlines() if line.startswith("COPY ")}
-    packages = {p.split(".")[0] for p in __import__("tomllib").loads(
-        (ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]}  # fmt: skip
+    packages = {
+        p.split(".")[0]
+        for p in __import__("tomllib").loads((ROOT / "pyproject.toml").read_text())["tool"][
+            "setuptools"
+        ]["packages"]
+    }
     assert packages <= copied
     makefile = (ROOT / "Makefile").read_text()
     assert "libusb-1.0-0" in makefile

@@ -93,9 +93,9 @@ class Worker:
     def run(self, *, max_jobs: int | None = None, idle_exit: bool = False) -> int:
         """Work until stopped (or ``max_jobs`` done, or idle with ``idle_exit``)."""
         self.jobs.register_worker(
-            self.worker_id, {"host": socket.gethostname(), "pid": os.getpid(),
-                             "kinds": self.registry.names()}
-        )  # fmt: skip
+            self.worker_id,
+            {"host": socket.gethostname(), "pid": os.getpid(), "kinds": self.registry.names()},
+        )
         beat = threading.Thread(target=self._heartbeat_loop, name="heartbeat", daemon=True)
         beat.start()
         log.info("worker started", extra={"action": "worker_start", "worker_id": self.worker_id})

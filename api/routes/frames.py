@@ -8,11 +8,12 @@ from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 
-from api.deps import IngestDep, Operator, Robot, StoreDep
+from api.deps import IngestDep, Operator, Robot, StoreDep, WorldDep
 from api.errors import ApiError
 from api.pagination import CursorQuery, LimitQuery, next_cursor
 from models.common import ErrorResponse, Page
 from models.frames import FrameAccepted, FramePublic, FrameState
+from models.world import SegmentPublic
 from service.errors import NotFound, ValidationFailed
 
 router = APIRouter(prefix="/v1/frames", tags=["frames"])
@@ -141,3 +142,10 @@ def get_depth(frame_id: str, store: StoreDep, _: Operator) -> Response:
     """The 16-bit depth PNG exactly as it was posted."""
     doc = _frame(store, frame_id)
     return Response(store.blobs.get(doc.depth_blob), media_type="image/png")
+
+
+@router.get("/{frame_id}/segments", response_model=Page[SegmentPublic], responses=_ERRORS)
+def get_frame_segments(frame_id: str, world: WorldDep, _: Operator) -> Page[SegmentPublic]:
+    """Segments found in the frame, with pixel boxes and run-length masks."""
+    found = world.frame_segments(frame_id)
+    return Page[SegmentPublic](data=found, count=len(found))

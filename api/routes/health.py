@@ -73,13 +73,19 @@ def metrics(ctx: ContextDep) -> PlainTextResponse:
         f"objectworld_workers_alive {alive}",
     ]
     _histogram(
-        lines, ctx.store.stats, "frame_latency", "objectworld_frame_latency_seconds",
+        lines,
+        ctx.store.stats,
+        "frame_latency",
+        "objectworld_frame_latency_seconds",
         "Seconds from a frame's receipt to the end of its processing.",
-    )  # fmt: skip
+    )
     _histogram(
-        lines, ctx.store.stats, "job_run", "objectworld_job_run_seconds",
+        lines,
+        ctx.store.stats,
+        "job_run",
+        "objectworld_job_run_seconds",
         "Seconds a worker spent running one job.",
-    )  # fmt: skip
+    )
     lines += [
         "# HELP objectworld_http_requests_total HTTP requests served by this process.",
         "# TYPE objectworld_http_requests_total counter",

@@ -7,10 +7,18 @@ from typing import Any
 from pymongo.database import Database
 
 from service.store.blobs import BlobStore
+from service.store.cells import CellRepository
 from service.store.counters import CounterRepository
+from service.store.edges import EdgeRepository
 from service.store.frames import FrameRepository
+from service.store.icp_cache import IcpCacheRepository
 from service.store.keys import ApiKeyRepository
+from service.store.locks import LockRepository
+from service.store.maps import MapRepository
+from service.store.objects import ClassRepository, InstanceRepository
+from service.store.planes import PlaneRepository
 from service.store.registry import RegistryRepository
+from service.store.segments import SegmentRepository
 from service.store.stats import StatsRepository
 
 
@@ -20,10 +28,19 @@ class Store:
     def __init__(self, db: Database[dict[str, Any]]) -> None:
         self.db = db
         self.blobs = BlobStore(db)
+        self.cells = CellRepository(db)
+        self.classes = ClassRepository(db)
         self.counters = CounterRepository(db)
+        self.edges = EdgeRepository(db)
         self.frames = FrameRepository(db)
+        self.icp_cache = IcpCacheRepository(db)
+        self.instances = InstanceRepository(db)
         self.keys = ApiKeyRepository(db)
+        self.locks = LockRepository(db)
+        self.maps = MapRepository(db)
+        self.planes = PlaneRepository(db)
         self.registry = RegistryRepository(db)
+        self.segments = SegmentRepository(db)
         self.stats = StatsRepository(db)
 
     def ping(self) -> None:

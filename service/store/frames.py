@@ -58,6 +58,9 @@ class FrameRepository:
             },
         )
 
+    def set_icp_cloud(self, frame_id: str, blob_id: str) -> None:
+        self._col.update_one({"_id": frame_id}, {"$set": {"icp_cloud_blob": blob_id}})
+
     def mark_failed(self, frame_id: str, error: str) -> None:
         self._col.update_one(
             {"_id": frame_id},
@@ -96,6 +99,15 @@ class FrameRepository:
             query["_id"] = {"$gt": after}
         cursor = self._col.find(query).sort("_id", 1).limit(limit)
         return [FrameDoc.model_validate(raw) for raw in cursor]
+
+    def views(self, map_id: str, start: float, end: float) -> list[dict[str, Any]]:
+        """Pose and intrinsics of the processed frames of a map in a time window."""
+        query = {
+            "map_id": map_id,
+            "stamp": {"$gte": start, "$lte": end},
+            "state": FrameState.PROCESSED.value,
+        }
+        return list(self._col.find(query, {"pose": 1, "intrinsics": 1, "stamp": 1}))
 
     def count(self, **query: Any) -> int:
         return self._col.count_documents(query)

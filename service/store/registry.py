@@ -1,4 +1,4 @@
-"""Robots and maps seen by the service (registered on their first frame)."""
+"""Robots seen by the service (registered on their first frame)."""
 
 from __future__ import annotations
 
@@ -12,20 +12,11 @@ from service.store.util import ts, utcnow
 class RegistryRepository:
     def __init__(self, db: Database[dict[str, Any]]) -> None:
         self._robots = db["robots"]
-        self._maps = db["maps"]
 
     def touch_robot(self, robot_id: str) -> None:
         self._robots.update_one(
             {"_id": robot_id}, {"$setOnInsert": {"created_at": ts(utcnow())}}, upsert=True
         )
-
-    def touch_map(self, map_id: str) -> None:
-        self._maps.update_one(
-            {"_id": map_id}, {"$setOnInsert": {"created_at": ts(utcnow())}}, upsert=True
-        )
-
-    def map_ids(self) -> list[str]:
-        return [doc["_id"] for doc in self._maps.find({}, {"_id": 1}).sort("_id", 1)]
 
     def robot_ids(self) -> list[str]:
         return [doc["_id"] for doc in self._robots.find({}, {"_id": 1}).sort("_id", 1)]

@@ -43,6 +43,17 @@ class StatsRepository:
                 inc[f"buckets.{_bucket_key(bound)}"] = 1
         self._col.update_one({"_id": name}, {"$inc": inc})
 
+    def add(self, name: str, value: float) -> None:
+        """Add to counter ``name`` (a document of its own: {_id, value})."""
+        if value:
+            self._col.update_one(
+                {"_id": f"counter:{name}"}, {"$inc": {"value": value}}, upsert=True
+            )
+
+    def counter(self, name: str) -> float:
+        doc = self._col.find_one({"_id": f"counter:{name}"})
+        return float(doc["value"]) if doc else 0.0
+
     def histogram(self, name: str) -> tuple[list[tuple[float, int]], int, float]:
         """Cumulative buckets [(le, count)], total count and sum."""
         doc = self._col.find_one({"_id": name}) or {}

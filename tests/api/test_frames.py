@@ -29,8 +29,9 @@ def test_round_trip_wall_at_two_metres(api):
         pose={"position": {"x": 1.0, "y": 2.0, "z": 0.5}, "orientation": LOOK_ALONG_X},
     )
     color, depth = f.color_png(seed=3), f.depth_png(mm=2000)
-    response = api.http.post("/v1/frames", headers=api.headers("robot"),
-                             **f.multipart(meta, color, depth))  # fmt: skip
+    response = api.http.post(
+        "/v1/frames", headers=api.headers("robot"), **f.multipart(meta, color, depth)
+    )
     assert response.status_code == 202, response.text
     accepted = response.json()
     assert accepted["frame_id"] == "wall_1" and accepted["job_id"].startswith("j_")
@@ -59,9 +60,11 @@ def test_round_trip_wall_at_two_metres(api):
 def test_holes_in_depth_are_not_points(api):
     depth = np.full((f.HEIGHT, f.WIDTH), 1500, np.uint16)
     depth[:10] = 0
-    response = api.http.post("/v1/frames", headers=api.headers("robot"),
-                             **f.multipart(f.meta(frame_id="holes"), f.color_png(),
-                                           encode_depth_png(depth)))  # fmt: skip
+    response = api.http.post(
+        "/v1/frames",
+        headers=api.headers("robot"),
+        **f.multipart(f.meta(frame_id="holes"), f.color_png(), encode_depth_png(depth)),
+    )
     assert response.status_code == 202
     run_worker(api)
     frame = api.ctx.store.frames.get("holes")

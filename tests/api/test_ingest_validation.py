@@ -64,43 +64,74 @@ CASES = {
     "truncated depth png": (_meta(), GOOD_COLOR, GOOD_DEPTH[: len(GOOD_DEPTH) // 2], 422, "depth"),
     "color/depth size mismatch": (_meta(), GOOD_COLOR, f.depth_png(32, 24), 422, "depth"),
     "intrinsics/image size mismatch": (
-        _meta(intrinsics=_intr(width=80, cx=40.0)), GOOD_COLOR, GOOD_DEPTH, 422,
+        _meta(intrinsics=_intr(width=80, cx=40.0)),
+        GOOD_COLOR,
+        GOOD_DEPTH,
+        422,
         "meta.intrinsics.width",
     ),
     "non-unit quaternion": (
         _meta(pose=_pose(orientation={"x": 0, "y": 0, "z": 0.5, "w": 1})),
-        GOOD_COLOR, GOOD_DEPTH, 422, "meta.pose.orientation",
+        GOOD_COLOR,
+        GOOD_DEPTH,
+        422,
+        "meta.pose.orientation",
     ),
     "NaN in pose": (
         _meta(pose=_pose(position={"x": float("nan"), "y": 0, "z": 0})),
-        GOOD_COLOR, GOOD_DEPTH, 422, "meta.pose.position.x",
+        GOOD_COLOR,
+        GOOD_DEPTH,
+        422,
+        "meta.pose.position.x",
     ),
     "infinite z in pose": (
         _meta(pose=_pose(position={"x": 0, "y": 0, "z": float("inf")})),
-        GOOD_COLOR, GOOD_DEPTH, 422, "meta.pose.position.z",
+        GOOD_COLOR,
+        GOOD_DEPTH,
+        422,
+        "meta.pose.position.z",
     ),
     "missing intrinsics": (_no_intrinsics(), GOOD_COLOR, GOOD_DEPTH, 422, "meta.intrinsics"),
     "negative focal length": (
-        _meta(intrinsics=_intr(fx=-50.0)), GOOD_COLOR, GOOD_DEPTH, 422, "meta.intrinsics.fx",
+        _meta(intrinsics=_intr(fx=-50.0)),
+        GOOD_COLOR,
+        GOOD_DEPTH,
+        422,
+        "meta.intrinsics.fx",
     ),
     "principal point outside image": (
-        _meta(intrinsics=_intr(cx=500.0)), GOOD_COLOR, GOOD_DEPTH, 422, "meta.intrinsics",
+        _meta(intrinsics=_intr(cx=500.0)),
+        GOOD_COLOR,
+        GOOD_DEPTH,
+        422,
+        "meta.intrinsics",
     ),
     "stamp without offset": (
-        _meta(stamp="2026-12-14T10:31:07"), GOOD_COLOR, GOOD_DEPTH, 422, "meta.stamp",
+        _meta(stamp="2026-12-14T10:31:07"),
+        GOOD_COLOR,
+        GOOD_DEPTH,
+        422,
+        "meta.stamp",
     ),
     "stamp in milliseconds": (_meta(stamp=1.7e12), GOOD_COLOR, GOOD_DEPTH, 422, "meta.stamp"),
     "unknown meta field": (_meta(colour="red"), GOOD_COLOR, GOOD_DEPTH, 422, "meta.colour"),
     "bad frame_id": (_meta(frame_id="../etc"), GOOD_COLOR, GOOD_DEPTH, 422, "meta.frame_id"),
     "missing robot_id": (
-        {k: v for k, v in _meta().items() if k != "robot_id"}, GOOD_COLOR, GOOD_DEPTH, 422,
+        {k: v for k, v in _meta().items() if k != "robot_id"},
+        GOOD_COLOR,
+        GOOD_DEPTH,
+        422,
         "meta.robot_id",
     ),
     "zero depth_scale": (_meta(depth_scale=0), GOOD_COLOR, GOOD_DEPTH, 422, "meta.depth_scale"),
     "short covariance": (
-        _meta(pose_covariance=[0.0] * 35), GOOD_COLOR, GOOD_DEPTH, 422, "meta.pose_covariance",
+        _meta(pose_covariance=[0.0] * 35),
+        GOOD_COLOR,
+        GOOD_DEPTH,
+        422,
+        "meta.pose_covariance",
     ),
-}  # fmt: skip
+}
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
@@ -181,7 +212,8 @@ def test_unknown_role_for_new_key_is_rejected(api):
     )
     assert response.status_code == 422 and response.json()["error"]["field"] == "role"
     response = api.http.post(
-        "/v1/admin/keys", headers=api.headers("admin"),
+        "/v1/admin/keys",
+        headers=api.headers("admin"),
         json={"role": "operator", "robot_id": "r1"},
-    )  # fmt: skip
+    )
     assert response.status_code == 422 and response.json()["error"]["field"] == "robot_id"

@@ -53,8 +53,9 @@ def test_openapi_documents_the_frame_contract(api):
 
 def test_admin_key_endpoints(api):
     admin = api.headers("admin")
-    created = api.http.post("/v1/admin/keys", headers=admin,
-                            json={"role": "robot", "name": "r9", "robot_id": "r9"})  # fmt: skip
+    created = api.http.post(
+        "/v1/admin/keys", headers=admin, json={"role": "robot", "name": "r9", "robot_id": "r9"}
+    )
     assert created.status_code == 201
     key = created.json()
     assert key["api_key"].startswith("ow_") and key["robot_id"] == "r9"

@@ -28,13 +28,29 @@ class Up:
         self.proc: subprocess.Popen[bytes] | None = None
 
     def start(self, workers: int = 2) -> None:
-        env = dict(os.environ, OBJECTWORLD_ADMIN_KEY=ADMIN_KEY, OBJECTWORLD_MONGODB_URI="",
-                   OBJECTWORLD_JOB_LEASE_S="4", OBJECTWORLD_HEARTBEAT_INTERVAL_S="1")  # fmt: skip
+        env = dict(
+            os.environ,
+            OBJECTWORLD_ADMIN_KEY=ADMIN_KEY,
+            OBJECTWORLD_MONGODB_URI="",
+            OBJECTWORLD_JOB_LEASE_S="4",
+            OBJECTWORLD_HEARTBEAT_INTERVAL_S="1",
+        )
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "service", "--data-dir", str(self.data_dir), "up",
-             "--port", str(self.port), "--workers", str(workers)],
-            env=env, cwd=ROOT,
-        )  # fmt: skip
+            [
+                sys.executable,
+                "-m",
+                "service",
+                "--data-dir",
+                str(self.data_dir),
+                "up",
+                "--port",
+                str(self.port),
+                "--workers",
+                str(workers),
+            ],
+            env=env,
+            cwd=ROOT,
+        )
         with Client(self.url, ADMIN_KEY) as client:
             client.wait_ready(timeout_s=60)
 

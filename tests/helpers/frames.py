@@ -19,12 +19,20 @@ def meta(**overrides: Any) -> dict[str, Any]:
         "robot_id": "r1",
         "map_id": "m1",
         "stamp": "2026-12-14T10:31:07Z",
-        "intrinsics": {"fx": FOCAL, "fy": FOCAL, "cx": 31.5, "cy": 23.5,
-                       "width": WIDTH, "height": HEIGHT},
+        "intrinsics": {
+            "fx": FOCAL,
+            "fy": FOCAL,
+            "cx": 31.5,
+            "cy": 23.5,
+            "width": WIDTH,
+            "height": HEIGHT,
+        },
         "depth_scale": 1000.0,
-        "pose": {"position": {"x": 1.0, "y": 2.0, "z": 0.5},
-                 "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
-    }  # fmt: skip
+        "pose": {
+            "position": {"x": 1.0, "y": 2.0, "z": 0.5},
+            "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+        },
+    }
     base.update(overrides)
     return base
 

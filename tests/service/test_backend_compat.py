@@ -32,9 +32,11 @@ def test_float_times_compare_and_sort(db):
 def test_atomic_claim_with_sort(db):
     col = db["compat"]
     col.insert_many(
-        [{"_id": f"j{i}", "state": "queued", "priority": i % 2, "created_at": float(i)}
-         for i in range(6)]
-    )  # fmt: skip
+        [
+            {"_id": f"j{i}", "state": "queued", "priority": i % 2, "created_at": float(i)}
+            for i in range(6)
+        ]
+    )
     order = []
     while doc := col.find_one_and_update(
         {"state": "queued", "created_at": {"$lte": 100.0}},

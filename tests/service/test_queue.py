@@ -100,8 +100,9 @@ def test_fail_retries_then_dead_letters(jobs, clock):
         claimed = jobs.claim("w", ["k"])
         assert claimed is not None and claimed.attempts == attempt
         decision = policy.decide(RuntimeError("x"), claimed.attempts, clock.now)
-        states.append(jobs.fail(claimed, "w", f"error {attempt}",
-                                retry_at=decision.at if decision else None))  # fmt: skip
+        states.append(
+            jobs.fail(claimed, "w", f"error {attempt}", retry_at=decision.at if decision else None)
+        )
         if decision:
             assert jobs.claim("w", ["k"]) is None  # backoff: not due yet
             clock.advance(policy.delay_s(attempt))

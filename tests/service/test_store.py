@@ -141,5 +141,5 @@ def test_registry(store):
     store.registry.touch_robot("r2")
     store.registry.touch_robot("r1")
     store.registry.touch_robot("r1")
-    store.registry.touch_map("m")
-    assert store.registry.robot_ids() == ["r1", "r2"] and store.registry.map_ids() == ["m"]
+    store.maps.touch("m")
+    assert store.registry.robot_ids() == ["r1", "r2"] and store.maps.ids() == ["m"]

@@ -1,23 +1,47 @@
-"""``process_frame``: decode the stored images, back-project to the map frame, store a summary.
+"""``process_frame``: the discovery pipeline of Mason 2014 for one stored frame.
 
-This is the foundation's body (point count and map-frame bounding box); the discovery
-pipeline replaces it. Idempotent: a processed frame is not processed again.
+decode -> map-frame geometry -> plane observations -> global plane state (under the map
+lock) -> segments -> descriptors -> stored segments -> association + graph (under the map
+lock) -> frame summary. Idempotent: a processed frame is skipped; a re-run after a crash
+rewrites the same segment documents and does not attach a segment twice.
 """
 
 from __future__ import annotations
 
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
+
+import numpy as np
 
 from models.common import Vec3
 from models.frames import FrameDoc, FrameState, FrameSummary
+from models.world import MapSettings
 from service.errors import NotFound
-from service.images import decode_depth
+from service.images import decode_color, decode_depth
 from service.queue.jobs import Job, PermanentJobError
 from service.queue.registry import JobContext
 from service.store import Store
 from service.store.util import utcnow
-from worker.cloud import bounding_box, frame_cloud
+from worker.association import ClassThresholds
+from worker.cloud import bounding_box
 from worker.geometry import pose_matrix
+from worker.jobs.associate import Associator, FrameClouds, encode_cloud
+from worker.jobs.records import plane_doc, plane_from_doc, ply_bytes, segment_doc, segment_id
+from worker.pipeline import (
+    PipelineConfig,
+    describe_segment,
+    find_segments,
+    frame_geometry,
+    icp_cloud,
+    observe_planes,
+    update_plane_state,
+)
+
+#: ICP clouds of recently seen frames, shared by the jobs of this worker process.
+_CLOUDS = FrameClouds()
+MAP_LOCK_TTL_S = 120.0
 
 
 def load_frame(store: Store, frame_id: str) -> FrameDoc:
@@ -35,30 +59,132 @@ def load_blob(store: Store, blob_id: str) -> bytes:
         raise PermanentJobError(str(exc)) from exc
 
 
+def pipeline_config(settings: MapSettings) -> tuple[PipelineConfig, ClassThresholds]:
+    return (
+        PipelineConfig(floor_z_m=settings.floor_z_m, floor_tolerance_m=settings.floor_tolerance_m),
+        ClassThresholds(
+            histogram=settings.histogram_threshold,
+            dimension_ratio=settings.dimension_ratio_threshold,
+            vfh=settings.vfh_threshold,
+        ),
+    )
+
+
+class Timer:
+    def __init__(self) -> None:
+        self.ms: dict[str, float] = {}
+
+    @contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.ms[name] = round(self.ms.get(name, 0.0) + 1000 * (time.perf_counter() - start), 2)
+
+
 def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
-    frame = load_frame(ctx.store, str(params["frame_id"]))
+    store = ctx.store
+    frame = load_frame(store, str(params["frame_id"]))
     if frame.state == FrameState.PROCESSED and frame.summary is not None:
         return {"frame_id": frame.id, "skipped": "already processed"}
-    ctx.store.frames.set_state(frame.id, FrameState.PROCESSING)
-    depth = decode_depth(load_blob(ctx.store, frame.depth_blob))
-    intr = frame.intrinsics
-    cloud = frame_cloud(
-        depth,
-        frame.depth_scale,
-        (intr.fx, intr.fy, intr.cx, intr.cy),
-        pose_matrix(frame.pose.position.as_tuple(), frame.pose.orientation.as_tuple()),
-    )
-    box = bounding_box(cloud.points)
+    store.frames.set_state(frame.id, FrameState.PROCESSING)
+    timer = Timer()
+    config, thresholds = pipeline_config(store.maps.settings(frame.map_id))
+    lock = f"map:{frame.map_id}"
+    owner = f"{ctx.job.id}:{ctx.job.attempts}"
+
+    with timer.stage("decode"):
+        color, _ = decode_color(load_blob(store, frame.color_blob))
+        depth = decode_depth(load_blob(store, frame.depth_blob))
+    with timer.stage("geometry"):
+        intr = frame.intrinsics
+        pose = pose_matrix(frame.pose.position.as_tuple(), frame.pose.orientation.as_tuple())
+        geom = frame_geometry(
+            color, depth, frame.depth_scale, (intr.fx, intr.fy, intr.cx, intr.cy), pose, config
+        )
+    ctx.progress(0.2, "planes")
+    with timer.stage("planes"):
+        observations = observe_planes(geom, config)
+        with store.locks.hold(lock, owner, ttl_s=MAP_LOCK_TTL_S):
+            planes = [plane_from_doc(d) for d in store.planes.for_map(frame.map_id)]
+            update = update_plane_state(
+                planes, observations, lambda: store.counters.next("plane"), config
+            )
+            changed = [plane_doc(p) for p in update.planes if p.id in update.changed]
+            store.planes.save(frame.map_id, changed, update.merged)
+    ctx.progress(0.4, "segments")
+    with timer.stage("segments"):
+        masks = find_segments(geom, update.planes, config)
+    with timer.stage("descriptors"):
+        descriptors = [
+            describe_segment(geom, m, update.planes[m.plane], i, config)
+            for i, m in enumerate(masks)
+        ]
+    with timer.stage("store"):
+        cloud = icp_cloud(geom, config)
+        _CLOUDS.put(frame.id, cloud)
+        store.frames.set_icp_cloud(
+            frame.id, store.blobs.put(encode_cloud(cloud), content_type="application/x-cloud")
+        )
+        docs = [
+            segment_doc(
+                frame,
+                d,
+                store.blobs.put(
+                    ply_bytes(d.ply_points, d.ply_colors), content_type="application/x-ply"
+                ),
+            )
+            for d in descriptors
+        ]
+        store.segments.upsert_many(docs)
+    ctx.progress(0.6, "association")
+    with timer.stage("association"):
+        with store.locks.hold(lock, owner, ttl_s=MAP_LOCK_TTL_S):
+            centres = np.array([d.centroid for d in descriptors]).reshape(-1, 3)
+            associator = Associator(
+                store, frame, cloud, centres, thresholds=thresholds, icp=config.icp, clouds=_CLOUDS
+            )
+            for d in descriptors:
+                sid = segment_id(frame.id, d.index)
+                existing = store.segments.get(sid)
+                if existing is not None and existing.get("instance_id"):
+                    continue  # attached by an earlier attempt of this job
+                associator.associate(sid, d)
+    stats = associator.stats
+    valid = geom.points.reshape(-1, 3)
+    valid = valid[~(valid != valid).any(axis=1)]  # drop NaN rows
+    box = bounding_box(valid)
     summary = FrameSummary(
-        point_count=cloud.size,
+        point_count=int(len(valid)),
         bbox_min=Vec3(x=box[0][0], y=box[0][1], z=box[0][2]) if box else None,
         bbox_max=Vec3(x=box[1][0], y=box[1][1], z=box[1][2]) if box else None,
+        plane_ids=update.observed,
+        segment_ids=[d["_id"] for d in docs],
+        icp_runs=stats.icp_runs,
+        icp_cache_hits=stats.icp_cache_hits,
+        timings_ms=timer.ms,
     )
     processed_at = utcnow()
-    ctx.store.frames.mark_processed(frame.id, summary, processed_at=processed_at)
-    latency = (processed_at - frame.received_at).total_seconds()
-    ctx.store.stats.observe("frame_latency", max(latency, 0.0))
-    return {"frame_id": frame.id, "point_count": cloud.size}
+    store.frames.mark_processed(frame.id, summary, processed_at=processed_at)
+    store.stats.observe(
+        "frame_latency", max((processed_at - frame.received_at).total_seconds(), 0.0)
+    )
+    store.stats.add("icp_runs", stats.icp_runs)
+    store.stats.add("icp_cache_hits", stats.icp_cache_hits)
+    return {
+        "frame_id": frame.id,
+        "point_count": summary.point_count,
+        "planes": update.observed,
+        "segments": len(docs),
+        "new_instances": stats.new_instances,
+        "new_classes": stats.new_classes,
+        "instance_edges": stats.instance_edges,
+        "class_edges": stats.class_edges,
+        "icp_runs": stats.icp_runs,
+        "icp_cache_hits": stats.icp_cache_hits,
+        "timings_ms": timer.ms,
+    }
 
 
 def on_dead(store: Store, job: Job) -> None:

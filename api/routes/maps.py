@@ -1,0 +1,133 @@
+"""``/v1/maps``: maps, their settings, planes, named regions, objects at a time, changes."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Path, Query
+
+from api.deps import Admin, Operator, StoreDep, WorldDep
+from api.routes.objects_common import FromQuery, ToQuery, parse_time
+from models.common import ID_PATTERN, ErrorResponse, Page
+from models.world import (
+    ChangesPublic,
+    MapPublic,
+    MapSettings,
+    ObjectsAtPublic,
+    PlanePublic,
+    RegionIn,
+    RegionPublic,
+)
+from service.errors import NotFound, ValidationFailed
+
+router = APIRouter(prefix="/v1/maps", tags=["maps"])
+_ERRORS: dict[int | str, dict[str, Any]] = {
+    s: {"model": ErrorResponse} for s in (401, 403, 404, 422)
+}
+MapPath = Annotated[str, Path(pattern=ID_PATTERN, max_length=128)]
+NamePath = Annotated[str, Path(pattern=ID_PATTERN, max_length=128)]
+
+
+def _map(store: StoreDep, map_id: str) -> MapPublic:
+    found = store.maps.get(map_id)
+    if found is None:
+        raise NotFound(f"map {map_id!r} not found", field="map_id")
+    return found
+
+
+@router.get("", response_model=Page[MapPublic])
+def list_maps(store: StoreDep, _: Operator) -> Page[MapPublic]:
+    maps = [m for m in (store.maps.get(i) for i in store.maps.ids()) if m is not None]
+    return Page[MapPublic](data=maps, count=len(maps))
+
+
+@router.get("/{map_id}", response_model=MapPublic, responses=_ERRORS)
+def get_map(map_id: MapPath, store: StoreDep, _: Operator) -> MapPublic:
+    return _map(store, map_id)
+
+
+@router.put("/{map_id}/settings", response_model=MapPublic, responses=_ERRORS)
+def put_settings(map_id: MapPath, body: MapSettings, store: StoreDep, _: Admin) -> MapPublic:
+    """Pipeline parameters of a map (floor height, class thresholds H, V, F); frames
+    processed from now on use them (a recluster applies them to the past)."""
+    store.maps.put_settings(map_id, body)
+    return _map(store, map_id)
+
+
+@router.get("/{map_id}/planes", response_model=Page[PlanePublic], responses=_ERRORS)
+def list_planes(map_id: MapPath, store: StoreDep, _: Operator) -> Page[PlanePublic]:
+    """The global supporting-plane state (Mason 2014 Sec. V)."""
+    _map(store, map_id)
+    planes = store.planes.public(map_id)
+    return Page[PlanePublic](data=planes, count=len(planes))
+
+
+@router.get("/{map_id}/regions", response_model=Page[RegionPublic], responses=_ERRORS)
+def list_regions(map_id: MapPath, store: StoreDep, _: Operator) -> Page[RegionPublic]:
+    regions = store.maps.regions(map_id)
+    return Page[RegionPublic](data=regions, count=len(regions))
+
+
+@router.put("/{map_id}/regions/{name}", response_model=RegionPublic, responses=_ERRORS)
+def put_region(
+    map_id: MapPath, name: NamePath, body: RegionIn, store: StoreDep, _: Operator
+) -> RegionPublic:
+    """Name a polygon of the map (e.g. "kitchen-table"); answers name the region a sighting
+    is in."""
+    return store.maps.put_region(map_id, name, body)
+
+
+@router.delete("/{map_id}/regions/{name}", status_code=204, responses=_ERRORS)
+def delete_region(map_id: MapPath, name: NamePath, store: StoreDep, _: Operator) -> None:
+    if not store.maps.delete_region(map_id, name):
+        raise NotFound(f"region {name!r} not found in map {map_id!r}", field="name")
+
+
+def _bbox(value: str | None) -> tuple[float, float, float, float] | None:
+    if value is None:
+        return None
+    try:
+        x0, y0, x1, y1 = (float(v) for v in value.split(","))
+    except ValueError as exc:
+        raise ValidationFailed("bbox is min_x,min_y,max_x,max_y in metres", field="bbox") from exc
+    if x0 > x1 or y0 > y1:
+        raise ValidationFailed("bbox minimum exceeds maximum", field="bbox")
+    return x0, y0, x1, y1
+
+
+@router.get("/{map_id}/objects", response_model=ObjectsAtPublic, responses=_ERRORS)
+def objects_at(
+    map_id: MapPath,
+    world: WorldDep,
+    store: StoreDep,
+    _: Operator,
+    at: Annotated[str | None, Query(description="RFC 3339 or epoch seconds; default now")] = None,
+    bbox: Annotated[str | None, Query(description="min_x,min_y,max_x,max_y")] = None,
+) -> ObjectsAtPublic:
+    """Which instances were where at time ``at``, by their last sighting before it."""
+    _map(store, map_id)
+    when = parse_time(at, "at") or datetime.now(UTC)
+    found = world.objects_at(map_id, when, _bbox(bbox))
+    return ObjectsAtPublic(map_id=map_id, at=when, data=found, count=len(found))
+
+
+@router.get("/{map_id}/changes", response_model=ChangesPublic, responses=_ERRORS)
+def changes(
+    map_id: MapPath,
+    world: WorldDep,
+    store: StoreDep,
+    _: Operator,
+    from_: FromQuery = None,
+    to: ToQuery = None,
+) -> ChangesPublic:
+    """Instances that appeared, disappeared or moved between ``from`` and ``to``."""
+    _map(store, map_id)
+    start = parse_time(from_, "from")
+    if start is None:
+        raise ValidationFailed("from is required", field="from")
+    end = parse_time(to, "to") or datetime.now(UTC)
+    if end < start:
+        raise ValidationFailed("to is before from", field="to")
+    found = world.changes(map_id, start, end)
+    return ChangesPublic(map_id=map_id, **{"from": start}, to=end, data=found, count=len(found))

@@ -1,0 +1,324 @@
+"""``objectworld bench discovery WORLD``: patrol a simulated world through the HTTP API, let
+the service discover objects, read back what it found through the public query API, and
+score it against the ground truth with the papers' metrics."""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections import Counter, defaultdict
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
+
+from tqdm import tqdm
+
+from bench.metrics import (
+    association_score,
+    change_score,
+    pairwise_score,
+    segmentation_score,
+)
+from bench.runner import RunningService, peak_rss_mb, running_service
+from models.world import SegmentPublic
+from service.client import Client
+from sim.patrol import plan_views, session_start
+from sim.robot import FrameTruth, frame_truth, patrol
+from sim.scenario import build_scenario
+from sim.world import CameraSpec, World, load_world
+from worker.descriptors import rle_to_mask
+
+#: Objects smaller than this in a frame (pixels at 640x480, scaled) are not expected to be
+#: segmented; nor are objects farther than the segmentation range.
+MIN_VISIBLE_PX = 300
+MAX_OBJECT_DEPTH_M = 4.0
+#: A segment belongs to the object covering most of its pixels if that is at least half.
+LABEL_MAJORITY = 0.5
+
+
+@dataclass
+class LabelledSegment:
+    segment: SegmentPublic
+    object_id: int | None  # None: a non-object or an undersegmentation ("bad" segment)
+    gt_instance: int | None
+    gt_class: int | None
+
+
+def label_segments(
+    truth: FrameTruth,
+    segments: list[SegmentPublic],
+    placements: dict[int, Any],
+    class_of: dict[int, int],
+) -> list[LabelledSegment]:
+    h, w = truth.object_ids.shape
+    out = []
+    for seg in segments:
+        mask = rle_to_mask(seg.mask.model_dump(), w, h)
+        values = truth.object_ids[mask]
+        if values.size == 0:
+            continue
+        obj, count = Counter(values.tolist()).most_common(1)[0]
+        if obj == 0 or count < LABEL_MAJORITY * values.size or obj not in placements:
+            out.append(LabelledSegment(seg, None, None, None))
+        else:
+            out.append(LabelledSegment(seg, obj, placements[obj].instance_id, class_of[obj]))
+    return out
+
+
+@contextmanager
+def _service(
+    url: str | None, api_key: str | None, workers: int
+) -> Iterator[tuple[str, str, RunningService | None]]:  # noqa: E501
+    if url:
+        if not api_key:
+            raise SystemExit("--url needs --api-key (an admin key)")
+        yield url, api_key, None
+        return
+    with running_service(workers=workers) as service:
+        yield service.url, service.admin_key, service
+
+
+def run(
+    world_name: str,
+    *,
+    url: str | None = None,
+    api_key: str | None = None,
+    workers: int = 2,
+    resolution: tuple[int, int] | None = None,
+    limit: int | None = None,
+    show_progress: bool = True,
+) -> dict[str, Any]:
+    world: World = load_world(world_name)
+    camera: CameraSpec = world.camera.scaled(*resolution) if resolution else world.camera
+    scenario = build_scenario(world)
+    class_of = {o.object_id: o.class_index for o in scenario.objects}
+    total = min(len(plan_views(world)), limit or 10**9)
+    min_px = MIN_VISIBLE_PX * camera.width * camera.height / (640 * 480)
+    truths: dict[str, FrameTruth] = {}
+    with _service(url, api_key, workers) as (base, admin_key, service):
+        with Client(base, admin_key) as admin:
+            map_id = f"{world.name}-{int(time.time())}" if url else world.name
+            robot_key = admin.create_key("robot", name="bench-discovery").api_key
+            job_ids: list[str] = []
+            start = time.monotonic()
+            bar = tqdm(total=total, desc="patrol", unit="frame", disable=not show_progress)
+            with Client(base, robot_key) as robot:
+                for frame, accepted in patrol(
+                    world, robot, map_id=map_id, camera=camera, limit=limit, scenario=scenario
+                ):
+                    truths[accepted.frame_id] = frame_truth(frame)
+                    job_ids.append(accepted.job_id)
+                    bar.update(1)
+            bar.close()
+            jobs = _wait(admin, job_ids, show_progress)
+            elapsed = time.monotonic() - start
+            memory = _memory(service) if service else {}
+            labelled: list[LabelledSegment] = []
+            seg_frames = []
+            for fid, truth in truths.items():
+                segments = admin.get_frame_segments(fid)
+                placements = scenario.sessions[truth.session]
+                labelled += label_segments(truth, segments, placements, class_of)
+                objects = [
+                    v.box
+                    for v in truth.visible
+                    if v.pixels >= min_px and v.median_depth_m <= MAX_OBJECT_DEPTH_M
+                ]
+                seg_frames.append(([tuple(s.pixel_box) for s in segments], objects))
+            summaries = [admin.get_frame(fid).summary for fid in truths]
+            changes = _changes(admin, world, map_id, scenario, labelled)
+    good = [s for s in labelled if s.object_id is not None]
+    seg_score = segmentation_score(seg_frames)
+    pred_class = [s.segment.class_id for s in good]
+    pred_inst = [s.segment.instance_id for s in good]
+    gt_inst = [s.gt_instance for s in good]
+    gt_cls = [s.gt_class for s in good]
+    full = association_score(pred_class, gt_inst, gt_cls)
+    inst_only = association_score(pred_inst, gt_inst, gt_cls)
+    runs = sum(s.icp_runs for s in summaries if s)
+    hits = sum(s.icp_cache_hits for s in summaries if s)
+    durations = [
+        (j.finished_at - j.started_at).total_seconds()
+        for j in jobs
+        if j.finished_at and j.started_at
+    ]
+    stages: dict[str, list[float]] = defaultdict(list)
+    for s in summaries:
+        for k, v in (s.timings_ms if s else {}).items():
+            stages[k].append(v)
+    return {
+        "world": world.name,
+        "resolution": f"{camera.width}x{camera.height}",
+        "frames": len(truths),
+        "jobs_failed": sum(j.state.value != "done" for j in jobs),
+        "segments": len(labelled),
+        "bad_segments": len(labelled) - len(good),
+        "segmentation": {
+            "precision": seg_score.precision,
+            "recall": seg_score.recall,
+            "predicted": seg_score.predicted,
+            "objects": seg_score.objects,
+        },
+        "association": {
+            "classwise_precision": full.classwise_precision,
+            "intra_instance_recall": full.intra_instance_recall,
+            "inter_instance_recall": full.inter_instance_recall,
+            "instance_only": {
+                "classwise_precision": inst_only.classwise_precision,
+                "intra_instance_recall": inst_only.intra_instance_recall,
+                "inter_instance_recall": inst_only.inter_instance_recall,
+            },
+        },
+        "pairwise": {
+            "instances": vars(pairwise_score(pred_inst, gt_inst)),
+            "classes": vars(pairwise_score(pred_class, gt_cls)),
+        },
+        "counts": {
+            "true_instances": len(set(gt_inst)),
+            "found_instances": len(set(pred_inst)),
+            "true_classes": len(set(gt_cls)),
+            "found_classes": len(set(pred_class)),
+        },
+        "changes": changes,
+        "icp": {
+            "runs": runs,
+            "cache_hits": hits,
+            "hit_rate": hits / (runs + hits) if runs + hits else 0.0,
+        },
+        "throughput": {
+            "frames_per_s_end_to_end": len(truths) / elapsed if elapsed else 0.0,
+            "worker_s_per_frame_median": statistics.median(durations) if durations else 0.0,
+            "stage_ms_median": {k: statistics.median(v) for k, v in sorted(stages.items())},
+        },
+        "peak_memory_mb": memory,
+    }
+
+
+def _wait(admin: Client, job_ids: list[str], show_progress: bool) -> list[Any]:
+    bar = tqdm(total=len(job_ids), desc="processing", unit="frame", disable=not show_progress)
+    done: dict[str, Any] = {}
+    while len(done) < len(job_ids):
+        for job_id in job_ids:
+            if job_id in done:
+                continue
+            job = admin.get_job(job_id)
+            if job.state.value in ("done", "dead", "cancelled"):
+                done[job_id] = job
+                bar.update(1)
+        if len(done) < len(job_ids):
+            time.sleep(0.5)
+    bar.close()
+    return [done[j] for j in job_ids]
+
+
+def _memory(service: RunningService) -> dict[str, float]:
+    out = {"api": max((peak_rss_mb(p) for p in service.child_pids("service api")), default=0.0)}
+    workers = service.child_pids("service worker")
+    out["worker_max"] = max((peak_rss_mb(p) for p in workers), default=0.0)
+    db = service.child_pids("nx_27017")
+    out["database"] = max((peak_rss_mb(p) for p in db), default=0.0)
+    return out
+
+
+def _changes(
+    admin: Client, world: World, map_id: str, scenario: Any, labelled: list[LabelledSegment]
+) -> dict[str, Any]:
+    """Service changes between consecutive sessions against the scenario's changes."""
+    obj_of_instance: dict[int, Counter[int]] = defaultdict(Counter)
+    for s in labelled:
+        if s.object_id is not None and s.segment.instance_id is not None:
+            obj_of_instance[s.segment.instance_id][s.object_id] += 1
+
+    def obj(iid: int | None) -> int | None:
+        counts = obj_of_instance.get(iid) if iid is not None else None
+        return counts.most_common(1)[0][0] if counts else None
+
+    predicted, actual = [], []
+    for k in range(1, world.sessions):
+        start = session_start(world, k)
+        end = session_start(world, k + 1) if k + 1 < world.sessions else None
+        answer = admin.changes(
+            map_id, start=start.isoformat(), end=end.isoformat() if end else None
+        )
+        for change in answer.data:
+            predicted.append((k, change.kind, obj(change.instance_id)))
+        gt = scenario.changes[k - 1]
+        actual += [
+            (k, kind, oid) for kind in ("moved", "disappeared", "appeared") for oid in gt[kind]
+        ]
+    strict = change_score(
+        [(p[1], (p[0], p[2])) for p in predicted], [(a[1], (a[0], a[2])) for a in actual]
+    )
+    lenient = change_score(
+        [("changed", (p[0], p[2])) for p in predicted], [("changed", (a[0], a[2])) for a in actual]
+    )
+    return {
+        "predicted": strict.predicted,
+        "actual": strict.actual,
+        "precision": strict.precision,
+        "recall": strict.recall,
+        "object_changed_precision": lenient.precision,
+        "object_changed_recall": lenient.recall,
+    }
+
+
+def format_table(r: dict[str, Any]) -> str:
+    """The figures as an aligned two-column table."""
+    a, seg, pw, ch, th = (
+        r["association"],
+        r["segmentation"],
+        r["pairwise"],
+        r["changes"],
+        r["throughput"],
+    )
+    io, inst, cls, counts = a["instance_only"], pw["instances"], pw["classes"], r["counts"]
+
+    def prf(p: dict[str, float]) -> str:
+        return f"{p['precision']:.3f} / {p['recall']:.3f} / {p['f1']:.3f}"
+
+    rows = [
+        ("segments (bad: non-object/undersegmented)", f"{r['segments']} ({r['bad_segments']})"),
+        ("segmentation precision (50-50 rule)", f"{seg['precision']:.3f}"),
+        ("segmentation recall (50-50 rule)", f"{seg['recall']:.3f}"),
+        ("classwise precision", f"{a['classwise_precision']:.3f}"),
+        ("intra-instance recall", f"{a['intra_instance_recall']:.3f}"),
+        ("inter-instance recall", f"{a['inter_instance_recall']:.3f}"),
+        ("  instance edges only: precision", f"{io['classwise_precision']:.3f}"),
+        ("  instance edges only: intra-instance recall", f"{io['intra_instance_recall']:.3f}"),
+        ("instances pairwise P / R / F", prf(inst)),
+        ("instances adjusted Rand index", f"{inst['ari']:.3f}"),
+        ("classes pairwise P / R / F", prf(cls)),
+        ("classes adjusted Rand index", f"{cls['ari']:.3f}"),
+        ("instances true / found", f"{counts['true_instances']} / {counts['found_instances']}"),
+        ("classes true / found", f"{counts['true_classes']} / {counts['found_classes']}"),
+        (
+            "changes precision / recall (same kind)",
+            f"{ch['precision']:.3f} / {ch['recall']:.3f} ({ch['predicted']} found, "
+            f"{ch['actual']} true)",
+        ),
+        (
+            "changes precision / recall (object changed)",
+            f"{ch['object_changed_precision']:.3f} / {ch['object_changed_recall']:.3f}",
+        ),
+        (
+            "ICP runs / cache hits (hit rate)",
+            f"{r['icp']['runs']} / {r['icp']['cache_hits']} ({r['icp']['hit_rate']:.2f})",
+        ),
+        ("frames/s end to end", f"{th['frames_per_s_end_to_end']:.2f}"),
+        ("worker s/frame (median)", f"{th['worker_s_per_frame_median']:.3f}"),
+    ]
+    if r["peak_memory_mb"]:
+        m = r["peak_memory_mb"]
+        rows.append(
+            (
+                "peak memory MiB (api / worker / database)",
+                f"{m['api']:.0f} / {m['worker_max']:.0f} / {m['database']:.0f}",
+            )
+        )
+    head = (
+        f"discovery benchmark: world {r['world']}, {r['frames']} frames at "
+        f"{r['resolution']}, {r['jobs_failed']} failed jobs"
+    )
+    stages = ", ".join(f"{k} {v:.0f}" for k, v in th["stage_ms_median"].items())
+    return "\n".join([head, *(f"{k:46s} {v}" for k, v in rows), f"stage ms (median): {stages}"])

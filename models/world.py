@@ -1,0 +1,186 @@
+"""The discovered world: segments, planes, instances, classes, sightings, regions, map
+settings. Public (wire) schemas; the stored forms live in the repositories."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated
+
+from pydantic import BaseModel, Field, field_validator
+
+from models.common import FiniteFloat, StrictModel, Vec3
+
+
+class MaskRle(BaseModel):
+    """Row-major run lengths inside ``box`` (u0, v0, u1, v1; exclusive ends), zeros first."""
+
+    box: list[int]
+    counts: list[int]
+
+
+class Dims(BaseModel):
+    """Height above the supporting plane; width >= depth of the smallest footprint rectangle;
+    voxelised volume (m^3)."""
+
+    height: float
+    width: float
+    depth: float
+    volume: float
+    yaw_deg: float
+
+
+class SegmentPublic(BaseModel):
+    segment_id: str
+    frame_id: str
+    map_id: str
+    stamp: datetime
+    plane_id: int
+    pixel_box: list[int]
+    pixel_count: int
+    mask: MaskRle
+    centroid: Vec3
+    aabb_min: Vec3
+    aabb_max: Vec3
+    dims: Dims
+    view_depth_m: float
+    voxel_count: int
+    instance_id: int | None
+    class_id: int | None
+    region: str | None = None
+
+
+class Position(BaseModel):
+    x: float
+    y: float
+    z: float
+
+
+class Sighting(BaseModel):
+    """One observation of an instance: a segment in a frame."""
+
+    stamp: datetime
+    map_id: str
+    position: Position
+    plane_id: int | None
+    region: str | None = None
+    frame_id: str
+    segment_id: str
+    instance_id: int | None = None
+
+
+class LastSeen(Sighting):
+    """``.../last-seen``: the latest sighting; ``resolved_from`` when the id asked for was
+    merged into this one."""
+
+    class_id: int | None = None
+    resolved_from: int | None = None
+
+
+class InstancePublic(BaseModel):
+    instance_id: int
+    map_id: str
+    class_id: int | None
+    sightings: int
+    first_seen: Sighting | None
+    last_seen: Sighting | None
+    aliases: list[int] = Field(default_factory=list)
+    resolved_from: int | None = None
+
+
+class ClassPublic(BaseModel):
+    class_id: int
+    instance_ids: list[int]
+    instance_count: int
+    sightings: int
+    exemplar_segment_ids: list[str]
+    first_seen: Sighting | None
+    last_seen: Sighting | None
+    aliases: list[int] = Field(default_factory=list)
+    resolved_from: int | None = None
+
+
+class PlanePublic(BaseModel):
+    plane_id: int
+    map_id: str
+    height: float
+    normal: Vec3
+    hull: list[list[float]]
+    area: float
+    is_floor: bool
+    observations: int
+
+
+class RegionIn(StrictModel):
+    """A named region of a map: a polygon in the map frame's x-y plane, e.g. a table top."""
+
+    polygon: Annotated[list[list[FiniteFloat]], Field(min_length=3, max_length=1000)]
+    z_min: FiniteFloat | None = None
+    z_max: FiniteFloat | None = None
+
+    @field_validator("polygon")
+    @classmethod
+    def _points(cls, value: list[list[float]]) -> list[list[float]]:
+        for point in value:
+            if len(point) != 2:
+                raise ValueError("polygon points are [x, y] pairs")
+        return value
+
+
+class RegionPublic(BaseModel):
+    map_id: str
+    name: str
+    polygon: list[list[float]]
+    z_min: float | None = None
+    z_max: float | None = None
+
+
+class MapSettings(StrictModel):
+    """Per-map parameters of the pipeline (defaults from Mason 2014 Sec. VII-A)."""
+
+    floor_z_m: FiniteFloat | None = Field(
+        default=0.0, description="height of the floor in the map frame; null: no floor"
+    )
+    floor_tolerance_m: Annotated[float, Field(ge=0, le=1.0)] = 0.15
+    histogram_threshold: Annotated[float, Field(ge=0, le=1.0)] = 0.21
+    dimension_ratio_threshold: Annotated[float, Field(ge=0, le=1.0)] = 0.84
+    vfh_threshold: Annotated[float, Field(ge=0, le=1000.0)] = 121.0
+
+
+class MapPublic(BaseModel):
+    map_id: str
+    created_at: datetime | None = None
+    settings: MapSettings
+
+
+class ObjectAt(BaseModel):
+    """Where an instance was at a time: its last sighting at or before that time."""
+
+    instance_id: int
+    class_id: int | None
+    sighting: Sighting
+
+
+class ObjectsAtPublic(BaseModel):
+    map_id: str
+    at: datetime
+    data: list[ObjectAt]
+    count: int
+
+
+class Change(BaseModel):
+    kind: str  # appeared | disappeared | moved
+    instance_id: int
+    class_id: int | None
+    before: Sighting | None = None  # disappeared, moved: the last sighting before ``from``
+    after: Sighting | None = None  # appeared, moved: the first sighting after ``from``
+    new_instance_id: int | None = None  # moved: the instance at the new place
+
+
+class ChangesPublic(BaseModel):
+    map_id: str
+    from_: datetime = Field(alias="from")
+    to: datetime
+    data: list[Change]
+    count: int
+
+    model_config = {"populate_by_name": True}

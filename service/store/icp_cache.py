@@ -1,0 +1,61 @@
+"""ICP results per frame pair and parameter hash (Mason 2014 Sec. IV: "the results are
+cached in the database"), so a pair is registered once, ever, whichever way it is asked."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pymongo.database import Database
+
+from service.store.util import ts, utcnow
+
+
+def cache_key(frame_a: str, frame_b: str, params_key: str) -> str:
+    """Key of the unordered pair {a, b} under one set of ICP parameters."""
+    first, second = sorted((frame_a, frame_b))
+    return f"{first}|{second}|{params_key}"
+
+
+class IcpCacheRepository:
+    def __init__(self, db: Database[dict[str, Any]]) -> None:
+        self._col = db["icp_cache"]
+
+    def get(self, frame_a: str, frame_b: str, params_key: str) -> dict[str, Any] | None:
+        """The cached alignment of the pair: ``{source, target, transform (16 floats,
+        source -> target), fitness, rmse, accepted}``; the caller inverts it when it asked
+        for the other direction."""
+        return self._col.find_one({"_id": cache_key(frame_a, frame_b, params_key)})
+
+    def put(
+        self,
+        source: str,
+        target: str,
+        params_key: str,
+        *,
+        transform: list[float],
+        fitness: float,
+        rmse: float,
+        accepted: bool,
+        seconds: float,
+    ) -> None:
+        """Store the alignment of ``source`` onto ``target`` (first writer wins)."""
+        self._col.update_one(
+            {"_id": cache_key(source, target, params_key)},
+            {
+                "$setOnInsert": {
+                    "source": source,
+                    "target": target,
+                    "params": params_key,
+                    "transform": transform,
+                    "fitness": fitness,
+                    "rmse": rmse,
+                    "accepted": 1 if accepted else 0,
+                    "seconds": seconds,
+                    "computed_at": ts(utcnow()),
+                }
+            },
+            upsert=True,
+        )
+
+    def count(self) -> int:
+        return self._col.count_documents({})

@@ -1,0 +1,124 @@
+"""Instances and classes: small sequential ids per deployment, never reused; when two merge
+the older id survives and the other becomes its alias (Mason 2014 Sec. VI + our id rule).
+
+Documents (``instances``; ``classes`` alike without map_id/class_id):
+``{_id: int, map_id, class_id, alias_of: int (0 = live), created_at, sightings,
+first_seen: Sighting, last_seen: Sighting}`` with Sighting ``{stamp, map_id, position {x, y,
+z}, plane_id, frame_id, segment_id, instance_id}`` (stamps as float seconds)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pymongo.database import Database
+
+from service.store.util import ts, utcnow
+
+MAX_ALIAS_DEPTH = 64
+#: ``alias_of`` of a live id. Not null: nx-27017 0.8.1 answers null queries inconsistently
+#: (``count_documents({"a": None})`` and ``find`` disagree; ``$ne: None`` matches missing).
+LIVE = 0
+
+
+class _Aggregate:
+    """What instances and classes share: creation, sightings, aliases, merges."""
+
+    def __init__(self, db: Database[dict[str, Any]], name: str) -> None:
+        self._col = db[name]
+
+    def create(self, obj_id: int, sighting: dict[str, Any], **fields: Any) -> None:
+        self._col.update_one(
+            {"_id": obj_id},
+            {
+                "$setOnInsert": {
+                    **fields,
+                    "alias_of": LIVE,
+                    "created_at": ts(utcnow()),
+                    "sightings": 1,
+                    "first_seen": sighting,
+                    "last_seen": sighting,
+                }
+            },
+            upsert=True,
+        )
+
+    def get(self, obj_id: int) -> dict[str, Any] | None:
+        return self._col.find_one({"_id": obj_id})
+
+    def resolve(self, obj_id: int) -> tuple[int, dict[str, Any]] | None:
+        """(live id, its document) for an id or one of its aliases; None if unknown."""
+        for _ in range(MAX_ALIAS_DEPTH):
+            doc = self.get(obj_id)
+            if doc is None:
+                return None
+            if not doc.get("alias_of"):
+                return obj_id, doc
+            obj_id = int(doc["alias_of"])
+        return None
+
+    def aliases(self, obj_id: int) -> list[int]:
+        return sorted(int(d["_id"]) for d in self._col.find({"alias_of": obj_id}, {"_id": 1}))
+
+    def add_sighting(self, obj_id: int, sighting: dict[str, Any], *, count: int = 1) -> None:
+        """One more sighting; first/last seen move only when the stamp is earlier/later."""
+        self._col.update_one({"_id": obj_id}, {"$inc": {"sightings": count}})
+        self._col.update_one(
+            {"_id": obj_id, "last_seen.stamp": {"$lt": sighting["stamp"]}},
+            {"$set": {"last_seen": sighting}},
+        )
+        self._col.update_one(
+            {"_id": obj_id, "first_seen.stamp": {"$gt": sighting["stamp"]}},
+            {"$set": {"first_seen": sighting}},
+        )
+
+    def merge(self, survivor: int, others: list[int]) -> None:
+        """Fold ``others`` into ``survivor``: sightings add up, first/last seen widen, the
+        others (and their own aliases) become aliases of the survivor."""
+        if not others:
+            return
+        docs = list(self._col.find({"_id": {"$in": others}, "alias_of": LIVE}))
+        now = ts(utcnow())
+        for doc in docs:
+            self.add_sighting(survivor, doc["last_seen"], count=int(doc.get("sightings", 0)))
+            self.add_sighting(survivor, doc["first_seen"], count=0)
+        self._col.update_many(
+            {"_id": {"$in": others}}, {"$set": {"alias_of": survivor, "merged_at": now}}
+        )
+        self._col.update_many({"alias_of": {"$in": others}}, {"$set": {"alias_of": survivor}})
+
+    def page(self, query: dict[str, Any], *, limit: int, after: int | None) -> list[dict[str, Any]]:
+        q = {**query, "alias_of": LIVE}
+        if after is not None:
+            q["_id"] = {"$gt": after}
+        return list(self._col.find(q).sort("_id", 1).limit(limit))
+
+    def count(self, **query: Any) -> int:
+        return self._col.count_documents(query)
+
+
+class InstanceRepository(_Aggregate):
+    def __init__(self, db: Database[dict[str, Any]]) -> None:
+        super().__init__(db, "instances")
+
+    def set_class(self, instance_ids: list[int], class_id: int) -> None:
+        self._col.update_many({"_id": {"$in": instance_ids}}, {"$set": {"class_id": class_id}})
+
+    def reassign_class(self, old_class_ids: list[int], class_id: int) -> None:
+        if old_class_ids:
+            self._col.update_many(
+                {"class_id": {"$in": old_class_ids}}, {"$set": {"class_id": class_id}}
+            )
+
+    def live_ids_of_class(self, class_id: int) -> list[int]:
+        return sorted(
+            int(d["_id"])
+            for d in self._col.find({"class_id": class_id, "alias_of": LIVE}, {"_id": 1})
+        )
+
+    def live_in_map(self, map_id: str) -> list[dict[str, Any]]:
+        return list(self._col.find({"map_id": map_id, "alias_of": LIVE}).sort("_id", 1))
+
+
+class ClassRepository(_Aggregate):
+    def __init__(self, db: Database[dict[str, Any]]) -> None:
+        super().__init__(db, "classes")

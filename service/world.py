@@ -1,0 +1,333 @@
+"""Operator queries over the discovered world: instances, classes, sightings, last-seen,
+objects at a time, changes between two times. Builds the public schemas from stored
+documents; routes and the CLI call it."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any
+
+from models.common import Vec3
+from models.world import (
+    Change,
+    ClassPublic,
+    Dims,
+    InstancePublic,
+    LastSeen,
+    MaskRle,
+    ObjectAt,
+    Position,
+    SegmentPublic,
+    Sighting,
+)
+from service.errors import NotFound
+from service.store import Store
+from service.store.util import from_ts, ts
+
+#: A disappeared and an appeared instance of one class closer than this are one move.
+MOVE_MATCH_M = 10.0
+
+
+def _position(p: dict[str, Any]) -> Position:
+    return Position(x=p["x"], y=p["y"], z=p["z"])
+
+
+class WorldQueries:
+    def __init__(self, store: Store) -> None:
+        self.store = store
+
+    # -- helpers ---------------------------------------------------------------------------
+    def region(self, map_id: str, p: dict[str, Any]) -> str | None:
+        return self.store.maps.region_at(map_id, p["x"], p["y"], p["z"], cached=True)
+
+    def sighting(self, s: dict[str, Any] | None) -> Sighting | None:
+        if not s:
+            return None
+        return Sighting(
+            stamp=from_ts(s["stamp"]),
+            map_id=s["map_id"],
+            position=_position(s["position"]),
+            plane_id=s.get("plane_id"),
+            region=self.region(s["map_id"], s["position"]),
+            frame_id=s["frame_id"],
+            segment_id=s["segment_id"],
+            instance_id=s.get("instance_id") or None,
+        )
+
+    def _segment_sighting(self, doc: dict[str, Any]) -> Sighting:
+        return Sighting(
+            stamp=from_ts(doc["stamp"]),
+            map_id=doc["map_id"],
+            position=_position(doc["centroid"]),
+            plane_id=doc.get("plane_id"),
+            region=self.region(doc["map_id"], doc["centroid"]),
+            frame_id=doc["frame_id"],
+            segment_id=doc["_id"],
+            instance_id=doc.get("instance_id") or None,
+        )
+
+    # -- segments --------------------------------------------------------------------------
+    def segment_public(self, doc: dict[str, Any]) -> SegmentPublic:
+        v = lambda key: Vec3(**doc[key])  # noqa: E731
+        d = doc["dims"]
+        return SegmentPublic(
+            segment_id=doc["_id"],
+            frame_id=doc["frame_id"],
+            map_id=doc["map_id"],
+            stamp=from_ts(doc["stamp"]),
+            plane_id=doc["plane_id"],
+            pixel_box=doc["pixel_box"],
+            pixel_count=doc["pixel_count"],
+            mask=MaskRle(**doc["mask"]),
+            centroid=v("centroid"),
+            aabb_min=v("aabb_min"),
+            aabb_max=v("aabb_max"),
+            dims=Dims(
+                height=d["height"],
+                width=d["width"],
+                depth=d["depth"],
+                volume=d["volume"],
+                yaw_deg=d["yaw_deg"],
+            ),
+            view_depth_m=doc["view_depth_m"],
+            voxel_count=doc["voxel_count"],
+            instance_id=doc.get("instance_id") or None,
+            class_id=doc.get("class_id") or None,
+            region=self.region(doc["map_id"], doc["centroid"]),
+        )
+
+    def segment(self, segment_id: str) -> SegmentPublic:
+        doc = self.store.segments.get(segment_id, public=True)
+        if doc is None:
+            raise NotFound(f"segment {segment_id!r} not found", field="segment_id")
+        return self.segment_public(doc)
+
+    def frame_segments(self, frame_id: str) -> list[SegmentPublic]:
+        if self.store.frames.get(frame_id) is None:
+            raise NotFound(f"frame {frame_id!r} not found", field="frame_id")
+        return [self.segment_public(d) for d in self.store.segments.by_frame(frame_id)]
+
+    # -- instances and classes -------------------------------------------------------------
+    def _resolve(self, kind: str, obj_id: int) -> tuple[int, dict[str, Any], int | None]:
+        repo = self.store.instances if kind == "instance" else self.store.classes
+        found = repo.resolve(obj_id)
+        if found is None:
+            raise NotFound(f"{kind} {obj_id} not found", field=f"{kind}_id")
+        live, doc = found
+        return live, doc, (obj_id if live != obj_id else None)
+
+    def instance_public(
+        self, doc: dict[str, Any], resolved_from: int | None = None
+    ) -> InstancePublic:  # noqa: E501
+        iid = int(doc["_id"])
+        return InstancePublic(
+            instance_id=iid,
+            map_id=doc["map_id"],
+            class_id=doc.get("class_id") or None,
+            sightings=int(doc.get("sightings", 0)),
+            first_seen=self.sighting(doc.get("first_seen")),
+            last_seen=self.sighting(doc.get("last_seen")),
+            aliases=self.store.instances.aliases(iid),
+            resolved_from=resolved_from,
+        )
+
+    def class_public(self, doc: dict[str, Any], resolved_from: int | None = None) -> ClassPublic:
+        cid = int(doc["_id"])
+        instances = self.store.instances.live_ids_of_class(cid)
+        return ClassPublic(
+            class_id=cid,
+            instance_ids=instances,
+            instance_count=len(instances),
+            sightings=int(doc.get("sightings", 0)),
+            exemplar_segment_ids=self.store.segments.exemplars("class_id", cid),
+            first_seen=self.sighting(doc.get("first_seen")),
+            last_seen=self.sighting(doc.get("last_seen")),
+            aliases=self.store.classes.aliases(cid),
+            resolved_from=resolved_from,
+        )
+
+    def instance(self, instance_id: int) -> InstancePublic:
+        _, doc, resolved_from = self._resolve("instance", instance_id)
+        return self.instance_public(doc, resolved_from)
+
+    def klass(self, class_id: int) -> ClassPublic:
+        _, doc, resolved_from = self._resolve("class", class_id)
+        return self.class_public(doc, resolved_from)
+
+    def instances(
+        self, *, map_id: str | None, class_id: int | None, limit: int, after: int | None
+    ) -> list[InstancePublic]:
+        query: dict[str, Any] = {}
+        if map_id is not None:
+            query["map_id"] = map_id
+        if class_id is not None:
+            query["class_id"] = self._resolve("class", class_id)[0]
+        docs = self.store.instances.page(query, limit=limit, after=after)
+        return [self.instance_public(d) for d in docs]
+
+    def classes(self, *, limit: int, after: int | None) -> list[ClassPublic]:
+        return [self.class_public(d) for d in self.store.classes.page({}, limit=limit, after=after)]
+
+    def last_seen(self, kind: str, obj_id: int) -> LastSeen:
+        live, doc, resolved_from = self._resolve(kind, obj_id)
+        s = self.sighting(doc.get("last_seen"))
+        if s is None:
+            raise NotFound(f"{kind} {obj_id} has no sighting", field=f"{kind}_id")
+        class_id = live if kind == "class" else (doc.get("class_id") or None)
+        if kind == "instance" and class_id:
+            class_id = self._resolve("class", class_id)[0]
+        return LastSeen(**s.model_dump(), class_id=class_id, resolved_from=resolved_from)
+
+    def history(
+        self,
+        kind: str,
+        obj_id: int,
+        *,
+        start: datetime | None,
+        end: datetime | None,
+        limit: int,
+        after: tuple[float, str] | None,
+    ) -> tuple[int, list[Sighting]]:
+        live, _, _ = self._resolve(kind, obj_id)
+        docs = self.store.segments.history(
+            field=f"{kind}_id",
+            value=live,
+            start=ts(start) if start else None,
+            end=ts(end) if end else None,
+            limit=limit,
+            after=after,
+        )
+        return live, [self._segment_sighting(d) for d in docs]
+
+    # -- map views -------------------------------------------------------------------------
+    def objects_at(
+        self, map_id: str, at: datetime, bbox: tuple[float, float, float, float] | None
+    ) -> list[ObjectAt]:
+        """Every instance of the map at its last sighting at or before ``at``."""
+        out = []
+        for row in self.store.segments.latest_per_instance(map_id, before=ts(at)):
+            c = row["centroid"]
+            if bbox and not (bbox[0] <= c["x"] <= bbox[2] and bbox[1] <= c["y"] <= bbox[3]):
+                continue
+            live = self.store.instances.resolve(int(row["_id"]))
+            if live is None:
+                continue
+            out.append(
+                ObjectAt(
+                    instance_id=live[0],
+                    class_id=live[1].get("class_id") or None,
+                    sighting=Sighting(
+                        stamp=from_ts(row["stamp"]),
+                        map_id=map_id,
+                        position=_position(c),
+                        plane_id=row.get("plane_id"),
+                        region=self.region(map_id, c),
+                        frame_id=row["frame_id"],
+                        segment_id=row["segment_id"],
+                        instance_id=live[0],
+                    ),
+                )
+            )
+        return out
+
+    def changes(self, map_id: str, start: datetime, end: datetime) -> list[Change]:
+        """Instances that appeared (first seen in (start, end]), disappeared (seen before
+        start, not in (start, end], although a frame in (start, end] looked at the place),
+        and moved (a disappeared and an appeared instance of one class: Mason 2014's
+        instance is an object at a place, so a moved object is a new instance)."""
+        t0, t1 = ts(start), ts(end)
+        instances = self.store.instances.live_in_map(map_id)
+        appeared, disappeared = [], []
+        seen_after = {
+            int(d["instance_id"])
+            for d in self.store.segments.in_window(map_id, t0 + 1e-6, t1, ("instance_id",))
+            if d.get("instance_id")
+        }
+        views = self.store.frames.views(map_id, t0 + 1e-6, t1)
+        for doc in instances:
+            first, last = doc.get("first_seen"), doc.get("last_seen")
+            if not first or not last:
+                continue
+            iid = int(doc["_id"])
+            if t0 < first["stamp"] <= t1:
+                appeared.append(doc)
+            elif first["stamp"] <= t0 and iid not in seen_after:
+                if any(_looks_at(v, last["position"]) for v in views):
+                    disappeared.append(doc)
+        changes: list[Change] = []
+        used: set[int] = set()
+        for gone in disappeared:
+            cid = gone.get("class_id") or None
+            best, best_d = None, MOVE_MATCH_M
+            for new in appeared:
+                if new["_id"] in used or (new.get("class_id") or None) != cid:
+                    continue
+                d = _dist(gone["last_seen"]["position"], new["first_seen"]["position"])
+                if d < best_d:
+                    best, best_d = new, d
+            if best is not None:
+                used.add(best["_id"])
+                changes.append(
+                    Change(
+                        kind="moved",
+                        instance_id=int(gone["_id"]),
+                        class_id=cid,
+                        before=self.sighting(gone["last_seen"]),
+                        after=self.sighting(best["first_seen"]),
+                        new_instance_id=int(best["_id"]),
+                    )
+                )
+            else:
+                changes.append(
+                    Change(
+                        kind="disappeared",
+                        instance_id=int(gone["_id"]),
+                        class_id=cid,
+                        before=self.sighting(gone["last_seen"]),
+                    )
+                )
+        for new in appeared:
+            if new["_id"] not in used:
+                changes.append(
+                    Change(
+                        kind="appeared",
+                        instance_id=int(new["_id"]),
+                        class_id=new.get("class_id") or None,
+                        after=self.sighting(new["first_seen"]),
+                    )
+                )
+        return changes
+
+
+def _dist(a: dict[str, float], b: dict[str, float]) -> float:
+    return float(((a["x"] - b["x"]) ** 2 + (a["y"] - b["y"]) ** 2 + (a["z"] - b["z"]) ** 2) ** 0.5)
+
+
+def _looks_at(view: dict[str, Any], p: dict[str, float], *, max_range_m: float = 3.5) -> bool:
+    """Did a frame (pose + intrinsics) have ``p`` inside its image within sensor range?
+    (Mason 2012 Sec. III: an object that should be seen but is not; occlusion is not
+    modelled here.)"""
+    pose, intr = view["pose"], view["intrinsics"]
+    q = pose["orientation"]
+    x, y, z, w = q["x"], q["y"], q["z"], q["w"]
+    # rotation matrix of the camera (map <- camera), then map -> camera = R^T (p - t)
+    r = [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ]
+    d = [
+        p["x"] - pose["position"]["x"],
+        p["y"] - pose["position"]["y"],
+        p["z"] - pose["position"]["z"],
+    ]
+    cam = [sum(r[i][k] * d[i] for i in range(3)) for k in range(3)]
+    if not 0.3 < cam[2] <= max_range_m:
+        return False
+    u = intr["fx"] * cam[0] / cam[2] + intr["cx"]
+    v = intr["fy"] * cam[1] / cam[2] + intr["cy"]
+    margin = 0.05
+    return (
+        margin * intr["width"] <= u <= (1 - margin) * intr["width"]
+        and margin * intr["height"] <= v <= (1 - margin) * intr["height"]
+    )

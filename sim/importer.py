@@ -1,0 +1,121 @@
+"""``objectworld import tum``: POST a TUM RGB-D sequence through the HTTP API, and read the
+mOSD labelled scenes."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from models.frames import FrameAccepted
+from service.client import Client
+from sim.tum import Camera, read_camera, read_sequence
+from worker.geometry import matrix_to_quaternion
+
+
+def pose_dict(pose: np.ndarray) -> dict[str, dict[str, float]]:
+    q = matrix_to_quaternion(pose[:3, :3])
+    t = pose[:3, 3]
+    return {
+        "position": {"x": float(t[0]), "y": float(t[1]), "z": float(t[2])},
+        "orientation": {"x": float(q[0]), "y": float(q[1]), "z": float(q[2]), "w": float(q[3])},
+    }
+
+
+def frame_meta(
+    *, robot_id: str, map_id: str, frame_id: str, stamp: float, camera: Camera, pose: np.ndarray
+) -> dict[str, Any]:
+    return {
+        "robot_id": robot_id,
+        "map_id": map_id,
+        "frame_id": frame_id,
+        "stamp": stamp,
+        "intrinsics": camera.intrinsics(),
+        "depth_scale": camera.depth_scale,
+        "pose": pose_dict(pose),
+    }
+
+
+def import_tum(
+    directory: Path,
+    client: Client,
+    *,
+    robot_id: str,
+    map_id: str,
+    intrinsics: str | None = None,
+    depth_scale: float | None = None,
+    limit: int | None = None,
+    rate_hz: float | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> list[FrameAccepted]:
+    """POST every associated frame; frame ids are ``<map>_<stamp>`` so a re-run is idempotent."""
+    camera = read_camera(Path(directory), intrinsics=intrinsics, depth_scale=depth_scale)
+    accepted = []
+    interval = 1.0 / rate_hz if rate_hz else 0.0
+    next_at = time.monotonic()
+    for n, frame in enumerate(read_sequence(Path(directory))):
+        if limit is not None and n >= limit:
+            break
+        if interval:
+            time.sleep(max(0.0, next_at - time.monotonic()))
+            next_at += interval
+        meta = frame_meta(
+            robot_id=robot_id,
+            map_id=map_id,
+            frame_id=f"{map_id}_{frame.stamp:.6f}",
+            stamp=frame.stamp,
+            camera=camera,
+            pose=frame.pose,
+        )
+        accepted.append(client.post_frame(meta, frame.rgb.read_bytes(), frame.depth.read_bytes()))
+        if progress:
+            progress(1)
+    return accepted
+
+
+@dataclass(frozen=True)
+class LabelledScene:
+    """One mOSD scene: images as stored, the label image and the frame meta."""
+
+    name: str
+    color: bytes
+    depth: bytes
+    labels: np.ndarray  # (H, W) uint16: 0 no depth, 1-9 table, >= 20 one object each
+    meta: dict[str, Any]
+
+    def object_masks(self) -> dict[int, np.ndarray]:
+        return {int(v): self.labels == v for v in np.unique(self.labels) if v >= 20}
+
+
+def read_mosd(directory: Path) -> Iterator[LabelledScene]:
+    """Scenes ``learnN`` (or any ``NAME.color.png`` with depth, label and json) in order."""
+    directory = Path(directory)
+    names = sorted(
+        (p.name[: -len(".color.png")] for p in directory.glob("*.color.png")),
+        key=lambda s: (len(s), s),
+    )
+    if not names:
+        raise FileNotFoundError(f"{directory} has no *.color.png scenes")
+    for name in names:
+        info = json.loads((directory / f"{name}.json").read_text())
+        labels = cv2.imread(str(directory / f"{name}.label.png"), cv2.IMREAD_UNCHANGED)
+        if labels is None:
+            raise FileNotFoundError(f"{directory / name}.label.png is missing or unreadable")
+        meta = {
+            "intrinsics": info["intrinsics"],
+            "depth_scale": float(info.get("depth_scale", 1000.0)),
+            "pose": info["pose"],
+        }
+        yield LabelledScene(
+            name,
+            (directory / f"{name}.color.png").read_bytes(),
+            (directory / f"{name}.depth.png").read_bytes(),
+            labels,
+            meta,
+        )

@@ -1,0 +1,175 @@
+"""Association tests between two segments (Mason 2014 Sec. VI).
+
+Instance level (VI-A): 1 cm voxel overlap after ICP correction, |S n T| > 0.1 |S| and
+>= 0.1 |T|, or one set a subset of the other. Class level (VI-B): sliding-window colour
+histogram distance (total variation) with the z_s / z_t scale correction <= H, the ratio of
+each of height, width and depth >= V, VFH chi-square <= F; pairs whose viewing depths differ
+by more than 1 m are skipped.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from worker.descriptors import HIST_BINS, VOXEL_BITS, bin_image
+from worker.vfh import chi_square
+
+OVERLAP_FRACTION = 0.1
+#: Deviation from the paper, measured on the simulator: with 3 cm / 1.5 deg localization
+#: error and Kinect noise, two views of the same object still disagree by about a voxel
+#: after ICP; counting a voxel as shared when the other set has one within 1 voxel raised
+#: the pass rate of same-instance pairs (see docs/benchmarks.md).
+DEFAULT_TOLERANCE_VOXELS = 1
+MAX_DEPTH_DIFFERENCE_M = 1.0
+#: crops are compared at no more than this many pixels on a side
+MATCH_MAX_SIDE_PX = 64
+#: a window counts only if it covers this fraction of the smaller segment's mask
+MIN_WINDOW_COVERAGE = 0.5
+
+
+@dataclass(frozen=True)
+class ClassThresholds:
+    """Mason 2014 Sec. VII-A: H=0.21, V=0.84, F=121 on Willow Garage (Mobile Objects:
+    H=0.35, V=0.71, F=291)."""
+
+    histogram: float = 0.21
+    dimension_ratio: float = 0.84
+    vfh: float = 121.0
+
+    def accepts(self, scores: ClassScores) -> bool:
+        return (
+            scores.histogram <= self.histogram
+            and scores.dimension_ratio >= self.dimension_ratio
+            and scores.vfh <= self.vfh
+        )
+
+
+@dataclass(frozen=True)
+class ClassScores:
+    histogram: float
+    dimension_ratio: float
+    vfh: float
+
+
+def dilate_keys(keys: np.ndarray, radius: int) -> np.ndarray:
+    """Voxel keys grown by ``radius`` voxels in each axis (a (2r+1)^3 neighbourhood)."""
+    if radius <= 0:
+        return keys
+    steps = np.arange(-radius, radius + 1, dtype=np.int64)
+    di, dj, dk = (g.reshape(-1) for g in np.meshgrid(steps, steps, steps, indexing="ij"))
+    offsets = (di << (2 * VOXEL_BITS)) + (dj << VOXEL_BITS) + dk
+    return np.unique((keys[:, None] + offsets[None, :]).reshape(-1))
+
+
+def voxel_overlap(
+    s: np.ndarray, t: np.ndarray, *, fraction: float = OVERLAP_FRACTION, tolerance: int = 0
+) -> tuple[bool, int, int]:
+    """Mason 2014 Sec. VI-A overlap test for sorted unique voxel keys: same instance if
+    |S n T| > fraction |S| and >= fraction |T|, or one set is a subset of the other.
+
+    With ``tolerance`` > 0 a voxel of one set counts as shared when the other set has a
+    voxel within that many voxels (our deviation; see DEFAULT_TOLERANCE_VOXELS). Returns
+    (same?, shared voxels of S, shared voxels of T)."""
+    if len(s) == 0 or len(t) == 0:
+        return False, 0, 0
+    if tolerance > 0:
+        s_in_t = int(np.isin(s, dilate_keys(t, tolerance), assume_unique=True).sum())
+        t_in_s = int(np.isin(t, dilate_keys(s, tolerance), assume_unique=True).sum())
+    else:
+        s_in_t = t_in_s = int(np.intersect1d(s, t, assume_unique=True).size)
+    subset = s_in_t == len(s) or t_in_s == len(t)
+    same = (s_in_t > fraction * len(s) and t_in_s >= fraction * len(t)) or subset
+    return same, s_in_t, t_in_s
+
+
+def dimension_ratio(a: tuple[float, float, float], b: tuple[float, float, float]) -> float:
+    """The smallest of min/max over height, width and depth."""
+    ratios = [min(x, y) / max(x, y) if max(x, y) > 0 else 1.0 for x, y in zip(a, b, strict=True)]
+    return float(min(ratios))
+
+
+def _prepare(crop: np.ndarray, scale: float, max_side: int) -> tuple[np.ndarray, np.ndarray]:
+    h, w = crop.shape[:2]
+    scale = min(scale, max_side / max(h, w))
+    if scale < 1.0:
+        size = (max(1, round(w * scale)), max(1, round(h * scale)))
+        crop = cv2.resize(crop, size, interpolation=cv2.INTER_AREA)
+    mask = crop[..., 3] > 127
+    bins = bin_image(crop[..., :3])
+    onehot = np.zeros((HIST_BINS**3, *mask.shape), dtype=np.float32)
+    yy, xx = np.nonzero(mask)
+    onehot[bins[yy, xx], yy, xx] = 1.0
+    integral = np.zeros((HIST_BINS**3, mask.shape[0] + 1, mask.shape[1] + 1), dtype=np.float32)
+    integral[:, 1:, 1:] = onehot.cumsum(axis=1).cumsum(axis=2)
+    return integral, mask
+
+
+def _box_hist(
+    integral: np.ndarray, y0: np.ndarray, x0: np.ndarray, y1: np.ndarray, x1: np.ndarray
+) -> np.ndarray:
+    return integral[:, y1, x1] - integral[:, y0, x1] - integral[:, y1, x0] + integral[:, y0, x0]
+
+
+def histogram_distance(
+    crop_a: np.ndarray,
+    ppm_a: float,
+    crop_b: np.ndarray,
+    ppm_b: float,
+    *,
+    stride_px: int = 2,
+    max_side_px: int = MATCH_MAX_SIDE_PX,
+) -> float:
+    """Sliding-window colour-histogram distance between two RGBA segment crops.
+
+    ``ppm_*`` is each crop's pixels per metre at the segment (focal length x crop scale /
+    viewing depth). The nearer, finer crop is first scaled down to the other's resolution
+    (the paper's z_s / z_t correction, done by shrinking rather than enlarging so no pixel
+    is invented); then the smaller crop is swept over the larger and the total-variation
+    distance of the masked histograms of the overlap is taken at every offset; the answer
+    is the minimum (Mason 2014 Sec. VI-B, Fig. 3)."""
+    ra, rb = min(1.0, ppm_b / ppm_a), min(1.0, ppm_a / ppm_b)
+    ia, ma = _prepare(crop_a, ra, max_side_px)
+    ib, mb = _prepare(crop_b, rb, max_side_px)
+    if ma.sum() == 0 or mb.sum() == 0:
+        return 1.0
+    if ma.size > mb.size:  # sweep the smaller over the larger
+        ia, ma, ib, mb = ib, mb, ia, ma
+    ha, wa = ma.shape
+    hb, wb = mb.shape
+    dys = np.arange(min(0, hb - ha), max(0, hb - ha) + 1, stride_px)
+    dxs = np.arange(min(0, wb - wa), max(0, wb - wa) + 1, stride_px)
+    dy, dx = (g.reshape(-1) for g in np.meshgrid(dys, dxs, indexing="ij"))
+    # overlap in b's coordinates and in a's
+    by0, by1 = np.maximum(dy, 0), np.minimum(dy + ha, hb)
+    bx0, bx1 = np.maximum(dx, 0), np.minimum(dx + wa, wb)
+    ay0, ay1, ax0, ax1 = by0 - dy, by1 - dy, bx0 - dx, bx1 - dx
+    hist_a = _box_hist(ia, ay0, ax0, ay1, ax1)
+    hist_b = _box_hist(ib, by0, bx0, by1, bx1)
+    na, nb = hist_a.sum(axis=0), hist_b.sum(axis=0)
+    need = MIN_WINDOW_COVERAGE * min(ma.sum(), mb.sum())
+    ok = (na >= need) & (nb >= need)
+    if not ok.any():
+        return 1.0
+    pa = hist_a[:, ok] / na[ok]
+    pb = hist_b[:, ok] / nb[ok]
+    return float(0.5 * np.abs(pa - pb).sum(axis=0).min())
+
+
+def class_scores(
+    crop_a: np.ndarray,
+    ppm_a: float,
+    dims_a: tuple[float, float, float],
+    vfh_a: np.ndarray,
+    crop_b: np.ndarray,
+    ppm_b: float,
+    dims_b: tuple[float, float, float],
+    vfh_b: np.ndarray,
+) -> ClassScores:
+    return ClassScores(
+        histogram=histogram_distance(crop_a, ppm_a, crop_b, ppm_b),
+        dimension_ratio=dimension_ratio(dims_a, dims_b),
+        vfh=chi_square(vfh_a, vfh_b),
+    )

@@ -1,0 +1,176 @@
+"""Conversions between the perception dataclasses and the documents the store keeps."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+from bson import Binary
+
+from models.frames import FrameDoc
+from worker.descriptors import decode_keys, encode_keys
+from worker.pipeline import SegmentDescriptor
+from worker.planes import PlaneState
+
+
+def plane_from_doc(doc: dict[str, Any]) -> PlaneState:
+    return PlaneState(
+        id=int(doc["_id"]),
+        height=float(doc["height"]),
+        normal=np.asarray(doc["normal"], dtype=np.float64),
+        hull=np.asarray(doc["hull"], dtype=np.float64),
+        area=float(doc["area"]),
+        support=int(doc["support"]),
+        observations=int(doc.get("observations", 1)),
+        is_floor=bool(doc.get("is_floor")),
+    )
+
+
+def plane_doc(p: PlaneState) -> dict[str, Any]:
+    return {
+        "_id": p.id,
+        "height": p.height,
+        "normal": p.normal.tolist(),
+        "hull": p.hull.tolist(),
+        "area": p.area,
+        "support": p.support,
+        "observations": p.observations,
+        "is_floor": 1 if p.is_floor else 0,
+    }
+
+
+def vec(v: np.ndarray) -> dict[str, float]:
+    return {"x": float(v[0]), "y": float(v[1]), "z": float(v[2])}
+
+
+def encode_png(image: np.ndarray) -> bytes:
+    if image.ndim == 3 and image.shape[2] == 4:
+        image = cv2.cvtColor(image, cv2.COLOR_RGBA2BGRA)
+    ok, buf = cv2.imencode(".png", image)
+    if not ok:
+        raise ValueError("PNG encoding failed")
+    return buf.tobytes()
+
+
+def decode_rgba(data: bytes) -> np.ndarray:
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    return cv2.cvtColor(image, cv2.COLOR_BGRA2RGBA)
+
+
+def ply_bytes(points: np.ndarray, colors: np.ndarray) -> bytes:
+    """Binary little-endian PLY of coloured points (readable by Open3D)."""
+    header = (
+        "ply\nformat binary_little_endian 1.0\n"
+        f"element vertex {len(points)}\n"
+        "property float x\nproperty float y\nproperty float z\n"
+        "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n"
+    ).encode()
+    row = np.dtype(
+        [("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("r", "u1"), ("g", "u1"), ("b", "u1")]
+    )
+    body = np.empty(len(points), dtype=row)
+    body["x"], body["y"], body["z"] = points[:, 0], points[:, 1], points[:, 2]
+    body["r"], body["g"], body["b"] = colors[:, 0], colors[:, 1], colors[:, 2]
+    return header + body.tobytes()
+
+
+def segment_id(frame_id: str, index: int) -> str:
+    return f"{frame_id}:{index}"
+
+
+def segment_doc(frame: FrameDoc, d: SegmentDescriptor, ply_blob: str) -> dict[str, Any]:
+    """The stored form of one segment (binary descriptors as BSON binary)."""
+    return {
+        "_id": segment_id(frame.id, d.index),
+        "map_id": frame.map_id,
+        "frame_id": frame.id,
+        "robot_id": frame.robot_id,
+        "stamp": frame.stamp.timestamp(),
+        "index": d.index,
+        "plane_id": d.plane_id,
+        "pixel_box": list(d.pixel_box),
+        "pixel_count": d.pixel_count,
+        "mask": d.rle,
+        "centroid": vec(d.centroid),
+        "aabb_min": vec(d.aabb_min),
+        "aabb_max": vec(d.aabb_max),
+        "dims": {
+            "height": d.dims.height,
+            "width": d.dims.width,
+            "depth": d.dims.depth,
+            "volume": d.dims.volume,
+            "yaw_deg": d.dims.yaw_deg,
+        },
+        "view_depth_m": d.view_depth_m,
+        "viewpoint": vec(np.asarray(frame.pose.position.as_tuple())),
+        "voxels": Binary(encode_keys(d.voxels)),
+        "voxel_count": int(len(d.voxels)),
+        "hull": d.hull.tolist(),
+        "cells": d.cells,
+        "color_hist": [float(x) for x in d.color_hist],
+        "vfh": Binary(d.vfh.astype("<f4").tobytes()),
+        "crop_png": Binary(encode_png(d.crop)),
+        "crop_scale": d.crop_scale,
+        "pixels_per_metre": d.pixels_per_metre,
+        "orb": Binary(d.orb_descriptors.tobytes()),
+        "orb_xy": Binary(d.orb_xy.astype("<f4").tobytes()),
+        "orb_count": int(len(d.orb_descriptors)),
+        "ply_blob": ply_blob,
+    }
+
+
+@dataclass
+class Candidate:
+    """An earlier segment as association sees it (decoded lazily where costly)."""
+
+    id: str
+    frame_id: str
+    stamp: float
+    instance_id: int | None
+    class_id: int | None
+    hull: np.ndarray
+    dims: tuple[float, float, float]
+    view_depth_m: float
+    pixels_per_metre: float
+    raw: dict[str, Any] = field(repr=False)
+
+    @property
+    def voxels(self) -> np.ndarray:
+        return decode_keys(bytes(self.raw["voxels"]))
+
+    @property
+    def vfh(self) -> np.ndarray:
+        return np.frombuffer(bytes(self.raw["vfh"]), dtype="<f4").astype(np.float64)
+
+    @property
+    def crop(self) -> np.ndarray:
+        return decode_rgba(bytes(self.raw["crop_png"]))
+
+
+def candidate(doc: dict[str, Any]) -> Candidate:
+    dims = doc["dims"]
+    return Candidate(
+        id=doc["_id"],
+        frame_id=doc["frame_id"],
+        stamp=float(doc["stamp"]),
+        instance_id=doc.get("instance_id") or None,
+        class_id=doc.get("class_id") or None,
+        hull=np.asarray(doc["hull"], dtype=np.float64),
+        dims=(float(dims["height"]), float(dims["width"]), float(dims["depth"])),
+        view_depth_m=float(doc["view_depth_m"]),
+        pixels_per_metre=float(doc["pixels_per_metre"]),
+        raw=doc,
+    )
+
+
+def sighting(frame: FrameDoc, d: SegmentDescriptor, seg_id: str) -> dict[str, Any]:
+    return {
+        "stamp": frame.stamp.timestamp(),
+        "map_id": frame.map_id,
+        "position": vec(d.centroid),
+        "plane_id": d.plane_id,
+        "frame_id": frame.id,
+        "segment_id": seg_id,
+    }

@@ -1,0 +1,65 @@
+"""Surface normals of an organized point cloud (an image of 3-D points), from smoothed
+image-space gradients (the "average 3-D gradient" integral-image method of Holzer et al.,
+as in PCL's IntegralImageNormalEstimation)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+
+def _box_mean(image: np.ndarray, valid: np.ndarray, size: int) -> np.ndarray:
+    """Mean of valid pixels in a size x size window (NaN where no valid pixel)."""
+    weight = cv2.boxFilter(valid.astype(np.float32), -1, (size, size), normalize=False)
+    out = np.empty_like(image)
+    for c in range(image.shape[2]):
+        channel = np.where(valid, image[..., c], 0.0).astype(np.float32)
+        out[..., c] = cv2.boxFilter(channel, -1, (size, size), normalize=False)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out /= weight[..., None]
+    out[weight < 1] = np.nan
+    return out
+
+
+def organized_normals(
+    points: np.ndarray,
+    viewpoint: np.ndarray,
+    *,
+    smoothing_px: int = 9,
+    step_px: int = 4,
+    max_depth_change: float = 0.03,
+) -> np.ndarray:
+    """Unit normals (H, W, 3) oriented towards ``viewpoint``; NaN where undefined.
+
+    Parameters
+    ----------
+    points : (H, W, 3) points, NaN where there is no reading
+    viewpoint : (3,) camera position in the same frame
+    smoothing_px : window of the mean filter applied before differencing
+    step_px : half-distance of the central differences
+    max_depth_change : relative range change (fraction of range) above which a pixel
+        straddles a depth discontinuity and gets no normal
+    """
+    if points.ndim != 3 or points.shape[2] != 3:
+        raise ValueError("points must be (H, W, 3)")
+    valid = np.isfinite(points).all(axis=2)
+    smooth = _box_mean(points.astype(np.float32), valid, smoothing_px)
+    s = step_px
+    dx = np.full_like(smooth, np.nan)
+    dy = np.full_like(smooth, np.nan)
+    dx[:, s:-s] = smooth[:, 2 * s :] - smooth[:, : -2 * s]
+    dy[s:-s, :] = smooth[2 * s :, :] - smooth[: -2 * s, :]
+    normals = np.cross(dx, dy)
+    norm = np.linalg.norm(normals, axis=2, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        normals = normals / norm
+    to_view = viewpoint.reshape(1, 1, 3) - points
+    flip = np.sum(normals * to_view, axis=2) < 0
+    normals[flip] *= -1
+    # no normal across depth discontinuities (the window mixes two surfaces)
+    rng = np.linalg.norm(to_view, axis=2)
+    rng_s = np.linalg.norm(viewpoint.reshape(1, 1, 3) - smooth, axis=2)
+    with np.errstate(invalid="ignore"):
+        broken = np.abs(rng - rng_s) > max_depth_change * rng
+    normals[~valid | broken | ~np.isfinite(norm[..., 0])] = np.nan
+    return normals

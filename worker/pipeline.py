@@ -1,0 +1,330 @@
+"""One frame through Mason 2014's perception steps (Sec. IV-VI), as pure functions: map-frame
+geometry, plane observations, the global plane state update, segments and descriptors.
+Association with earlier segments needs the store and lives in ``worker/jobs``."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import cv2
+import numpy as np
+import open3d as o3d
+
+from worker.descriptors import (
+    Dimensions,
+    color_crop,
+    color_histogram,
+    dimensions,
+    footprint_cells,
+    mask_rle,
+    orb_features,
+    pixel_box,
+    voxel_keys,
+)
+from worker.geometry import backproject, depth_to_metres, transform_points
+from worker.normals import organized_normals
+from worker.planes import (
+    PlaneObservation,
+    PlaneState,
+    detect_horizontal_planes,
+    matching_planes,
+    merge_observation,
+    merge_planes,
+)
+from worker.polygons import convex_hull
+from worker.registration import IcpParams, downsample
+from worker.segmentation import SegmentMask, segment_frame
+from worker.vfh import vfh
+
+REFERENCE_PIXELS = 640 * 480
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Parameters of the perception steps; counts are for 640x480 and scale with the image."""
+
+    min_depth_m: float = 0.3
+    max_depth_m: float = 6.0
+    max_segment_depth_m: float = 4.0  # farther points are too noisy to be segmented
+    min_plane_points: int = 2000
+    plane_height_tolerance_m: float = 0.03
+    floor_z_m: float | None = 0.0  # REP 103 mobile bases: map z = 0 on the floor
+    floor_tolerance_m: float = 0.15
+    min_segment_points: int = 200
+    max_extent_m: float = 0.7  # Mason 2012
+    min_height_m: float = 0.02
+    voxel_m: float = 0.01  # Mason 2014 Sec. VI-A
+    cell_m: float = 0.1
+    ply_voxel_m: float = 0.005
+    #: geometry is computed on images at most this wide (640x480 -> 320x240); colour crops
+    #: and masks are reported at the frame's own resolution
+    processing_width: int = 320
+    icp: IcpParams = field(default_factory=IcpParams)
+
+    def scaled_count(self, count: int, pixels: int) -> int:
+        return max(20, int(round(count * pixels / REFERENCE_PIXELS)))
+
+    def is_floor(self, height: float) -> bool:
+        return self.floor_z_m is not None and abs(height - self.floor_z_m) <= self.floor_tolerance_m
+
+
+@dataclass(frozen=True)
+class FrameGeometry:
+    """A frame at processing resolution (every ``scale``-th pixel of the original)."""
+
+    color: np.ndarray  # (H, W, 3) RGB, area-averaged to the processing resolution
+    points: np.ndarray  # (H, W, 3) map frame, NaN where no reading
+    depth_m: np.ndarray  # (H, W) camera z, NaN where no reading
+    normals: np.ndarray  # (H, W, 3) map frame, towards the camera
+    viewpoint: np.ndarray  # (3,) camera position in the map
+    fx: float  # at processing resolution
+    scale: int = 1
+    full_size: tuple[int, int] = (0, 0)  # (H, W) of the original frame
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.depth_m.shape  # type: ignore[return-value]
+
+    def full_pixels(self, pixels: np.ndarray) -> np.ndarray:
+        """Flat indices in the original image of the pixels covered by processing pixels."""
+        if self.scale == 1:
+            return pixels
+        h, w = self.shape
+        full_h, full_w = self.full_size
+        v, u = np.divmod(pixels, w)
+        s = self.scale
+        dv, du = np.divmod(np.arange(s * s), s)
+        vv = (v[:, None] * s + dv[None, :]).reshape(-1)
+        uu = (u[:, None] * s + du[None, :]).reshape(-1)
+        keep = (vv < full_h) & (uu < full_w)
+        return np.sort(vv[keep] * full_w + uu[keep])
+
+
+def frame_geometry(
+    color: np.ndarray,
+    depth: np.ndarray,
+    depth_scale: float,
+    intrinsics: tuple[float, float, float, float],
+    camera_to_map: np.ndarray,
+    config: PipelineConfig,
+) -> FrameGeometry:
+    """Step 1: back-project with the intrinsics, move to the map frame with the pose.
+
+    Frames wider than ``config.processing_width`` are subsampled by an integer factor
+    (nearest pixel for depth, so no depth is invented across edges; area average for
+    colour), and the intrinsics scaled to match."""
+    full_h, full_w = depth.shape
+    if color.shape[:2] != (full_h, full_w):
+        raise ValueError("color and depth must have the same size")
+    scale = max(1, full_w // config.processing_width)
+    fx, fy, cx, cy = intrinsics
+    if scale > 1:
+        depth = depth[::scale, ::scale]
+        small = (depth.shape[1], depth.shape[0])
+        color = cv2.resize(color, small, interpolation=cv2.INTER_AREA)
+        fx, fy = fx / scale, fy / scale
+        cx, cy = (cx + 0.5) / scale - 0.5, (cy + 0.5) / scale - 0.5
+    h, w = depth.shape
+    cam, index = backproject(
+        depth_to_metres(depth, depth_scale),
+        fx,
+        fy,
+        cx,
+        cy,
+        min_depth_m=config.min_depth_m,
+        max_depth_m=config.max_depth_m,
+    )
+    points = np.full((h * w, 3), np.nan)
+    points[index] = transform_points(camera_to_map, cam)
+    depth_m = np.full(h * w, np.nan)
+    depth_m[index] = cam[:, 2]
+    points = points.reshape(h, w, 3)
+    viewpoint = camera_to_map[:3, 3].copy()
+    return FrameGeometry(
+        color=color,
+        points=points,
+        depth_m=depth_m.reshape(h, w),
+        normals=organized_normals(
+            points, viewpoint, smoothing_px=max(3, 9 // scale) | 1, step_px=max(1, 4 // scale)
+        ),
+        viewpoint=viewpoint,
+        fx=float(fx),
+        scale=scale,
+        full_size=(full_h, full_w),
+    )
+
+
+def observe_planes(geom: FrameGeometry, config: PipelineConfig) -> list[PlaneObservation]:
+    """Step 2a: horizontal plane patches in this frame."""
+    h, w = geom.shape
+    return detect_horizontal_planes(
+        geom.points,
+        geom.normals,
+        geom.depth_m,
+        min_points=config.scaled_count(config.min_plane_points, h * w),
+    )
+
+
+@dataclass
+class PlaneUpdate:
+    planes: list[PlaneState]  # the whole plane state after the update
+    changed: set[int]  # ids written (new or grown)
+    merged: dict[int, int]  # id -> the id it merged into
+    observed: list[int]  # plane id of each observation
+
+
+def update_plane_state(
+    planes: list[PlaneState],
+    observations: list[PlaneObservation],
+    new_id: Callable[[], int],
+    config: PipelineConfig,
+) -> PlaneUpdate:
+    """Step 2b: merge observations into the global plane state (same height within
+    tolerance and overlapping hull -> one plane whose hull grows). When an observation
+    bridges several planes they become one; the oldest id survives."""
+    state = {p.id: p for p in planes}
+    changed: set[int] = set()
+    merged: dict[int, int] = {}
+    observed = []
+    for obs in observations:
+        matches = matching_planes(
+            obs, list(state.values()), height_tolerance_m=config.plane_height_tolerance_m
+        )
+        if not matches:
+            pid = new_id()
+            hull = obs.hull
+            state[pid] = PlaneState(
+                pid,
+                obs.height,
+                obs.normal,
+                hull,
+                obs.area,
+                obs.point_count,
+                is_floor=config.is_floor(obs.height),
+            )
+            changed.add(pid)
+            observed.append(pid)
+            continue
+        keep = min(matches, key=lambda p: p.id)
+        grown = merge_observation(keep, obs)
+        for other in matches:
+            if other.id != keep.id:
+                grown = merge_planes(grown, other)
+                merged[other.id] = keep.id
+                del state[other.id]
+                changed.discard(other.id)
+        state[keep.id] = replace(grown, is_floor=config.is_floor(grown.height))
+        changed.add(keep.id)
+        observed.append(keep.id)
+    for old, new in list(merged.items()):  # chains: a -> b -> c
+        while new in merged:
+            new = merged[new]
+        merged[old] = new
+    return PlaneUpdate(sorted(state.values(), key=lambda p: p.id), changed, merged, observed)
+
+
+def find_segments(
+    geom: FrameGeometry, planes: list[PlaneState], config: PipelineConfig
+) -> list[SegmentMask]:
+    """Step 3: segments over the non-floor supporting planes."""
+    h, w = geom.shape
+    support = [p for p in planes if not p.is_floor]
+    depth = np.where(geom.depth_m <= config.max_segment_depth_m, geom.depth_m, np.nan)
+    points = np.where(np.isfinite(depth)[..., None], geom.points, np.nan)
+    masks = segment_frame(
+        points,
+        depth,
+        support,
+        min_points=config.scaled_count(config.min_segment_points, h * w),
+        max_extent_m=config.max_extent_m,
+        min_height_m=config.min_height_m,
+    )
+    return [replace(m, plane=planes.index(support[m.plane])) for m in masks]
+
+
+@dataclass(frozen=True)
+class SegmentDescriptor:
+    """Everything step 4 computes for one segment (map frame unless noted)."""
+
+    index: int
+    plane_id: int
+    pixels: np.ndarray  # at processing resolution
+    pixel_box: tuple[int, int, int, int]  # at the frame's resolution, like rle and pixel_count
+    rle: dict[str, object]
+    pixel_count: int
+    centroid: np.ndarray
+    aabb_min: np.ndarray
+    aabb_max: np.ndarray
+    dims: Dimensions
+    view_depth_m: float
+    voxels: np.ndarray
+    hull: np.ndarray
+    cells: list[int]
+    color_hist: np.ndarray
+    vfh: np.ndarray
+    crop: np.ndarray  # RGBA, alpha = mask
+    crop_scale: float
+    pixels_per_metre: float  # of the crop, at the segment's depth (for histogram matching)
+    orb_xy: np.ndarray
+    orb_descriptors: np.ndarray
+    ply_points: np.ndarray  # downsampled coloured points for export
+    ply_colors: np.ndarray
+
+    @property
+    def dims_tuple(self) -> tuple[float, float, float]:
+        return (self.dims.height, self.dims.width, self.dims.depth)
+
+
+def describe_segment(
+    geom: FrameGeometry, mask: SegmentMask, plane: PlaneState, index: int, config: PipelineConfig
+) -> SegmentDescriptor:
+    """Step 4: descriptors of one segment."""
+    h, w = geom.shape
+    flat_points = geom.points.reshape(-1, 3)
+    pts = flat_points[mask.pixels]
+    normals = geom.normals.reshape(-1, 3)[mask.pixels]
+    rgb = geom.color.reshape(-1, 3)[mask.pixels]
+    voxels = voxel_keys(pts, config.voxel_m)
+    hull = convex_hull(pts[:, :2])
+    box = pixel_box(mask.pixels, w)
+    crop, crop_scale = color_crop(geom.color, mask.pixels, box)
+    full = geom.full_pixels(mask.pixels)
+    full_w = geom.full_size[1] or w
+    view_depth = float(np.nanmean(geom.depth_m.reshape(-1)[mask.pixels]))
+    orb_xy, orb_desc = orb_features(geom.color, mask.pixels, box)
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    cloud.colors = o3d.utility.Vector3dVector(rgb.astype(np.float64) / 255.0)
+    sample = cloud.voxel_down_sample(config.ply_voxel_m)
+    return SegmentDescriptor(
+        index=index,
+        plane_id=plane.id,
+        pixels=mask.pixels,
+        pixel_box=pixel_box(full, full_w),
+        rle=mask_rle(full, full_w),
+        pixel_count=int(len(full)),
+        centroid=pts.mean(axis=0),
+        aabb_min=pts.min(axis=0),
+        aabb_max=pts.max(axis=0),
+        dims=dimensions(pts, plane.height, len(voxels), config.voxel_m),
+        view_depth_m=view_depth,
+        voxels=voxels,
+        hull=hull,
+        cells=footprint_cells(hull, config.cell_m),
+        color_hist=color_histogram(rgb),
+        vfh=vfh(pts, normals, geom.viewpoint),
+        crop=crop,
+        crop_scale=crop_scale,
+        pixels_per_metre=geom.fx * crop_scale / max(view_depth, 1e-3),
+        orb_xy=orb_xy,
+        orb_descriptors=orb_desc,
+        ply_points=np.asarray(sample.points, dtype=np.float32),
+        ply_colors=np.clip(np.asarray(sample.colors) * 255, 0, 255).astype(np.uint8),
+    )
+
+
+def icp_cloud(geom: FrameGeometry, config: PipelineConfig) -> np.ndarray:
+    """The frame's downsampled map-frame cloud kept for later ICP against other frames."""
+    flat = geom.points.reshape(-1, 3)
+    valid = np.isfinite(flat).all(axis=1)
+    return downsample(flat[valid], config.icp.voxel_m)

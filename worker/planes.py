@@ -1,0 +1,212 @@
+"""Horizontal supporting planes (Mason 2014 Sec. V, after Trevor et al.): detection in one
+frame and merging into the map's global plane state (same height, overlapping hull)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import cv2
+import numpy as np
+
+from worker.polygons import convex_hull, hull_area, hulls_overlap, inside_convex
+
+#: The height of a merged plane follows new observations with at most this weight cap.
+MAX_HEIGHT_WEIGHT = 200_000
+
+
+@dataclass(frozen=True)
+class PlaneObservation:
+    """A horizontal plane patch seen in one frame."""
+
+    height: float  # map z of the surface, metres
+    normal: np.ndarray  # (3,) unit, z up
+    hull: np.ndarray  # (K, 2) convex hull of the inliers' x, y (counter-clockwise)
+    area: float  # hull area, m^2
+    point_count: int
+    pixels: np.ndarray  # flat pixel indices of the inliers
+
+
+@dataclass(frozen=True)
+class PlaneState:
+    """One supporting plane of the global plane state of a map."""
+
+    id: int
+    height: float
+    normal: np.ndarray
+    hull: np.ndarray
+    area: float
+    support: int  # points observed, for weighting
+    observations: int = 1
+    is_floor: bool = False
+
+
+def detect_horizontal_planes(
+    points: np.ndarray,
+    normals: np.ndarray,
+    depth_m: np.ndarray,
+    *,
+    max_tilt_deg: float = 10.0,
+    bin_m: float = 0.01,
+    tolerance_m: float = 0.015,
+    min_points: int = 2000,
+    min_extent_m: float = 0.15,
+    min_length_m: float = 0.4,
+) -> list[PlaneObservation]:
+    """Planes whose normals are within ``max_tilt_deg`` of +z, by height histogram peaks,
+    split into image-connected patches of at least ``min_points`` inliers.
+
+    Parameters
+    ----------
+    points, normals : (H, W, 3) map-frame points and unit normals (NaN where invalid)
+    depth_m : (H, W) camera depth of each pixel, for the noise-dependent plane thickness
+    tolerance_m : base half-thickness of a plane; grows with the sensor noise at range
+    min_extent_m, min_length_m : a patch must be at least this wide and this long (the top
+        of a carton is horizontal too, but it is an object, not a supporting surface)
+    """
+    h, w, _ = points.shape
+    nz = normals[..., 2]
+    with np.errstate(invalid="ignore"):
+        candidate = np.isfinite(nz) & (nz > np.cos(np.radians(max_tilt_deg)))
+    z = points[..., 2]
+    zc = z[candidate]
+    if zc.size < min_points:
+        return []
+    lo = np.floor(zc.min() / bin_m) * bin_m
+    counts, edges = np.histogram(zc, bins=np.arange(lo, zc.max() + 2 * bin_m, bin_m))
+    smooth = np.convolve(counts, [1, 2, 1], mode="same") / 4.0
+    peaks = [
+        i
+        for i in range(len(smooth))
+        if smooth[i] >= min_points / 4
+        and smooth[i] >= (smooth[i - 1] if i > 0 else 0)
+        and smooth[i] > (smooth[i + 1] if i + 1 < len(smooth) else 0)
+    ]
+    peaks.sort(key=lambda i: -smooth[i])
+    taken = np.zeros((h, w), dtype=bool)
+    margin = 2.0 * depth_sigma_m(depth_m)  # thicker planes where the sensor is noisier
+    found: list[PlaneObservation] = []
+    kernel = np.ones((3, 3), np.uint8)
+    for i in peaks:
+        centre = 0.5 * (edges[i] + edges[i + 1])
+        band = candidate & ~taken & (np.abs(z - centre) < tolerance_m * 2)
+        if band.sum() < min_points:
+            continue
+        # refine the height on the band, then take the inliers around it
+        height0 = float(np.median(z[band]))
+        inliers = candidate & ~taken & (np.abs(z - height0) < tolerance_m + margin)
+        mask = cv2.morphologyEx(inliers.astype(np.uint8), cv2.MORPH_CLOSE, kernel) & inliers
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(
+            mask.astype(np.uint8), connectivity=8
+        )
+        for label in range(1, n):
+            if stats[label, cv2.CC_STAT_AREA] < min_points:
+                continue
+            pix = np.flatnonzero(labels.reshape(-1) == label)
+            obs = _fit(points.reshape(-1, 3)[pix], pix, min_extent_m, min_length_m)
+            if obs is not None:
+                found.append(obs)
+                taken.reshape(-1)[pix] = True
+    return found
+
+
+def depth_sigma_m(depth_m: np.ndarray) -> np.ndarray:
+    """Axial noise of a Kinect-class sensor at each depth (Nguyen et al. 2012); 0 if invalid."""
+    with np.errstate(invalid="ignore"):
+        sigma = 0.0012 + 0.0019 * np.maximum(depth_m - 0.4, 0.0) ** 2
+    return np.nan_to_num(sigma, nan=0.0)
+
+
+def _fit(
+    pts: np.ndarray, pixels: np.ndarray, min_extent_m: float, min_length_m: float
+) -> PlaneObservation | None:
+    xy = pts[:, :2]
+    design = np.column_stack([xy, np.ones(len(pts))])
+    coef, *_ = np.linalg.lstsq(design, pts[:, 2], rcond=None)
+    normal = np.array([-coef[0], -coef[1], 1.0])
+    normal /= np.linalg.norm(normal)
+    step = max(1, len(xy) // 4000)
+    (_, _), (a, b), _ = cv2.minAreaRect(xy[::step].astype(np.float32))
+    if min(a, b) < min_extent_m or max(a, b) < min_length_m:
+        return None
+    hull = convex_hull(xy)
+    return PlaneObservation(
+        height=float(np.median(pts[:, 2])),
+        normal=normal,
+        hull=hull,
+        area=hull_area(hull),
+        point_count=len(pts),
+        pixels=pixels,
+    )
+
+
+def matching_planes(
+    obs: PlaneObservation, planes: list[PlaneState], *, height_tolerance_m: float = 0.03
+) -> list[PlaneState]:
+    """Planes of the global state this observation belongs to: same height, hulls overlap."""
+    return [
+        p
+        for p in planes
+        if abs(p.height - obs.height) <= height_tolerance_m and hulls_overlap(p.hull, obs.hull)
+    ]
+
+
+def merge_observation(plane: PlaneState, obs: PlaneObservation) -> PlaneState:
+    """Grow a plane by an observation: hull of the union, support-weighted height/normal."""
+    w_old = min(plane.support, MAX_HEIGHT_WEIGHT)
+    w_new = obs.point_count
+    height = (plane.height * w_old + obs.height * w_new) / (w_old + w_new)
+    normal = plane.normal * w_old + obs.normal * w_new
+    hull = convex_hull(np.vstack([plane.hull, obs.hull]))
+    return replace(
+        plane,
+        height=float(height),
+        normal=normal / np.linalg.norm(normal),
+        hull=hull,
+        area=hull_area(hull),
+        support=plane.support + obs.point_count,
+        observations=plane.observations + 1,
+    )
+
+
+def merge_planes(survivor: PlaneState, other: PlaneState) -> PlaneState:
+    """Join two planes of the global state that turned out to be one."""
+    w1, w2 = min(survivor.support, MAX_HEIGHT_WEIGHT), min(other.support, MAX_HEIGHT_WEIGHT)
+    hull = convex_hull(np.vstack([survivor.hull, other.hull]))
+    normal = survivor.normal * w1 + other.normal * w2
+    return replace(
+        survivor,
+        height=float((survivor.height * w1 + other.height * w2) / (w1 + w2)),
+        normal=normal / np.linalg.norm(normal),
+        hull=hull,
+        area=hull_area(hull),
+        support=survivor.support + other.support,
+        observations=survivor.observations + other.observations,
+    )
+
+
+def supporting_plane_index(
+    xyz: np.ndarray,
+    planes: list[PlaneState],
+    *,
+    margin_m: float = 0.02,
+    max_height_m: float = 0.7,
+) -> tuple[np.ndarray, np.ndarray]:
+    """For each point, the index (into ``planes``) of the highest plane below it whose hull
+    (shrunk by ``margin_m``) contains it, within ``max_height_m``; -1 for none.
+
+    Returns (plane index per point, height above that plane)."""
+    best = np.full(len(xyz), -1, dtype=np.int64)
+    above = np.full(len(xyz), np.nan)
+    order = sorted(range(len(planes)), key=lambda i: planes[i].height)
+    for i in order:  # ascending: a higher plane overrides a lower one
+        plane = planes[i]
+        dz = xyz[:, 2] - plane.height
+        near = (dz > -0.05) & (dz <= max_height_m)
+        if not near.any():
+            continue
+        idx = np.flatnonzero(near)
+        inside = inside_convex(xyz[idx, :2], plane.hull, margin=margin_m)
+        idx = idx[inside]
+        best[idx] = i
+        above[idx] = dz[idx]
+    return best, above
