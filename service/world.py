@@ -204,30 +204,24 @@ class WorldQueries:
         self, map_id: str, at: datetime, bbox: tuple[float, float, float, float] | None
     ) -> list[ObjectAt]:
         """Every instance of the map at its last sighting at or before ``at``."""
+        t = ts(at)
         out = []
-        for row in self.store.segments.latest_per_instance(map_id, before=ts(at)):
-            c = row["centroid"]
-            if bbox and not (bbox[0] <= c["x"] <= bbox[2] and bbox[1] <= c["y"] <= bbox[3]):
+        for doc in self.store.instances.live_in_map(map_id):
+            first, last = doc.get("first_seen"), doc.get("last_seen")
+            if not first or first["stamp"] > t:
                 continue
-            live = self.store.instances.resolve(int(row["_id"]))
-            if live is None:
+            if last["stamp"] <= t:
+                s = self.sighting(last)
+            else:
+                seg = self.store.segments.last_before(int(doc["_id"]), t)
+                s = self._segment_sighting(seg) if seg else None
+            if s is None:
                 continue
-            out.append(
-                ObjectAt(
-                    instance_id=live[0],
-                    class_id=live[1].get("class_id") or None,
-                    sighting=Sighting(
-                        stamp=from_ts(row["stamp"]),
-                        map_id=map_id,
-                        position=_position(c),
-                        plane_id=row.get("plane_id"),
-                        region=self.region(map_id, c),
-                        frame_id=row["frame_id"],
-                        segment_id=row["segment_id"],
-                        instance_id=live[0],
-                    ),
-                )
-            )
+            p = s.position
+            if bbox and not (bbox[0] <= p.x <= bbox[2] and bbox[1] <= p.y <= bbox[3]):
+                continue
+            out.append(ObjectAt(instance_id=int(doc["_id"]), class_id=doc.get("class_id") or None,
+                                sighting=s))  # fmt: skip
         return out
 
     def changes(self, map_id: str, start: datetime, end: datetime) -> list[Change]:
@@ -236,67 +230,60 @@ class WorldQueries:
         and moved (a disappeared and an appeared instance of one class: Mason 2014's
         instance is an object at a place, so a moved object is a new instance)."""
         t0, t1 = ts(start), ts(end)
-        instances = self.store.instances.live_in_map(map_id)
         appeared, disappeared = [], []
-        seen_after = {
-            int(d["instance_id"])
-            for d in self.store.segments.in_window(map_id, t0 + 1e-6, t1, ("instance_id",))
-            if d.get("instance_id")
-        }
         views = self.store.frames.views(map_id, t0 + 1e-6, t1)
-        for doc in instances:
+        for doc in self.store.instances.live_in_map(map_id):
             first, last = doc.get("first_seen"), doc.get("last_seen")
             if not first or not last:
                 continue
             iid = int(doc["_id"])
             if t0 < first["stamp"] <= t1:
-                appeared.append(doc)
-            elif first["stamp"] <= t0 and iid not in seen_after:
-                if any(_looks_at(v, last["position"]) for v in views):
-                    disappeared.append(doc)
+                appeared.append((doc, first))
+                continue
+            if first["stamp"] > t1:
+                continue
+            if t0 < last["stamp"] <= t1:
+                continue  # seen again in the window
+            if last["stamp"] > t1 and self.store.segments.first_between(iid, t0, t1):
+                continue
+            before = last if last["stamp"] <= t0 else self._stored_sighting(iid, t0)
+            if before and any(_looks_at(v, before["position"]) for v in views):
+                disappeared.append((doc, before))
         changes: list[Change] = []
         used: set[int] = set()
-        for gone in disappeared:
+        for gone, before in disappeared:
             cid = gone.get("class_id") or None
             best, best_d = None, MOVE_MATCH_M
-            for new in appeared:
+            for new, after in appeared:
                 if new["_id"] in used or (new.get("class_id") or None) != cid:
                     continue
-                d = _dist(gone["last_seen"]["position"], new["first_seen"]["position"])
+                d = _dist(before["position"], after["position"])
                 if d < best_d:
-                    best, best_d = new, d
+                    best, best_d = (new, after), d
             if best is not None:
-                used.add(best["_id"])
-                changes.append(
-                    Change(
-                        kind="moved",
-                        instance_id=int(gone["_id"]),
-                        class_id=cid,
-                        before=self.sighting(gone["last_seen"]),
-                        after=self.sighting(best["first_seen"]),
-                        new_instance_id=int(best["_id"]),
-                    )
-                )
+                used.add(best[0]["_id"])
+                changes.append(Change(
+                    kind="moved", instance_id=int(gone["_id"]), class_id=cid,
+                    before=self.sighting(before), after=self.sighting(best[1]),
+                    new_instance_id=int(best[0]["_id"]),
+                ))  # fmt: skip
             else:
-                changes.append(
-                    Change(
-                        kind="disappeared",
-                        instance_id=int(gone["_id"]),
-                        class_id=cid,
-                        before=self.sighting(gone["last_seen"]),
-                    )
-                )
-        for new in appeared:
+                changes.append(Change(kind="disappeared", instance_id=int(gone["_id"]),
+                                      class_id=cid, before=self.sighting(before)))  # fmt: skip
+        for new, after in appeared:
             if new["_id"] not in used:
-                changes.append(
-                    Change(
-                        kind="appeared",
-                        instance_id=int(new["_id"]),
-                        class_id=new.get("class_id") or None,
-                        after=self.sighting(new["first_seen"]),
-                    )
-                )
+                changes.append(Change(kind="appeared", instance_id=int(new["_id"]),
+                                      class_id=new.get("class_id") or None,
+                                      after=self.sighting(after)))  # fmt: skip
         return changes
+
+    def _stored_sighting(self, instance_id: int, before: float) -> dict[str, Any] | None:
+        seg = self.store.segments.last_before(instance_id, before)
+        if seg is None:
+            return None
+        return {"stamp": seg["stamp"], "map_id": seg["map_id"], "position": seg["centroid"],
+                "plane_id": seg.get("plane_id"), "frame_id": seg["frame_id"],
+                "segment_id": seg["_id"], "instance_id": instance_id}  # fmt: skip
 
 
 def _dist(a: dict[str, float], b: dict[str, float]) -> float:

@@ -23,7 +23,7 @@ class Lighting:
     direction: np.ndarray  # unit vector towards the light
     gain: float
     tint: np.ndarray  # per-channel white balance
-    ambient: float = 0.35
+    ambient: float = 0.55  # indoor light comes from many directions
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,11 @@ OVERLAP_FRACTION = 0.1
 #: after ICP; counting a voxel as shared when the other set has one within 1 voxel raised
 #: the pass rate of same-instance pairs (see docs/benchmarks.md).
 DEFAULT_TOLERANCE_VOXELS = 1
+#: Deviation from the paper: an instance edge also needs the two segments to look alike
+#: (sliding-window histogram distance at most this). With the voxel tolerance, two different
+#: objects a few centimetres apart can overlap after an imperfect ICP; one such edge merges
+#: two instances and with them two classes. 0.5 is far looser than the class threshold H.
+INSTANCE_MAX_HISTOGRAM = float(__import__("os").environ.get("OW_IH", "0.5"))
 MAX_DEPTH_DIFFERENCE_M = 1.0
 #: crops are compared at no more than this many pixels on a side
 MATCH_MAX_SIDE_PX = 64
@@ -58,10 +63,23 @@ def dilate_keys(keys: np.ndarray, radius: int) -> np.ndarray:
     """Voxel keys grown by ``radius`` voxels in each axis (a (2r+1)^3 neighbourhood)."""
     if radius <= 0:
         return keys
+    return np.unique((keys[:, None] + _offsets(radius)[None, :]).reshape(-1))
+
+
+def _offsets(radius: int) -> np.ndarray:
     steps = np.arange(-radius, radius + 1, dtype=np.int64)
     di, dj, dk = (g.reshape(-1) for g in np.meshgrid(steps, steps, steps, indexing="ij"))
-    offsets = (di << (2 * VOXEL_BITS)) + (dj << VOXEL_BITS) + dk
-    return np.unique((keys[:, None] + offsets[None, :]).reshape(-1))
+    return (di << (2 * VOXEL_BITS)) + (dj << VOXEL_BITS) + dk
+
+
+def _count_near(a: np.ndarray, b: np.ndarray, radius: int) -> int:
+    """How many voxels of ``a`` have a voxel of sorted ``b`` within ``radius`` voxels."""
+    hit = np.zeros(len(a), dtype=bool)
+    for offset in _offsets(radius):
+        probe = a + offset
+        pos = np.minimum(np.searchsorted(b, probe), len(b) - 1)
+        hit |= b[pos] == probe
+    return int(hit.sum())
 
 
 def voxel_overlap(
@@ -76,8 +94,8 @@ def voxel_overlap(
     if len(s) == 0 or len(t) == 0:
         return False, 0, 0
     if tolerance > 0:
-        s_in_t = int(np.isin(s, dilate_keys(t, tolerance), assume_unique=True).sum())
-        t_in_s = int(np.isin(t, dilate_keys(s, tolerance), assume_unique=True).sum())
+        s_in_t = _count_near(s, t, tolerance)
+        t_in_s = _count_near(t, s, tolerance)
     else:
         s_in_t = t_in_s = int(np.intersect1d(s, t, assume_unique=True).size)
     subset = s_in_t == len(s) or t_in_s == len(t)
@@ -92,6 +110,7 @@ def dimension_ratio(a: tuple[float, float, float], b: tuple[float, float, float]
 
 
 def _prepare(crop: np.ndarray, scale: float, max_side: int) -> tuple[np.ndarray, np.ndarray]:
+    """Integral images of the per-bin masked pixels of a crop, at a scale."""
     h, w = crop.shape[:2]
     scale = min(scale, max_side / max(h, w))
     if scale < 1.0:
@@ -113,52 +132,73 @@ def _box_hist(
     return integral[:, y1, x1] - integral[:, y0, x1] - integral[:, y1, x0] + integral[:, y0, x0]
 
 
-def histogram_distance(
-    crop_a: np.ndarray,
-    ppm_a: float,
-    crop_b: np.ndarray,
-    ppm_b: float,
-    *,
-    stride_px: int = 2,
-    max_side_px: int = MATCH_MAX_SIDE_PX,
-) -> float:
-    """Sliding-window colour-histogram distance between two RGBA segment crops.
+class HistogramMatcher:
+    """The sliding-window histogram distance with the prepared crops remembered by key (a
+    segment id): a new segment is compared with many candidates at few scales."""
 
-    ``ppm_*`` is each crop's pixels per metre at the segment (focal length x crop scale /
-    viewing depth). The nearer, finer crop is first scaled down to the other's resolution
-    (the paper's z_s / z_t correction, done by shrinking rather than enlarging so no pixel
-    is invented); then the smaller crop is swept over the larger and the total-variation
-    distance of the masked histograms of the overlap is taken at every offset; the answer
-    is the minimum (Mason 2014 Sec. VI-B, Fig. 3)."""
-    ra, rb = min(1.0, ppm_b / ppm_a), min(1.0, ppm_a / ppm_b)
-    ia, ma = _prepare(crop_a, ra, max_side_px)
-    ib, mb = _prepare(crop_b, rb, max_side_px)
-    if ma.sum() == 0 or mb.sum() == 0:
-        return 1.0
-    if ma.size > mb.size:  # sweep the smaller over the larger
-        ia, ma, ib, mb = ib, mb, ia, ma
-    ha, wa = ma.shape
-    hb, wb = mb.shape
-    dys = np.arange(min(0, hb - ha), max(0, hb - ha) + 1, stride_px)
-    dxs = np.arange(min(0, wb - wa), max(0, wb - wa) + 1, stride_px)
-    dy, dx = (g.reshape(-1) for g in np.meshgrid(dys, dxs, indexing="ij"))
-    # overlap in b's coordinates and in a's
-    by0, by1 = np.maximum(dy, 0), np.minimum(dy + ha, hb)
-    bx0, bx1 = np.maximum(dx, 0), np.minimum(dx + wa, wb)
-    ay0, ay1, ax0, ax1 = by0 - dy, by1 - dy, bx0 - dx, bx1 - dx
-    hist_a = _box_hist(ia, ay0, ax0, ay1, ax1)
-    hist_b = _box_hist(ib, by0, bx0, by1, bx1)
-    na, nb = hist_a.sum(axis=0), hist_b.sum(axis=0)
-    need = MIN_WINDOW_COVERAGE * min(ma.sum(), mb.sum())
-    ok = (na >= need) & (nb >= need)
-    if not ok.any():
-        return 1.0
-    pa = hist_a[:, ok] / na[ok]
-    pb = hist_b[:, ok] / nb[ok]
-    return float(0.5 * np.abs(pa - pb).sum(axis=0).min())
+    def __init__(self, *, stride_px: int = 2, max_side_px: int = MATCH_MAX_SIDE_PX) -> None:
+        self.stride_px = stride_px
+        self.max_side_px = max_side_px
+        self._prepared: dict[tuple[str, int], tuple[np.ndarray, np.ndarray]] = {}
+
+    def _get(
+        self, key: str | None, crop: np.ndarray, scale: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        if key is None:
+            return _prepare(crop, scale, self.max_side_px)
+        slot = (key, round(scale * 256))
+        if slot not in self._prepared:
+            self._prepared[slot] = _prepare(crop, scale, self.max_side_px)
+        return self._prepared[slot]
+
+    def distance(
+        self, crop_a: np.ndarray, ppm_a: float, crop_b: np.ndarray, ppm_b: float, *,
+        key_a: str | None = None, key_b: str | None = None,
+    ) -> float:  # fmt: skip
+        """Sliding-window colour-histogram distance between two RGBA segment crops.
+
+        ``ppm_*`` is each crop's pixels per metre at the segment (focal length x crop scale
+        / viewing depth). The nearer, finer crop is first scaled down to the other's
+        resolution (the paper's z_s / z_t correction, done by shrinking rather than
+        enlarging so no pixel is invented). Then the smaller rectangle is swept across the
+        larger one: at each offset the total-variation distance between the smaller
+        segment's histogram and the histogram of the larger segment's pixels under the
+        window is taken; the answer is the minimum (Mason 2014 Sec. VI-B, Fig. 3). A window
+        must hold at least MIN_WINDOW_COVERAGE as many segment pixels as the smaller segment
+        has, so a sliver of the larger cannot match."""
+        ia, ma = self._get(key_a, crop_a, min(1.0, ppm_b / ppm_a))
+        ib, mb = self._get(key_b, crop_b, min(1.0, ppm_a / ppm_b))
+        if ma.sum() == 0 or mb.sum() == 0:
+            return 1.0
+        if ma.size > mb.size:  # sweep the smaller over the larger
+            ia, ma, ib, mb = ib, mb, ia, ma
+        ha, wa = ma.shape
+        hb, wb = mb.shape
+        full_a = ia[:, -1, -1]
+        pa = full_a / full_a.sum()
+        # window positions of the smaller rectangle over the larger (clipped where wider)
+        dys = np.arange(0, max(hb - ha, 0) + 1, self.stride_px)
+        dxs = np.arange(0, max(wb - wa, 0) + 1, self.stride_px)
+        dy, dx = (g.reshape(-1) for g in np.meshgrid(dys, dxs, indexing="ij"))
+        y1, x1 = np.minimum(dy + ha, hb), np.minimum(dx + wa, wb)
+        hist_b = _box_hist(ib, dy, dx, y1, x1)
+        nb = hist_b.sum(axis=0)
+        ok = nb >= MIN_WINDOW_COVERAGE * ma.sum()
+        if not ok.any():
+            return 1.0
+        pb = hist_b[:, ok] / nb[ok]
+        return float(0.5 * np.abs(pa[:, None] - pb).sum(axis=0).min())
+
+
+def histogram_distance(crop_a: np.ndarray, ppm_a: float, crop_b: np.ndarray, ppm_b: float) -> float:
+    """``HistogramMatcher.distance`` without a cache."""
+    return HistogramMatcher().distance(crop_a, ppm_a, crop_b, ppm_b)
 
 
 def class_scores(
+    matcher: HistogramMatcher | None,
+    key_a: str | None,
+    key_b: str | None,
     crop_a: np.ndarray,
     ppm_a: float,
     dims_a: tuple[float, float, float],
@@ -169,7 +209,9 @@ def class_scores(
     vfh_b: np.ndarray,
 ) -> ClassScores:
     return ClassScores(
-        histogram=histogram_distance(crop_a, ppm_a, crop_b, ppm_b),
+        histogram=(matcher or HistogramMatcher()).distance(
+            crop_a, ppm_a, crop_b, ppm_b, key_a=key_a, key_b=key_b
+        ),
         dimension_ratio=dimension_ratio(dims_a, dims_b),
         vfh=chi_square(vfh_a, vfh_b),
     )

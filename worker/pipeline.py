@@ -33,11 +33,14 @@ from worker.planes import (
     merge_planes,
 )
 from worker.polygons import convex_hull
-from worker.registration import IcpParams, downsample
-from worker.segmentation import SegmentMask, segment_frame
+from worker.registration import IcpParams, downsample, near
+from worker.segmentation import SegmentMask, segment_frame, vertical_structures
 from worker.vfh import vfh
 
 REFERENCE_PIXELS = 640 * 480
+#: A frame keeps its cloud this far beyond the ICP crop radius around its segments (the
+#: segments of later frames that align with it are a little elsewhere).
+CLOUD_MARGIN_M = 0.25
 
 
 @dataclass(frozen=True)
@@ -74,11 +77,13 @@ class FrameGeometry:
     """A frame at processing resolution (every ``scale``-th pixel of the original)."""
 
     color: np.ndarray  # (H, W, 3) RGB, area-averaged to the processing resolution
+    color_full: np.ndarray  # the frame's own colour image, for crops, histograms, ORB
     points: np.ndarray  # (H, W, 3) map frame, NaN where no reading
     depth_m: np.ndarray  # (H, W) camera z, NaN where no reading
     normals: np.ndarray  # (H, W, 3) map frame, towards the camera
     viewpoint: np.ndarray  # (3,) camera position in the map
     fx: float  # at processing resolution
+    fx_full: float  # of the frame's own resolution
     scale: int = 1
     full_size: tuple[int, int] = (0, 0)  # (H, W) of the original frame
 
@@ -119,6 +124,7 @@ def frame_geometry(
         raise ValueError("color and depth must have the same size")
     scale = max(1, full_w // config.processing_width)
     fx, fy, cx, cy = intrinsics
+    fx_full, color_full = float(fx), color
     if scale > 1:
         depth = depth[::scale, ::scale]
         small = (depth.shape[1], depth.shape[0])
@@ -143,6 +149,7 @@ def frame_geometry(
     viewpoint = camera_to_map[:3, 3].copy()
     return FrameGeometry(
         color=color,
+        color_full=color_full,
         points=points,
         depth_m=depth_m.reshape(h, w),
         normals=organized_normals(
@@ -150,6 +157,7 @@ def frame_geometry(
         ),
         viewpoint=viewpoint,
         fx=float(fx),
+        fx_full=fx_full,
         scale=scale,
         full_size=(full_h, full_w),
     )
@@ -232,10 +240,12 @@ def find_segments(
     support = [p for p in planes if not p.is_floor]
     depth = np.where(geom.depth_m <= config.max_segment_depth_m, geom.depth_m, np.nan)
     points = np.where(np.isfinite(depth)[..., None], geom.points, np.nan)
+    structures = vertical_structures(geom.points, geom.normals, min_extent_m=config.max_extent_m)
     masks = segment_frame(
         points,
         depth,
         support,
+        exclude=structures,
         min_points=config.scaled_count(config.min_segment_points, h * w),
         max_extent_m=config.max_extent_m,
         min_height_m=config.min_height_m,
@@ -287,12 +297,12 @@ def describe_segment(
     rgb = geom.color.reshape(-1, 3)[mask.pixels]
     voxels = voxel_keys(pts, config.voxel_m)
     hull = convex_hull(pts[:, :2])
-    box = pixel_box(mask.pixels, w)
-    crop, crop_scale = color_crop(geom.color, mask.pixels, box)
     full = geom.full_pixels(mask.pixels)
     full_w = geom.full_size[1] or w
+    box = pixel_box(full, full_w)
+    crop, crop_scale = color_crop(geom.color_full, full, box)
     view_depth = float(np.nanmean(geom.depth_m.reshape(-1)[mask.pixels]))
-    orb_xy, orb_desc = orb_features(geom.color, mask.pixels, box)
+    orb_xy, orb_desc = orb_features(geom.color_full, full, box)
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
     cloud.colors = o3d.utility.Vector3dVector(rgb.astype(np.float64) / 255.0)
     sample = cloud.voxel_down_sample(config.ply_voxel_m)
@@ -300,7 +310,7 @@ def describe_segment(
         index=index,
         plane_id=plane.id,
         pixels=mask.pixels,
-        pixel_box=pixel_box(full, full_w),
+        pixel_box=box,
         rle=mask_rle(full, full_w),
         pixel_count=int(len(full)),
         centroid=pts.mean(axis=0),
@@ -311,11 +321,11 @@ def describe_segment(
         voxels=voxels,
         hull=hull,
         cells=footprint_cells(hull, config.cell_m),
-        color_hist=color_histogram(rgb),
+        color_hist=color_histogram(geom.color_full.reshape(-1, 3)[full]),
         vfh=vfh(pts, normals, geom.viewpoint),
         crop=crop,
         crop_scale=crop_scale,
-        pixels_per_metre=geom.fx * crop_scale / max(view_depth, 1e-3),
+        pixels_per_metre=geom.fx_full * crop_scale / max(view_depth, 1e-3),
         orb_xy=orb_xy,
         orb_descriptors=orb_desc,
         ply_points=np.asarray(sample.points, dtype=np.float32),
@@ -323,8 +333,13 @@ def describe_segment(
     )
 
 
-def icp_cloud(geom: FrameGeometry, config: PipelineConfig) -> np.ndarray:
-    """The frame's downsampled map-frame cloud kept for later ICP against other frames."""
+def icp_cloud(geom: FrameGeometry, config: PipelineConfig, centres: np.ndarray) -> np.ndarray:
+    """The frame's downsampled map-frame cloud kept for later ICP against other frames:
+    only the region later frames can align in (around this frame's segments; a frame
+    without segments is never a candidate's frame, so it keeps nothing)."""
+    if len(centres) == 0:
+        return np.zeros((0, 3), np.float32)
     flat = geom.points.reshape(-1, 3)
-    valid = np.isfinite(flat).all(axis=1)
-    return downsample(flat[valid], config.icp.voxel_m)
+    flat = flat[np.isfinite(flat).all(axis=1)]
+    region = flat[near(flat, centres, config.icp.crop_radius_m + CLOUD_MARGIN_M)]
+    return downsample(region, config.icp.voxel_m)

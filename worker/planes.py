@@ -201,7 +201,14 @@ def supporting_plane_index(
     for i in order:  # ascending: a higher plane overrides a lower one
         plane = planes[i]
         dz = xyz[:, 2] - plane.height
+        lo, hi = plane.hull.min(axis=0) + margin_m, plane.hull.max(axis=0) - margin_m
         near = (dz > -0.05) & (dz <= max_height_m)
+        near &= (
+            (xyz[:, 0] >= lo[0])
+            & (xyz[:, 0] <= hi[0])
+            & (xyz[:, 1] >= lo[1])
+            & (xyz[:, 1] <= hi[1])
+        )
         if not near.any():
             continue
         idx = np.flatnonzero(near)

@@ -3,11 +3,12 @@ localization poses (both clouds are already in the map frame), as in Mason 2014 
 Results are cached per frame pair and parameter hash by the caller (``icp_cache``).
 
 Simplification, measured on the simulator (tiny world, 12 same-session pairs, localization
-error 3 cm / 1.5 deg): Mason aligns whole frames with PCL's point-to-point ICP. Whole
-frames from different sides of a room share few surfaces, and point-to-point ICP slid along
-the dominant planes (median residual error 4.5 cm). We align only the region within
-``crop_radius_m`` of the new frame's segments, coarse to fine (4 cm then 2 cm voxels),
-point-to-plane with a Tukey robust loss: median residual 0.7 cm from 7.4 cm, 0.11 s a pair.
+error 3 cm / 1.5 deg, residual error at the table corners): Mason aligns whole frames with
+PCL's point-to-point ICP. Whole frames from different sides of a room share few surfaces,
+and point-to-point ICP slid along the dominant planes (median residual 4.5 cm from 7.4 cm).
+We align only the region within ``crop_radius_m`` of the new frame's segments,
+point-to-plane with a Tukey robust loss on a 3 cm grid: median residual 0.95 cm, 0.05 s a
+pair (two stages, 4 cm then 2 cm: 0.85 cm, 0.09 s; not worth the time).
 """
 
 from __future__ import annotations
@@ -20,12 +21,14 @@ import numpy as np
 import open3d as o3d
 
 _REG = o3d.pipelines.registration
+#: Neighbours of a point used for its normal (enough for point-to-plane ICP on a 2 cm grid).
+NORMAL_NEIGHBOURS = 15
 
 
 @dataclass(frozen=True)
 class IcpParams:
     #: (voxel, max correspondence distance, iterations) per stage, coarse to fine
-    stages: tuple[tuple[float, float, int], ...] = ((0.04, 0.15, 20), (0.02, 0.05, 20))
+    stages: tuple[tuple[float, float, int], ...] = ((0.03, 0.10, 30),)
     tukey_k_m: float = 0.03
     crop_radius_m: float = 1.0
     #: a correction moving the region of interest farther than this, or rotating it more,
@@ -34,8 +37,8 @@ class IcpParams:
     max_rotation_deg: float = 10.0
     min_fitness: float = 0.2
     #: clouds kept per frame for ICP are downsampled to this voxel
-    voxel_m: float = 0.02
-    version: int = 2
+    voxel_m: float = 0.03
+    version: int = 3
 
     def key(self) -> str:
         """Hash of the parameters: a change of parameters is a different cache entry."""
@@ -57,51 +60,62 @@ def downsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
     return np.asarray(cloud.voxel_down_sample(voxel_m).points, dtype=np.float32)
 
 
-def crop(points: np.ndarray, centres: np.ndarray, radius_m: float) -> np.ndarray:
-    """Points within ``radius_m`` (in x-y) of any of the centres."""
+def near(points: np.ndarray, centres: np.ndarray, radius_m: float) -> np.ndarray:
+    """Indices of the points within ``radius_m`` (in x-y) of any of the centres."""
     if len(centres) == 0:
-        return points
+        return np.arange(len(points))
     keep = np.zeros(len(points), dtype=bool)
     for c in np.asarray(centres)[:, :2]:
         keep |= np.sum((points[:, :2] - c) ** 2, axis=1) <= radius_m**2
-    return points[keep]
+    return np.flatnonzero(keep)
 
 
-def _cloud(points: np.ndarray, voxel_m: float) -> o3d.geometry.PointCloud:
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
-    cloud = cloud.voxel_down_sample(voxel_m)
-    cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * voxel_m, max_nn=30))
-    return cloud
+class PreparedCloud:
+    """A frame's cloud downsampled and with normals at every ICP stage, computed once and
+    reused for every pair the frame takes part in."""
+
+    def __init__(self, points: np.ndarray, params: IcpParams) -> None:
+        self.stages: list[tuple[o3d.geometry.PointCloud, np.ndarray]] = []
+        base = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
+        for voxel, _, _ in params.stages:
+            cloud = base.voxel_down_sample(voxel)
+            cloud.estimate_normals(
+                o3d.geometry.KDTreeSearchParamHybrid(radius=3 * voxel, max_nn=NORMAL_NEIGHBOURS)
+            )
+            self.stages.append((cloud, np.asarray(cloud.points)))
+
+    def around(
+        self, stage: int, centres: np.ndarray | None, radius_m: float
+    ) -> o3d.geometry.PointCloud:
+        cloud, pts = self.stages[stage]
+        if centres is None:
+            return cloud
+        return cloud.select_by_index(near(pts, centres, radius_m).tolist())
 
 
-def register(
-    source: np.ndarray, target: np.ndarray, params: IcpParams, *, centres: np.ndarray | None = None
-) -> IcpResult:
+def register(source: np.ndarray | PreparedCloud, target: np.ndarray | PreparedCloud,
+             params: IcpParams, *, centres: np.ndarray | None = None) -> IcpResult:  # fmt: skip
     """Align ``source`` onto ``target`` (both map frame) from the identity; with ``centres``
     only the region around them (the new frame's segments) is used."""
-    if centres is not None:
-        source = crop(source, centres, params.crop_radius_m)
-        target = crop(target, centres, params.crop_radius_m)
-    if len(source) < 50 or len(target) < 50:
-        return IcpResult(np.eye(4), 0.0, 0.0, False)
+    src_prep = source if isinstance(source, PreparedCloud) else PreparedCloud(source, params)
+    tgt_prep = target if isinstance(target, PreparedCloud) else PreparedCloud(target, params)
     transform = np.eye(4)
     result = None
-    for voxel, distance, iterations in params.stages:
-        src, tgt = _cloud(source, voxel), _cloud(target, voxel)
+    for stage, (_, distance, iterations) in enumerate(params.stages):
+        src = src_prep.around(stage, centres, params.crop_radius_m)
+        tgt = tgt_prep.around(stage, centres, params.crop_radius_m)
+        if len(src.points) < 30 or len(tgt.points) < 30:
+            return IcpResult(np.eye(4), 0.0, 0.0, False)
         result = _REG.registration_icp(
-            src,
-            tgt,
-            distance,
-            transform,
+            src, tgt, distance, transform,
             _REG.TransformationEstimationPointToPlane(_REG.TukeyLoss(k=params.tukey_k_m)),
-            _REG.ICPConvergenceCriteria(
-                max_iteration=iterations, relative_fitness=1e-6, relative_rmse=1e-6
-            ),
-        )
+            _REG.ICPConvergenceCriteria(max_iteration=iterations, relative_fitness=1e-6,
+                                        relative_rmse=1e-6),
+        )  # fmt: skip
         transform = np.asarray(result.transformation)
     assert result is not None
     angle = np.degrees(np.arccos(np.clip((np.trace(transform[:3, :3]) - 1) / 2, -1, 1)))
-    probe = np.asarray(centres, dtype=np.float64) if centres is not None else source
+    probe = np.asarray(centres, dtype=np.float64) if centres is not None else np.zeros((1, 3))
     moved = probe @ transform[:3, :3].T + transform[:3, 3]
     shift = float(np.max(np.linalg.norm(moved - probe, axis=1))) if len(probe) else 0.0
     accepted = (

@@ -1,6 +1,8 @@
 """Segments (Mason 2014 Sec. V): points above a supporting plane and inside its hull,
-masked by depth discontinuities, as connected components in the image; components with
-too few points or larger than the size limit (0.7 m, Mason 2012) are dropped."""
+masked by depth discontinuities and by large planes of other orientations, as connected
+components in the image; components with too few points or larger than the size limit
+(0.7 m, Mason 2012) are dropped, and so are components that do not rest on their plane
+(floating noise, the underside of a shelf board seen from below)."""
 
 from __future__ import annotations
 
@@ -41,17 +43,72 @@ def depth_edges(depth_m: np.ndarray, *, base_m: float = 0.01, sigmas: float = 3.
     return edges
 
 
+def vertical_structures(
+    points: np.ndarray,
+    normals: np.ndarray,
+    *,
+    min_extent_m: float = 0.7,
+    max_tilt_deg: float = 20.0,
+    max_normal_change_deg: float = 15.0,
+    max_step_m: float = 0.03,
+) -> np.ndarray:
+    """Pixels on near-vertical smooth surfaces larger than ``min_extent_m`` (walls, shelf
+    panels, cupboard doors): Mason masks "planes of all orientations" before segmenting.
+
+    Near-vertical pixels are split where neighbouring normals turn by more than
+    ``max_normal_change_deg`` or the surface jumps by more than ``max_step_m``; a connected
+    piece that spans more than ``min_extent_m`` is a structure, not an object."""
+    h, w, _ = points.shape
+    with np.errstate(invalid="ignore"):
+        vertical = np.isfinite(normals).all(axis=2) & (
+            np.abs(normals[..., 2]) < np.sin(np.radians(max_tilt_deg))
+        )
+    cos_turn = np.cos(np.radians(max_normal_change_deg))
+    broken = np.zeros((h, w), dtype=bool)
+    for dv, du in ((0, 1), (1, 0)):
+        a = (slice(0, h - dv), slice(0, w - du))
+        b = (slice(dv, h), slice(du, w))
+        both = vertical[a] & vertical[b]
+        with np.errstate(invalid="ignore"):
+            turn = np.sum(normals[a] * normals[b], axis=2) < cos_turn
+            step = np.linalg.norm(points[a] - points[b], axis=2) > max_step_m
+        split = both & (turn | step)
+        broken[a] |= split
+        broken[b] |= split
+    core = (vertical & ~broken).astype(np.uint8)
+    count, labels = cv2.connectedComponents(core, connectivity=4)
+    if count <= 1:
+        return np.zeros((h, w), dtype=bool)
+    flat = labels.reshape(-1)
+    idx = np.flatnonzero(flat > 0)
+    lab = flat[idx]
+    pts = points.reshape(-1, 3)[idx]
+    lo = np.full((count, 3), np.inf)
+    hi = np.full((count, 3), -np.inf)
+    for axis in range(3):
+        np.minimum.at(lo[:, axis], lab, pts[:, axis])
+        np.maximum.at(hi[:, axis], lab, pts[:, axis])
+    extent = hi - lo
+    big = (np.hypot(extent[:, 0], extent[:, 1]) > min_extent_m) | (extent[:, 2] > min_extent_m)
+    big[0] = False
+    mask = big[labels]
+    # give back the split lines inside a structure
+    return cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & vertical
+
+
 def segment_frame(
     points: np.ndarray,
     depth_m: np.ndarray,
     planes: list[PlaneState],
     *,
+    exclude: np.ndarray | None = None,
     min_points: int = 200,
     max_extent_m: float = 0.7,
     min_height_m: float = 0.02,
     min_above_m: float = 0.01,
     noise_sigmas: float = 2.5,
-    plane_margin_m: float = 0.02,
+    plane_margin_m: float = 0.03,
+    max_base_m: float = 0.03,
 ) -> list[SegmentMask]:
     """Segments of one frame over the map's supporting planes (floors excluded by the caller).
 
@@ -66,6 +123,9 @@ def segment_frame(
     min_above_m, noise_sigmas : a point is "above" its plane when higher than
         max(min_above_m, noise_sigmas * sigma(depth))
     plane_margin_m : the plane hull is shrunk by this much (walls behind a table)
+    exclude : (H, W) pixels that belong to structures (see ``vertical_structures``)
+    max_base_m : the lowest points of a segment must be this close to its plane (plus the
+        noise threshold): objects rest on their supporting surface
     """
     if not planes:
         return []
@@ -86,6 +146,8 @@ def segment_frame(
     height_of = np.full(h * w, np.nan)
     height_of[idx] = above
     candidate &= ~depth_edges(depth_m).reshape(-1)
+    if exclude is not None:
+        candidate &= ~exclude.reshape(-1)
 
     n, labels = cv2.connectedComponents(candidate.reshape(h, w).astype(np.uint8), connectivity=8)
     flat_labels = labels.reshape(-1)
@@ -103,5 +165,8 @@ def segment_frame(
         top = float(np.nanmax(pts[:, 2]) - planes[plane].height)
         if max(extent[0], extent[1], top) > max_extent_m or top < min_height_m:
             continue
+        base = float(np.percentile(height_of[pix], 5))
+        if base > max_base_m + float(np.median(threshold)):
+            continue  # floating: noise, or a surface seen from below
         segments.append(SegmentMask(np.sort(pix), plane, top))
     return segments

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import zlib
 from typing import Any
 
 from fastapi import APIRouter, Response
@@ -44,5 +45,6 @@ def get_crop(segment_id: str, store: StoreDep, _: Operator) -> Response:
 )
 def get_points(segment_id: str, store: StoreDep, _: Operator) -> Response:
     """Map-frame coloured points (5 mm voxel sample) as a binary PLY, readable by Open3D."""
-    blob = _doc(store, segment_id)["ply_blob"]
-    return Response(store.blobs.get(blob), media_type="application/x-ply")
+    return Response(
+        zlib.decompress(bytes(_doc(store, segment_id)["ply"])), media_type="application/x-ply"
+    )

@@ -272,19 +272,24 @@ class JobManager:
         return res.modified_count == 1
 
     # -- reading -----------------------------------------------------------------------------
+    def _ids_in(self, state: JobState) -> int:
+        """Jobs in one state, by its index. Not count_documents: nx-27017 counts by scanning
+        the collection (2.3 s at 50,000 documents); the states counted this way stay small."""
+        return len(list(self._jobs.find({"state": state.value}, {"_id": 1})))
+
     def count_by_state(self) -> dict[str, int]:
-        rows = self._jobs.aggregate([{"$group": {"_id": "$state", "n": {"$sum": 1}}}])
-        counts = {state.value: 0 for state in JobState}
-        counts.update({row["_id"]: int(row["n"]) for row in rows})
+        """Jobs per state; ``done``, the one state that grows without bound, is the rest."""
+        counts = {s.value: self._ids_in(s) for s in JobState if s != JobState.DONE}
+        counts[JobState.DONE.value] = max(
+            self._jobs.estimated_document_count() - sum(counts.values()), 0
+        )
         return counts
 
     def count_queued(self) -> int:
-        return self._jobs.count_documents({"state": JobState.QUEUED.value})
+        return self._ids_in(JobState.QUEUED)
 
     def count_unfinished(self) -> int:
-        return self._jobs.count_documents(
-            {"state": {"$in": [JobState.QUEUED.value, JobState.RUNNING.value]}}
-        )
+        return self._ids_in(JobState.QUEUED) + self._ids_in(JobState.RUNNING)
 
     def page(
         self,

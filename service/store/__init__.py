@@ -19,6 +19,7 @@ from service.store.objects import ClassRepository, InstanceRepository
 from service.store.planes import PlaneRepository
 from service.store.registry import RegistryRepository
 from service.store.segments import SegmentRepository
+from service.store.shapes import ShapeIndexRepository
 from service.store.stats import StatsRepository
 
 
@@ -41,6 +42,7 @@ class Store:
         self.planes = PlaneRepository(db)
         self.registry = RegistryRepository(db)
         self.segments = SegmentRepository(db)
+        self.shapes = ShapeIndexRepository(db)
         self.stats = StatsRepository(db)
 
     def ping(self) -> None:

@@ -22,14 +22,19 @@ class CellRepository:
     def __init__(self, db: Database[dict[str, Any]]) -> None:
         self._col = db["cells"]
 
-    def add(self, map_id: str, segment_id: str, cells: list[int]) -> None:
+    def add(self, map_id: str, segments: dict[str, list[int]]) -> None:
+        """Index segments ({segment id: its cells}) in one bulk write."""
+        by_cell: dict[int, list[str]] = {}
+        for segment_id, cells in segments.items():
+            for c in cells:
+                by_cell.setdefault(c, []).append(segment_id)
         ops = [
             UpdateOne(
                 {"_id": _cell_id(map_id, c)},
-                {"$push": {"segs": {"$each": [segment_id], "$slice": -SEGMENTS_PER_CELL}}},
+                {"$push": {"segs": {"$each": ids, "$slice": -SEGMENTS_PER_CELL}}},
                 upsert=True,
             )
-            for c in cells
+            for c, ids in by_cell.items()
         ]
         if ops:
             self._col.bulk_write(ops, ordered=False)

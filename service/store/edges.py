@@ -35,10 +35,9 @@ class EdgeRepository:
             self._col.bulk_write(ops, ordered=False)
 
     def for_segment(self, segment_id: str, kind: str | None = None) -> list[dict[str, Any]]:
-        query: dict[str, Any] = {"$or": [{"a": segment_id}, {"b": segment_id}]}
-        if kind:
-            query["kind"] = kind
-        return list(self._col.find(query))
+        """Edges of a segment (two indexed queries; ``$or`` scans on nx-27017)."""
+        found = list(self._col.find({"a": segment_id})) + list(self._col.find({"b": segment_id}))
+        return [e for e in found if kind is None or e["kind"] == kind]
 
     def for_map(self, map_id: str, kind: str | None = None) -> list[dict[str, Any]]:
         query: dict[str, Any] = {"map_id": map_id}

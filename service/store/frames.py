@@ -101,17 +101,27 @@ class FrameRepository:
         return [FrameDoc.model_validate(raw) for raw in cursor]
 
     def views(self, map_id: str, start: float, end: float) -> list[dict[str, Any]]:
-        """Pose and intrinsics of the processed frames of a map in a time window."""
-        query = {
-            "map_id": map_id,
-            "stamp": {"$gte": start, "$lte": end},
-            "state": FrameState.PROCESSED.value,
-        }
-        return list(self._col.find(query, {"pose": 1, "intrinsics": 1, "stamp": 1}))
+        """Pose and intrinsics of the processed frames of a map in a time window (by the
+        stamp index; the map is filtered here)."""
+        query = {"stamp": {"$gte": start, "$lte": end}}
+        fields = {"pose": 1, "intrinsics": 1, "stamp": 1, "map_id": 1, "state": 1}
+        return [
+            d
+            for d in self._col.find(query, fields)
+            if d["map_id"] == map_id and d["state"] == FrameState.PROCESSED.value
+        ]
 
     def count(self, **query: Any) -> int:
         return self._col.count_documents(query)
 
     def count_by_state(self) -> dict[str, int]:
-        rows = self._col.aggregate([{"$group": {"_id": "$state", "n": {"$sum": 1}}}])
-        return {row["_id"]: int(row["n"]) for row in rows}
+        """Frames per state (without ``count_documents``, which scans on nx-27017);
+        ``processed`` is the rest of the estimated total."""
+        counts = {
+            s.value: len(list(self._col.find({"state": s.value}, {"_id": 1})))
+            for s in FrameState
+            if s != FrameState.PROCESSED
+        }
+        rest = self._col.estimated_document_count() - sum(counts.values())
+        counts[FrameState.PROCESSED.value] = max(rest, 0)
+        return {k: v for k, v in counts.items() if v}

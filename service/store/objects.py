@@ -59,6 +59,19 @@ class _Aggregate:
     def aliases(self, obj_id: int) -> list[int]:
         return sorted(int(d["_id"]) for d in self._col.find({"alias_of": obj_id}, {"_id": 1}))
 
+    def record_sighting(self, doc: dict[str, Any], sighting: dict[str, Any], **fields: Any) -> None:
+        """One more sighting of the object ``doc`` (as just read), in one write: the caller
+        holds the map's lock, so read-modify-write is safe and saves two round trips."""
+        update: dict[str, Any] = dict(fields)
+        if sighting["stamp"] > doc["last_seen"]["stamp"]:
+            update["last_seen"] = sighting
+        if sighting["stamp"] < doc["first_seen"]["stamp"]:
+            update["first_seen"] = sighting
+        ops: dict[str, Any] = {"$inc": {"sightings": 1}}
+        if update:
+            ops["$set"] = update
+        self._col.update_one({"_id": doc["_id"]}, ops)
+
     def add_sighting(self, obj_id: int, sighting: dict[str, Any], *, count: int = 1) -> None:
         """One more sighting; first/last seen move only when the stamp is earlier/later."""
         self._col.update_one({"_id": obj_id}, {"$inc": {"sightings": count}})
@@ -84,7 +97,8 @@ class _Aggregate:
         self._col.update_many(
             {"_id": {"$in": others}}, {"$set": {"alias_of": survivor, "merged_at": now}}
         )
-        self._col.update_many({"alias_of": {"$in": others}}, {"$set": {"alias_of": survivor}})
+        for other in others:  # their own aliases point at the survivor directly
+            self._col.update_many({"alias_of": other}, {"$set": {"alias_of": survivor}})
 
     def page(self, query: dict[str, Any], *, limit: int, after: int | None) -> list[dict[str, Any]]:
         q = {**query, "alias_of": LIVE}
@@ -104,10 +118,8 @@ class InstanceRepository(_Aggregate):
         self._col.update_many({"_id": {"$in": instance_ids}}, {"$set": {"class_id": class_id}})
 
     def reassign_class(self, old_class_ids: list[int], class_id: int) -> None:
-        if old_class_ids:
-            self._col.update_many(
-                {"class_id": {"$in": old_class_ids}}, {"$set": {"class_id": class_id}}
-            )
+        for old in old_class_ids:
+            self._col.update_many({"class_id": old}, {"$set": {"class_id": class_id}})
 
     def live_ids_of_class(self, class_id: int) -> list[int]:
         return sorted(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from pymongo import UpdateOne
 from pymongo.database import Database
 
 #: Upper bounds in seconds of the latency histogram buckets (Prometheus ``le``).
@@ -37,11 +38,29 @@ class StatsRepository:
     def observe(self, name: str, value_s: float) -> None:
         """Add one observation to histogram ``name`` (one atomic ``$inc``)."""
         self._ensure(name)
+        self._col.update_one({"_id": name}, {"$inc": self._increments(value_s)})
+
+    @staticmethod
+    def _increments(value_s: float) -> dict[str, float]:
         inc: dict[str, float] = {"count": 1, "sum": float(value_s)}
         for bound in (*LATENCY_BUCKETS_S, math.inf):
             if value_s <= bound:
                 inc[f"buckets.{_bucket_key(bound)}"] = 1
-        self._col.update_one({"_id": name}, {"$inc": inc})
+        return inc
+
+    def record(self, observations: dict[str, float], counters: dict[str, float]) -> None:
+        """Several histogram observations and counter increments in one round trip."""
+        ops = []
+        for name, value_s in observations.items():
+            self._ensure(name)
+            ops.append(UpdateOne({"_id": name}, {"$inc": self._increments(value_s)}))
+        ops += [
+            UpdateOne({"_id": f"counter:{name}"}, {"$inc": {"value": value}}, upsert=True)
+            for name, value in counters.items()
+            if value
+        ]
+        if ops:
+            self._col.bulk_write(ops, ordered=False)
 
     def add(self, name: str, value: float) -> None:
         """Add to counter ``name`` (a document of its own: {_id, value})."""

@@ -9,30 +9,37 @@ import time
 import zlib
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from models.frames import FrameDoc
 from service.store import Store
 from service.store.edges import CLASS, INSTANCE
+from service.store.segments import SELECTION_FIELDS
 from worker.association import (
     DEFAULT_TOLERANCE_VOXELS,
+    INSTANCE_MAX_HISTOGRAM,
     MAX_DEPTH_DIFFERENCE_M,
     ClassThresholds,
+    HistogramMatcher,
     class_scores,
+    dimension_ratio,
     voxel_overlap,
 )
 from worker.descriptors import transform_keys
 from worker.jobs.objects import attach_segment
-from worker.jobs.records import Candidate, candidate, sighting
+from worker.jobs.records import Candidate, candidate, descriptor_candidate, sighting
 from worker.pipeline import SegmentDescriptor
 from worker.polygons import expand_hull, hulls_overlap
-from worker.registration import IcpParams, register
+from worker.registration import IcpParams, PreparedCloud, register
 
 #: The most recent segments of each nearby instance that are tested for overlap.
 CANDIDATES_PER_INSTANCE = 3
 #: Localization error the 2-D hull pre-filter allows for (ICP corrects it afterwards).
 HULL_SLACK_M = 0.05
+#: Frames aligned with ICP per new frame (the rest use the localization poses).
+MAX_ICP_FRAMES = 2
 #: Class association looks at this many dimension-compatible segments, newest first,
 CLASS_CANDIDATES = 80
 #: ... and at most this many per other instance.
@@ -48,20 +55,23 @@ def decode_cloud(blob: bytes) -> np.ndarray:
 
 
 class FrameClouds:
-    """Downsampled ICP clouds of recent frames, kept in memory (a worker sees the same
-    neighbouring frames again and again)."""
+    """ICP clouds of recent frames, prepared (downsampled, normals) once and kept in memory:
+    a worker aligns new frames with the same neighbouring frames again and again."""
 
-    def __init__(self, capacity: int = 32) -> None:
+    def __init__(self, params: IcpParams, capacity: int = 48) -> None:
+        self.params = params
         self.capacity = capacity
-        self._items: OrderedDict[str, np.ndarray] = OrderedDict()
+        self._items: OrderedDict[str, PreparedCloud] = OrderedDict()
 
-    def put(self, frame_id: str, cloud: np.ndarray) -> None:
-        self._items[frame_id] = cloud
+    def put(self, frame_id: str, cloud: np.ndarray) -> PreparedCloud:
+        prepared = PreparedCloud(cloud, self.params)
+        self._items[frame_id] = prepared
         self._items.move_to_end(frame_id)
         while len(self._items) > self.capacity:
             self._items.popitem(last=False)
+        return prepared
 
-    def get(self, store: Store, frame_id: str) -> np.ndarray | None:
+    def get(self, store: Store, frame_id: str) -> PreparedCloud | None:
         if frame_id in self._items:
             self._items.move_to_end(frame_id)
             return self._items[frame_id]
@@ -69,9 +79,7 @@ class FrameClouds:
         blob = frame.icp_cloud_blob if frame else None
         if not blob:
             return None
-        cloud = decode_cloud(store.blobs.get(blob))
-        self.put(frame_id, cloud)
-        return cloud
+        return self.put(frame_id, decode_cloud(store.blobs.get(blob)))
 
 
 @dataclass
@@ -96,7 +104,7 @@ class Associator:
         self,
         store: Store,
         frame: FrameDoc,
-        cloud: np.ndarray,
+        cloud: PreparedCloud,
         centres: np.ndarray,
         *,
         thresholds: ClassThresholds,
@@ -112,8 +120,14 @@ class Associator:
         self.icp = icp
         self.clouds = clouds
         self.stats = AssociationStats()
+        self.matcher = HistogramMatcher()
         self.tolerance = tolerance
         self._transforms: dict[str, np.ndarray] = {}
+        self._aligned = 0
+        self._edges: list[dict[str, Any]] = []
+        self._cells: dict[str, list[int]] = {}
+        self._shapes: dict[str, tuple[float, float, float]] = {}
+        self._attached: list[Candidate] = []  # this frame's segments, once attached
 
     # -- ICP -------------------------------------------------------------------------------
     def correction(self, other_frame: str) -> np.ndarray:
@@ -153,50 +167,106 @@ class Associator:
         return transform
 
     # -- per segment ---------------------------------------------------------------------
+    def _fetch(self, chosen: list[dict[str, Any]], fields: tuple[str, ...]) -> list[Candidate]:
+        """The chosen candidates with the descriptor ``fields`` (others load on demand)."""
+        docs = {
+            d["_id"]: d
+            for d in self.store.segments.many(
+                [c["_id"] for c in chosen], (*SELECTION_FIELDS, "pixels_per_metre", *fields)
+            )  # fmt: skip
+        }
+        return [candidate(docs[c["_id"]], self.store) for c in chosen if c["_id"] in docs]
+
     def _instance_candidates(self, d: SegmentDescriptor) -> list[Candidate]:
+        """Earlier segments in the same place (Mason VI-A): from the grid cells, kept if
+        their 2-D hulls overlap (with slack for localization), the most recent few of each
+        nearby instance."""
         ids = self.store.cells.lookup(self.frame.map_id, d.cells)
         ids = {i for i in ids if not i.startswith(self.frame.id + ":")}
-        found = [candidate(doc) for doc in self.store.segments.many(sorted(ids))]
+        light = self.store.segments.many(sorted(ids), SELECTION_FIELDS)
         grown = expand_hull(d.hull, HULL_SLACK_M)
-        near = [c for c in found if c.instance_id is not None and hulls_overlap(grown, c.hull)]
-        by_instance: dict[int, list[Candidate]] = {}
-        for c in sorted(near, key=lambda c: -c.stamp):
-            group = by_instance.setdefault(int(c.instance_id), [])  # type: ignore[arg-type]
-            if len(group) < CANDIDATES_PER_INSTANCE:
-                group.append(c)
-        return [c for group in by_instance.values() for c in group]
+        near = [
+            c
+            for c in light
+            if c.get("instance_id") and hulls_overlap(grown, np.asarray(c["hull"], dtype=float))
+        ]
+        per: dict[int, int] = {}
+        chosen = []
+        for c in sorted(near, key=lambda c: -c["stamp"]):
+            iid = int(c["instance_id"])
+            if per.get(iid, 0) < CANDIDATES_PER_INSTANCE:
+                per[iid] = per.get(iid, 0) + 1
+                chosen.append(c)
+        return self._fetch(chosen, ("voxels",))
 
     def _class_candidates(self, d: SegmentDescriptor, exclude: set[int]) -> list[Candidate]:
-        docs = self.store.segments.class_candidates(
-            self.frame.map_id,
-            d.dims_tuple,
-            self.thresholds.dimension_ratio,
-            exclude_instance=None,
-            limit=CLASS_CANDIDATES,
-        )
+        """Segments of other instances whose height, width and depth are each within the
+        ratio V (from the dimension index, plus this frame's segments attached so far),
+        newest first, at most a few per instance; pairs viewed at depths more than 1 m
+        apart are skipped (Mason VI-B: too different in scale to compare)."""
+        ratio = self.thresholds.dimension_ratio
+        ids = self.store.shapes.lookup(self.frame.map_id, d.dims_tuple, ratio)
+        light = self.store.segments.many(sorted(ids), SELECTION_FIELDS)
+        light.sort(key=lambda c: -c["stamp"])
         per: dict[int, int] = {}
-        out = []
-        for doc in docs:
-            c = candidate(doc)
-            if c.instance_id is None or c.instance_id in exclude:
+        chosen = []
+        for c in light:
+            iid = c.get("instance_id")
+            dims = (c["dims"]["height"], c["dims"]["width"], c["dims"]["depth"])
+            if not iid or iid in exclude or dimension_ratio(dims, d.dims_tuple) < ratio:
                 continue
-            if abs(c.view_depth_m - d.view_depth_m) > MAX_DEPTH_DIFFERENCE_M:
-                continue  # Mason 2014 Sec. VI-B: too different in scale to compare
-            if per.get(c.instance_id, 0) >= CLASS_CANDIDATES_PER_INSTANCE:
+            if abs(float(c["view_depth_m"]) - d.view_depth_m) > MAX_DEPTH_DIFFERENCE_M:
                 continue
-            per[c.instance_id] = per.get(c.instance_id, 0) + 1
-            out.append(c)
-        return out
+            if per.get(iid, 0) >= CLASS_CANDIDATES_PER_INSTANCE or len(chosen) >= CLASS_CANDIDATES:
+                continue
+            per[iid] = per.get(iid, 0) + 1
+            chosen.append(c)
+        here = [
+            c for c in self._attached
+            if c.instance_id not in exclude and dimension_ratio(c.dims, d.dims_tuple) >= ratio
+            and abs(c.view_depth_m - d.view_depth_m) <= MAX_DEPTH_DIFFERENCE_M
+        ]  # fmt: skip
+        return here + self._fetch(chosen, ("crop_png", "vfh"))
+
+    def plan_icp(self, candidates: list[Candidate]) -> None:
+        """Align with at most MAX_ICP_FRAMES earlier frames per new frame: those holding
+        the most candidates (then the newest). Candidates in other frames are compared
+        with the localization poses alone (the voxel tolerance absorbs part of the error)."""
+        counts: dict[str, tuple[int, float]] = {}
+        for c in candidates:
+            n, stamp = counts.get(c.frame_id, (0, 0.0))
+            counts[c.frame_id] = (n + 1, max(stamp, c.stamp))
+        ranked = sorted(counts, key=lambda f: (-counts[f][0], -counts[f][1]))
+        for frame_id in ranked:
+            if frame_id in self._transforms:
+                continue
+            if self._aligned >= MAX_ICP_FRAMES:
+                self._transforms.setdefault(frame_id, np.eye(4))
+            else:
+                self.correction(frame_id)
+                self._aligned += 1
 
     def associate(self, seg_id: str, d: SegmentDescriptor) -> tuple[int, int]:
         edges = []
         instance_neighbours: set[int] = set()
         candidates = self._instance_candidates(d)
         self.stats.candidates += len(candidates)
+        self.plan_icp(candidates)
         for c in candidates:
             moved = transform_keys(d.voxels, self.correction(c.frame_id))
             target = c.voxels
             same, a_in_b, b_in_a = voxel_overlap(moved, target, tolerance=self.tolerance)
+            histogram = None
+            if same:  # ... and they must look alike (see INSTANCE_MAX_HISTOGRAM)
+                histogram = self.matcher.distance(
+                    d.crop,
+                    d.pixels_per_metre,
+                    c.crop,
+                    c.pixels_per_metre,
+                    key_a=seg_id,
+                    key_b=c.id,
+                )
+                same = histogram <= INSTANCE_MAX_HISTOGRAM
             edges.append(
                 {
                     "kind": INSTANCE,
@@ -210,6 +280,7 @@ class Associator:
                         "a_voxels": int(len(moved)),
                         "b_voxels": int(len(target)),
                         "tolerance": self.tolerance,
+                        "histogram": histogram,
                     },
                 }
             )
@@ -219,6 +290,9 @@ class Associator:
         class_neighbours: set[int] = set()
         for c in self._class_candidates(d, instance_neighbours):
             scores = class_scores(
+                self.matcher,
+                seg_id,
+                c.id,
                 d.crop,
                 d.pixels_per_metre,
                 d.dims_tuple,
@@ -247,10 +321,8 @@ class Associator:
             if passed:
                 class_neighbours.add(int(c.class_id))  # type: ignore[arg-type]
                 self.stats.class_edges += 1
-        self.store.edges.upsert_many(edges)
-        before_i = self.store.counters.current("instance")
-        before_c = self.store.counters.current("class")
-        instance_id, class_id, merges = attach_segment(
+        self._edges += edges
+        attached = attach_segment(
             self.store,
             map_id=self.frame.map_id,
             segment_id=seg_id,
@@ -258,9 +330,21 @@ class Associator:
             instance_neighbours=instance_neighbours,
             class_neighbours=class_neighbours,
         )
-        self.stats.new_instances += int(instance_id > before_i)
-        self.stats.new_classes += int(class_id > before_c)
-        self.stats.merged_instances += merges["instances"]
-        self.stats.merged_classes += merges["classes"]
-        self.store.cells.add(self.frame.map_id, seg_id, d.cells)
-        return instance_id, class_id
+        self.stats.new_instances += int(attached.new_instance)
+        self.stats.new_classes += int(attached.new_class)
+        self.stats.merged_instances += attached.merged_instances
+        self.stats.merged_classes += attached.merged_classes
+        self._cells[seg_id] = d.cells
+        self._shapes[seg_id] = d.dims_tuple
+        self._attached.append(
+            descriptor_candidate(seg_id, self.frame, d, attached.instance_id, attached.class_id)
+        )
+        return attached.instance_id, attached.class_id
+
+    def flush(self) -> None:
+        """Write the frame's edges and index its segments in the grid (one bulk each); the
+        grid is written last, so a segment becomes a candidate only once it is attached."""
+        self.store.edges.upsert_many(self._edges)
+        self.store.cells.add(self.frame.map_id, self._cells)
+        self.store.shapes.add(self.frame.map_id, self._shapes)
+        self._edges, self._cells, self._shapes = [], {}, {}

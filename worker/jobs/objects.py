@@ -1,58 +1,54 @@
 """Graph updates for one new segment: join or create its instance and class, merging
-components it connects (the older id survives; the others become aliases)."""
+components it connects (the older id survives; the others become aliases). Runs under the
+map's lock."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Any
 
 from service.store import Store
 from worker.graph import survivor
 
 
-def _live_instance(store: Store, instance_id: int) -> tuple[int, int | None] | None:
-    found = store.instances.resolve(instance_id)
-    if found is None:
-        return None
-    live, doc = found
-    return live, doc.get("class_id")
-
-
-def _live_class(store: Store, class_id: int) -> int | None:
-    found = store.classes.resolve(class_id)
-    return found[0] if found else None
+@dataclass
+class Attachment:
+    instance_id: int
+    class_id: int
+    new_instance: bool
+    new_class: bool
+    merged_instances: list[int] = field(default_factory=list)
+    merged_classes: list[int] = field(default_factory=list)
 
 
 def attach_segment(
-    store: Store,
-    *,
-    map_id: str,
-    segment_id: str,
-    sighting: dict[str, Any],
-    instance_neighbours: set[int],
-    class_neighbours: set[int],
-) -> tuple[int, int, dict[str, list[int]]]:
-    """Give a segment its instance and class; returns (instance, class, merges) where
-    merges lists the instance and class ids that became aliases."""
-    instances: dict[int, int | None] = {}
+    store: Store, *, map_id: str, segment_id: str, sighting: dict[str, Any],
+    instance_neighbours: set[int], class_neighbours: set[int],
+) -> Attachment:  # fmt: skip
+    """Give a segment its instance and class (Mason 2014 Sec. VI: components of the graph of
+    instance edges, and of instance + class edges)."""
+    instances: dict[int, dict[str, Any]] = {}
     for iid in instance_neighbours:
-        live = _live_instance(store, iid)
-        if live is not None:
-            instances[live[0]] = live[1]
-    classes = {
-        c
-        for c in (_live_class(store, c) for c in instances.values() if c is not None)
-        if c is not None
-    }
-    classes |= {c for c in (_live_class(store, c) for c in class_neighbours) if c is not None}
+        found = store.instances.resolve(iid)
+        if found is not None:
+            instances[found[0]] = found[1]
+    class_docs: dict[int, dict[str, Any]] = {}
+    wanted = {d["class_id"] for d in instances.values() if d.get("class_id")} | class_neighbours
+    for cid in wanted:
+        found = store.classes.resolve(cid)
+        if found is not None:
+            class_docs[found[0]] = found[1]
 
     new_instance = not instances
-    instance_id, merged_instances = (
-        (store.counters.next("instance"), []) if new_instance else survivor(instances)
-    )
-    new_class = not classes
-    class_id, merged_classes = (
-        (store.counters.next("class"), []) if new_class else survivor(classes)
-    )
+    if new_instance:
+        instance_id, merged_instances = store.counters.next("instance"), []
+    else:
+        instance_id, merged_instances = survivor(instances)
+    new_class = not class_docs
+    if new_class:
+        class_id, merged_classes = store.counters.next("class"), []
+    else:
+        class_id, merged_classes = survivor(class_docs)
 
     if merged_instances:
         store.instances.merge(instance_id, merged_instances)
@@ -62,16 +58,21 @@ def attach_segment(
         store.instances.reassign_class(merged_classes, class_id)
         store.segments.reassign_classes(merged_classes, class_id)
 
-    instance_sighting = {**sighting, "instance_id": instance_id}
+    seen = {**sighting, "instance_id": instance_id}
     if new_instance:
-        store.instances.create(instance_id, instance_sighting, map_id=map_id, class_id=class_id)
+        store.instances.create(instance_id, seen, map_id=map_id, class_id=class_id)
     else:
-        store.instances.set_class([instance_id], class_id)
-        store.segments.set_class_of_instances([instance_id], class_id)
-        store.instances.add_sighting(instance_id, instance_sighting)
+        doc = store.instances.get(instance_id) if merged_instances else instances[instance_id]
+        assert doc is not None
+        if doc.get("class_id") != class_id and not merged_classes:
+            store.segments.set_class_of_instances([instance_id], class_id)
+        store.instances.record_sighting(doc, seen, class_id=class_id)
     if new_class:
-        store.classes.create(class_id, instance_sighting)
+        store.classes.create(class_id, seen)
     else:
-        store.classes.add_sighting(class_id, instance_sighting)
+        doc = store.classes.get(class_id) if merged_classes else class_docs[class_id]
+        assert doc is not None
+        store.classes.record_sighting(doc, seen)
     store.segments.set_graph(segment_id, instance_id, class_id)
-    return instance_id, class_id, {"instances": merged_instances, "classes": merged_classes}
+    return Attachment(instance_id, class_id, new_instance, new_class, merged_instances,
+                      merged_classes)  # fmt: skip

@@ -28,7 +28,7 @@ from worker.association import ClassThresholds
 from worker.cloud import bounding_box
 from worker.geometry import pose_matrix
 from worker.jobs.associate import Associator, FrameClouds, encode_cloud
-from worker.jobs.records import plane_doc, plane_from_doc, ply_bytes, segment_doc, segment_id
+from worker.jobs.records import plane_doc, plane_from_doc, segment_doc, segment_id
 from worker.pipeline import (
     PipelineConfig,
     describe_segment,
@@ -40,7 +40,7 @@ from worker.pipeline import (
 )
 
 #: ICP clouds of recently seen frames, shared by the jobs of this worker process.
-_CLOUDS = FrameClouds()
+_CLOUDS = FrameClouds(PipelineConfig().icp)
 MAP_LOCK_TTL_S = 120.0
 
 
@@ -122,35 +122,32 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
             for i, m in enumerate(masks)
         ]
     with timer.stage("store"):
-        cloud = icp_cloud(geom, config)
-        _CLOUDS.put(frame.id, cloud)
-        store.frames.set_icp_cloud(
-            frame.id, store.blobs.put(encode_cloud(cloud), content_type="application/x-cloud")
-        )
-        docs = [
-            segment_doc(
-                frame,
-                d,
-                store.blobs.put(
-                    ply_bytes(d.ply_points, d.ply_colors), content_type="application/x-ply"
-                ),
-            )
-            for d in descriptors
-        ]
+        centres = np.array([d.centroid for d in descriptors]).reshape(-1, 3)
+        cloud = icp_cloud(geom, config, centres)
+        prepared = _CLOUDS.put(frame.id, cloud) if len(cloud) else None
+        if len(cloud):
+            blob = store.blobs.put(encode_cloud(cloud), content_type="application/x-cloud")
+            store.frames.set_icp_cloud(frame.id, blob)
+        docs = [segment_doc(frame, d) for d in descriptors]
         store.segments.upsert_many(docs)
     ctx.progress(0.6, "association")
     with timer.stage("association"):
         with store.locks.hold(lock, owner, ttl_s=MAP_LOCK_TTL_S):
-            centres = np.array([d.centroid for d in descriptors]).reshape(-1, 3)
             associator = Associator(
-                store, frame, cloud, centres, thresholds=thresholds, icp=config.icp, clouds=_CLOUDS
+                store,
+                frame,
+                prepared,
+                centres,
+                thresholds=thresholds,
+                icp=config.icp,
+                clouds=_CLOUDS,
             )
+            attached = {s["_id"] for s in store.segments.by_frame(frame.id) if s.get("instance_id")}
             for d in descriptors:
                 sid = segment_id(frame.id, d.index)
-                existing = store.segments.get(sid)
-                if existing is not None and existing.get("instance_id"):
-                    continue  # attached by an earlier attempt of this job
-                associator.associate(sid, d)
+                if sid not in attached:  # else attached by an earlier attempt of this job
+                    associator.associate(sid, d)
+            associator.flush()
     stats = associator.stats
     valid = geom.points.reshape(-1, 3)
     valid = valid[~(valid != valid).any(axis=1)]  # drop NaN rows
@@ -167,11 +164,10 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
     )
     processed_at = utcnow()
     store.frames.mark_processed(frame.id, summary, processed_at=processed_at)
-    store.stats.observe(
-        "frame_latency", max((processed_at - frame.received_at).total_seconds(), 0.0)
+    store.stats.record(
+        {"frame_latency": max((processed_at - frame.received_at).total_seconds(), 0.0)},
+        {"icp_runs": stats.icp_runs, "icp_cache_hits": stats.icp_cache_hits},
     )
-    store.stats.add("icp_runs", stats.icp_runs)
-    store.stats.add("icp_cache_hits", stats.icp_cache_hits)
     return {
         "frame_id": frame.id,
         "point_count": summary.point_count,

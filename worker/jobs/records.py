@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import zlib
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import cv2
@@ -10,6 +12,7 @@ import numpy as np
 from bson import Binary
 
 from models.frames import FrameDoc
+from service.store import Store
 from worker.descriptors import decode_keys, encode_keys
 from worker.pipeline import SegmentDescriptor
 from worker.planes import PlaneState
@@ -80,7 +83,7 @@ def segment_id(frame_id: str, index: int) -> str:
     return f"{frame_id}:{index}"
 
 
-def segment_doc(frame: FrameDoc, d: SegmentDescriptor, ply_blob: str) -> dict[str, Any]:
+def segment_doc(frame: FrameDoc, d: SegmentDescriptor) -> dict[str, Any]:
     """The stored form of one segment (binary descriptors as BSON binary)."""
     return {
         "_id": segment_id(frame.id, d.index),
@@ -117,7 +120,7 @@ def segment_doc(frame: FrameDoc, d: SegmentDescriptor, ply_blob: str) -> dict[st
         "orb": Binary(d.orb_descriptors.tobytes()),
         "orb_xy": Binary(d.orb_xy.astype("<f4").tobytes()),
         "orb_count": int(len(d.orb_descriptors)),
-        "ply_blob": ply_blob,
+        "ply": Binary(zlib.compress(ply_bytes(d.ply_points, d.ply_colors), 1)),
     }
 
 
@@ -135,21 +138,28 @@ class Candidate:
     view_depth_m: float
     pixels_per_metre: float
     raw: dict[str, Any] = field(repr=False)
+    store: Store | None = field(default=None, repr=False)
 
-    @property
+    def _field(self, name: str) -> bytes:
+        if name not in self.raw:  # not fetched with the candidate: load it now
+            assert self.store is not None
+            self.raw[name] = self.store.segments.descriptor(self.id, name)
+        return bytes(self.raw[name])
+
+    @cached_property
     def voxels(self) -> np.ndarray:
-        return decode_keys(bytes(self.raw["voxels"]))
+        return decode_keys(self._field("voxels"))
 
-    @property
+    @cached_property
     def vfh(self) -> np.ndarray:
-        return np.frombuffer(bytes(self.raw["vfh"]), dtype="<f4").astype(np.float64)
+        return np.frombuffer(self._field("vfh"), dtype="<f4").astype(np.float64)
 
-    @property
+    @cached_property
     def crop(self) -> np.ndarray:
-        return decode_rgba(bytes(self.raw["crop_png"]))
+        return decode_rgba(self._field("crop_png"))
 
 
-def candidate(doc: dict[str, Any]) -> Candidate:
+def candidate(doc: dict[str, Any], store: Store | None = None) -> Candidate:
     dims = doc["dims"]
     return Candidate(
         id=doc["_id"],
@@ -162,7 +172,28 @@ def candidate(doc: dict[str, Any]) -> Candidate:
         view_depth_m=float(doc["view_depth_m"]),
         pixels_per_metre=float(doc["pixels_per_metre"]),
         raw=doc,
+        store=store,
     )
+
+
+def descriptor_candidate(
+    seg_id: str, frame: FrameDoc, d: SegmentDescriptor, instance_id: int, class_id: int
+) -> Candidate:
+    """A segment of the frame being processed, as a candidate for the next ones."""
+    c = Candidate(
+        id=seg_id,
+        frame_id=frame.id,
+        stamp=frame.stamp.timestamp(),
+        instance_id=instance_id,
+        class_id=class_id,
+        hull=d.hull,
+        dims=d.dims_tuple,
+        view_depth_m=d.view_depth_m,
+        pixels_per_metre=d.pixels_per_metre,
+        raw={},
+    )
+    c.__dict__.update(voxels=d.voxels, vfh=d.vfh, crop=d.crop)  # fill the cached properties
+    return c
 
 
 def sighting(frame: FrameDoc, d: SegmentDescriptor, seg_id: str) -> dict[str, Any]:
