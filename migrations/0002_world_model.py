@@ -21,11 +21,7 @@ INDEXES: dict[str, list[IndexModel]] = {
         IndexModel([("class_id", ASCENDING), ("pixel_count", DESCENDING)]),
     ],
     "planes": [IndexModel([("map_id", ASCENDING), ("merged_into", ASCENDING)])],
-    "edges": [
-        IndexModel([("a", ASCENDING)]),
-        IndexModel([("b", ASCENDING)]),
-        IndexModel([("map_id", ASCENDING), ("kind", ASCENDING)]),
-    ],
+    "edges": [IndexModel([("map_id", ASCENDING)])],
     "instances": [
         IndexModel([("map_id", ASCENDING), ("alias_of", ASCENDING)]),
         IndexModel([("class_id", ASCENDING), ("alias_of", ASCENDING)]),

@@ -27,7 +27,6 @@ INDEXES: dict[str, list[IndexModel]] = {
     "frames": _single("state", "stamp"),
     "jobs": _single("state"),
     "instances": _single("map_id", "class_id", "alias_of"),
-    "edges": _single("map_id"),
     "planes": _single("map_id"),
 }
 

@@ -13,8 +13,9 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy import ndimage
 
-from worker.descriptors import HIST_BINS, VOXEL_BITS, bin_image
+from worker.descriptors import HIST_BINS, VOXEL_BITS, VOXEL_MASK, bin_image
 from worker.vfh import chi_square
 
 OVERLAP_FRACTION = 0.1
@@ -26,8 +27,10 @@ DEFAULT_TOLERANCE_VOXELS = 1
 #: Deviation from the paper: an instance edge also needs the two segments to look alike
 #: (sliding-window histogram distance at most this). With the voxel tolerance, two different
 #: objects a few centimetres apart can overlap after an imperfect ICP; one such edge merges
-#: two instances and with them two classes. 0.5 is far looser than the class threshold H.
-INSTANCE_MAX_HISTOGRAM = float(__import__("os").environ.get("OW_IH", "0.5"))
+#: two instances and with them two classes. Measured on the office world (session 0): of
+#: the pairs passing the voxel test, same-instance pairs have a median distance of 0.07 and
+#: 90% are below 0.32; the false ones were 0.47-0.55. H is 0.21.
+INSTANCE_MAX_HISTOGRAM = 0.4
 MAX_DEPTH_DIFFERENCE_M = 1.0
 #: crops are compared at no more than this many pixels on a side
 MATCH_MAX_SIDE_PX = 64
@@ -72,14 +75,37 @@ def _offsets(radius: int) -> np.ndarray:
     return (di << (2 * VOXEL_BITS)) + (dj << VOXEL_BITS) + dk
 
 
-def _count_near(a: np.ndarray, b: np.ndarray, radius: int) -> int:
-    """How many voxels of ``a`` have a voxel of sorted ``b`` within ``radius`` voxels."""
-    hit = np.zeros(len(a), dtype=bool)
-    for offset in _offsets(radius):
-        probe = a + offset
-        pos = np.minimum(np.searchsorted(b, probe), len(b) - 1)
-        hit |= b[pos] == probe
-    return int(hit.sum())
+def _ijk(keys: np.ndarray) -> np.ndarray:
+    return np.stack(
+        [
+            (keys >> (2 * VOXEL_BITS)) & VOXEL_MASK,
+            (keys >> VOXEL_BITS) & VOXEL_MASK,
+            keys & VOXEL_MASK,
+        ],
+        axis=1,
+    )
+
+
+def _count_near_both(a: np.ndarray, b: np.ndarray, radius: int) -> tuple[int, int]:
+    """(voxels of ``a`` with a voxel of ``b`` within ``radius``, and the other way round),
+    on a dense occupancy grid over the two sets' bounding box, dilated once each."""
+    ia, ib = _ijk(a), _ijk(b)
+    lo = np.minimum(ia.min(axis=0), ib.min(axis=0)) - radius
+    hi = np.maximum(ia.max(axis=0), ib.max(axis=0)) + radius
+    shape = tuple(int(x) for x in hi - lo + 1)
+    if np.prod(shape) > 8_000_000:  # far apart: nothing can be near
+        return 0, 0
+    ia, ib = ia - lo, ib - lo
+    structure = np.ones((2 * radius + 1,) * 3, dtype=bool)
+    grid_b = np.zeros(shape, dtype=bool)
+    grid_b[ib[:, 0], ib[:, 1], ib[:, 2]] = True
+    near_b = ndimage.binary_dilation(grid_b, structure)
+    grid_a = np.zeros(shape, dtype=bool)
+    grid_a[ia[:, 0], ia[:, 1], ia[:, 2]] = True
+    near_a = ndimage.binary_dilation(grid_a, structure)
+    return int(near_b[ia[:, 0], ia[:, 1], ia[:, 2]].sum()), int(
+        near_a[ib[:, 0], ib[:, 1], ib[:, 2]].sum()
+    )
 
 
 def voxel_overlap(
@@ -94,8 +120,7 @@ def voxel_overlap(
     if len(s) == 0 or len(t) == 0:
         return False, 0, 0
     if tolerance > 0:
-        s_in_t = _count_near(s, t, tolerance)
-        t_in_s = _count_near(t, s, tolerance)
+        s_in_t, t_in_s = _count_near_both(s, t, tolerance)
     else:
         s_in_t = t_in_s = int(np.intersect1d(s, t, assume_unique=True).size)
     subset = s_in_t == len(s) or t_in_s == len(t)
@@ -109,8 +134,18 @@ def dimension_ratio(a: tuple[float, float, float], b: tuple[float, float, float]
     return float(min(ratios))
 
 
-def _prepare(crop: np.ndarray, scale: float, max_side: int) -> tuple[np.ndarray, np.ndarray]:
-    """Integral images of the per-bin masked pixels of a crop, at a scale."""
+@dataclass(frozen=True)
+class PreparedCrop:
+    """A crop at one scale: its masked histogram, and integral images of the bins it uses
+    (a crop rarely uses more than a dozen of the 64 bins, so the integrals stay small)."""
+
+    mask: np.ndarray  # (H, W) bool
+    histogram: np.ndarray  # (64,) counts
+    bins: np.ndarray  # (K,) the bins with any pixel
+    integral: np.ndarray  # (K, H + 1, W + 1)
+
+
+def _prepare(crop: np.ndarray, scale: float, max_side: int) -> PreparedCrop:
     h, w = crop.shape[:2]
     scale = min(scale, max_side / max(h, w))
     if scale < 1.0:
@@ -118,12 +153,17 @@ def _prepare(crop: np.ndarray, scale: float, max_side: int) -> tuple[np.ndarray,
         crop = cv2.resize(crop, size, interpolation=cv2.INTER_AREA)
     mask = crop[..., 3] > 127
     bins = bin_image(crop[..., :3])
-    onehot = np.zeros((HIST_BINS**3, *mask.shape), dtype=np.float32)
     yy, xx = np.nonzero(mask)
-    onehot[bins[yy, xx], yy, xx] = 1.0
-    integral = np.zeros((HIST_BINS**3, mask.shape[0] + 1, mask.shape[1] + 1), dtype=np.float32)
+    values = bins[yy, xx]
+    histogram = np.bincount(values, minlength=HIST_BINS**3).astype(np.float32)
+    active = np.flatnonzero(histogram)
+    slot = np.full(HIST_BINS**3, -1)
+    slot[active] = np.arange(len(active))
+    onehot = np.zeros((len(active), *mask.shape), dtype=np.float32)
+    onehot[slot[values], yy, xx] = 1.0
+    integral = np.zeros((len(active), mask.shape[0] + 1, mask.shape[1] + 1), dtype=np.float32)
     integral[:, 1:, 1:] = onehot.cumsum(axis=1).cumsum(axis=2)
-    return integral, mask
+    return PreparedCrop(mask, histogram, active, integral)
 
 
 def _box_hist(
@@ -139,11 +179,9 @@ class HistogramMatcher:
     def __init__(self, *, stride_px: int = 2, max_side_px: int = MATCH_MAX_SIDE_PX) -> None:
         self.stride_px = stride_px
         self.max_side_px = max_side_px
-        self._prepared: dict[tuple[str, int], tuple[np.ndarray, np.ndarray]] = {}
+        self._prepared: dict[tuple[str, int], PreparedCrop] = {}
 
-    def _get(
-        self, key: str | None, crop: np.ndarray, scale: float
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def _get(self, key: str | None, crop: np.ndarray, scale: float) -> PreparedCrop:
         if key is None:
             return _prepare(crop, scale, self.max_side_px)
         slot = (key, round(scale * 256))
@@ -152,9 +190,15 @@ class HistogramMatcher:
         return self._prepared[slot]
 
     def distance(
-        self, crop_a: np.ndarray, ppm_a: float, crop_b: np.ndarray, ppm_b: float, *,
-        key_a: str | None = None, key_b: str | None = None,
-    ) -> float:  # fmt: skip
+        self,
+        crop_a: np.ndarray,
+        ppm_a: float,
+        crop_b: np.ndarray,
+        ppm_b: float,
+        *,
+        key_a: str | None = None,
+        key_b: str | None = None,
+    ) -> float:
         """Sliding-window colour-histogram distance between two RGBA segment crops.
 
         ``ppm_*`` is each crop's pixels per metre at the segment (focal length x crop scale
@@ -166,28 +210,32 @@ class HistogramMatcher:
         window is taken; the answer is the minimum (Mason 2014 Sec. VI-B, Fig. 3). A window
         must hold at least MIN_WINDOW_COVERAGE as many segment pixels as the smaller segment
         has, so a sliver of the larger cannot match."""
-        ia, ma = self._get(key_a, crop_a, min(1.0, ppm_b / ppm_a))
-        ib, mb = self._get(key_b, crop_b, min(1.0, ppm_a / ppm_b))
-        if ma.sum() == 0 or mb.sum() == 0:
+        a = self._get(key_a, crop_a, min(1.0, ppm_b / ppm_a))
+        b = self._get(key_b, crop_b, min(1.0, ppm_a / ppm_b))
+        na_total = float(a.histogram.sum())
+        if na_total == 0 or b.histogram.sum() == 0:
             return 1.0
-        if ma.size > mb.size:  # sweep the smaller over the larger
-            ia, ma, ib, mb = ib, mb, ia, ma
-        ha, wa = ma.shape
-        hb, wb = mb.shape
-        full_a = ia[:, -1, -1]
-        pa = full_a / full_a.sum()
+        if a.mask.size > b.mask.size:  # sweep the smaller over the larger
+            a, b = b, a
+            na_total = float(a.histogram.sum())
+        ha, wa = a.mask.shape
+        hb, wb = b.mask.shape
+        pa = a.histogram / na_total
         # window positions of the smaller rectangle over the larger (clipped where wider)
         dys = np.arange(0, max(hb - ha, 0) + 1, self.stride_px)
         dxs = np.arange(0, max(wb - wa, 0) + 1, self.stride_px)
         dy, dx = (g.reshape(-1) for g in np.meshgrid(dys, dxs, indexing="ij"))
         y1, x1 = np.minimum(dy + ha, hb), np.minimum(dx + wa, wb)
-        hist_b = _box_hist(ib, dy, dx, y1, x1)
+        hist_b = _box_hist(b.integral, dy, dx, y1, x1)  # (K_b, windows)
         nb = hist_b.sum(axis=0)
-        ok = nb >= MIN_WINDOW_COVERAGE * ma.sum()
+        ok = nb >= MIN_WINDOW_COVERAGE * na_total
         if not ok.any():
             return 1.0
         pb = hist_b[:, ok] / nb[ok]
-        return float(0.5 * np.abs(pa[:, None] - pb).sum(axis=0).min())
+        # TV over all bins: b's bins from the windows, the rest of a's mass is unmatched
+        shared = np.abs(pa[b.bins][:, None] - pb).sum(axis=0)
+        rest = pa.sum() - pa[b.bins].sum()
+        return float(0.5 * (shared + rest).min())
 
 
 def histogram_distance(crop_a: np.ndarray, ppm_a: float, crop_b: np.ndarray, ppm_b: float) -> float:

@@ -93,11 +93,12 @@ def dimensions(
     )
 
 
-def footprint_cells(hull: np.ndarray, cell_m: float = 0.1, *, dilate: int = 1) -> list[int]:
-    """Grid cells (integer keys) under a footprint's bounding box, grown by ``dilate`` cells:
-    the spatial index that finds earlier segments in the same place without a map scan."""
-    lo = np.floor(hull.min(axis=0) / cell_m).astype(int) - dilate
-    hi = np.floor(hull.max(axis=0) / cell_m).astype(int) + dilate
+def footprint_cells(hull: np.ndarray, cell_m: float = 0.2, *, slack_m: float = 0.05) -> list[int]:
+    """Grid cells (integer keys) under a footprint's bounding box grown by ``slack_m`` (the
+    localization error allowed for): the spatial index that finds earlier segments in the
+    same place without a map scan."""
+    lo = np.floor((hull.min(axis=0) - slack_m) / cell_m).astype(int)
+    hi = np.floor((hull.max(axis=0) + slack_m) / cell_m).astype(int)
     return [
         int((ix + CELL_OFFSET) * 2 * CELL_OFFSET + (iy + CELL_OFFSET))
         for ix in range(lo[0], hi[0] + 1)

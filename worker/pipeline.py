@@ -58,7 +58,7 @@ class PipelineConfig:
     max_extent_m: float = 0.7  # Mason 2012
     min_height_m: float = 0.02
     voxel_m: float = 0.01  # Mason 2014 Sec. VI-A
-    cell_m: float = 0.1
+    cell_m: float = 0.2
     ply_voxel_m: float = 0.005
     #: geometry is computed on images at most this wide (640x480 -> 320x240); colour crops
     #: and masks are reported at the frame's own resolution
@@ -340,6 +340,5 @@ def icp_cloud(geom: FrameGeometry, config: PipelineConfig, centres: np.ndarray) 
     if len(centres) == 0:
         return np.zeros((0, 3), np.float32)
     flat = geom.points.reshape(-1, 3)
-    flat = flat[np.isfinite(flat).all(axis=1)]
-    region = flat[near(flat, centres, config.icp.crop_radius_m + CLOUD_MARGIN_M)]
-    return downsample(region, config.icp.voxel_m)
+    cloud = downsample(flat[np.isfinite(flat).all(axis=1)], config.icp.voxel_m)
+    return cloud[near(cloud, centres, config.icp.crop_radius_m + CLOUD_MARGIN_M)]

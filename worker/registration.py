@@ -64,10 +64,10 @@ def near(points: np.ndarray, centres: np.ndarray, radius_m: float) -> np.ndarray
     """Indices of the points within ``radius_m`` (in x-y) of any of the centres."""
     if len(centres) == 0:
         return np.arange(len(points))
-    keep = np.zeros(len(points), dtype=bool)
-    for c in np.asarray(centres)[:, :2]:
-        keep |= np.sum((points[:, :2] - c) ** 2, axis=1) <= radius_m**2
-    return np.flatnonzero(keep)
+    xy = np.asarray(points[:, :2], dtype=np.float32)
+    c = np.asarray(centres, dtype=np.float32)[:, :2]
+    d2 = ((xy[:, None, :] - c[None, :, :]) ** 2).sum(axis=2).min(axis=1)
+    return np.flatnonzero(d2 <= radius_m**2)
 
 
 class PreparedCloud:
@@ -76,6 +76,7 @@ class PreparedCloud:
 
     def __init__(self, points: np.ndarray, params: IcpParams) -> None:
         self.stages: list[tuple[o3d.geometry.PointCloud, np.ndarray]] = []
+        self._regions: dict[tuple[int, float, bytes], o3d.geometry.PointCloud] = {}
         base = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
         for voxel, _, _ in params.stages:
             cloud = base.voxel_down_sample(voxel)
@@ -87,10 +88,15 @@ class PreparedCloud:
     def around(
         self, stage: int, centres: np.ndarray | None, radius_m: float
     ) -> o3d.geometry.PointCloud:
+        """This stage's cloud, only within ``radius_m`` of the centres (cached per region:
+        a new frame is aligned with several others around the same centres)."""
         cloud, pts = self.stages[stage]
         if centres is None:
             return cloud
-        return cloud.select_by_index(near(pts, centres, radius_m).tolist())
+        key = (stage, radius_m, np.asarray(centres).round(3).tobytes())
+        if key not in self._regions:
+            self._regions[key] = cloud.select_by_index(near(pts, centres, radius_m).tolist())
+        return self._regions[key]
 
 
 def register(source: np.ndarray | PreparedCloud, target: np.ndarray | PreparedCloud,

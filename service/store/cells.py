@@ -39,6 +39,14 @@ class CellRepository:
         if ops:
             self._col.bulk_write(ops, ordered=False)
 
+    def segments_by_cell(self, map_id: str, cells: list[int]) -> dict[int, list[str]]:
+        """{cell: ids of its recent segments} for the cells that have any."""
+        prefix = len(map_id) + 1
+        return {
+            int(doc["_id"][prefix:]): list(doc.get("segs") or [])
+            for doc in self._col.find({"_id": {"$in": [_cell_id(map_id, c) for c in cells]}})
+        }
+
     def lookup(self, map_id: str, cells: list[int]) -> set[str]:
         """Ids of recent segments in any of ``cells``."""
         ids = [_cell_id(map_id, c) for c in cells]

@@ -26,7 +26,7 @@ ASSOCIATION_FIELDS = (
     "hull",
     "dims",
     "view_depth_m",
-    "crop_png",
+    "crop",
     "pixels_per_metre",
     "vfh",
     "centroid",
@@ -44,7 +44,7 @@ SIGHTING_FIELDS = {
 }
 #: Fields of the public view (everything but descriptors).
 #: Fields stored in ``segment_descriptors``.
-DESCRIPTOR_FIELDS = ("voxels", "vfh", "crop_png", "orb", "orb_xy", "color_hist", "ply")
+DESCRIPTOR_FIELDS = ("voxels", "vfh", "crop", "crop_png", "orb", "orb_xy", "color_hist", "ply")
 PUBLIC_EXCLUDE = {"cells": 0}
 
 

@@ -28,7 +28,7 @@ from worker.association import (
     voxel_overlap,
 )
 from worker.descriptors import transform_keys
-from worker.jobs.objects import attach_segment
+from worker.jobs.objects import IdPool, attach_segment
 from worker.jobs.records import Candidate, candidate, descriptor_candidate, sighting
 from worker.pipeline import SegmentDescriptor
 from worker.polygons import expand_hull, hulls_overlap
@@ -124,6 +124,7 @@ class Associator:
         self.tolerance = tolerance
         self._transforms: dict[str, np.ndarray] = {}
         self._aligned = 0
+        self._registered: set[str] = set()  # frames with an accepted ICP correction
         self._edges: list[dict[str, Any]] = []
         self._cells: dict[str, list[int]] = {}
         self._shapes: dict[str, tuple[float, float, float]] = {}
@@ -143,6 +144,8 @@ class Associator:
                 transform = np.linalg.inv(transform)
             if not cached.get("accepted"):
                 transform = np.eye(4)
+            else:
+                self._registered.add(other_frame)
         else:
             target = self.clouds.get(self.store, other_frame)
             if target is None:
@@ -163,70 +166,103 @@ class Associator:
                 seconds=seconds,
             )
             transform = result.transform
+            if result.accepted:
+                self._registered.add(other_frame)
         self._transforms[other_frame] = transform
         return transform
 
-    # -- per segment ---------------------------------------------------------------------
-    def _fetch(self, chosen: list[dict[str, Any]], fields: tuple[str, ...]) -> list[Candidate]:
-        """The chosen candidates with the descriptor ``fields`` (others load on demand)."""
-        docs = {
-            d["_id"]: d
-            for d in self.store.segments.many(
-                [c["_id"] for c in chosen], (*SELECTION_FIELDS, "pixels_per_metre", *fields)
-            )  # fmt: skip
+    # -- candidates (batched over the frame) ----------------------------------------------
+    def _candidates(
+        self, light: list[dict[str, Any]], fields: tuple[str, ...]
+    ) -> dict[str, Candidate]:
+        """Candidates for the chosen light documents, with the descriptor ``fields``."""
+        wanted = (*SELECTION_FIELDS, "pixels_per_metre", *fields)
+        docs = self.store.segments.many(sorted({c["_id"] for c in light}), wanted)
+        return {d["_id"]: candidate(d, self.store) for d in docs}
+
+    def _preload(self, candidates: list[Candidate], field_name: str) -> None:
+        """Fetch one descriptor field for many candidates in one query."""
+        missing = sorted({c.id for c in candidates if field_name not in c.raw})
+        if not missing:
+            return
+        found = {d["_id"]: d for d in self.store.segments.many(missing, (field_name,))}
+        for c in candidates:
+            if c.id in found and field_name in found[c.id]:
+                c.raw[field_name] = found[c.id][field_name]
+
+    def _instance_candidates(
+        self, items: list[tuple[str, SegmentDescriptor]]
+    ) -> dict[str, list[Candidate]]:
+        """Per new segment, earlier segments in the same place (Mason VI-A): from the grid
+        cells, kept if their 2-D hulls overlap (with slack for localization), the most
+        recent few of each nearby instance."""
+        cells = sorted({c for _, d in items for c in d.cells})
+        by_cell = self.store.cells.segments_by_cell(self.frame.map_id, cells)
+        mine = self.frame.id + ":"
+        all_ids = {i for ids in by_cell.values() for i in ids if not i.startswith(mine)}
+        light = {d["_id"]: d for d in self.store.segments.many(sorted(all_ids), SELECTION_FIELDS)}
+        chosen: dict[str, list[dict[str, Any]]] = {}
+        for seg_id, d in items:
+            ids = {i for c in d.cells for i in by_cell.get(c, ()) if i in light}
+            grown = expand_hull(d.hull, HULL_SLACK_M)
+            near = [
+                light[i]
+                for i in ids
+                if light[i].get("instance_id")
+                and hulls_overlap(grown, np.asarray(light[i]["hull"], dtype=float))
+            ]
+            per: dict[int, int] = {}
+            picked = []
+            for c in sorted(near, key=lambda c: -c["stamp"]):
+                iid = int(c["instance_id"])
+                if per.get(iid, 0) < CANDIDATES_PER_INSTANCE:
+                    per[iid] = per.get(iid, 0) + 1
+                    picked.append(c)
+            chosen[seg_id] = picked
+        loaded = self._candidates([c for cs in chosen.values() for c in cs], ("voxels",))
+        return {
+            sid: [loaded[c["_id"]] for c in cs if c["_id"] in loaded] for sid, cs in chosen.items()
         }
-        return [candidate(docs[c["_id"]], self.store) for c in chosen if c["_id"] in docs]
 
-    def _instance_candidates(self, d: SegmentDescriptor) -> list[Candidate]:
-        """Earlier segments in the same place (Mason VI-A): from the grid cells, kept if
-        their 2-D hulls overlap (with slack for localization), the most recent few of each
-        nearby instance."""
-        ids = self.store.cells.lookup(self.frame.map_id, d.cells)
-        ids = {i for i in ids if not i.startswith(self.frame.id + ":")}
-        light = self.store.segments.many(sorted(ids), SELECTION_FIELDS)
-        grown = expand_hull(d.hull, HULL_SLACK_M)
-        near = [
-            c
-            for c in light
-            if c.get("instance_id") and hulls_overlap(grown, np.asarray(c["hull"], dtype=float))
-        ]
-        per: dict[int, int] = {}
-        chosen = []
-        for c in sorted(near, key=lambda c: -c["stamp"]):
-            iid = int(c["instance_id"])
-            if per.get(iid, 0) < CANDIDATES_PER_INSTANCE:
-                per[iid] = per.get(iid, 0) + 1
-                chosen.append(c)
-        return self._fetch(chosen, ("voxels",))
-
-    def _class_candidates(self, d: SegmentDescriptor, exclude: set[int]) -> list[Candidate]:
-        """Segments of other instances whose height, width and depth are each within the
-        ratio V (from the dimension index, plus this frame's segments attached so far),
-        newest first, at most a few per instance; pairs viewed at depths more than 1 m
-        apart are skipped (Mason VI-B: too different in scale to compare)."""
+    def _class_candidates(
+        self, items: list[tuple[str, SegmentDescriptor]]
+    ) -> dict[str, list[Candidate]]:
+        """Per new segment, earlier segments whose height, width and depth are each within
+        the ratio V (from the dimension index), newest first, a few per instance; pairs
+        viewed at depths more than 1 m apart are skipped (Mason VI-B: too different in
+        scale to compare)."""
         ratio = self.thresholds.dimension_ratio
-        ids = self.store.shapes.lookup(self.frame.map_id, d.dims_tuple, ratio)
-        light = self.store.segments.many(sorted(ids), SELECTION_FIELDS)
-        light.sort(key=lambda c: -c["stamp"])
-        per: dict[int, int] = {}
-        chosen = []
-        for c in light:
-            iid = c.get("instance_id")
-            dims = (c["dims"]["height"], c["dims"]["width"], c["dims"]["depth"])
-            if not iid or iid in exclude or dimension_ratio(dims, d.dims_tuple) < ratio:
-                continue
-            if abs(float(c["view_depth_m"]) - d.view_depth_m) > MAX_DEPTH_DIFFERENCE_M:
-                continue
-            if per.get(iid, 0) >= CLASS_CANDIDATES_PER_INSTANCE or len(chosen) >= CLASS_CANDIDATES:
-                continue
-            per[iid] = per.get(iid, 0) + 1
-            chosen.append(c)
-        here = [
-            c for c in self._attached
-            if c.instance_id not in exclude and dimension_ratio(c.dims, d.dims_tuple) >= ratio
-            and abs(c.view_depth_m - d.view_depth_m) <= MAX_DEPTH_DIFFERENCE_M
-        ]  # fmt: skip
-        return here + self._fetch(chosen, ("crop_png", "vfh"))
+        ids = {
+            sid: self.store.shapes.lookup(self.frame.map_id, d.dims_tuple, ratio)
+            for sid, d in items
+        }
+        mine = self.frame.id + ":"
+        all_ids = {i for found in ids.values() for i in found if not i.startswith(mine)}
+        light = {d["_id"]: d for d in self.store.segments.many(sorted(all_ids), SELECTION_FIELDS)}
+        chosen: dict[str, list[dict[str, Any]]] = {}
+        for seg_id, d in items:
+            per: dict[int, int] = {}
+            picked = []
+            docs = sorted((light[i] for i in ids[seg_id] if i in light), key=lambda c: -c["stamp"])
+            for c in docs:
+                iid = c.get("instance_id")
+                dims = (c["dims"]["height"], c["dims"]["width"], c["dims"]["depth"])
+                if not iid or dimension_ratio(dims, d.dims_tuple) < ratio:
+                    continue
+                if abs(float(c["view_depth_m"]) - d.view_depth_m) > MAX_DEPTH_DIFFERENCE_M:
+                    continue
+                if (
+                    per.get(iid, 0) >= CLASS_CANDIDATES_PER_INSTANCE
+                    or len(picked) >= CLASS_CANDIDATES
+                ):
+                    continue
+                per[iid] = per.get(iid, 0) + 1
+                picked.append(c)
+            chosen[seg_id] = picked
+        loaded = self._candidates([c for cs in chosen.values() for c in cs], ("crop", "vfh"))
+        return {
+            sid: [loaded[c["_id"]] for c in cs if c["_id"] in loaded] for sid, cs in chosen.items()
+        }
 
     def plan_icp(self, candidates: list[Candidate]) -> None:
         """Align with at most MAX_ICP_FRAMES earlier frames per new frame: those holding
@@ -246,28 +282,48 @@ class Associator:
                 self.correction(frame_id)
                 self._aligned += 1
 
-    def associate(self, seg_id: str, d: SegmentDescriptor) -> tuple[int, int]:
-        edges = []
+    # -- the frame -------------------------------------------------------------------------
+    def associate_all(self, items: list[tuple[str, SegmentDescriptor]]) -> None:
+        """Associate the frame's new segments in order; the reads for all of them are
+        batched, the graph updates are made one segment at a time."""
+        if not items:
+            return
+        self._instance_ids = IdPool(self.store, "instance", len(items))
+        self._class_ids = IdPool(self.store, "class", len(items))
+        instance_candidates = self._instance_candidates(items)
+        everything = [c for cs in instance_candidates.values() for c in cs]
+        self.stats.candidates += len(everything)
+        self.plan_icp(everything)
+        overlaps: dict[str, list[tuple[Candidate, bool, int, int, int]]] = {}
+        for seg_id, d in items:
+            rows = []
+            for c in instance_candidates[seg_id]:
+                moved = transform_keys(d.voxels, self.correction(c.frame_id))
+                same, a_in_b, b_in_a = voxel_overlap(moved, c.voxels, tolerance=self.tolerance)
+                rows.append((c, same, a_in_b, b_in_a, len(moved)))
+            overlaps[seg_id] = rows
+        self._preload([r[0] for rows in overlaps.values() for r in rows if r[1]], "crop")
+        class_candidates = self._class_candidates(items)
+        for seg_id, d in items:
+            self._associate(seg_id, d, overlaps[seg_id], class_candidates[seg_id])
+        self.flush()
+
+    def _associate(
+        self,
+        seg_id: str,
+        d: SegmentDescriptor,
+        overlaps: list[tuple[Candidate, bool, int, int, int]],
+        class_candidates: list[Candidate],
+    ) -> tuple[int, int]:
         instance_neighbours: set[int] = set()
-        candidates = self._instance_candidates(d)
-        self.stats.candidates += len(candidates)
-        self.plan_icp(candidates)
-        for c in candidates:
-            moved = transform_keys(d.voxels, self.correction(c.frame_id))
-            target = c.voxels
-            same, a_in_b, b_in_a = voxel_overlap(moved, target, tolerance=self.tolerance)
+        for c, same, a_in_b, b_in_a, a_voxels in overlaps:
             histogram = None
             if same:  # ... and they must look alike (see INSTANCE_MAX_HISTOGRAM)
                 histogram = self.matcher.distance(
-                    d.crop,
-                    d.pixels_per_metre,
-                    c.crop,
-                    c.pixels_per_metre,
-                    key_a=seg_id,
-                    key_b=c.id,
+                    d.crop, d.pixels_per_metre, c.crop, c.pixels_per_metre, key_a=seg_id, key_b=c.id
                 )
                 same = histogram <= INSTANCE_MAX_HISTOGRAM
-            edges.append(
+            self._edges.append(
                 {
                     "kind": INSTANCE,
                     "a": seg_id,
@@ -277,8 +333,8 @@ class Associator:
                     "scores": {
                         "a_in_b": a_in_b,
                         "b_in_a": b_in_a,
-                        "a_voxels": int(len(moved)),
-                        "b_voxels": int(len(target)),
+                        "a_voxels": a_voxels,
+                        "b_voxels": int(len(c.voxels)),
                         "tolerance": self.tolerance,
                         "histogram": histogram,
                     },
@@ -287,8 +343,17 @@ class Associator:
             if same:
                 instance_neighbours.add(int(c.instance_id))  # type: ignore[arg-type]
                 self.stats.instance_edges += 1
+        ratio = self.thresholds.dimension_ratio
+        here = [
+            c
+            for c in self._attached
+            if dimension_ratio(c.dims, d.dims_tuple) >= ratio
+            and abs(c.view_depth_m - d.view_depth_m) <= MAX_DEPTH_DIFFERENCE_M
+        ]
         class_neighbours: set[int] = set()
-        for c in self._class_candidates(d, instance_neighbours):
+        for c in here + class_candidates:
+            if c.instance_id in instance_neighbours:
+                continue
             scores = class_scores(
                 self.matcher,
                 seg_id,
@@ -304,7 +369,7 @@ class Associator:
             )
             passed = self.thresholds.accepts(scores)
             self.stats.class_pairs += 1
-            edges.append(
+            self._edges.append(
                 {
                     "kind": CLASS,
                     "a": seg_id,
@@ -321,7 +386,6 @@ class Associator:
             if passed:
                 class_neighbours.add(int(c.class_id))  # type: ignore[arg-type]
                 self.stats.class_edges += 1
-        self._edges += edges
         attached = attach_segment(
             self.store,
             map_id=self.frame.map_id,
@@ -329,6 +393,8 @@ class Associator:
             sighting=sighting(self.frame, d, seg_id),
             instance_neighbours=instance_neighbours,
             class_neighbours=class_neighbours,
+            instance_ids=self._instance_ids,
+            class_ids=self._class_ids,
         )
         self.stats.new_instances += int(attached.new_instance)
         self.stats.new_classes += int(attached.new_class)
@@ -344,7 +410,7 @@ class Associator:
     def flush(self) -> None:
         """Write the frame's edges and index its segments in the grid (one bulk each); the
         grid is written last, so a segment becomes a candidate only once it is attached."""
-        self.store.edges.upsert_many(self._edges)
+        self.store.edges.put_frame(self.frame.id, self.frame.map_id, self._edges)
         self.store.cells.add(self.frame.map_id, self._cells)
         self.store.shapes.add(self.frame.map_id, self._shapes)
         self._edges, self._cells, self._shapes = [], {}, {}

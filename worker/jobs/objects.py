@@ -11,6 +11,22 @@ from service.store import Store
 from worker.graph import survivor
 
 
+class IdPool:
+    """New ids of one kind for the segments of a frame, reserved in one ``$inc`` when the
+    first is needed (a frame of n segments needs at most n). Ids left over are skipped,
+    never reused: ids are names, not counts."""
+
+    def __init__(self, store: Store, name: str, size: int) -> None:
+        self.store, self.name, self.size = store, name, max(size, 1)
+        self._free: list[int] = []
+
+    def next(self) -> int:
+        if not self._free:
+            first = self.store.counters.next(self.name, self.size)
+            self._free = list(range(first, first + self.size))
+        return self._free.pop(0)
+
+
 @dataclass
 class Attachment:
     instance_id: int
@@ -22,9 +38,16 @@ class Attachment:
 
 
 def attach_segment(
-    store: Store, *, map_id: str, segment_id: str, sighting: dict[str, Any],
-    instance_neighbours: set[int], class_neighbours: set[int],
-) -> Attachment:  # fmt: skip
+    store: Store,
+    *,
+    map_id: str,
+    segment_id: str,
+    sighting: dict[str, Any],
+    instance_neighbours: set[int],
+    class_neighbours: set[int],
+    instance_ids: IdPool,
+    class_ids: IdPool,
+) -> Attachment:
     """Give a segment its instance and class (Mason 2014 Sec. VI: components of the graph of
     instance edges, and of instance + class edges)."""
     instances: dict[int, dict[str, Any]] = {}
@@ -41,12 +64,12 @@ def attach_segment(
 
     new_instance = not instances
     if new_instance:
-        instance_id, merged_instances = store.counters.next("instance"), []
+        instance_id, merged_instances = instance_ids.next(), []
     else:
         instance_id, merged_instances = survivor(instances)
     new_class = not class_docs
     if new_class:
-        class_id, merged_classes = store.counters.next("class"), []
+        class_id, merged_classes = class_ids.next(), []
     else:
         class_id, merged_classes = survivor(class_docs)
 
@@ -74,5 +97,6 @@ def attach_segment(
         assert doc is not None
         store.classes.record_sighting(doc, seen)
     store.segments.set_graph(segment_id, instance_id, class_id)
-    return Attachment(instance_id, class_id, new_instance, new_class, merged_instances,
-                      merged_classes)  # fmt: skip
+    return Attachment(
+        instance_id, class_id, new_instance, new_class, merged_instances, merged_classes
+    )

@@ -143,11 +143,13 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
                 clouds=_CLOUDS,
             )
             attached = {s["_id"] for s in store.segments.by_frame(frame.id) if s.get("instance_id")}
-            for d in descriptors:
-                sid = segment_id(frame.id, d.index)
-                if sid not in attached:  # else attached by an earlier attempt of this job
-                    associator.associate(sid, d)
-            associator.flush()
+            associator.associate_all(
+                [
+                    (segment_id(frame.id, d.index), d)
+                    for d in descriptors
+                    if segment_id(frame.id, d.index) not in attached
+                ]  # else done by an earlier attempt
+            )
     stats = associator.stats
     valid = geom.points.reshape(-1, 3)
     valid = valid[~(valid != valid).any(axis=1)]  # drop NaN rows

@@ -62,6 +62,20 @@ def decode_rgba(data: bytes) -> np.ndarray:
     return cv2.cvtColor(image, cv2.COLOR_BGRA2RGBA)
 
 
+def encode_crop(crop: np.ndarray) -> bytes:
+    """An RGBA crop for association: raw pixels behind its size, zlib level 1 (as small as
+    the PNG, and decoded several times faster; candidates' crops are read all the time)."""
+    h, w = crop.shape[:2]
+    return np.array([h, w], "<u2").tobytes() + zlib.compress(
+        np.ascontiguousarray(crop).tobytes(), 1
+    )
+
+
+def decode_crop(data: bytes) -> np.ndarray:
+    h, w = np.frombuffer(data[:4], "<u2")
+    return np.frombuffer(zlib.decompress(data[4:]), np.uint8).reshape(int(h), int(w), 4)
+
+
 def ply_bytes(points: np.ndarray, colors: np.ndarray) -> bytes:
     """Binary little-endian PLY of coloured points (readable by Open3D)."""
     header = (
@@ -115,6 +129,7 @@ def segment_doc(frame: FrameDoc, d: SegmentDescriptor) -> dict[str, Any]:
         "color_hist": [float(x) for x in d.color_hist],
         "vfh": Binary(d.vfh.astype("<f4").tobytes()),
         "crop_png": Binary(encode_png(d.crop)),
+        "crop": Binary(encode_crop(d.crop)),
         "crop_scale": d.crop_scale,
         "pixels_per_metre": d.pixels_per_metre,
         "orb": Binary(d.orb_descriptors.tobytes()),
@@ -156,7 +171,7 @@ class Candidate:
 
     @cached_property
     def crop(self) -> np.ndarray:
-        return decode_rgba(self._field("crop_png"))
+        return decode_crop(self._field("crop"))
 
 
 def candidate(doc: dict[str, Any], store: Store | None = None) -> Candidate:
