@@ -35,11 +35,15 @@ class Rendered:
 
 
 def session_lighting(seed: int, session: int) -> Lighting:
-    """Daylight that differs a little per session (direction, brightness, colour)."""
+    """Indoor light: ceiling lights from high up in a direction fixed for the world, and per
+    session a little variation in direction (+-20 deg), brightness (0.92-1.06) and colour
+    (+-3% per channel), as daylight through the windows changes between visits."""
+    base = np.random.default_rng([seed, 7]).uniform(0, 2 * math.pi)
     rng = np.random.default_rng([seed, session, 7])
-    az, el = rng.uniform(0, 2 * math.pi), math.radians(rng.uniform(45, 80))
+    az = base + math.radians(rng.uniform(-20, 20))
+    el = math.radians(rng.uniform(65, 85))
     direction = np.array([math.cos(az) * math.cos(el), math.sin(az) * math.cos(el), math.sin(el)])
-    return Lighting(direction, float(rng.uniform(0.85, 1.1)), rng.uniform(0.94, 1.06, 3))
+    return Lighting(direction, float(rng.uniform(0.92, 1.06)), rng.uniform(0.97, 1.03, 3))
 
 
 def _yaw_matrix(yaw_deg: float) -> np.ndarray:

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
-from worker.descriptors import HIST_BINS, VOXEL_BITS, VOXEL_MASK, bin_image
+from worker.descriptors import HIST_BINS, VOXEL_BITS, VOXEL_MASK
 from worker.vfh import chi_square
 
 OVERLAP_FRACTION = 0.1
@@ -31,6 +31,12 @@ DEFAULT_TOLERANCE_VOXELS = 1
 #: the pairs passing the voxel test, same-instance pairs have a median distance of 0.07 and
 #: 90% are below 0.32; the false ones were 0.47-0.55. H is 0.21.
 INSTANCE_MAX_HISTOGRAM = 0.4
+#: ... relaxed to this when the overlap is strong (both shared fractions at least
+#: STRONG_OVERLAP): two views of one object in one place overlap far more than neighbours
+#: do, but another object put where the first stood overlaps strongly too and looks
+#: different (distances near 1).
+INSTANCE_MAX_HISTOGRAM_STRONG = 0.6
+STRONG_OVERLAP = 0.3
 MAX_DEPTH_DIFFERENCE_M = 1.0
 #: crops are compared at no more than this many pixels on a side
 MATCH_MAX_SIDE_PX = 64
@@ -145,6 +151,29 @@ class PreparedCrop:
     integral: np.ndarray  # (K, H + 1, W + 1)
 
 
+def soft_bins(rgb: np.ndarray, bins: int = HIST_BINS) -> tuple[np.ndarray, np.ndarray]:
+    """Each pixel's weight in the joint RGB histogram, shared between the two nearest bins
+    of every channel (linear interpolation between bin centres): 8 (bin, weight) pairs per
+    pixel summing to 1. Returns (bin indices (N, 8), weights (N, 8))."""
+    x = rgb.astype(np.float32) * bins / 256.0 - 0.5  # position in bin units, centres at k
+    lo = np.floor(x)
+    frac = x - lo
+    lo_i = np.clip(lo, 0, bins - 1).astype(np.int64)
+    hi_i = np.clip(lo + 1, 0, bins - 1).astype(np.int64)
+    index, weight = [], []
+    for pick in range(8):
+        choose = [(pick >> c) & 1 for c in range(3)]
+        idx = np.zeros(len(rgb), dtype=np.int64)
+        w = np.ones(len(rgb), dtype=np.float32)
+        for c in range(3):
+            side = hi_i[:, c] if choose[c] else lo_i[:, c]
+            idx = idx * bins + side
+            w *= frac[:, c] if choose[c] else 1.0 - frac[:, c]
+        index.append(idx)
+        weight.append(w)
+    return np.stack(index, axis=1), np.stack(weight, axis=1)
+
+
 def _prepare(crop: np.ndarray, scale: float, max_side: int) -> PreparedCrop:
     h, w = crop.shape[:2]
     scale = min(scale, max_side / max(h, w))
@@ -152,17 +181,21 @@ def _prepare(crop: np.ndarray, scale: float, max_side: int) -> PreparedCrop:
         size = (max(1, round(w * scale)), max(1, round(h * scale)))
         crop = cv2.resize(crop, size, interpolation=cv2.INTER_AREA)
     mask = crop[..., 3] > 127
-    bins = bin_image(crop[..., :3])
     yy, xx = np.nonzero(mask)
-    values = bins[yy, xx]
-    histogram = np.bincount(values, minlength=HIST_BINS**3).astype(np.float32)
-    active = np.flatnonzero(histogram)
+    index, weight = soft_bins(crop[yy, xx, :3])
+    histogram = np.bincount(index.ravel(), weight.ravel(), minlength=HIST_BINS**3).astype(
+        np.float32
+    )
+    active = np.flatnonzero(histogram > 1e-6)
     slot = np.full(HIST_BINS**3, -1)
     slot[active] = np.arange(len(active))
-    onehot = np.zeros((len(active), *mask.shape), dtype=np.float32)
-    onehot[slot[values], yy, xx] = 1.0
+    hw = mask.size
+    flat = slot[index] * hw + (yy * mask.shape[1] + xx)[:, None]
+    used = slot[index] >= 0  # bins of (near) zero total weight are left out
+    layers = np.bincount(flat[used], weight[used], minlength=len(active) * hw)
+    layers = layers.astype(np.float32).reshape(len(active), *mask.shape)
     integral = np.zeros((len(active), mask.shape[0] + 1, mask.shape[1] + 1), dtype=np.float32)
-    integral[:, 1:, 1:] = onehot.cumsum(axis=1).cumsum(axis=2)
+    integral[:, 1:, 1:] = layers.cumsum(axis=1).cumsum(axis=2)
     return PreparedCrop(mask, histogram, active, integral)
 
 

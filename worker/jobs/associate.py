@@ -20,7 +20,9 @@ from service.store.segments import SELECTION_FIELDS
 from worker.association import (
     DEFAULT_TOLERANCE_VOXELS,
     INSTANCE_MAX_HISTOGRAM,
+    INSTANCE_MAX_HISTOGRAM_STRONG,
     MAX_DEPTH_DIFFERENCE_M,
+    STRONG_OVERLAP,
     ClassThresholds,
     HistogramMatcher,
     class_scores,
@@ -322,7 +324,11 @@ class Associator:
                 histogram = self.matcher.distance(
                     d.crop, d.pixels_per_metre, c.crop, c.pixels_per_metre, key_a=seg_id, key_b=c.id
                 )
-                same = histogram <= INSTANCE_MAX_HISTOGRAM
+                shared = min(a_in_b / max(a_voxels, 1), b_in_a / max(len(c.voxels), 1))
+                strong = shared >= STRONG_OVERLAP
+                same = histogram <= (
+                    INSTANCE_MAX_HISTOGRAM_STRONG if strong else INSTANCE_MAX_HISTOGRAM
+                )
             self._edges.append(
                 {
                     "kind": INSTANCE,

@@ -1,0 +1,179 @@
+"""Discovery through the real HTTP API and database: constructed scenes are posted as
+frames, processed by the worker, and read back with every operator query."""
+
+from __future__ import annotations
+
+import tempfile
+
+import cv2
+import numpy as np
+import open3d as o3d
+import pytest
+
+from tests.helpers.app import process_all
+from tests.helpers.scenes import BLUE_MUG, BOX, RED_MUG, frame_parts, render, table_world
+
+EYES = [(3.4, 2.8, 1.45), (3.25, 2.95, 1.5), (1.7, 2.9, 1.45)]
+
+
+def post(api, shot, frame_id, seconds, **kw):
+    r = api.http.post("/v1/frames", headers=api.headers("robot"),
+                      **frame_parts(shot, frame_id, seconds=seconds, **kw))  # fmt: skip
+    assert r.status_code == 202, r.text
+    return r.json()
+
+
+def get(api, path, **params):
+    r = api.http.get(path, headers=api.headers("operator"), params=params)
+    assert r.status_code == 200, r.text
+    return r.json()
+
+
+@pytest.fixture
+def boxes(api):
+    """Two identical boxes on the table, seen from three viewpoints."""
+    world = table_world({"box": BOX})
+    objects = {1: (0, 2.2, 1.8, 10.0), 2: (0, 2.85, 2.25, 80.0)}
+    for i, eye in enumerate(EYES):
+        post(api, render(world, objects, eye=eye, seed=i), f"box_{i}", seconds=10 * i)
+    assert process_all(api) == len(EYES)
+    return api
+
+
+def test_two_identical_boxes_are_two_instances_and_one_class(boxes):
+    api = boxes
+    instances = get(api, "/v1/instances", map_id="scene")["data"]
+    classes = get(api, "/v1/classes")["data"]
+    assert len(instances) == 2, instances
+    assert len(classes) == 1 and classes[0]["instance_count"] == 2
+    assert sorted(classes[0]["instance_ids"]) == sorted(i["instance_id"] for i in instances)
+    for inst in instances:
+        assert inst["sightings"] == len(EYES)  # each box in every frame, one segment each
+        assert inst["class_id"] == classes[0]["class_id"]
+
+
+def test_red_and_blue_mug_are_two_classes(api):
+    world = table_world({"red": RED_MUG, "blue": BLUE_MUG})
+    objects = {1: (0, 2.3, 1.9, 0.0), 2: (1, 2.75, 2.15, 0.0)}
+    for i, eye in enumerate(EYES[:2]):
+        post(api, render(world, objects, eye=eye, seed=i), f"mug_{i}", seconds=i)
+    process_all(api)
+    classes = get(api, "/v1/classes")["data"]
+    instances = get(api, "/v1/instances")["data"]
+    assert len(instances) == 2 and len(classes) == 2
+    assert {c["instance_count"] for c in classes} == {1}
+
+
+def test_the_same_frame_twice_adds_nothing_new(boxes):
+    api = boxes
+    world = table_world({"box": BOX})
+    objects = {1: (0, 2.2, 1.8, 10.0), 2: (0, 2.85, 2.25, 80.0)}
+    before_i = get(api, "/v1/instances")["data"]
+    before_c = get(api, "/v1/classes")["data"]
+    shot = render(world, objects, eye=EYES[0], seed=0)  # identical content, new frame id
+    post(api, shot, "box_again", seconds=100)
+    assert process_all(api) == 1
+    after_i = get(api, "/v1/instances")["data"]
+    assert [i["instance_id"] for i in after_i] == [i["instance_id"] for i in before_i]
+    assert [c["class_id"] for c in get(api, "/v1/classes")["data"]] == [
+        c["class_id"] for c in before_c
+    ]
+    assert all(a["sightings"] == b["sightings"] + 1 for a, b in zip(after_i, before_i, strict=True))
+
+
+def test_rerunning_frames_hits_the_icp_cache(boxes):
+    api = boxes
+    store = api.ctx.store
+    first = [store.frames.get(f"box_{i}").summary for i in range(len(EYES))]
+    assert sum(s.icp_runs for s in first) >= 1
+    cached = store.icp_cache.count()
+    # a second pass over the same frames (their segments lost, as after a crash)
+    for i in range(len(EYES)):
+        store.db["segments"].delete_many({"frame_id": f"box_{i}"})
+        store.db["frames"].update_one({"_id": f"box_{i}"}, {"$set": {"state": "queued"}})
+        api.ctx.jobs.enqueue("process_frame", {"frame_id": f"box_{i}"}, job_id=f"again_{i}")
+    assert process_all(api) == len(EYES)
+    second = [store.frames.get(f"box_{i}").summary for i in range(len(EYES))]
+    assert sum(s.icp_runs for s in second) == 0
+    assert sum(s.icp_cache_hits for s in second) >= sum(s.icp_runs for s in first)
+    assert store.icp_cache.count() == cached
+
+
+def test_queries_on_instances_segments_and_maps(boxes):
+    api = boxes
+    inst = get(api, "/v1/instances")["data"][0]
+    iid, cid = inst["instance_id"], inst["class_id"]
+    assert get(api, f"/v1/instances/{iid}")["instance_id"] == iid
+    seen = get(api, f"/v1/instances/{iid}/last-seen")
+    assert seen["frame_id"] == f"box_{len(EYES) - 1}" and seen["class_id"] == cid
+    assert seen["position"]["z"] == pytest.approx(0.9, abs=0.15) and seen["plane_id"]
+    history = get(api, f"/v1/instances/{iid}/history")["data"]
+    assert [h["frame_id"] for h in history] == [f"box_{i}" for i in range(len(EYES))]
+    stamps = [h["stamp"] for h in history]
+    assert stamps == sorted(stamps)
+    window = get(api, f"/v1/instances/{iid}/history", **{"from": history[1]["stamp"]})["data"]
+    assert len(window) == len(EYES) - 1
+    page = get(api, f"/v1/instances/{iid}/history", limit=1)
+    assert page["count"] == 1 and page["next_cursor"]
+    rest = get(api, f"/v1/instances/{iid}/history", limit=5, cursor=page["next_cursor"])
+    assert [h["frame_id"] for h in page["data"] + rest["data"]] == [h["frame_id"] for h in history]
+    klass = get(api, f"/v1/classes/{cid}")
+    assert iid in klass["instance_ids"] and klass["exemplar_segment_ids"]
+    assert get(api, f"/v1/classes/{cid}/last-seen")["class_id"] == cid
+    assert len(get(api, f"/v1/classes/{cid}/history")["data"]) == 2 * len(EYES)
+
+    seg_id = history[0]["segment_id"]
+    seg = get(api, f"/v1/segments/{seg_id}")
+    assert seg["instance_id"] == iid and seg["dims"]["height"] == pytest.approx(0.3, abs=0.02)
+    crop = api.http.get(f"/v1/segments/{seg_id}/crop.png", headers=api.headers("operator"))
+    rgba = cv2.imdecode(np.frombuffer(crop.content, np.uint8), cv2.IMREAD_UNCHANGED)
+    assert rgba.ndim == 3 and rgba.shape[2] == 4 and (rgba[..., 3] > 0).any()
+    ply = api.http.get(f"/v1/segments/{seg_id}/points.ply", headers=api.headers("operator"))
+    with tempfile.NamedTemporaryFile(suffix=".ply") as fh:
+        fh.write(ply.content)
+        fh.flush()
+        cloud = o3d.io.read_point_cloud(fh.name)
+    pts = np.asarray(cloud.points)
+    assert len(pts) > 50 and cloud.has_colors()
+    assert np.allclose(pts.mean(axis=0)[:2], [seg["centroid"]["x"], seg["centroid"]["y"]], atol=0.03)
+
+    segments = get(api, f"/v1/frames/{history[0]['frame_id']}/segments")["data"]
+    assert seg_id in [s["segment_id"] for s in segments]
+    assert all(s["mask"]["counts"] and len(s["pixel_box"]) == 4 for s in segments)
+
+    planes = get(api, "/v1/maps/scene/planes")["data"]
+    table = [p for p in planes if not p["is_floor"]]
+    assert len(table) == 1 and table[0]["height"] == pytest.approx(0.75, abs=0.01)
+    region = api.http.put(
+        "/v1/maps/scene/regions/kitchen-table", headers=api.headers("operator"),
+        json={"polygon": [[1.8, 1.55], [3.2, 1.55], [3.2, 2.45], [1.8, 2.45]]},
+    )  # fmt: skip
+    assert region.status_code == 200
+    assert get(api, f"/v1/instances/{iid}/last-seen")["region"] == "kitchen-table"
+    objects = get(api, "/v1/maps/scene/objects", at="2026-12-14T09:00:05Z")
+    assert objects["count"] == 2 and all(o["sighting"]["frame_id"] == "box_0" for o in objects["data"])
+    none_yet = get(api, "/v1/maps/scene/objects", at="2026-12-14T08:00:00Z")
+    assert none_yet["count"] == 0
+    boxed = get(api, "/v1/maps/scene/objects", bbox="0,0,1,1")
+    assert boxed["count"] == 0
+    quiet = get(api, "/v1/maps/scene/changes", **{"from": "2026-12-14T09:00:05Z"})
+    assert quiet["count"] == 0  # nothing moved
+
+
+def test_unknown_ids_and_bad_parameters(api):
+    for path in ("/v1/instances/999", "/v1/classes/999/last-seen", "/v1/segments/nope",
+                 "/v1/frames/nope/segments", "/v1/maps/nowhere/objects"):  # fmt: skip
+        r = api.http.get(path, headers=api.headers("operator"))
+        assert r.status_code == 404, path
+        assert r.json()["error"]["code"] == "not_found"
+    assert get(api, "/v1/instances")["data"] == [] and get(api, "/v1/classes")["count"] == 0
+    r = api.http.get("/v1/maps/x/changes", headers=api.headers("operator"))
+    assert r.status_code in (404, 422)
+    bad = api.http.get("/v1/instances/1/history", headers=api.headers("operator"),
+                       params={"from": "yesterday"})  # fmt: skip
+    assert bad.status_code in (404, 422)
+    r = api.http.put("/v1/maps/m/regions/t", headers=api.headers("operator"),
+                     json={"polygon": [[0, 0], [1, 1]]})  # fmt: skip
+    assert r.status_code == 422 and r.json()["error"]["field"] == "polygon"
+    r = api.http.get("/v1/instances", headers=api.headers("robot"))
+    assert r.status_code == 403

@@ -1,0 +1,112 @@
+"""Association tests of Mason 2014 Sec. VI on constructed inputs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from worker.association import (
+    ClassScores,
+    ClassThresholds,
+    HistogramMatcher,
+    dimension_ratio,
+    histogram_distance,
+    voxel_overlap,
+)
+from worker.descriptors import (
+    decode_keys,
+    encode_keys,
+    footprint_cells,
+    transform_keys,
+    voxel_centres,
+    voxel_keys,
+)
+from worker.graph import UnionFind, survivor
+
+
+def _cube(origin, size=0.1, step=0.005):
+    g = np.arange(0, size, step)
+    pts = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    return voxel_keys(pts + np.asarray(origin))
+
+
+def test_voxel_keys_round_trip_and_compress():
+    pts = np.array([[1.234, -2.005, 0.759], [1.239, -2.001, 0.751], [0.0, 0.0, 0.0]])
+    keys = voxel_keys(pts, 0.01)
+    assert len(keys) == 2  # the first two share a 1 cm voxel
+    assert np.allclose(voxel_centres(keys).min(axis=0), [0.005, -2.005, 0.005])
+    assert np.array_equal(decode_keys(encode_keys(keys)), keys)
+    shifted = transform_keys(keys, np.array([[1, 0, 0, 0.01], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]]))
+    assert len(np.intersect1d(shifted, keys)) == 0 and len(shifted) == 2
+
+
+def test_voxel_overlap_rule():
+    s = _cube((0.0, 0.0, 0.0))
+    assert voxel_overlap(s, s)[0]  # identical
+    assert voxel_overlap(s[:20], s)[0]  # a subset
+    inside = _cube((0.08, 0.0, 0.0))  # shares 2 of 10 layers: 20% of each
+    assert voxel_overlap(s, inside)[0]
+    edge = _cube((0.095, 0.0, 0.0))  # shares half a layer: 5% of each
+    assert not voxel_overlap(s, edge)[0]
+    apart = _cube((0.2, 0.0, 0.0))
+    same, a, b = voxel_overlap(s, apart)
+    assert not same and a == b == 0
+    # 1-voxel tolerance: a cube 1 cm off still overlaps (registration error)
+    off = _cube((0.0, 0.0, 0.012))
+    assert voxel_overlap(s, off, tolerance=1)[0]
+    assert not voxel_overlap(s, _cube((0.0, 0.0, 0.105)), tolerance=1)[0]
+
+
+def _crop(color, w=40, h=30, pattern=False):
+    img = np.zeros((h, w, 4), np.uint8)
+    img[..., :3] = color
+    if pattern:
+        img[: h // 2, :, :3] = (250, 250, 250)
+    img[..., 3] = 255
+    return img
+
+
+def test_histogram_distance_identical_different_and_scaled():
+    red, blue = _crop((200, 30, 30)), _crop((30, 30, 200))
+    assert histogram_distance(red, 500.0, red, 500.0) == pytest.approx(0.0)
+    assert histogram_distance(red, 500.0, blue, 500.0) == pytest.approx(1.0)
+    half = _crop((200, 30, 30), w=20, h=15)
+    assert histogram_distance(red, 1000.0, half, 500.0) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_sliding_window_finds_a_partial_view():
+    """Mason Fig. 3: a partial segment matches the part of the full one it shows."""
+    full = _crop((30, 120, 30), w=60, h=40, pattern=True)  # white top half, green bottom
+    part = _crop((30, 120, 30), w=60, h=20)  # only the green part
+    matcher = HistogramMatcher(stride_px=1)
+    assert matcher.distance(part, 500.0, full, 500.0) == pytest.approx(0.0, abs=1e-6)
+    whole_histogram_tv = 0.5  # half of the full segment is white
+    assert histogram_distance(part, 500.0, full, 500.0) < whole_histogram_tv
+
+
+def test_dimension_ratio_and_thresholds():
+    assert dimension_ratio((0.1, 0.2, 0.3), (0.1, 0.2, 0.3)) == 1.0
+    assert dimension_ratio((0.1, 0.2, 0.3), (0.1, 0.1, 0.3)) == pytest.approx(0.5)
+    t = ClassThresholds()  # Mason 2014 Willow Garage values
+    assert (t.histogram, t.dimension_ratio, t.vfh) == (0.21, 0.84, 121.0)
+    assert t.accepts(ClassScores(0.2, 0.9, 100.0))
+    assert not t.accepts(ClassScores(0.25, 0.9, 100.0))
+    assert not t.accepts(ClassScores(0.2, 0.8, 100.0))
+    assert not t.accepts(ClassScores(0.2, 0.9, 130.0))
+
+
+def test_footprint_cells_cover_the_hull_with_slack():
+    hull = np.array([[1.01, 2.01], [1.15, 2.01], [1.15, 2.15], [1.01, 2.15]])
+    cells = footprint_cells(hull, 0.2, slack_m=0.05)
+    assert len(cells) == 4  # 0.96..1.2 x 1.96..2.2 spans cells 4..6 x 9..11 -> 2 x 2
+    assert footprint_cells(hull, 0.2, slack_m=0.0) == [cells[-1]]
+
+
+def test_union_find_keeps_the_oldest_id():
+    uf = UnionFind([5, 3, 9])
+    assert uf.union(9, 5) == 5
+    assert uf.union(5, 3) == 3 and uf.find(9) == 3
+    assert uf.components() == {3: [5, 3, 9]} or sorted(uf.components()[3]) == [3, 5, 9]
+    assert survivor([7, 4, 4, 12]) == (4, [7, 12])
+    with pytest.raises(ValueError):
+        survivor([])
