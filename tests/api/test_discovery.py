@@ -17,8 +17,11 @@ EYES = [(3.4, 2.8, 1.45), (3.25, 2.95, 1.5), (1.7, 2.9, 1.45)]
 
 
 def post(api, shot, frame_id, seconds, **kw):
-    r = api.http.post("/v1/frames", headers=api.headers("robot"),
-                      **frame_parts(shot, frame_id, seconds=seconds, **kw))  # fmt: skip
+    r = api.http.post(
+        "/v1/frames",
+        headers=api.headers("robot"),
+        **frame_parts(shot, frame_id, seconds=seconds, **kw),
+    )
     assert r.status_code == 202, r.text
     return r.json()
 
@@ -135,7 +138,9 @@ def test_queries_on_instances_segments_and_maps(boxes):
         cloud = o3d.io.read_point_cloud(fh.name)
     pts = np.asarray(cloud.points)
     assert len(pts) > 50 and cloud.has_colors()
-    assert np.allclose(pts.mean(axis=0)[:2], [seg["centroid"]["x"], seg["centroid"]["y"]], atol=0.03)
+    assert np.allclose(
+        pts.mean(axis=0)[:2], [seg["centroid"]["x"], seg["centroid"]["y"]], atol=0.03
+    )
 
     segments = get(api, f"/v1/frames/{history[0]['frame_id']}/segments")["data"]
     assert seg_id in [s["segment_id"] for s in segments]
@@ -145,13 +150,16 @@ def test_queries_on_instances_segments_and_maps(boxes):
     table = [p for p in planes if not p["is_floor"]]
     assert len(table) == 1 and table[0]["height"] == pytest.approx(0.75, abs=0.01)
     region = api.http.put(
-        "/v1/maps/scene/regions/kitchen-table", headers=api.headers("operator"),
+        "/v1/maps/scene/regions/kitchen-table",
+        headers=api.headers("operator"),
         json={"polygon": [[1.8, 1.55], [3.2, 1.55], [3.2, 2.45], [1.8, 2.45]]},
-    )  # fmt: skip
+    )
     assert region.status_code == 200
     assert get(api, f"/v1/instances/{iid}/last-seen")["region"] == "kitchen-table"
     objects = get(api, "/v1/maps/scene/objects", at="2026-12-14T09:00:05Z")
-    assert objects["count"] == 2 and all(o["sighting"]["frame_id"] == "box_0" for o in objects["data"])
+    assert objects["count"] == 2 and all(
+        o["sighting"]["frame_id"] == "box_0" for o in objects["data"]
+    )
     none_yet = get(api, "/v1/maps/scene/objects", at="2026-12-14T08:00:00Z")
     assert none_yet["count"] == 0
     boxed = get(api, "/v1/maps/scene/objects", bbox="0,0,1,1")
@@ -161,19 +169,26 @@ def test_queries_on_instances_segments_and_maps(boxes):
 
 
 def test_unknown_ids_and_bad_parameters(api):
-    for path in ("/v1/instances/999", "/v1/classes/999/last-seen", "/v1/segments/nope",
-                 "/v1/frames/nope/segments", "/v1/maps/nowhere/objects"):  # fmt: skip
+    for path in (
+        "/v1/instances/999",
+        "/v1/classes/999/last-seen",
+        "/v1/segments/nope",
+        "/v1/frames/nope/segments",
+        "/v1/maps/nowhere/objects",
+    ):
         r = api.http.get(path, headers=api.headers("operator"))
         assert r.status_code == 404, path
         assert r.json()["error"]["code"] == "not_found"
     assert get(api, "/v1/instances")["data"] == [] and get(api, "/v1/classes")["count"] == 0
     r = api.http.get("/v1/maps/x/changes", headers=api.headers("operator"))
     assert r.status_code in (404, 422)
-    bad = api.http.get("/v1/instances/1/history", headers=api.headers("operator"),
-                       params={"from": "yesterday"})  # fmt: skip
+    bad = api.http.get(
+        "/v1/instances/1/history", headers=api.headers("operator"), params={"from": "yesterday"}
+    )
     assert bad.status_code in (404, 422)
-    r = api.http.put("/v1/maps/m/regions/t", headers=api.headers("operator"),
-                     json={"polygon": [[0, 0], [1, 1]]})  # fmt: skip
+    r = api.http.put(
+        "/v1/maps/m/regions/t", headers=api.headers("operator"), json={"polygon": [[0, 0], [1, 1]]}
+    )
     assert r.status_code == 422 and r.json()["error"]["field"] == "polygon"
     r = api.http.get("/v1/instances", headers=api.headers("robot"))
     assert r.status_code == 403

@@ -6,27 +6,52 @@ from worker.jobs.objects import IdPool, attach_segment
 
 
 def _segment(api, sid, stamp):
-    api.ctx.store.segments.upsert_many([{
-        "_id": sid, "map_id": "m", "frame_id": sid.split(":")[0], "stamp": stamp, "index": 0,
-        "plane_id": 1, "pixel_box": [0, 0, 1, 1], "pixel_count": 1,
-        "mask": {"box": [0, 0, 1, 1], "counts": [0, 1]},
-        "centroid": {"x": 1.0, "y": 2.0, "z": 0.8}, "aabb_min": {"x": 1, "y": 2, "z": 0.75},
-        "aabb_max": {"x": 1, "y": 2, "z": 0.85},
-        "dims": {"height": 0.1, "width": 0.1, "depth": 0.1, "volume": 0.0, "yaw_deg": 0.0},
-        "view_depth_m": 1.0, "voxel_count": 1, "hull": [[0, 0], [1, 0], [0, 1]], "cells": [],
-    }])  # fmt: skip
+    api.ctx.store.segments.upsert_many(
+        [
+            {
+                "_id": sid,
+                "map_id": "m",
+                "frame_id": sid.split(":")[0],
+                "stamp": stamp,
+                "index": 0,
+                "plane_id": 1,
+                "pixel_box": [0, 0, 1, 1],
+                "pixel_count": 1,
+                "mask": {"box": [0, 0, 1, 1], "counts": [0, 1]},
+                "centroid": {"x": 1.0, "y": 2.0, "z": 0.8},
+                "aabb_min": {"x": 1, "y": 2, "z": 0.75},
+                "aabb_max": {"x": 1, "y": 2, "z": 0.85},
+                "dims": {"height": 0.1, "width": 0.1, "depth": 0.1, "volume": 0.0, "yaw_deg": 0.0},
+                "view_depth_m": 1.0,
+                "voxel_count": 1,
+                "hull": [[0, 0], [1, 0], [0, 1]],
+                "cells": [],
+            }
+        ]
+    )
 
 
 def _attach(api, sid, stamp, instances=(), classes=()):
     _segment(api, sid, stamp)
     store = api.ctx.store
-    sighting = {"stamp": stamp, "map_id": "m", "position": {"x": 1.0, "y": 2.0, "z": 0.8},
-                "plane_id": 1, "frame_id": sid.split(":")[0], "segment_id": sid}  # fmt: skip
+    sighting = {
+        "stamp": stamp,
+        "map_id": "m",
+        "position": {"x": 1.0, "y": 2.0, "z": 0.8},
+        "plane_id": 1,
+        "frame_id": sid.split(":")[0],
+        "segment_id": sid,
+    }
     return attach_segment(
-        store, map_id="m", segment_id=sid, sighting=sighting,
-        instance_neighbours=set(instances), class_neighbours=set(classes),
-        instance_ids=IdPool(store, "instance", 1), class_ids=IdPool(store, "class", 1),
-    )  # fmt: skip
+        store,
+        map_id="m",
+        segment_id=sid,
+        sighting=sighting,
+        instance_neighbours=set(instances),
+        class_neighbours=set(classes),
+        instance_ids=IdPool(store, "instance", 1),
+        class_ids=IdPool(store, "class", 1),
+    )
 
 
 def test_class_merge_keeps_the_older_id_and_the_alias_resolves(api):

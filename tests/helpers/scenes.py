@@ -20,22 +20,36 @@ from sim.world import CameraSpec, World, parse_world
 TABLE_HEIGHT = 0.75
 TABLE = {"x": 2.5, "y": 2.0, "width": 1.4, "depth": 0.9}
 
-BOX = {"shape": "box", "size": [0.2, 0.1, 0.3],
-       "appearance": {"kind": "print", "colors": [[230, 190, 40], [200, 40, 40], [40, 60, 160]]}}  # fmt: skip
-RED_MUG = {"shape": "mug", "size": [0.11, 0.08, 0.10],
-           "appearance": {"kind": "solid", "colors": [[190, 30, 35]]}}  # fmt: skip
-BLUE_MUG = {"shape": "mug", "size": [0.11, 0.08, 0.10],
-            "appearance": {"kind": "solid", "colors": [[30, 60, 170]]}}  # fmt: skip
+BOX = {
+    "shape": "box",
+    "size": [0.2, 0.1, 0.3],
+    "appearance": {"kind": "print", "colors": [[230, 190, 40], [200, 40, 40], [40, 60, 160]]},
+}
+RED_MUG = {
+    "shape": "mug",
+    "size": [0.11, 0.08, 0.10],
+    "appearance": {"kind": "solid", "colors": [[190, 30, 35]]},
+}
+BLUE_MUG = {
+    "shape": "mug",
+    "size": [0.11, 0.08, 0.10],
+    "appearance": {"kind": "solid", "colors": [[30, 60, 170]]},
+}
 
 
 def table_world(classes: dict[str, dict[str, Any]], *, seed: int = 3) -> World:
-    return parse_world({
-        "name": "scene", "seed": seed, "sessions": 1,
-        "rooms": [{"name": "room", "x": 0.0, "y": 0.0, "width": 5.0, "depth": 4.0}],
-        "furniture": [{"name": "table", "kind": "table", "room": "room", "height": TABLE_HEIGHT,
-                       **TABLE}],
-        "classes": [{"name": name, "instances": 1, **spec} for name, spec in classes.items()],
-    })  # fmt: skip
+    return parse_world(
+        {
+            "name": "scene",
+            "seed": seed,
+            "sessions": 1,
+            "rooms": [{"name": "room", "x": 0.0, "y": 0.0, "width": 5.0, "depth": 4.0}],
+            "furniture": [
+                {"name": "table", "kind": "table", "room": "room", "height": TABLE_HEIGHT, **TABLE}
+            ],
+            "classes": [{"name": name, "instances": 1, **spec} for name, spec in classes.items()],
+        }
+    )
 
 
 @dataclass
@@ -45,30 +59,56 @@ class Shot:
     pose: np.ndarray  # true pose (also the one posted unless perturbed)
 
 
-def render(world: World, objects: dict[int, tuple[int, float, float, float]],
-           eye: tuple[float, float, float], target: tuple[float, float, float] | None = None,
-           *, seed: int = 0, camera: CameraSpec | None = None) -> Shot:  # fmt: skip
+def render(
+    world: World,
+    objects: dict[int, tuple[int, float, float, float]],
+    eye: tuple[float, float, float],
+    target: tuple[float, float, float] | None = None,
+    *,
+    seed: int = 0,
+    camera: CameraSpec | None = None,
+) -> Shot:
     """Objects as {object_id: (class index, x, y, yaw_deg)} on the table, seen from ``eye``."""
-    placements = {oid: Placement(oid, "table", x, y, TABLE_HEIGHT, yaw)
-                  for oid, (_, x, y, yaw) in objects.items()}  # fmt: skip
+    placements = {
+        oid: Placement(oid, "table", x, y, TABLE_HEIGHT, yaw)
+        for oid, (_, x, y, yaw) in objects.items()
+    }
     class_of = {oid: ci for oid, (ci, _, _, _) in objects.items()}
     scene = SessionScene(world, placements, class_of, 0)
     camera = camera or world.camera
-    pose = look_at(np.asarray(eye, float), np.asarray(target or (TABLE["x"], TABLE["y"], TABLE_HEIGHT), float))
+    pose = look_at(
+        np.asarray(eye, float), np.asarray(target or (TABLE["x"], TABLE["y"], TABLE_HEIGHT), float)
+    )
     return Shot(scene.render(pose, camera, np.random.default_rng(seed)), camera, pose)
 
 
-def frame_parts(shot: Shot, frame_id: str, *, map_id: str = "scene", seconds: float = 0.0,
-                pose: np.ndarray | None = None) -> dict[str, Any]:  # fmt: skip
+def frame_parts(
+    shot: Shot,
+    frame_id: str,
+    *,
+    map_id: str = "scene",
+    seconds: float = 0.0,
+    pose: np.ndarray | None = None,
+) -> dict[str, Any]:
     """Keyword arguments for ``TestClient.post`` of this shot as a frame."""
     c = shot.camera
     stamp = datetime(2026, 12, 14, 9, 0, tzinfo=UTC) + timedelta(seconds=seconds)
     meta = {
-        "robot_id": "r1", "map_id": map_id, "frame_id": frame_id, "stamp": stamp.isoformat(),
-        "intrinsics": {"fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy, "width": c.width,
-                       "height": c.height},
-        "depth_scale": 1000.0, "pose": pose_dict(shot.pose if pose is None else pose),
-    }  # fmt: skip
+        "robot_id": "r1",
+        "map_id": map_id,
+        "frame_id": frame_id,
+        "stamp": stamp.isoformat(),
+        "intrinsics": {
+            "fx": c.fx,
+            "fy": c.fy,
+            "cx": c.cx,
+            "cy": c.cy,
+            "width": c.width,
+            "height": c.height,
+        },
+        "depth_scale": 1000.0,
+        "pose": pose_dict(shot.pose if pose is None else pose),
+    }
     return {
         "data": {"meta": json.dumps(meta)},
         "files": {

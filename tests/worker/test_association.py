@@ -36,7 +36,9 @@ def test_voxel_keys_round_trip_and_compress():
     assert len(keys) == 2  # the first two share a 1 cm voxel
     assert np.allclose(voxel_centres(keys).min(axis=0), [0.005, -2.005, 0.005])
     assert np.array_equal(decode_keys(encode_keys(keys)), keys)
-    shifted = transform_keys(keys, np.array([[1, 0, 0, 0.01], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]]))
+    shifted = transform_keys(
+        keys, np.array([[1, 0, 0, 0.01], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+    )
     assert len(np.intersect1d(shifted, keys)) == 0 and len(shifted) == 2
 
 

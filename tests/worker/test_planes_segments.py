@@ -24,8 +24,14 @@ CONFIG = PipelineConfig()
 
 def _geometry(shot):
     c = shot.camera
-    return frame_geometry(shot.rendered.color, shot.rendered.depth_mm, 1000.0,
-                          (c.fx, c.fy, c.cx, c.cy), shot.pose, CONFIG)  # fmt: skip
+    return frame_geometry(
+        shot.rendered.color,
+        shot.rendered.depth_mm,
+        1000.0,
+        (c.fx, c.fy, c.cx, c.cy),
+        shot.pose,
+        CONFIG,
+    )
 
 
 def _planes(geom):
@@ -112,7 +118,8 @@ def test_pose_error_moves_points_not_segments(box_scene):
     shot, _, _ = box_scene
     wrong = pose_matrix((0.03, -0.02, 0.0), (0, 0, 0, 1)) @ shot.pose
     c = shot.camera
-    geom = frame_geometry(shot.rendered.color, shot.rendered.depth_mm, 1000.0,
-                          (c.fx, c.fy, c.cx, c.cy), wrong, CONFIG)  # fmt: skip
+    geom = frame_geometry(
+        shot.rendered.color, shot.rendered.depth_mm, 1000.0, (c.fx, c.fy, c.cx, c.cy), wrong, CONFIG
+    )
     masks = find_segments(geom, _planes(geom), CONFIG)
     assert len(masks) == 1

@@ -14,8 +14,9 @@ CONFIG = PipelineConfig()
 
 def _cloud(shot, pose):
     c = shot.camera
-    g = frame_geometry(shot.rendered.color, shot.rendered.depth_mm, 1000.0,
-                       (c.fx, c.fy, c.cx, c.cy), pose, CONFIG)  # fmt: skip
+    g = frame_geometry(
+        shot.rendered.color, shot.rendered.depth_mm, 1000.0, (c.fx, c.fy, c.cx, c.cy), pose, CONFIG
+    )
     pts = g.points.reshape(-1, 3)
     return pts[np.isfinite(pts).all(axis=1)]
 
@@ -48,8 +49,9 @@ def test_prepared_clouds_give_the_same_answer_and_bad_input_is_rejected():
     params = IcpParams()
     centres = np.array([[2.5, 2.0, 0.9]])
     plain = register(cloud, cloud, params, centres=centres)
-    prepared = register(PreparedCloud(cloud, params), PreparedCloud(cloud, params), params,
-                        centres=centres)  # fmt: skip
+    prepared = register(
+        PreparedCloud(cloud, params), PreparedCloud(cloud, params), params, centres=centres
+    )
     assert np.allclose(plain.transform, prepared.transform) and plain.accepted
     assert np.allclose(plain.transform, np.eye(4), atol=1e-3)
     far = register(cloud, cloud + [5.0, 0.0, 0.0], params, centres=centres)
