@@ -8,6 +8,7 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from service.cli_tools import add_bench_commands, add_commands
 from service.errors import ServiceError
 from service.logs import configure_logging
 from service.settings import Settings, load_settings
@@ -179,9 +180,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--data-dir", type=Path, help="data dir of the embedded database")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    def add(name: str, func: Command, help_text: str) -> argparse.ArgumentParser:
+    def add(name: str, func: Command | None, help_text: str) -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=help_text, description=help_text)
-        p.set_defaults(func=func)
+        if func is not None:
+            p.set_defaults(func=func)
         return p
 
     p = add("up", cmd_up, "run database (embedded if no URI), API and workers until Ctrl-C")
@@ -207,7 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
     keys_sub.add_parser("list", help="list keys")
     k = keys_sub.add_parser("revoke", help="revoke a key")
     k.add_argument("key_id")
-    p = add("bench", lambda a, s: 2, "benchmarks that print figures")
+    p = add("bench", None, "benchmarks that print figures")
     bench_sub = p.add_subparsers(dest="bench_command", required=True)
     b = bench_sub.add_parser("discovery", help="patrol a simulated world, score discovery")
     b.set_defaults(func=cmd_bench_discovery)
@@ -218,6 +220,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--resolution", help="WIDTHxHEIGHT, e.g. 320x240 (default: the world's)")
     b.add_argument("--limit", type=int, help="post only the first N frames")
     b.add_argument("--json", action="store_true", help="print the figures as JSON")
+    add_bench_commands(bench_sub)
+    add_commands(sub, add)
     p = add("demo", cmd_demo, "start the service, post frames, print what it found, stop")
     p.add_argument("--keep", action="store_true", help="keep the demo's data dir")
     p.add_argument("--port", type=int, default=0, help="API port (0: a free one)")

@@ -82,3 +82,13 @@ def test_settings(tmp_path: Path) -> Settings:
 def collection_counts(db: Any) -> dict[str, int]:
     """Documents per collection (to prove a failed request stored nothing)."""
     return {name: db[name].count_documents({}) for name in db.list_collection_names()}
+
+
+@pytest.fixture
+def api(wire_db, test_settings):
+    """The API on a fresh embedded-server database, with one key per role."""
+    from tests.helpers.app import make_harness
+
+    harness = make_harness(wire_db, test_settings)
+    with harness.http:
+        yield harness

@@ -1,0 +1,200 @@
+"""Benchmarks on the real Kinect data: ``objectworld bench segmentation mosd DIR`` (labelled
+tabletop scenes, 50-50 rule) and ``objectworld bench kitchen DIR`` (a static scene: every
+object must be one instance)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from bench.metrics import segmentation_score
+from bench.runner import running_service
+from models.world import MapSettings
+from service.client import Client
+from sim.importer import import_tum, read_mosd
+from sim.tum import read_camera, read_sequence
+
+#: The kitchen sequence's floor, about 1.5 m below the table's camera (see its README).
+KITCHEN_FLOOR_Z_M = -1.5
+#: A static object's sightings farther apart than this mean it was split or mis-associated.
+SPREAD_LIMIT_M = 0.10
+
+
+@contextmanager
+def service(url: str | None, api_key: str | None, workers: int) -> Iterator[tuple[str, str]]:
+    if url:
+        if not api_key:
+            raise SystemExit("--url needs --api-key (an admin key)")
+        yield url, api_key
+        return
+    with running_service(workers=workers) as running:
+        yield running.url, running.admin_key
+
+
+def _boxes(mask_by_label: dict[int, np.ndarray]) -> list[tuple[int, int, int, int]]:
+    out = []
+    for mask in mask_by_label.values():
+        v, u = np.nonzero(mask)
+        out.append((int(u.min()), int(v.min()), int(u.max()) + 1, int(v.max()) + 1))
+    return out
+
+
+def run_mosd(directory: Path, *, url: str | None = None, api_key: str | None = None,
+             workers: int = 2, show_progress: bool = True) -> dict[str, Any]:  # fmt: skip
+    """POST each labelled scene (its own map: scenes share no frame), read the segments
+    back and score them with the 50-50 rule against the objects of the label image."""
+    scenes = list(read_mosd(directory))
+    rows = []
+    with service(url, api_key, workers) as (base, admin_key), Client(base, admin_key) as admin:
+        robot = Client(base, admin.create_key("robot", name="bench-mosd").api_key)
+        run_id = int(time.time())
+        accepted = []
+        for scene in tqdm(scenes, desc="post", unit="scene", disable=not show_progress):
+            meta = {"robot_id": "mosd", "map_id": f"mosd-{run_id}-{scene.name}",
+                    "frame_id": f"mosd-{run_id}-{scene.name}", "stamp": 1_700_000_000.0,
+                    **scene.meta}  # fmt: skip
+            accepted.append(robot.post_frame(meta, scene.color, scene.depth))
+        robot.close()
+        admin.wait_for_jobs([a.job_id for a in accepted], timeout_s=1800)
+        for scene, a in zip(scenes, accepted, strict=True):
+            segments = admin.get_frame_segments(a.frame_id)
+            truth = _boxes(scene.object_masks())
+            predicted = [tuple(s.pixel_box) for s in segments]
+            score = segmentation_score([(predicted, truth)])
+            rows.append({"scene": scene.name, "objects": len(truth), "segments": len(predicted),
+                         "correct": score.correct, "found": score.found})  # fmt: skip
+    predicted = sum(r["segments"] for r in rows)
+    objects = sum(r["objects"] for r in rows)
+    correct = sum(r["correct"] for r in rows)
+    found = sum(r["found"] for r in rows)
+    return {
+        "scenes": len(rows),
+        "objects": objects,
+        "segments": predicted,
+        "precision": correct / predicted if predicted else 0.0,
+        "recall": found / objects if objects else 0.0,
+        "per_scene": rows,
+    }
+
+
+def format_mosd(r: dict[str, Any], verbose: bool = False) -> str:
+    lines = [
+        f"segmentation benchmark (mOSD, 50-50 rule): {r['scenes']} scenes, {r['objects']} "
+        f"objects, {r['segments']} segments",
+        f"  precision {r['precision']:.3f}   recall {r['recall']:.3f}",
+    ]
+    if verbose:
+        lines.append(
+            f"  {'scene':10s} {'objects':>7s} {'segments':>8s} {'correct':>7s} {'found':>5s}"
+        )
+        for row in r["per_scene"]:
+            lines.append(f"  {row['scene']:10s} {row['objects']:7d} {row['segments']:8d} "
+                         f"{row['correct']:7d} {row['found']:5d}")  # fmt: skip
+    return "\n".join(lines)
+
+
+def _spread(points: list[tuple[float, float, float]]) -> float:
+    """Largest distance between two sightings of one instance."""
+    return max((math.dist(a, b) for a, b in itertools.combinations(points, 2)), default=0.0)
+
+
+def run_kitchen(directory: Path, *, url: str | None = None, api_key: str | None = None,
+                workers: int = 2, floor_z_m: float = KITCHEN_FLOOR_Z_M,
+                crops: Path | None = None, limit: int | None = None,
+                show_progress: bool = True) -> dict[str, Any]:  # fmt: skip
+    """POST the static kitchen sequence; report planes, segments, instances and how many
+    instances have sightings farther apart than SPREAD_LIMIT_M."""
+    read_camera(Path(directory))  # fail early on a wrong directory
+    total = sum(1 for _ in read_sequence(Path(directory)))
+    with service(url, api_key, workers) as (base, admin_key), Client(base, admin_key) as admin:
+        map_id = f"kitchen-{int(time.time())}"
+        admin.put_map_settings(map_id, MapSettings(floor_z_m=floor_z_m))
+        robot = Client(base, admin.create_key("robot", name="bench-kitchen").api_key)
+        bar = tqdm(total=min(total, limit or total), desc="post", unit="frame",
+                   disable=not show_progress)  # fmt: skip
+        start = time.monotonic()
+        accepted = import_tum(Path(directory), robot, robot_id="kinect", map_id=map_id,
+                              limit=limit, progress=bar.update)  # fmt: skip
+        bar.close()
+        robot.close()
+        jobs = admin.wait_for_jobs([a.job_id for a in accepted], timeout_s=3600)
+        elapsed = time.monotonic() - start
+        planes = admin.list_planes(map_id)
+        per_frame = [len(admin.get_frame_segments(a.frame_id)) for a in accepted]
+        instances = admin.list_instances(map_id=map_id)
+        rows = []
+        for inst in instances:
+            sightings = admin.instance_history(inst.instance_id)
+            points = [(s.position.x, s.position.y, s.position.z) for s in sightings]
+            rows.append({
+                "instance_id": inst.instance_id, "class_id": inst.class_id,
+                "sightings": len(sightings), "position": list(np.mean(points, axis=0).round(3)),
+                "spread_m": round(_spread(points), 3),
+                "exemplar": sightings[len(sightings) // 2].segment_id if sightings else None,
+            })  # fmt: skip
+        if crops is not None:
+            crops.mkdir(parents=True, exist_ok=True)
+            for row in sorted(rows, key=lambda r: -r["sightings"])[:12]:
+                if row["exemplar"]:
+                    data = admin.get_segment_crop(row["exemplar"])
+                    (crops / f"instance_{row['instance_id']:03d}.png").write_bytes(data)
+        summaries = [admin.get_frame(a.frame_id).summary for a in accepted]
+    return {
+        "frames": len(accepted),
+        "failed_jobs": sum(j.state.value != "done" for j in jobs),
+        "planes": [
+            {
+                "plane_id": p.plane_id,
+                "height": round(p.height, 3),
+                "area": round(p.area, 2),
+                "is_floor": p.is_floor,
+                "observations": p.observations,
+            }
+            for p in planes
+        ],  # fmt: skip
+        "segments_per_frame": {
+            "mean": float(np.mean(per_frame)) if per_frame else 0.0,
+            "min": min(per_frame, default=0),
+            "max": max(per_frame, default=0),
+        },  # fmt: skip
+        "instances": rows,
+        "classes": len({r["class_id"] for r in rows}),
+        "instances_spread_over_limit": sum(r["spread_m"] > SPREAD_LIMIT_M for r in rows),
+        "multi_sighting_instances": sum(r["sightings"] > 1 for r in rows),
+        "icp_runs": sum(s.icp_runs for s in summaries if s),
+        "icp_cache_hits": sum(s.icp_cache_hits for s in summaries if s),
+        "frames_per_s": len(accepted) / elapsed if elapsed else 0.0,
+    }
+
+
+def format_kitchen(r: dict[str, Any]) -> str:
+    lines = [
+        f"kitchen benchmark: {r['frames']} frames ({r['failed_jobs']} failed), "
+        f"{r['frames_per_s']:.2f} frames/s end to end",
+        "planes: "
+        + "; ".join(
+            f"{p['plane_id']} at {p['height']:.2f} m, {p['area']:.2f} m2"
+            + (" (floor)" if p["is_floor"] else "")
+            for p in r["planes"]
+        ),
+        f"segments per frame: mean {r['segments_per_frame']['mean']:.1f}, "
+        f"min {r['segments_per_frame']['min']}, max {r['segments_per_frame']['max']}",
+        f"instances: {len(r['instances'])} ({r['multi_sighting_instances']} seen more than "
+        f"once) in {r['classes']} classes; with sightings > {SPREAD_LIMIT_M * 100:.0f} cm "
+        f"apart: {r['instances_spread_over_limit']}",
+        f"ICP runs {r['icp_runs']}, cache hits {r['icp_cache_hits']}",
+        f"  {'instance':>8s} {'class':>5s} {'sightings':>9s} {'spread m':>8s}  position (m)",
+    ]
+    for row in sorted(r["instances"], key=lambda x: -x["sightings"]):
+        x, y, z = row["position"]
+        lines.append(f"  {row['instance_id']:8d} {row['class_id'] or 0:5d} {row['sightings']:9d} "
+                     f"{row['spread_m']:8.3f}  ({x:.2f}, {y:.2f}, {z:.2f})")  # fmt: skip
+    return "\n".join(lines)

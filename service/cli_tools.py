@@ -1,0 +1,241 @@
+"""CLI commands that drive a running service or the simulator: ``sim``, ``import``,
+``bench``, ``query``. They speak HTTP through the client (``--url``, ``--api-key`` or
+``OBJECTWORLD_API_KEY``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from service.client import DEFAULT_URL, ApiError, Client
+from service.settings import Settings
+
+
+def _resolution(text: str | None) -> tuple[int, int] | None:
+    if not text:
+        return None
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError as exc:
+        raise SystemExit(f"--resolution must be WIDTHxHEIGHT, got {text!r}") from exc
+    return w, h
+
+
+def _client(args: argparse.Namespace) -> Client:
+    key = args.api_key or os.environ.get("OBJECTWORLD_API_KEY")
+    if not key:
+        raise SystemExit("give --api-key or set OBJECTWORLD_API_KEY")
+    return Client(args.url, key)
+
+
+def cmd_sim_render(args: argparse.Namespace, settings: Settings) -> int:
+    from sim.dataset import write_dataset
+    from sim.patrol import plan_views
+    from sim.world import load_world
+
+    world = load_world(args.world)
+    res = _resolution(args.resolution)
+    camera = world.camera.scaled(*res) if res else world.camera
+    bar = tqdm(total=len(plan_views(world)), desc=f"render {world.name}", unit="frame")
+    gt = write_dataset(world, Path(args.out), camera=camera,
+                       progress=lambda n, total: bar.update(1))  # fmt: skip
+    bar.close()
+    print(f"{len(gt['frames'])} frames of {world.name} in {args.out} "
+          f"({len(gt['objects'])} objects, {world.sessions} sessions); ground truth in "
+          f"{Path(args.out) / 'world.json'}")  # fmt: skip
+    return 0
+
+
+def cmd_sim_patrol(args: argparse.Namespace, settings: Settings) -> int:
+    from sim.patrol import plan_views
+    from sim.robot import patrol
+    from sim.world import load_world
+
+    world = load_world(args.world)
+    res = _resolution(args.resolution)
+    camera = world.camera.scaled(*res) if res else world.camera
+    total = min(len(plan_views(world)), args.limit or 10**9)
+    with _client(args) as client:
+        bar = tqdm(total=total, desc=f"patrol {world.name}", unit="frame")
+        jobs = []
+        for _, accepted in patrol(world, client, map_id=args.map, camera=camera,
+                                  rate_hz=args.rate, limit=args.limit):  # fmt: skip
+            jobs.append(accepted.job_id)
+            bar.update(1)
+        bar.close()
+        print(f"posted {len(jobs)} frames to map {args.map or world.name}")
+        if args.wait:
+            client.wait_for_jobs(jobs, timeout_s=3600)
+            print("all processed")
+    return 0
+
+
+def cmd_import_tum(args: argparse.Namespace, settings: Settings) -> int:
+    from sim.importer import import_tum
+    from sim.tum import read_sequence
+
+    directory = Path(args.directory)
+    total = sum(1 for _ in read_sequence(directory))
+    with _client(args) as client:
+        bar = tqdm(total=min(total, args.limit or total), desc="import", unit="frame")
+        accepted = import_tum(directory, client, robot_id=args.robot, map_id=args.map,
+                              intrinsics=args.intrinsics, depth_scale=args.depth_scale,
+                              limit=args.limit, rate_hz=args.rate, progress=bar.update)  # fmt: skip
+        bar.close()
+        print(f"posted {len(accepted)} frames of {directory} to map {args.map}")
+        if args.wait:
+            client.wait_for_jobs([a.job_id for a in accepted], timeout_s=3600)
+            print("all processed")
+    return 0
+
+
+def cmd_bench_segmentation(args: argparse.Namespace, settings: Settings) -> int:
+    from bench.realdata import format_mosd, run_mosd
+
+    if args.dataset != "mosd":
+        raise SystemExit("the segmentation benchmark knows the 'mosd' layout")
+    result = run_mosd(Path(args.directory), url=args.url, api_key=args.api_key,
+                      workers=args.workers or 2, show_progress=not args.json)  # fmt: skip
+    print(json.dumps(result, indent=1) if args.json else format_mosd(result, args.verbose))
+    return 0
+
+
+def cmd_bench_kitchen(args: argparse.Namespace, settings: Settings) -> int:
+    from bench.realdata import format_kitchen, run_kitchen
+
+    result = run_kitchen(Path(args.directory), url=args.url, api_key=args.api_key,
+                         workers=args.workers or 2, floor_z_m=args.floor_z,
+                         crops=Path(args.crops) if args.crops else None, limit=args.limit,
+                         show_progress=not args.json)  # fmt: skip
+    print(json.dumps(result, indent=1) if args.json else format_kitchen(result))
+    return 0
+
+
+def last_seen_sentence(kind: str, obj_id: int, client: Client) -> str:
+    """ "class 3 (4 instances) was last seen 2026-12-14 10:31:07 on kitchen table at (2.41,
+    0.87, 0.76), frame f_000812"."""
+    if kind == "class":
+        info: Any = client.get_class(obj_id)
+        seen = client.class_last_seen(obj_id)
+        n = info.instance_count
+        label = f"class {info.class_id} ({n} instance{'s' if n != 1 else ''})"
+    else:
+        info = client.get_instance(obj_id)
+        seen = client.instance_last_seen(obj_id)
+        label = f"instance {info.instance_id}" + (
+            f" (class {info.class_id})" if info.class_id else ""
+        )
+    if seen.resolved_from:
+        label += f" [asked for {kind} {seen.resolved_from}, merged into it]"
+    where = f"on {seen.region}" if seen.region else f"on plane {seen.plane_id} of map {seen.map_id}"
+    p = seen.position
+    stamp = seen.stamp.strftime("%Y-%m-%d %H:%M:%S")
+    at = f"({p.x:.2f}, {p.y:.2f}, {p.z:.2f})"
+    return f"{label} was last seen {stamp} {where} at {at}, frame {seen.frame_id}"
+
+
+def cmd_query(args: argparse.Namespace, settings: Settings) -> int:
+    with _client(args) as client:
+        try:
+            if args.query_command == "last-seen":
+                kind, obj_id = (
+                    ("class", args.class_id) if args.class_id else ("instance", args.instance)
+                )
+                if obj_id is None:
+                    raise SystemExit("give --class N or --instance N")
+                print(last_seen_sentence(kind, obj_id, client))
+            elif args.query_command == "classes":
+                for c in client.list_classes():
+                    print(f"class {c.class_id}: {c.instance_count} instances "
+                          f"{c.instance_ids}, {c.sightings} sightings")  # fmt: skip
+            elif args.query_command == "instances":
+                for i in client.list_instances(map_id=args.map):
+                    p = i.last_seen.position if i.last_seen else None
+                    where = f" at ({p.x:.2f}, {p.y:.2f}, {p.z:.2f})" if p else ""
+                    print(f"instance {i.instance_id}: class {i.class_id}, {i.sightings} "
+                          f"sightings{where}")  # fmt: skip
+        except ApiError as exc:
+            print(f"objectworld query: {exc.message}", file=sys.stderr)
+            return 1
+    return 0
+
+
+def add_commands(sub: Any, add: Any) -> None:
+    """Register the commands on the main parser's subparsers."""
+
+    def http(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--url", default=DEFAULT_URL, help=f"service URL (default {DEFAULT_URL})")
+        p.add_argument("--api-key", help="API key (default: $OBJECTWORLD_API_KEY)")
+
+    p = add("sim", None, "the synthetic world")
+    sim = p.add_subparsers(dest="sim_command", required=True)
+    s = sim.add_parser("render", help="write a patrol as a TUM RGB-D dataset with ground truth")
+    s.set_defaults(func=cmd_sim_render)
+    s.add_argument("world")
+    s.add_argument("--out", required=True)
+    s.add_argument("--resolution", help="WIDTHxHEIGHT (default: the world's, 640x480)")
+    s = sim.add_parser("patrol", help="drive a running service: render and POST the patrol")
+    s.set_defaults(func=cmd_sim_patrol)
+    s.add_argument("world")
+    http(s)
+    s.add_argument("--map", help="map id (default: the world's name)")
+    s.add_argument("--rate", type=float, help="frames per second (default: as fast as it can)")
+    s.add_argument("--limit", type=int)
+    s.add_argument("--resolution")
+    s.add_argument("--wait", action="store_true", help="wait until every frame is processed")
+
+    p = add("import", None, "import recorded data through the HTTP API")
+    imp = p.add_subparsers(dest="import_command", required=True)
+    s = imp.add_parser(
+        "tum", help="POST a TUM RGB-D sequence (rgb.txt, depth.txt, groundtruth.txt)"
+    )
+    s.set_defaults(func=cmd_import_tum)
+    s.add_argument("directory")
+    s.add_argument("--robot", required=True)
+    s.add_argument("--map", required=True)
+    http(s)
+    s.add_argument("--intrinsics", help="fx,fy,cx,cy[,width,height] (default: camera.json or "
+                                        "the freiburg1/2/3 values)")  # fmt: skip
+    s.add_argument("--depth-scale", type=float, help="depth units per metre (TUM: 5000)")
+    s.add_argument("--limit", type=int)
+    s.add_argument("--rate", type=float)
+    s.add_argument("--wait", action="store_true")
+
+    p = add("query", None, "ask a running service about the discovered world")
+    q = p.add_subparsers(dest="query_command", required=True)
+    s = q.add_parser("last-seen", help="one line: where and when a class or instance was seen")
+    s.set_defaults(func=cmd_query)
+    s.add_argument("--class", dest="class_id", type=int)
+    s.add_argument("--instance", type=int)
+    http(s)
+    for name in ("classes", "instances"):
+        s = q.add_parser(name, help=f"list {name}")
+        s.set_defaults(func=cmd_query)
+        s.add_argument("--map")
+        http(s)
+
+
+def add_bench_commands(bench_sub: Any) -> None:
+    b = bench_sub.add_parser("segmentation", help="segmentation P/R on labelled real scenes")
+    b.set_defaults(func=cmd_bench_segmentation)
+    b.add_argument("dataset", choices=["mosd"])
+    b.add_argument("directory")
+    b.add_argument("--verbose", action="store_true", help="a row per scene")
+    b = bench_sub.add_parser("kitchen", help="discovery on the static kitchen sequence")
+    b.set_defaults(func=cmd_bench_kitchen)
+    b.add_argument("directory")
+    b.add_argument("--floor-z", type=float, default=-1.5, help="the map's floor height (m)")
+    b.add_argument("--crops", help="write crops of the most seen instances here")
+    b.add_argument("--limit", type=int)
+    for parser in bench_sub.choices.values():
+        if parser.get_default("func") in (cmd_bench_segmentation, cmd_bench_kitchen):
+            parser.add_argument("--url")
+            parser.add_argument("--api-key")
+            parser.add_argument("--workers", type=int)
+            parser.add_argument("--json", action="store_true")

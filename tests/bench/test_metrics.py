@@ -1,0 +1,75 @@
+"""The papers' metrics on hand-made cases with known answers."""
+
+from __future__ import annotations
+
+import pytest
+
+from bench.metrics import (
+    association_score,
+    change_score,
+    fifty_fifty,
+    pairwise_score,
+    segmentation_score,
+)
+
+# six segments: instances a (3 segments), b (1) of class X; c (2) of class Y
+INSTANCE = ["a", "a", "a", "b", "c", "c"]
+CLASS = ["X", "X", "X", "X", "Y", "Y"]
+
+
+def test_perfect_clustering_scores_one_everywhere():
+    s = association_score(CLASS, INSTANCE, CLASS)
+    assert (s.classwise_precision, s.intra_instance_recall, s.inter_instance_recall) == (1, 1, 1)
+    p = pairwise_score(INSTANCE, INSTANCE)
+    assert (p.precision, p.recall, p.f1, p.ari) == (1.0, 1.0, 1.0, 1.0)
+
+
+def test_worked_pair_counts():
+    # intra pairs: C(3,2) + C(2,2) = 4; class X pairs C(4,2) = 6 -> inter = 6 - 3 = 3
+    s = association_score(CLASS, INSTANCE, CLASS)
+    assert (s.intra_pairs, s.inter_pairs, s.associated_pairs) == (4, 3, 7)
+
+
+def test_merging_two_classes_drops_precision_by_the_expected_amount():
+    merged = ["Z"] * 6  # one predicted cluster: C(6,2) = 15 associated pairs
+    s = association_score(merged, INSTANCE, CLASS)
+    assert s.associated_pairs == 15 and s.true_positive_pairs == 7
+    assert s.classwise_precision == pytest.approx(7 / 15)
+    assert s.intra_instance_recall == 1.0 and s.inter_instance_recall == 1.0
+
+
+def test_instance_only_clustering_finds_no_inter_instance_pairs():
+    s = association_score(INSTANCE, INSTANCE, CLASS)
+    assert s.classwise_precision == 1.0 and s.intra_instance_recall == 1.0
+    assert s.inter_instance_recall == 0.0
+
+
+def test_split_instance_lowers_intra_recall():
+    split = ["p", "p", "q", "r", "s", "s"]  # instance a split 2 + 1: 1 of its 3 pairs kept
+    s = association_score(split, INSTANCE, CLASS)
+    assert s.intra_associated == 2 and s.intra_instance_recall == pytest.approx(2 / 4)
+
+
+def test_pairwise_precision_recall_and_ari():
+    p = pairwise_score(["x", "x", "y", "y"], ["a", "a", "a", "b"])
+    # predicted pairs (0,1) right, (2,3) wrong: precision 1/2; true pairs 3: recall 1/3
+    assert p.precision == pytest.approx(0.5) and p.recall == pytest.approx(1 / 3)
+    assert p.f1 == pytest.approx(2 * 0.5 * (1 / 3) / (0.5 + 1 / 3))
+    assert pairwise_score(["x", "y", "z"], ["a", "b", "c"]).ari == pytest.approx(1.0)
+
+
+def test_fifty_fifty_rule():
+    truth = (0, 0, 10, 10)
+    assert fifty_fifty((0, 0, 10, 10), truth)
+    assert fifty_fifty((0, 0, 10, 6), truth)  # covers 60% of the truth, all of itself
+    assert not fifty_fifty((0, 0, 10, 4), truth)  # a partial box under half of the object
+    assert not fifty_fifty((0, 0, 20, 20), truth)  # an undersegmentation: truth is 25% of it
+    s = segmentation_score([([(0, 0, 10, 6), (50, 50, 60, 60)], [truth, (100, 100, 110, 110)])])
+    assert (s.precision, s.recall) == (0.5, 0.5)
+
+
+def test_change_detection_score():
+    truth = [("moved", 1), ("disappeared", 2), ("appeared", 3)]
+    s = change_score([("moved", 1), ("appeared", 2), ("appeared", 3), ("moved", 9)], truth)
+    assert s.precision == pytest.approx(2 / 4) and s.recall == pytest.approx(2 / 3)
+    assert change_score([], truth).recall == 0.0

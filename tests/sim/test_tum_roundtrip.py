@@ -1,0 +1,95 @@
+"""render -> TUM dataset -> import through the HTTP API: the service holds the same frames
+(byte-identical images, the reported poses) and the readers handle the public layouts."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from service.client import Client
+from sim.dataset import write_dataset
+from sim.importer import import_tum, read_mosd
+from sim.tum import SequenceError, interpolate_pose, read_camera, read_poses, read_sequence
+from sim.world import load_world
+from tests.helpers.live import serve
+
+DATA = __import__("pathlib").Path(__file__).resolve().parents[1] / "data"
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tiny")
+    world = load_world("tiny")
+    gt = write_dataset(world, out, camera=world.camera.scaled(320, 240))
+    return out, gt
+
+
+def test_rendered_dataset_has_the_tum_layout(dataset):
+    out, gt = dataset
+    frames = list(read_sequence(out))
+    assert len(frames) == len(gt["frames"]) == 8
+    camera = read_camera(out)
+    assert (camera.width, camera.height, camera.depth_scale) == (320, 240, 1000.0)
+    world = json.loads((out / "world.json").read_text())
+    assert world["changes"] and world["placements"] and len(world["objects"]) == 6
+    ids = __import__("cv2").imread(str(out / "gt" / (frames[0].rgb.stem + ".png")), -1)
+    assert ids.dtype == np.uint16 and set(np.unique(ids)) - {0} <= {
+        o["object_id"] for o in world["objects"]
+    }
+
+
+def test_import_round_trip_through_the_api(api, dataset):
+    out, _ = dataset
+    frames = list(read_sequence(out))  # localization.txt: the poses the robot reported
+    with serve(api.http.app) as url:
+        with Client(url, api.keys["robot"]) as robot:
+            accepted = import_tum(out, robot, robot_id="sim", map_id="tiny")
+            again = import_tum(out, robot, robot_id="sim", map_id="tiny")  # idempotent re-run
+        assert [a.model_dump() for a in again] == [a.model_dump() for a in accepted]
+        with Client(url, api.keys["operator"]) as op:
+            stored = op.list_frames(map_id="tiny")
+            assert len(stored) == len(frames) == len(accepted)
+            for frame, a in zip(frames, accepted, strict=True):
+                assert op.get_frame_color(a.frame_id) == frame.rgb.read_bytes()
+                assert op.get_frame_depth(a.frame_id) == frame.depth.read_bytes()
+                got = op.get_frame(a.frame_id)
+                p = got.pose.position
+                assert np.allclose([p.x, p.y, p.z], frame.pose[:3, 3], atol=1e-6)
+                assert got.stamp.timestamp() == pytest.approx(frame.stamp, abs=1e-3)
+
+
+def test_kitchen_excerpt_and_mosd_readers():
+    frames = list(read_sequence(DATA / "kitchen"))
+    assert len(frames) == 12
+    cam = read_camera(DATA / "kitchen")
+    assert (cam.fx, cam.cx, cam.depth_scale) == (585.0, 320.0, 1000.0)
+    scenes = list(read_mosd(DATA / "mosd"))
+    assert [s.name for s in scenes] == ["learn0", "learn1", "learn2", "learn3"]
+    assert all(len(s.object_masks()) >= 1 for s in scenes)
+
+
+def test_pose_interpolation_and_association(tmp_path):
+    (tmp_path / "rgb.txt").write_text("# t f\n1.000 rgb/a.png\n1.500 rgb/b.png\n3.000 rgb/c.png\n")
+    (tmp_path / "depth.txt").write_text("1.010 depth/a.png\n1.530 depth/b.png\n3.001 depth/c.png\n")
+    (tmp_path / "groundtruth.txt").write_text(
+        "0.75 0 0 0 0 0 0 1\n1.25 2 0 0 0 0 0.7071068 0.7071068\n"
+    )
+    frames = list(read_sequence(tmp_path))  # b: 30 ms from its depth; c: after the poses
+    assert [f.stamp for f in frames] == [1.0]
+    pose = frames[0].pose
+    assert np.allclose(pose[:3, 3], [1.0, 0.0, 0.0])  # halfway between 0.75 and 1.25
+    yaw = np.degrees(np.arctan2(pose[1, 0], pose[0, 0]))
+    assert yaw == pytest.approx(45.0)  # halfway through the 90 degree turn
+    stamps, pos, quats = read_poses(tmp_path / "groundtruth.txt")
+    assert interpolate_pose(stamps, pos, quats, 5.0) is None
+
+
+def test_missing_intrinsics_is_a_clear_error(tmp_path):
+    with pytest.raises(SequenceError, match="intrinsics"):
+        read_camera(tmp_path)
+    assert read_camera(tmp_path, intrinsics="500,500,320,240").depth_scale == 5000.0
+    freiburg = tmp_path / "rgbd_dataset_freiburg1_xyz"
+    freiburg.mkdir()
+    assert read_camera(freiburg).fx == pytest.approx(517.3)
