@@ -26,7 +26,8 @@ INDEXES: dict[str, list[IndexModel]] = {
     "segments": _single("frame_id", "instance_id", "class_id", "stamp"),
     "frames": _single("state", "stamp"),
     "jobs": _single("state"),
-    "instances": _single("map_id", "class_id", "alias_of"),
+    "instances": _single("map_id", "class_id", "alias_of", "seq"),
+    "classes": _single("seq"),
     "planes": _single("map_id"),
 }
 

@@ -93,7 +93,7 @@ def dimensions(
     )
 
 
-def footprint_cells(hull: np.ndarray, cell_m: float = 0.2, *, slack_m: float = 0.05) -> list[int]:
+def footprint_cells(hull: np.ndarray, cell_m: float = 0.2, *, slack_m: float = 0.10) -> list[int]:
     """Grid cells (integer keys) under a footprint's bounding box grown by ``slack_m`` (the
     localization error allowed for): the spatial index that finds earlier segments in the
     same place without a map scan."""

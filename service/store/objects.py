@@ -32,6 +32,7 @@ class _Aggregate:
             {
                 "$setOnInsert": {
                     **fields,
+                    "seq": obj_id,
                     "alias_of": LIVE,
                     "created_at": ts(utcnow()),
                     "sightings": 1,
@@ -101,10 +102,12 @@ class _Aggregate:
             self._col.update_many({"alias_of": other}, {"$set": {"alias_of": survivor}})
 
     def page(self, query: dict[str, Any], *, limit: int, after: int | None) -> list[dict[str, Any]]:
+        """Live objects in id order. Sorted by ``seq`` (a copy of the id): nx-27017 0.8.1
+        sorts integer ``_id`` values as text (1, 10, 100, 11, 2...)."""
         q = {**query, "alias_of": LIVE}
         if after is not None:
-            q["_id"] = {"$gt": after}
-        return list(self._col.find(q).sort("_id", 1).limit(limit))
+            q["seq"] = {"$gt": after}
+        return list(self._col.find(q).sort("seq", 1).limit(limit))
 
     def count(self, **query: Any) -> int:
         return self._col.count_documents(query)
@@ -128,7 +131,7 @@ class InstanceRepository(_Aggregate):
         )
 
     def live_in_map(self, map_id: str) -> list[dict[str, Any]]:
-        return list(self._col.find({"map_id": map_id, "alias_of": LIVE}).sort("_id", 1))
+        return list(self._col.find({"map_id": map_id, "alias_of": LIVE}).sort("seq", 1))
 
 
 class ClassRepository(_Aggregate):

@@ -22,7 +22,8 @@ class PlaneRepository:
 
     def for_map(self, map_id: str) -> list[dict[str, Any]]:
         """Live planes (not merged into another) of a map, by id."""
-        return list(self._col.find({"map_id": map_id, "merged_into": 0}).sort("_id", 1))
+        docs = self._col.find({"map_id": map_id, "merged_into": 0})
+        return sorted(docs, key=lambda d: int(d["_id"]))  # not sort("_id"): text order on nx
 
     def save(self, map_id: str, planes: list[dict[str, Any]], merged: dict[int, int]) -> None:
         """Write new or grown planes (documents with ``_id`` and PLANE_FIELDS) and record

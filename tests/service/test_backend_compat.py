@@ -106,3 +106,12 @@ def test_nx_replace_one_upsert_defect(wire_db):
     assert col.find_one({"_id": "r"}) is None
     col.update_one({"_id": "u"}, {"$setOnInsert": {"v": 1}}, upsert=True)
     assert col.find_one({"_id": "u"}) == {"_id": "u", "v": 1}
+
+
+def test_nx_sorts_integer_ids_as_text(wire_db):
+    """nx-27017 0.8.1 sorts integer ``_id`` values as text while ``$gt`` compares numbers;
+    instances and classes are paged by a numeric ``seq`` field instead."""
+    col = wire_db["compat"]
+    col.insert_many([{"_id": i, "seq": i} for i in (1, 2, 10)])
+    assert [d["_id"] for d in col.find().sort("_id", 1)] == [1, 10, 2]
+    assert [d["_id"] for d in col.find().sort("seq", 1)] == [1, 2, 10]

@@ -38,10 +38,13 @@ from worker.registration import IcpParams, PreparedCloud, register
 
 #: The most recent segments of each nearby instance that are tested for overlap.
 CANDIDATES_PER_INSTANCE = 3
-#: Localization error the 2-D hull pre-filter allows for (ICP corrects it afterwards).
-HULL_SLACK_M = 0.05
-#: Frames aligned with ICP per new frame (the rest use the localization poses).
-MAX_ICP_FRAMES = 2
+#: Localization error the 2-D hull pre-filter allows for (ICP corrects it afterwards): two
+#: frames with 3 cm / 1.5 deg errors each disagree by up to ~10 cm at 2 m (tiny world:
+#: intra-instance recall 0.75 with 10 cm against 0.63 with 5 cm).
+HULL_SLACK_M = 0.10
+#: Frames aligned with ICP per new frame (the rest use the localization poses); tiny world:
+#: intra-instance recall 0.94 with 4-6 frames against 0.75 with 2, at +0.05 s a frame.
+MAX_ICP_FRAMES = 4
 #: Class association looks at this many dimension-compatible segments, newest first,
 CLASS_CANDIDATES = 80
 #: ... and at most this many per other instance.
