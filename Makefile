@@ -7,7 +7,8 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: all install sysdeps demo test test-fast lint fuzz bench bench-ingest up clean
+.PHONY: all install sysdeps demo test test-fast lint fuzz bench bench-ingest bench-discovery \
+	bench-real bench-scale up clean
 
 all: install
 
@@ -46,7 +47,21 @@ fuzz: install
 bench-ingest: install
 	$(BIN)/python -m bench.ingest $(BENCH_ARGS)
 
-bench: bench-ingest
+# DATA points at the shared real data (a user's clone has only tests/data excerpts)
+DATA ?= ../shared/data
+
+bench-discovery: install
+	$(BIN)/objectworld bench discovery tiny
+	$(BIN)/objectworld bench discovery office
+
+bench-real: install
+	$(BIN)/objectworld bench segmentation mosd $(DATA)/mosd-learn
+	$(BIN)/objectworld bench kitchen $(DATA)/kitchen
+
+bench-scale: install
+	$(BIN)/python -m bench.scale $(BENCH_ARGS)
+
+bench: bench-ingest bench-discovery bench-real bench-scale
 
 up: install
 	$(BIN)/objectworld up

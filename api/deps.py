@@ -90,7 +90,7 @@ def get_ingest(ctx: ContextDep) -> IngestService:
 
 
 def get_world(ctx: ContextDep) -> WorldQueries:
-    return ctx.world
+    return ctx.world.current()
 
 
 StoreDep = Annotated[Store, Depends(get_store)]

@@ -33,8 +33,14 @@ def _position(p: dict[str, Any]) -> Position:
 
 
 class WorldQueries:
+    """Queries over one graph slot. Take ``current()`` once per request, so every read of
+    the request sees the same graph version (see ``service.store.graph``)."""
+
     def __init__(self, store: Store) -> None:
         self.store = store
+
+    def current(self) -> WorldQueries:
+        return WorldQueries(self.store.current())
 
     # -- helpers ---------------------------------------------------------------------------
     def region(self, map_id: str, p: dict[str, Any]) -> str | None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 from pymongo.database import Database
@@ -11,6 +12,7 @@ from service.store.cells import CellRepository
 from service.store.counters import CounterRepository
 from service.store.edges import EdgeRepository
 from service.store.frames import FrameRepository
+from service.store.graph import SLOTS, GraphStateRepository
 from service.store.icp_cache import IcpCacheRepository
 from service.store.keys import ApiKeyRepository
 from service.store.locks import LockRepository
@@ -28,6 +30,8 @@ class Store:
 
     def __init__(self, db: Database[dict[str, Any]]) -> None:
         self.db = db
+        self.slot = 0
+        self.graph = GraphStateRepository(db)
         self.blobs = BlobStore(db)
         self.cells = CellRepository(db)
         self.classes = ClassRepository(db)
@@ -44,6 +48,21 @@ class Store:
         self.segments = SegmentRepository(db)
         self.shapes = ShapeIndexRepository(db)
         self.stats = StatsRepository(db)
+
+    def at_slot(self, slot: int) -> Store:
+        """The same store with segments, instances and classes seen through graph ``slot``."""
+        if slot == self.slot:
+            return self
+        view = copy.copy(self)
+        view.slot = slot
+        view.segments = SegmentRepository(self.db, SLOTS[slot])
+        view.instances = InstanceRepository(self.db, SLOTS[slot])
+        view.classes = ClassRepository(self.db, SLOTS[slot])
+        return view
+
+    def current(self) -> Store:
+        """The store seen through the active graph slot (one read of ``graph_state``)."""
+        return self.at_slot(self.graph.active().slot)
 
     def ping(self) -> None:
         """Raise if the database does not answer."""

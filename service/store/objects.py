@@ -1,7 +1,8 @@
 """Instances and classes: small sequential ids per deployment, never reused; when two merge
 the older id survives and the other becomes its alias (Mason 2014 Sec. VI + our id rule).
 
-Documents (``instances``; ``classes`` alike without map_id/class_id):
+Documents (``instances``; ``classes`` alike without map_id/class_id; ``instances_1`` and
+``classes_1`` hold graph slot 1, see ``service.store.graph``):
 ``{_id: int, map_id, class_id, alias_of: int (0 = live), created_at, sightings,
 first_seen: Sighting, last_seen: Sighting}`` with Sighting ``{stamp, map_id, position {x, y,
 z}, plane_id, frame_id, segment_id, instance_id}`` (stamps as float seconds)."""
@@ -12,7 +13,8 @@ from typing import Any
 
 from pymongo.database import Database
 
-from service.store.util import ts, utcnow
+from service.store.graph import SLOTS, Slot
+from service.store.util import ts, update_matching, utcnow
 
 MAX_ALIAS_DEPTH = 64
 #: ``alias_of`` of a live id. Not null: nx-27017 0.8.1 answers null queries inconsistently
@@ -98,8 +100,8 @@ class _Aggregate:
         self._col.update_many(
             {"_id": {"$in": others}}, {"$set": {"alias_of": survivor, "merged_at": now}}
         )
-        for other in others:  # their own aliases point at the survivor directly
-            self._col.update_many({"alias_of": other}, {"$set": {"alias_of": survivor}})
+        # their own aliases point at the survivor directly
+        update_matching(self._col, "alias_of", others, {"$set": {"alias_of": survivor}})
 
     def page(self, query: dict[str, Any], *, limit: int, after: int | None) -> list[dict[str, Any]]:
         """Live objects in id order. Sorted by ``seq`` (a copy of the id): nx-27017 0.8.1
@@ -112,17 +114,26 @@ class _Aggregate:
     def count(self, **query: Any) -> int:
         return self._col.count_documents(query)
 
+    def all_docs(self, fields: tuple[str, ...] | None = None) -> list[dict[str, Any]]:
+        projection = dict.fromkeys(fields, 1) if fields else None
+        return list(self._col.find({}, projection))
+
+    def replace_all(self, docs: list[dict[str, Any]], batch: int = 1000) -> None:
+        """Rewrite the whole collection (activation of a clustering, on an inactive slot)."""
+        self._col.delete_many({})
+        for k in range(0, len(docs), batch):
+            self._col.insert_many(docs[k : k + batch], ordered=False)
+
 
 class InstanceRepository(_Aggregate):
-    def __init__(self, db: Database[dict[str, Any]]) -> None:
-        super().__init__(db, "instances")
+    def __init__(self, db: Database[dict[str, Any]], slot: Slot = SLOTS[0]) -> None:
+        super().__init__(db, slot.instances)
 
     def set_class(self, instance_ids: list[int], class_id: int) -> None:
         self._col.update_many({"_id": {"$in": instance_ids}}, {"$set": {"class_id": class_id}})
 
     def reassign_class(self, old_class_ids: list[int], class_id: int) -> None:
-        for old in old_class_ids:
-            self._col.update_many({"class_id": old}, {"$set": {"class_id": class_id}})
+        update_matching(self._col, "class_id", old_class_ids, {"$set": {"class_id": class_id}})
 
     def live_ids_of_class(self, class_id: int) -> list[int]:
         return sorted(
@@ -135,5 +146,5 @@ class InstanceRepository(_Aggregate):
 
 
 class ClassRepository(_Aggregate):
-    def __init__(self, db: Database[dict[str, Any]]) -> None:
-        super().__init__(db, "classes")
+    def __init__(self, db: Database[dict[str, Any]], slot: Slot = SLOTS[0]) -> None:
+        super().__init__(db, slot.classes)

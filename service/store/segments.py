@@ -14,6 +14,9 @@ from typing import Any
 from pymongo import UpdateOne
 from pymongo.database import Database
 
+from service.store.graph import SLOTS, Slot
+from service.store.util import update_matching
+
 #: Light fields that choose candidates, before their descriptors are fetched.
 SELECTION_FIELDS = ("frame_id", "stamp", "instance_id", "class_id", "hull", "dims", "view_depth_m")
 #: Fields association reads from the chosen candidate segments.
@@ -48,10 +51,37 @@ DESCRIPTOR_FIELDS = ("voxels", "vfh", "crop", "crop_png", "orb", "orb_xy", "colo
 PUBLIC_EXCLUDE = {"cells": 0}
 
 
+#: Every slot's graph fields, 0 (unassigned) on a new segment.
+GRAPH_FIELDS = tuple(f for s in SLOTS for f in (s.instance_field, s.class_field))
+
+
 class SegmentRepository:
-    def __init__(self, db: Database[dict[str, Any]]) -> None:
+    """Segments, seen through one graph slot (see ``service.store.graph``): callers read and
+    write ``instance_id`` / ``class_id``, stored under that slot's field names."""
+
+    def __init__(self, db: Database[dict[str, Any]], slot: Slot = SLOTS[0]) -> None:
         self._col = db["segments"]
         self._descriptors = db["segment_descriptors"]
+        self.slot = slot
+        self._names = {"instance_id": slot.instance_field, "class_id": slot.class_field}
+
+    def _f(self, name: str) -> str:
+        return self._names.get(name, name)
+
+    def _proj(self, fields: Any) -> Any:
+        if fields is None or self.slot.index == 0:
+            return fields
+        return {self._f(k): v for k, v in dict(fields).items()}
+
+    def _out(self, doc: dict[str, Any] | None) -> Any:
+        if doc is None or self.slot.index == 0:
+            return doc
+        for name, stored in self._names.items():
+            if stored in doc:
+                doc[name] = doc.pop(stored)
+            else:
+                doc.pop(name, None)
+        return doc
 
     def upsert_many(self, docs: list[dict[str, Any]]) -> None:
         """Write segments by id; re-running a frame rewrites the same documents, keeping any
@@ -72,10 +102,8 @@ class SegmentRepository:
             UpdateOne(
                 {"_id": d["_id"]},
                 {
-                    "$set": {
-                        k: v for k, v in d.items() if k not in ("_id", "instance_id", "class_id")
-                    },
-                    "$setOnInsert": {"instance_id": 0, "class_id": 0},
+                    "$set": {k: v for k, v in d.items() if k != "_id" and k not in GRAPH_FIELDS},
+                    "$setOnInsert": dict.fromkeys(GRAPH_FIELDS, 0),
                 },
                 upsert=True,
             )
@@ -86,9 +114,9 @@ class SegmentRepository:
 
     def get(self, segment_id: str, *, public: bool = False) -> dict[str, Any] | None:
         """A segment; with its descriptors unless ``public``."""
-        doc = self._col.find_one({"_id": segment_id}, PUBLIC_EXCLUDE if public else None)
+        doc = self._out(self._col.find_one({"_id": segment_id}, PUBLIC_EXCLUDE if public else None))
         if doc is None or public:
-            return doc
+            return doc  # type: ignore[no-any-return]
         return {**(self._descriptors.find_one({"_id": segment_id}) or {}), **doc}
 
     def descriptor(self, segment_id: str, field: str) -> Any:
@@ -97,7 +125,10 @@ class SegmentRepository:
 
     def by_frame(self, frame_id: str, *, public: bool = True) -> list[dict[str, Any]]:
         projection = PUBLIC_EXCLUDE if public else None
-        return list(self._col.find({"frame_id": frame_id}, projection).sort("index", 1))
+        return [
+            self._out(d)
+            for d in self._col.find({"frame_id": frame_id}, projection).sort("index", 1)
+        ]
 
     def many(
         self, ids: list[str], fields: tuple[str, ...] = ASSOCIATION_FIELDS
@@ -106,7 +137,10 @@ class SegmentRepository:
         if not ids:
             return []
         light = [f for f in fields if f not in DESCRIPTOR_FIELDS]
-        docs = list(self._col.find({"_id": {"$in": ids}}, {f: 1 for f in light}))
+        docs = [
+            self._out(d)
+            for d in self._col.find({"_id": {"$in": ids}}, self._proj(dict.fromkeys(light, 1)))
+        ]
         heavy = [f for f in fields if f in DESCRIPTOR_FIELDS]
         if heavy and docs:
             extra = {
@@ -120,22 +154,23 @@ class SegmentRepository:
 
     def set_graph(self, segment_id: str, instance_id: int, class_id: int) -> None:
         self._col.update_one(
-            {"_id": segment_id}, {"$set": {"instance_id": instance_id, "class_id": class_id}}
+            {"_id": segment_id},
+            {"$set": {self.slot.instance_field: instance_id, self.slot.class_field: class_id}},
         )
 
-    # Updates go id by id: an equality on an indexed field is fast on every backend, a
-    # ``$in`` scans on nx-27017.
+    # Lookups go value by value (an equality on an indexed field is fast on every backend, a
+    # ``$in`` on it scans on nx-27017), updates by id (see ``update_matching``).
     def reassign_instances(self, old_ids: list[int], instance_id: int) -> None:
-        for old in old_ids:
-            self._col.update_many({"instance_id": old}, {"$set": {"instance_id": instance_id}})
+        i = self.slot.instance_field
+        update_matching(self._col, i, old_ids, {"$set": {i: instance_id}})
 
     def reassign_classes(self, old_ids: list[int], class_id: int) -> None:
-        for old in old_ids:
-            self._col.update_many({"class_id": old}, {"$set": {"class_id": class_id}})
+        c = self.slot.class_field
+        update_matching(self._col, c, old_ids, {"$set": {c: class_id}})
 
     def set_class_of_instances(self, instance_ids: list[int], class_id: int) -> None:
-        for iid in instance_ids:
-            self._col.update_many({"instance_id": iid}, {"$set": {"class_id": class_id}})
+        i, c = self.slot.instance_field, self.slot.class_field
+        update_matching(self._col, i, instance_ids, {"$set": {c: class_id}})
 
     def history(
         self,
@@ -148,7 +183,7 @@ class SegmentRepository:
         after: tuple[float, str] | None = None,
     ) -> list[dict[str, Any]]:
         """Sightings of an instance or class (``field`` instance_id/class_id), time-ordered."""
-        query: dict[str, Any] = {field: value}
+        query: dict[str, Any] = {self._f(field): value}
         stamp: dict[str, float] = {}
         if start is not None:
             stamp["$gte"] = start
@@ -158,36 +193,61 @@ class SegmentRepository:
             stamp["$gte"] = max(stamp.get("$gte", after[0]), after[0])
         if stamp:
             query["stamp"] = stamp
-        docs = list(
-            self._col.find(query, SIGHTING_FIELDS)
+        docs = [
+            self._out(d)
+            for d in self._col.find(query, self._proj(SIGHTING_FIELDS))
             .sort([("stamp", 1), ("_id", 1)])
             .limit(limit + 50)
-        )
+        ]
         if after is not None:
             docs = [d for d in docs if (d["stamp"], d["_id"]) > after]
         return docs[:limit]
 
     def exemplars(self, field: str, value: int, n: int = 5) -> list[str]:
         """The largest segments of an instance or class."""
-        cursor = self._col.find({field: value}, {"_id": 1}).sort("pixel_count", -1).limit(n)
+        cursor = (
+            self._col.find({self._f(field): value}, {"_id": 1}).sort("pixel_count", -1).limit(n)
+        )
         return [d["_id"] for d in cursor]
 
     def last_before(self, instance_id: int, before: float) -> dict[str, Any] | None:
         """An instance's last segment at or before ``before``."""
         cursor = (
-            self._col.find({"instance_id": instance_id, "stamp": {"$lte": before}}, SIGHTING_FIELDS)
+            self._col.find(
+                {self.slot.instance_field: instance_id, "stamp": {"$lte": before}},
+                self._proj(SIGHTING_FIELDS),
+            )
             .sort("stamp", -1)
             .limit(1)
         )
-        return next(iter(cursor), None)
+        return self._out(next(iter(cursor), None))  # type: ignore[no-any-return]
 
     def first_between(self, instance_id: int, start: float, end: float) -> dict[str, Any] | None:
         """An instance's first segment in (start, end]."""
-        query = {"instance_id": instance_id, "stamp": {"$gt": start, "$lte": end}}
-        return next(iter(self._col.find(query, SIGHTING_FIELDS).sort("stamp", 1).limit(1)), None)
+        query = {self.slot.instance_field: instance_id, "stamp": {"$gt": start, "$lte": end}}
+        cursor = self._col.find(query, self._proj(SIGHTING_FIELDS)).sort("stamp", 1).limit(1)
+        return self._out(next(iter(cursor), None))  # type: ignore[no-any-return]
 
     def for_map(self, map_id: str, fields: tuple[str, ...]) -> list[dict[str, Any]]:
-        return list(self._col.find({"map_id": map_id}, {f: 1 for f in fields}).sort("_id", 1))
+        cursor = self._col.find({"map_id": map_id}, self._proj(dict.fromkeys(fields, 1)))
+        return [self._out(d) for d in cursor.sort("_id", 1)]
 
     def count(self, **query: Any) -> int:
-        return self._col.count_documents(query)
+        return self._col.count_documents({self._f(k): v for k, v in query.items()})
+
+    # -- batch reclustering: raw access to both slots -------------------------------------
+    def graph_rows(self, fields: tuple[str, ...]) -> list[dict[str, Any]]:
+        """Every segment of every map with ``fields`` and both slots' graph fields, as
+        stored (activation rewrites the inactive slot from these)."""
+        projection = dict.fromkeys((*fields, "map_id", *GRAPH_FIELDS), 1)
+        return list(self._col.find({}, projection))
+
+    def write_slot(self, slot: Slot, rows: list[tuple[str, int, int]], batch: int = 1000) -> int:
+        """Set ``slot``'s instance/class of the given segments, by id in bulk."""
+        ops = [
+            UpdateOne({"_id": sid}, {"$set": {slot.instance_field: i, slot.class_field: c}})
+            for sid, i, c in rows
+        ]
+        for k in range(0, len(ops), batch):
+            self._col.bulk_write(ops[k : k + batch], ordered=False)
+        return len(ops)

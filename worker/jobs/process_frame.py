@@ -23,6 +23,7 @@ from service.images import decode_color, decode_depth
 from service.queue.jobs import Job, PermanentJobError
 from service.queue.registry import JobContext
 from service.store import Store
+from service.store.locks import LockTimeout
 from service.store.util import utcnow
 from worker.association import ClassThresholds
 from worker.cloud import bounding_box
@@ -42,6 +43,9 @@ from worker.pipeline import (
 #: ICP clouds of recently seen frames, shared by the jobs of this worker process.
 _CLOUDS = FrameClouds(PipelineConfig().icp)
 MAP_LOCK_TTL_S = 120.0
+#: How long association waits for a running clustering activation before the job retries.
+ACTIVATION_WAIT_S = 900.0
+ACTIVATION_POLL_S = 0.5
 
 
 def load_frame(store: Store, frame_id: str) -> FrameDoc:
@@ -81,6 +85,23 @@ class Timer:
             yield
         finally:
             self.ms[name] = round(self.ms.get(name, 0.0) + 1000 * (time.perf_counter() - start), 2)
+
+
+@contextmanager
+def graph_lock(store: Store, lock: str, owner: str) -> Iterator[Store]:
+    """Hold the map's lock with no clustering activation running, and give the store seen
+    through the active graph slot. An activation sets its flag before it takes the map
+    locks, so a worker that sees no flag under the lock may write the active slot."""
+    deadline = time.monotonic() + ACTIVATION_WAIT_S
+    while True:
+        with store.locks.hold(lock, owner, ttl_s=MAP_LOCK_TTL_S):
+            state = store.graph.active()
+            if not state.activating:
+                yield store.at_slot(state.slot)
+                return
+        if time.monotonic() > deadline:
+            raise LockTimeout(f"a clustering activation ran for over {ACTIVATION_WAIT_S} s")
+        time.sleep(ACTIVATION_POLL_S)
 
 
 def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
@@ -132,9 +153,9 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
         store.segments.upsert_many(docs)
     ctx.progress(0.6, "association")
     with timer.stage("association"):
-        with store.locks.hold(lock, owner, ttl_s=MAP_LOCK_TTL_S):
+        with graph_lock(store, lock, owner) as graph:
             associator = Associator(
-                store,
+                graph,
                 frame,
                 prepared,
                 centres,
@@ -142,7 +163,7 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
                 icp=config.icp,
                 clouds=_CLOUDS,
             )
-            attached = {s["_id"] for s in store.segments.by_frame(frame.id) if s.get("instance_id")}
+            attached = {s["_id"] for s in graph.segments.by_frame(frame.id) if s.get("instance_id")}
             associator.associate_all(
                 [
                     (segment_id(frame.id, d.index), d)
