@@ -1,5 +1,6 @@
 # objectworld on a real MongoDB. Start: OBJECTWORLD_ADMIN_KEY=... docker compose up -d
 # Scale workers:            docker compose up -d --scale worker=4
+# The scheduler may be scaled too: one replica fires each schedule (a lease in MongoDB).
 services:
   mongo:
     image: mongo:7
@@ -41,6 +42,16 @@ services:
     depends_on:
       api:
         condition: service_healthy  # the API applies migrations at start
+
+  scheduler:
+    image: objectworld:latest
+    command: ["objectworld", "scheduler"]
+    restart: unless-stopped
+    environment: *env
+    stop_grace_period: 10s
+    depends_on:
+      api:
+        condition: service_healthy
 
 volumes:
   mongo-data:

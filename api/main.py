@@ -11,7 +11,19 @@ from fastapi import FastAPI
 from api.deps import AppContext
 from api.errors import install_error_handlers
 from api.middleware import BodyLimitMiddleware, MetricsMiddleware, RequestMetrics
-from api.routes import admin, classes, frames, health, instances, jobs, maps, segments
+from api.routes import (
+    admin,
+    classes,
+    clusterings,
+    frames,
+    health,
+    instances,
+    jobs,
+    labels,
+    maps,
+    schedules,
+    segments,
+)
 from service.bootstrap import prepare_database
 from service.db import open_database
 from service.ingest import IngestService
@@ -70,6 +82,7 @@ def create_app(settings: Settings | None = None, *, context: AppContext | None =
     install_error_handlers(app)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     app.add_middleware(MetricsMiddleware, metrics=metrics)
-    for module in (frames, segments, instances, classes, maps, jobs, admin, health):
+    for module in (frames, segments, instances, classes, maps, clusterings, labels, jobs,
+                   schedules, admin, health):  # fmt: skip
         app.include_router(module.router)
     return app

@@ -22,6 +22,7 @@ class JobKind(StrEnum):
 
     PROCESS_FRAME = "process_frame"
     RECLUSTER = "recluster"
+    ACTIVATE = "activate"  # make a computed clustering version the live graph
     SWEEP = "sweep"
     COMPACT = "compact"
 

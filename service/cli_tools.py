@@ -207,6 +207,8 @@ def add_commands(sub: Any, add: Any) -> None:
     s.add_argument("--rate", type=float)
     s.add_argument("--wait", action="store_true")
 
+    add_batch_commands(sub, add)
+
     p = add("query", None, "ask a running service about the discovered world")
     q = p.add_subparsers(dest="query_command", required=True)
     s = q.add_parser("last-seen", help="one line: where and when a class or instance was seen")
@@ -219,6 +221,102 @@ def add_commands(sub: Any, add: Any) -> None:
         s.set_defaults(func=cmd_query)
         s.add_argument("--map")
         http(s)
+
+
+def _param(text: str) -> tuple[str, Any]:
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise SystemExit(f"--param takes KEY=VALUE, got {text!r}")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
+
+
+def _follow(client: Client, job_id: str, desc: str) -> Any:
+    """A progress bar over a job's reported progress until it finishes."""
+    bar = tqdm(total=100, desc=desc, unit="%", bar_format="{l_bar}{bar}| {n:.0f}% {postfix}")
+
+    def show(job: Any) -> None:
+        if job.progress is not None:
+            bar.n = round(100 * job.progress.fraction)
+            bar.set_postfix_str(job.progress.stage)
+            bar.refresh()
+
+    job = client.wait_for_job(job_id, on_progress=show)
+    bar.close()
+    return job
+
+
+def cmd_recluster(args: argparse.Namespace, settings: Settings) -> int:
+    params = dict(_param(p) for p in args.param or [])
+    with _client(args) as client:
+        try:
+            accepted = client.recluster(args.map, args.algo, params, start=args.from_,
+                                        end=args.to, activate=args.activate)  # fmt: skip
+            print(f"clustering {accepted.clustering_id}: job {accepted.job_id}")
+            if not args.wait:
+                return 0
+            job = _follow(client, accepted.job_id, f"recluster {args.map} ({args.algo})")
+            if job.state != "done":
+                print(f"job {job.job_id} {job.state}: {job.error}", file=sys.stderr)
+                return 1
+            c = client.get_clustering(accepted.clustering_id)
+        except ApiError as exc:
+            print(f"objectworld recluster: {exc.message}", file=sys.stderr)
+            return 1
+    m = c.metrics
+    line = (f"clustering {c.clustering_id} ({c.algorithm}, {c.state.value}): {m.get('segments')} "
+            f"segments -> {m.get('instances')} instances, {m.get('classes')} classes")  # fmt: skip
+    if "classwise_precision" in m:
+        p, intra, inter = (m[k] for k in ("classwise_precision", "intra_instance_recall",
+                                          "inter_instance_recall"))  # fmt: skip
+        line += f"; vs labels: precision {p:.3f}, intra {intra:.3f}, inter {inter:.3f}"
+    print(line)
+    for level in ("instances", "classes"):
+        counts = (c.diff.get(level) or {}).get("counts")
+        if counts:
+            print(f"  {level} vs active: " + ", ".join(f"{k} {v}" for k, v in counts.items()))
+    return 0
+
+
+def cmd_scheduler(args: argparse.Namespace, settings: Settings) -> int:
+    import signal
+    import threading
+
+    from migrations.runner import pending
+    from service.db import open_database
+    from service.queue.manager import JobManager
+    from service.scheduler import Scheduler
+    from service.store import Store
+
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    with open_database(settings, appname="objectworld-scheduler") as conn:
+        if missing := pending(conn.db):
+            print(f"migrations pending ({missing[0].id}): run `objectworld migrate`",
+                  file=sys.stderr)  # fmt: skip
+            return 2
+        jobs = JobManager(conn.db, lease_s=settings.job_lease_s,
+                          default_max_attempts=settings.job_max_attempts)  # fmt: skip
+        Scheduler(Store(conn.db), jobs).run(stop)
+    return 0
+
+
+def add_batch_commands(sub: Any, add: Any) -> None:
+    p = add("recluster", cmd_recluster, "recluster a map's segments (a new clustering version)")
+    p.add_argument("--map", required=True)
+    p.add_argument("--algo", default="graph", choices=["graph", "dp-words", "kmeans-words"])
+    p.add_argument("--param", action="append", metavar="KEY=VALUE",
+                   help="algorithm parameter, e.g. histogram=0.25, n_scans=1000, k=20")  # fmt: skip
+    p.add_argument("--from", dest="from_", help="only segments seen from (RFC 3339)")
+    p.add_argument("--to", help="only segments seen until (RFC 3339)")
+    p.add_argument("--activate", action="store_true", help="make it the live graph when done")
+    p.add_argument("--wait", action="store_true", help="show progress until it is done")
+    p.add_argument("--url", default=DEFAULT_URL, help=f"service URL (default {DEFAULT_URL})")
+    p.add_argument("--api-key", help="operator key (default: $OBJECTWORLD_API_KEY)")
+    add("scheduler", cmd_scheduler, "run the scheduler (fires stored schedules as jobs)")
 
 
 def add_bench_commands(bench_sub: Any) -> None:

@@ -16,9 +16,18 @@ from typing import Any, TypeVar
 import httpx
 from pydantic import BaseModel
 
+from models.clustering import (
+    ClusteringAccepted,
+    ClusteringPublic,
+    LabelPublic,
+    LabelsStored,
+    ParameterSetPublic,
+    SweepAccepted,
+)
 from models.frames import FrameAccepted, FrameMeta, FramePublic
 from models.jobs import JobPublic, JobState
 from models.keys import ApiKeyCreated, ApiKeyPublic, Role
+from models.schedules import SchedulePublic
 from models.world import (
     ChangesPublic,
     ClassPublic,
@@ -312,6 +321,106 @@ class Client:
 
     def metrics(self) -> str:
         return self.request("GET", "/metrics").text
+
+    def wait_for_job(
+        self,
+        job_id: str,
+        *,
+        timeout_s: float = 3600.0,
+        poll_s: float = 0.5,
+        on_progress: Any = None,
+    ) -> JobPublic:
+        """Poll one job until it is finished; ``on_progress(job)`` after every poll."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            job = self.get_job(job_id)
+            if on_progress is not None:
+                on_progress(job)
+            if job.state in FINISHED:
+                return job
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"job {job_id} unfinished after {timeout_s} s")
+            time.sleep(poll_s)
+
+    # -- batch reclustering ------------------------------------------------------------------
+    def recluster(
+        self,
+        map_id: str,
+        algorithm: str = "graph",
+        params: dict[str, Any] | None = None,
+        *,
+        start: str | None = None,
+        end: str | None = None,
+        activate: bool = False,
+    ) -> ClusteringAccepted:
+        body: dict[str, Any] = {
+            "algorithm": algorithm,
+            "params": params or {},
+            "activate": activate,
+        }
+        if start is not None:
+            body["from"] = start
+        if end is not None:
+            body["to"] = end
+        return ClusteringAccepted.model_validate(
+            self.request("POST", f"/v1/maps/{map_id}/recluster", json=body).json()
+        )
+
+    def list_clusterings(self, map_id: str | None = None) -> list[ClusteringPublic]:
+        return [
+            ClusteringPublic.model_validate(d)
+            for d in self._pages("/v1/clusterings", map_id=map_id, limit=500)
+        ]
+
+    def get_clustering(self, clustering_id: int) -> ClusteringPublic:
+        return self._get(f"/v1/clusterings/{clustering_id}", ClusteringPublic)
+
+    def activate_clustering(self, clustering_id: int) -> ClusteringAccepted:
+        return ClusteringAccepted.model_validate(
+            self.request("POST", f"/v1/clusterings/{clustering_id}/activate").json()
+        )
+
+    def post_labels(self, labels: list[dict[str, str]]) -> LabelsStored:
+        """``labels``: ``{segment_id, object, class}`` each."""
+        return LabelsStored.model_validate(
+            self.request("POST", "/v1/labels", json={"labels": labels}).json()
+        )
+
+    def list_labels(self, map_id: str | None = None) -> list[LabelPublic]:
+        return [
+            LabelPublic.model_validate(d)
+            for d in self._pages("/v1/labels", map_id=map_id, limit=500)
+        ]
+
+    def sweep(self, map_id: str, **request: Any) -> SweepAccepted:
+        return SweepAccepted.model_validate(
+            self.request("POST", f"/v1/maps/{map_id}/sweep", json=request).json()
+        )
+
+    def get_parameter_set(self, parameter_set_id: int) -> ParameterSetPublic:
+        return self._get(f"/v1/parameter-sets/{parameter_set_id}", ParameterSetPublic)
+
+    def activate_parameter_set(self, parameter_set_id: int) -> ClusteringAccepted:
+        return ClusteringAccepted.model_validate(
+            self.request("POST", f"/v1/parameter-sets/{parameter_set_id}/activate").json()
+        )
+
+    # -- schedules (admin) -------------------------------------------------------------------
+    def create_schedule(self, **body: Any) -> SchedulePublic:
+        return SchedulePublic.model_validate(
+            self.request("POST", "/v1/schedules", json=body).json()
+        )
+
+    def list_schedules(self) -> list[SchedulePublic]:
+        return [SchedulePublic.model_validate(d) for d in self._pages("/v1/schedules")]
+
+    def update_schedule(self, schedule_id: int, **changes: Any) -> SchedulePublic:
+        return SchedulePublic.model_validate(
+            self.request("PATCH", f"/v1/schedules/{schedule_id}", json=changes).json()
+        )
+
+    def delete_schedule(self, schedule_id: int) -> None:
+        self.request("DELETE", f"/v1/schedules/{schedule_id}")
 
     # -- admin -------------------------------------------------------------------------------
     def create_key(

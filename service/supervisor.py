@@ -1,5 +1,5 @@
-"""``objectworld up``: embedded database (if no URI), migrations, the API and N workers as
-child processes; restarts a crashed child; on Ctrl-C/SIGTERM stops the API and workers
+"""``objectworld up``: embedded database (if no URI), migrations, the API, N workers and one
+scheduler as child processes; restarts a crashed child; on Ctrl-C/SIGTERM stops the API and workers
 first (workers finish or release their job), then the database. Queued jobs live in the
 database, so nothing queued is lost."""
 
@@ -67,7 +67,8 @@ class Supervisor:
                 log.info("migrations applied: %s", ", ".join(applied))
             self._spawn_children()
             log.info(
-                "objectworld is up: http://%s:%d (docs at /docs), %d worker(s), database %s",
+                "objectworld is up: http://%s:%d (docs at /docs), %d worker(s), a scheduler, "
+                "database %s",
                 self.settings.host,
                 self.settings.port,
                 self.settings.workers,
@@ -102,6 +103,7 @@ class Supervisor:
         s = self.settings
         self.children = [Child("api", [*base, "api", "--host", s.host, "--port", str(s.port)])]
         self.children += [Child(f"worker-{i}", [*base, "worker"]) for i in range(s.workers)]
+        self.children.append(Child("scheduler", [*base, "scheduler"]))
         for child in self.children:
             self._start(child)
 

@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_compose_services_run_real_commands_with_real_settings():
     compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
     services = compose["services"]
-    assert {"mongo", "api", "worker"} <= set(services)
+    assert {"mongo", "api", "worker", "scheduler"} <= set(services)
     assert services["mongo"]["image"] == "mongo:7"
     assert any(v.endswith(":/data/db") for v in services["mongo"]["volumes"])
     parser = build_parser()

@@ -9,17 +9,24 @@ from pymongo.database import Database
 
 from service.store.blobs import BlobStore
 from service.store.cells import CellRepository
+from service.store.clusterings import (
+    ArtifactRepository,
+    ClusteringRepository,
+    ParameterSetRepository,
+)
 from service.store.counters import CounterRepository
 from service.store.edges import EdgeRepository
 from service.store.frames import FrameRepository
 from service.store.graph import SLOTS, GraphStateRepository
 from service.store.icp_cache import IcpCacheRepository
 from service.store.keys import ApiKeyRepository
+from service.store.labels import LabelRepository
 from service.store.locks import LockRepository
 from service.store.maps import MapRepository
 from service.store.objects import ClassRepository, InstanceRepository
 from service.store.planes import PlaneRepository
 from service.store.registry import RegistryRepository
+from service.store.schedules import ScheduleRepository
 from service.store.segments import SegmentRepository
 from service.store.shapes import ShapeIndexRepository
 from service.store.stats import StatsRepository
@@ -32,19 +39,24 @@ class Store:
         self.db = db
         self.slot = 0
         self.graph = GraphStateRepository(db)
+        self.artifacts = ArtifactRepository(db)
         self.blobs = BlobStore(db)
         self.cells = CellRepository(db)
         self.classes = ClassRepository(db)
+        self.clusterings = ClusteringRepository(db)
         self.counters = CounterRepository(db)
         self.edges = EdgeRepository(db)
         self.frames = FrameRepository(db)
         self.icp_cache = IcpCacheRepository(db)
         self.instances = InstanceRepository(db)
         self.keys = ApiKeyRepository(db)
+        self.labels = LabelRepository(db)
         self.locks = LockRepository(db)
         self.maps = MapRepository(db)
+        self.parameter_sets = ParameterSetRepository(db)
         self.planes = PlaneRepository(db)
         self.registry = RegistryRepository(db)
+        self.schedules = ScheduleRepository(db)
         self.segments = SegmentRepository(db)
         self.shapes = ShapeIndexRepository(db)
         self.stats = StatsRepository(db)

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 from models.jobs import JobKind
 from service.queue.registry import JobRegistry
-from worker.jobs import process_frame
+from worker.jobs import activate, process_frame, recluster, sweep
 
 
 def build_registry() -> JobRegistry:
     registry = JobRegistry()
     registry.register(JobKind.PROCESS_FRAME.value, process_frame.run, on_dead=process_frame.on_dead)
+    registry.register(JobKind.RECLUSTER.value, recluster.run, on_dead=recluster.on_dead)
+    registry.register(JobKind.ACTIVATE.value, activate.run)
+    registry.register(JobKind.SWEEP.value, sweep.run, on_dead=sweep.on_dead)
     return registry

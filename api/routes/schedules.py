@@ -1,0 +1,122 @@
+"""``/v1/schedules`` (admin): cron-like schedules of recluster and sweep jobs, fired by
+``objectworld scheduler`` (one firing per slot however many schedulers run)."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from fastapi import APIRouter, Response, status
+
+from api.deps import Admin, StoreDep
+from api.pagination import CursorQuery, LimitQuery
+from api.routes.objects_common import int_cursor
+from models.common import ErrorResponse, Page
+from models.schedules import ScheduleIn, SchedulePatch, SchedulePublic
+from service.batch import scheduled_request
+from service.cron import CronError, next_run
+from service.errors import NotFound, ValidationFailed
+from service.store import Store
+from service.store.util import from_ts
+
+router = APIRouter(prefix="/v1/schedules", tags=["schedules"])
+_ERRORS: dict[int | str, dict[str, Any]] = {
+    s: {"model": ErrorResponse} for s in (401, 403, 404, 422)
+}
+
+
+def _public(doc: dict[str, Any]) -> SchedulePublic:
+    def t(key: str) -> Any:
+        return from_ts(doc[key]) if doc.get(key) else None
+
+    return SchedulePublic(
+        schedule_id=int(doc["_id"]),
+        name=doc["name"],
+        kind=doc["kind"],
+        params=doc.get("params") or {},
+        cron=doc.get("cron") or None,
+        interval_s=doc.get("interval_s") or None,
+        enabled=bool(doc.get("enabled")),
+        next_run_at=t("next_run_at"),
+        last_run_at=t("last_run_at"),
+        last_job_id=doc.get("last_job_id") or None,
+        runs=int(doc.get("runs", 0)),
+        created_at=from_ts(doc["created_at"]),
+    )
+
+
+def _first_run(cron: str | None, interval_s: float | None) -> float:
+    try:
+        return next_run(cron, interval_s, time.time())
+    except CronError as exc:
+        raise ValidationFailed(str(exc), field="cron" if cron else "interval_s") from exc
+
+
+def _get(store: Store, schedule_id: int) -> dict[str, Any]:
+    doc = store.schedules.get(schedule_id)
+    if doc is None:
+        raise NotFound(f"schedule {schedule_id} not found", field="schedule_id")
+    return doc
+
+
+@router.post(
+    "", response_model=SchedulePublic, status_code=status.HTTP_201_CREATED, responses=_ERRORS
+)
+def create_schedule(body: ScheduleIn, store: StoreDep, _: Admin) -> SchedulePublic:
+    scheduled_request(body.kind, body.params)
+    fields = {
+        "name": body.name,
+        "kind": body.kind,
+        "params": body.params,
+        "cron": body.cron or "",
+        "interval_s": body.interval_s or 0.0,
+        "enabled": 1 if body.enabled else 0,
+        "next_run_at": _first_run(body.cron, body.interval_s),
+    }
+    return _public(_get(store, store.schedules.create(fields)))
+
+
+@router.get("", response_model=Page[SchedulePublic], responses=_ERRORS)
+def list_schedules(
+    store: StoreDep, _: Admin, limit: LimitQuery = 50, cursor: CursorQuery = None
+) -> Page[SchedulePublic]:
+    docs = store.schedules.page(limit=limit, after=int_cursor(cursor))
+    nxt = str(docs[-1]["_id"]) if docs and len(docs) == limit else None
+    return Page[SchedulePublic](data=[_public(d) for d in docs], count=len(docs), next_cursor=nxt)
+
+
+@router.get("/{schedule_id}", response_model=SchedulePublic, responses=_ERRORS)
+def get_schedule(schedule_id: int, store: StoreDep, _: Admin) -> SchedulePublic:
+    return _public(_get(store, schedule_id))
+
+
+@router.patch("/{schedule_id}", response_model=SchedulePublic, responses=_ERRORS)
+def patch_schedule(
+    schedule_id: int, body: SchedulePatch, store: StoreDep, _: Admin
+) -> SchedulePublic:
+    """Change a schedule; a new cron or interval moves its next run."""
+    doc = _get(store, schedule_id)
+    fields: dict[str, Any] = {}
+    if body.name is not None:
+        fields["name"] = body.name
+    if body.params is not None:
+        scheduled_request(doc["kind"], body.params)
+        fields["params"] = body.params
+    if body.cron is not None or body.interval_s is not None:
+        if body.cron is not None and body.interval_s is not None:
+            raise ValidationFailed("give cron or interval_s, not both", field="cron")
+        fields["cron"] = body.cron or ""
+        fields["interval_s"] = body.interval_s or 0.0
+        fields["next_run_at"] = _first_run(body.cron, body.interval_s)
+    if body.enabled is not None:
+        fields["enabled"] = 1 if body.enabled else 0
+    if fields:
+        store.schedules.update(schedule_id, fields)
+    return _public(_get(store, schedule_id))
+
+
+@router.delete("/{schedule_id}", status_code=status.HTTP_204_NO_CONTENT, responses=_ERRORS)
+def delete_schedule(schedule_id: int, store: StoreDep, _: Admin) -> Response:
+    if not store.schedules.delete(schedule_id):
+        raise NotFound(f"schedule {schedule_id} not found", field="schedule_id")
+    return Response(status_code=status.HTTP_204_NO_CONTENT)

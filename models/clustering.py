@@ -1,0 +1,164 @@
+"""Batch reclustering on the wire: recluster requests, clustering versions, labels, sweeps
+and parameter sets (issue 5; Mason 2014 Sec. VII, Mason 2012 Sec. VIII)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from enum import StrEnum
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, Field, model_validator
+
+from models.common import StrictModel
+
+
+class Algorithm(StrEnum):
+    GRAPH = "graph"  # components of the stored edges under (H, V, F)
+    DP_WORDS = "dp-words"  # Mason 2012's DP tracker over visual words
+    KMEANS_WORDS = "kmeans-words"  # Mason 2012's K-means baseline (needs k)
+    INCREMENTAL = "incremental"  # a snapshot of the incremental graph (made on activation)
+
+
+class ClusteringState(StrEnum):
+    QUEUED = "queued"
+    COMPUTING = "computing"
+    READY = "ready"  # computed, not active
+    ACTIVE = "active"
+    INACTIVE = "inactive"  # was active, replaced by another
+    FAILED = "failed"
+
+
+class GraphParams(StrictModel):
+    """``graph`` thresholds (Mason 2014 Sec. VI-B); unset ones come from the map settings."""
+
+    histogram: Annotated[float, Field(ge=0, le=1)] | None = None
+    dimension_ratio: Annotated[float, Field(ge=0, le=1)] | None = None
+    vfh: Annotated[float, Field(ge=0, le=10_000)] | None = None
+
+
+class DpWordsParams(StrictModel):
+    """Mason 2012 Sec. VIII: alpha = 9, theta = 100, 5000 scans, W = 250 visual words."""
+
+    alpha: Annotated[float, Field(gt=0, le=1e6)] = 9.0
+    theta: Annotated[float, Field(gt=0, le=1e6)] = 100.0
+    n_scans: Annotated[int, Field(ge=1, le=100_000)] = 5000
+    burn_in: Annotated[int, Field(ge=0)] | None = None
+    words: Annotated[int, Field(ge=2, le=5000)] = 250
+    seed: int = 0
+    prior_weight: Literal["words", "segments"] = "words"
+
+
+class KMeansWordsParams(StrictModel):
+    k: Annotated[int, Field(ge=1, le=100_000)]
+    words: Annotated[int, Field(ge=2, le=5000)] = 250
+    seed: int = 0
+
+
+PARAMS_BY_ALGORITHM: dict[str, type[StrictModel]] = {
+    Algorithm.GRAPH.value: GraphParams,
+    Algorithm.DP_WORDS.value: DpWordsParams,
+    Algorithm.KMEANS_WORDS.value: KMeansWordsParams,
+}
+
+
+class ReclusterIn(StrictModel):
+    """``POST /v1/maps/{map}/recluster``."""
+
+    algorithm: Algorithm = Algorithm.GRAPH
+    params: dict[str, Any] = Field(default_factory=dict)
+    start: datetime | None = Field(default=None, alias="from")
+    end: datetime | None = Field(default=None, alias="to")
+    activate: bool = Field(default=False, description="activate the result when computed")
+
+    @model_validator(mode="after")
+    def _check(self) -> ReclusterIn:
+        if self.algorithm == Algorithm.INCREMENTAL:
+            raise ValueError("algorithm 'incremental' is made by activation, not requested")
+        self.params = PARAMS_BY_ALGORITHM[self.algorithm.value](**self.params).model_dump(
+            exclude_none=True
+        )
+        if self.start and self.end and self.end < self.start:
+            raise ValueError("'to' is before 'from'")
+        return self
+
+
+class ClusteringAccepted(BaseModel):
+    clustering_id: int
+    job_id: str
+
+
+class ClusteringPublic(BaseModel):
+    clustering_id: int
+    map_id: str
+    algorithm: str
+    params: dict[str, Any]
+    state: ClusteringState
+    input: dict[str, Any] = Field(description="time window and segment count")
+    metrics: dict[str, Any] = Field(default_factory=dict)
+    diff: dict[str, Any] = Field(
+        default_factory=dict, description="against the clustering active when it was computed"
+    )
+    job_id: str | None = None
+    error: str | None = None
+    created_at: datetime
+    computed_at: datetime | None = None
+    activated_at: datetime | None = None
+
+
+class LabelIn(StrictModel):
+    """Ground truth for one segment: the physical object it shows and the object's class."""
+
+    segment_id: Annotated[str, Field(min_length=1, max_length=200)]
+    object: Annotated[str, Field(min_length=1, max_length=200)]
+    class_: Annotated[str, Field(min_length=1, max_length=200, alias="class")]
+
+
+class LabelsIn(StrictModel):
+    """``POST /v1/labels``."""
+
+    labels: Annotated[list[LabelIn], Field(min_length=1, max_length=100_000)]
+
+
+class LabelsStored(BaseModel):
+    stored: int
+
+
+class LabelPublic(BaseModel):
+    segment_id: str
+    map_id: str
+    object: str
+    class_: str = Field(alias="class", serialization_alias="class")
+    labelled_at: datetime
+
+    model_config = {"populate_by_name": True}
+
+
+class SweepIn(StrictModel):
+    """``POST /v1/maps/{map}/sweep``: grid steps (the paper's by default: H 0.01..0.55 by
+    0.01, V 0.5..1 by 0.01, F 1..300 by 10) and the precision floor."""
+
+    histogram_step: Annotated[float, Field(gt=0, le=0.54)] = 0.01
+    dimension_ratio_step: Annotated[float, Field(gt=0, le=0.5)] = 0.01
+    vfh_step: Annotated[float, Field(gt=0, le=299)] = 10.0
+    min_precision: Annotated[float, Field(ge=0, le=1)] = 0.98
+    fifths: bool = Field(default=True, description="also train on the first 1..5 fifths")
+
+
+class SweepAccepted(BaseModel):
+    parameter_set_id: int
+    job_id: str
+
+
+class ParameterSetPublic(BaseModel):
+    parameter_set_id: int
+    map_id: str
+    state: str  # queued, computing, ready, active, inactive, failed, no_solution
+    histogram: float | None = None
+    dimension_ratio: float | None = None
+    vfh: float | None = None
+    metrics: dict[str, Any] = Field(default_factory=dict)
+    job_id: str | None = None
+    error: str | None = None
+    created_at: datetime
+    computed_at: datetime | None = None
+    activated_at: datetime | None = None

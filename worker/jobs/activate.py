@@ -1,0 +1,247 @@
+"""Activate a clustering version: make it the live instance/class graph, atomically.
+
+1. Claim the activation flag (one activation at a time; the incremental worker stops
+   attaching new segments while it is set) and take every map's lock, so no association is
+   half-way through.
+2. On the first activation of a map, snapshot its incremental graph as a clustering
+   version (algorithm ``incremental``), so it can be re-activated (rollback).
+3. Map the version's clusters onto the current ids (``stable_ids``; a version that was
+   active before gets its own ids back), give segments outside it (other maps, later
+   frames, outside its time window) their current ids, and rebuild every instance and
+   class document (sightings, first/last seen) from the segments.
+4. Write all of that into the inactive graph slot, then flip ``graph_state.slot`` in one
+   update (``service.store.graph``): readers switch from the old graph to the new in one
+   step.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections import Counter, defaultdict
+from typing import Any
+
+from models.clustering import ClusteringState
+from service.queue.jobs import PermanentJobError
+from service.queue.registry import JobContext
+from service.store import Store
+from service.store.clusterings import Assignment
+from service.store.graph import READER_GRACE_S, SLOTS, GraphState, Slot
+from service.store.locks import LockTimeout
+from service.store.objects import ClassRepository, InstanceRepository
+from service.store.util import ts, utcnow
+from worker.clustering.stable_ids import IdMapping, restore_ids, stable_ids
+
+ACTIVATION_TTL_S = 900.0
+ROW_FIELDS = ("stamp", "centroid", "plane_id", "frame_id")
+ACTIVATABLE = {ClusteringState.READY.value, ClusteringState.INACTIVE.value}
+
+
+def _sighting(row: dict[str, Any], instance_id: int) -> dict[str, Any]:
+    return {
+        "stamp": row["stamp"],
+        "map_id": row["map_id"],
+        "position": row["centroid"],
+        "plane_id": row.get("plane_id"),
+        "frame_id": row["frame_id"],
+        "segment_id": row["_id"],
+        "instance_id": instance_id,
+    }
+
+
+def _majority(values: list[int]) -> int:
+    counted = Counter(v for v in values if v)
+    if not counted:
+        return 0
+    top = max(counted.values())
+    return min(v for v, n in counted.items() if n == top)
+
+
+def _objects(
+    rows: dict[str, dict[str, Any]],
+    ids: dict[str, int],
+    classes: dict[str, int],
+    instances: dict[str, int],
+    old: list[dict[str, Any]],
+    aliases: dict[int, int],
+    *,
+    with_map: bool,
+) -> list[dict[str, Any]]:
+    """The documents of one collection (instances or classes) after activation."""
+    now = ts(utcnow())
+    members: dict[int, list[dict[str, Any]]] = defaultdict(list)
+    for sid, oid in ids.items():
+        if oid:
+            members[oid].append(rows[sid])
+    previous = {int(d["_id"]): d for d in old}
+    docs = []
+    for oid, segs in members.items():
+        first = min(segs, key=lambda r: (r["stamp"], r["_id"]))
+        last = max(segs, key=lambda r: (r["stamp"], r["_id"]))
+        doc: dict[str, Any] = {
+            "_id": oid,
+            "seq": oid,
+            "alias_of": 0,
+            "created_at": previous.get(oid, {}).get("created_at", now),
+            "sightings": len(segs),
+            "first_seen": _sighting(first, instances[first["_id"]]),
+            "last_seen": _sighting(last, instances[last["_id"]]),
+        }
+        if with_map:  # instances carry their map and class
+            doc["map_id"] = first["map_id"]
+            doc["class_id"] = _majority([classes[r["_id"]] for r in segs])
+        docs.append(doc)
+    for oid, d in previous.items():
+        if oid in members:
+            continue
+        if oid in aliases:
+            d = {**d, "alias_of": aliases[oid], "merged_at": now}
+        docs.append(d)  # an alias stays one; an id with no segments stays as it was
+    return docs
+
+
+def _lock_maps(store: Store, stack: contextlib.ExitStack, maps: list[str], owner: str) -> None:
+    for m in sorted(set(maps)):
+        stack.enter_context(
+            store.locks.hold(f"map:{m}", owner, ttl_s=ACTIVATION_TTL_S, wait_s=ACTIVATION_TTL_S)
+        )
+
+
+def _snapshot(store: Store, map_id: str, rows: list[dict[str, Any]], src: Slot) -> int:
+    """Record a map's incremental graph as a clustering version (rollback target)."""
+    mine = [r for r in rows if r["map_id"] == map_id and r.get(src.instance_field)]
+    now = ts(utcnow())
+    sid = store.clusterings.create(
+        map_id=map_id,
+        algorithm="incremental",
+        params={},
+        state=ClusteringState.INACTIVE.value,
+        input={"segments": len(mine)},
+        metrics={
+            "segments": len(mine),
+            "instances": len({r[src.instance_field] for r in mine}),
+            "classes": len({r[src.class_field] for r in mine}),
+        },
+        diff={},
+        label_kind="ids",
+        computed_at=now,
+        activated_at=now,
+    )
+    a = Assignment(
+        [r["_id"] for r in mine],
+        [int(r[src.instance_field]) for r in mine],
+        [int(r[src.class_field]) for r in mine],
+    )
+    store.clusterings.save_assignment(sid, a, field="assignment_blob")
+    return sid
+
+
+def _mapping(
+    labels: list[Any], current: list[int], still: set[int], restore: bool, new_id: Any
+) -> IdMapping:
+    if restore:
+        return restore_ids([int(x) for x in labels], current, still_used=still)
+    return stable_ids(labels, current, new_id=new_id, still_used=still)
+
+
+def _apply(store: Store, doc: dict[str, Any], state: GraphState, owner: str) -> dict[str, Any]:
+    started = time.perf_counter()
+    cid, map_id = int(doc["_id"]), str(doc["map_id"])
+    src, dst = SLOTS[state.slot], SLOTS[1 - state.slot]
+    rows_list = store.segments.graph_rows(ROW_FIELDS)
+    rows = {r["_id"]: r for r in rows_list}
+    snapshot = None
+    if state.clustering_id == 0 and store.clusterings.snapshot_of(map_id) is None:
+        snapshot = _snapshot(store, map_id, rows_list, src)
+
+    restore = bool(doc.get("activated_blob")) or doc.get("label_kind") == "ids"
+    field = "activated_blob" if doc.get("activated_blob") else "assignment_blob"
+    a = store.clusterings.assignment(doc, field)
+    keep = [k for k, s in enumerate(a.segments) if s in rows]
+    covered = [a.segments[k] for k in keep]
+    covered_set = set(covered)
+    cur_i = {s: int(r.get(src.instance_field) or 0) for s, r in rows.items()}
+    cur_c = {s: int(r.get(src.class_field) or 0) for s, r in rows.items()}
+    still_i = {v for s, v in cur_i.items() if v and s not in covered_set}
+    still_c = {v for s, v in cur_c.items() if v and s not in covered_set}
+
+    imap = _mapping([a.instance[k] for k in keep], [cur_i[s] for s in covered], still_i, restore,
+                    lambda: store.counters.next("instance"))  # fmt: skip
+    cmap = _mapping([a.klass[k] for k in keep], [cur_c[s] for s in covered], still_c, restore,
+                    lambda: store.counters.next("class"))  # fmt: skip
+    new_i, new_c = dict(cur_i), dict(cur_c)
+    for k, s in zip(keep, covered, strict=True):
+        new_i[s] = imap.ids[int(a.instance[k]) if restore else a.instance[k]]
+        new_c[s] = cmap.ids[int(a.klass[k]) if restore else a.klass[k]]
+
+    src_instances = InstanceRepository(store.db, src).all_docs()
+    src_classes = ClassRepository(store.db, src).all_docs()
+    instance_docs = _objects(rows, new_i, new_c, new_i, src_instances, imap.aliases, with_map=True)
+    class_docs = _objects(rows, new_c, new_c, new_i, src_classes, cmap.aliases, with_map=False)
+
+    changed = [
+        (s, new_i[s], new_c[s])
+        for s, r in rows.items()
+        if (int(r.get(dst.instance_field) or 0), int(r.get(dst.class_field) or 0))
+        != (new_i[s], new_c[s])
+    ]
+    written = store.segments.write_slot(dst, changed)
+    InstanceRepository(store.db, dst).replace_all(instance_docs)
+    ClassRepository(store.db, dst).replace_all(class_docs)
+    if not store.graph.flip(owner, dst.index, cid):
+        raise LockTimeout("the activation flag was taken over before the flip")
+    store.clusterings.mark_active(cid, map_id)
+    ids = Assignment(covered, [new_i[s] for s in covered], [new_c[s] for s in covered])
+    store.clusterings.save_assignment(cid, ids, field="activated_blob")
+    return {
+        "clustering_id": cid,
+        "slot": dst.index,
+        "snapshot_clustering_id": snapshot,
+        "segments": len(covered),
+        "segments_written": written,
+        "instances": imap.diff["counts"],
+        "classes": cmap.diff["counts"],
+        "instance_aliases": len(imap.aliases),
+        "class_aliases": len(cmap.aliases),
+        "seconds": round(time.perf_counter() - started, 2),
+    }
+
+
+def activate(store: Store, clustering_id: int, *, owner: str) -> dict[str, Any]:
+    """Make clustering ``clustering_id`` the live graph (see the module docstring)."""
+    doc = store.clusterings.get(clustering_id)
+    if doc is None:
+        raise PermanentJobError(f"clustering {clustering_id} not found")
+    state = store.graph.active()
+    if doc.get("state") == ClusteringState.ACTIVE.value and state.clustering_id == clustering_id:
+        return {"clustering_id": clustering_id, "skipped": "already active"}
+    if doc.get("state") not in ACTIVATABLE | {ClusteringState.ACTIVE.value}:
+        raise PermanentJobError(
+            f"clustering {clustering_id} is {doc.get('state')}, not ready to activate"
+        )
+    if not store.graph.begin_activation(owner, ACTIVATION_TTL_S):
+        raise LockTimeout("another clustering activation is running")
+    flipped = False
+    try:
+        state = store.graph.active()
+        wait = state.flipped_at + READER_GRACE_S - time.time()
+        if wait > 0:  # readers of the slot about to be rewritten finish first
+            time.sleep(wait)
+        with contextlib.ExitStack() as stack:
+            _lock_maps(store, stack, [*store.maps.ids(), str(doc["map_id"])], owner)
+            result = _apply(store, doc, state, owner)
+            flipped = True
+        return result
+    finally:
+        if not flipped:
+            store.graph.end_activation(owner)
+
+
+def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
+    """Job ``activate``: ``{clustering_id}``."""
+    ctx.progress(0.1, "activating")
+    result = activate(
+        ctx.store, int(params["clustering_id"]), owner=f"{ctx.job.id}:{ctx.job.attempts}"
+    )
+    ctx.progress(1.0, "done")
+    return result
