@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed
 SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
 .PHONY: all install sysdeps demo test test-fast lint fuzz bench bench-ingest bench-discovery \
-	bench-real bench-scale up clean
+	bench-real bench-scale bench-recluster up clean
 
 all: install
 
@@ -61,7 +61,11 @@ bench-real: install
 bench-scale: install
 	$(BIN)/python -m bench.scale $(BENCH_ARGS)
 
-bench: bench-ingest bench-discovery bench-real bench-scale
+bench-recluster: install
+	$(BIN)/python -m bench.dp_speed
+	$(BIN)/objectworld bench recluster office
+
+bench: bench-ingest bench-discovery bench-real bench-scale bench-recluster
 
 up: install
 	$(BIN)/objectworld up

@@ -7,7 +7,7 @@ from __future__ import annotations
 import statistics
 import time
 from collections import Counter, defaultdict
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
@@ -88,7 +88,10 @@ def run(
     resolution: tuple[int, int] | None = None,
     limit: int | None = None,
     show_progress: bool = True,
+    then: Callable[[Client, str, list[LabelledSegment]], dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
+    """Patrol, process, score. ``then(admin client, map id, labelled segments)`` runs while
+    the service is still up (e.g. batch reclustering); its answer is under ``"then"``."""
     world: World = load_world(world_name)
     camera: CameraSpec = world.camera.scaled(*resolution) if resolution else world.camera
     scenario = build_scenario(world)
@@ -128,6 +131,7 @@ def run(
                 seg_frames.append(([tuple(s.pixel_box) for s in segments], objects))
             summaries = [admin.get_frame(fid).summary for fid in truths]
             changes = _changes(admin, world, map_id, scenario, labelled)
+            after = then(admin, map_id, labelled) if then else None
     good = [s for s in labelled if s.object_id is not None]
     seg_score = segmentation_score(seg_frames)
     pred_class = [s.segment.class_id for s in good]
@@ -192,6 +196,7 @@ def run(
             "stage_ms_median": {k: statistics.median(v) for k, v in sorted(stages.items())},
         },
         "peak_memory_mb": memory,
+        **({"then": after} if then else {}),
     }
 
 

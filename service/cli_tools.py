@@ -117,6 +117,15 @@ def cmd_bench_kitchen(args: argparse.Namespace, settings: Settings) -> int:
     return 0
 
 
+def cmd_bench_recluster(args: argparse.Namespace, settings: Settings) -> int:
+    from bench.reclustering import format_table, run
+
+    result = run(args.world, workers=args.workers or 2, n_scans=args.scans,
+                 show_progress=not args.json)  # fmt: skip
+    print(json.dumps(result, indent=1, default=str) if args.json else format_table(result))
+    return 0
+
+
 def last_seen_sentence(kind: str, obj_id: int, client: Client) -> str:
     """ "class 3 (4 instances) was last seen 2026-12-14 10:31:07 on kitchen table at (2.41,
     0.87, 0.76), frame f_000812"."""
@@ -331,6 +340,12 @@ def add_bench_commands(bench_sub: Any) -> None:
     b.add_argument("--floor-z", type=float, default=-1.5, help="the map's floor height (m)")
     b.add_argument("--crops", help="write crops of the most seen instances here")
     b.add_argument("--limit", type=int)
+    b = bench_sub.add_parser("recluster", help="sweep, graph, dp-words and K-means on a world")
+    b.set_defaults(func=cmd_bench_recluster)
+    b.add_argument("world", help="tiny, office, warehouse-shelves or a world TOML file")
+    b.add_argument("--scans", type=int, default=5000, help="dp-words Gibbs scans (paper: 5000)")
+    b.add_argument("--workers", type=int)
+    b.add_argument("--json", action="store_true")
     for parser in bench_sub.choices.values():
         if parser.get_default("func") in (cmd_bench_segmentation, cmd_bench_kitchen):
             parser.add_argument("--url")

@@ -158,3 +158,63 @@ def test_labels_are_validated_and_stored(mugs):
     assert call(api, "POST", "/v1/labels", json=body) == {"stored": 2}
     listed = call(api, "GET", "/v1/labels", params={"map_id": "scene"})["data"]
     assert [(x["segment_id"], x["class"]) for x in listed] == [(s, "mug") for s in some]
+
+
+def label_mugs(api):
+    """Label each mug segment by its true object: the red mug is left of x = 2.5 m."""
+    segs, _ = graph_state(api)
+    rows = []
+    for sid in segs:
+        s = call(api, "GET", f"/v1/segments/{sid}")
+        colour = "red" if s["centroid"]["x"] < 2.5 else "blue"
+        rows.append({"segment_id": sid, "object": f"{colour}-mug", "class": f"{colour}-mug"})
+    call(api, "POST", "/v1/labels", json={"labels": rows})
+    return rows
+
+
+def test_sweep_from_labels_then_activating_its_parameter_set(mugs):
+    api = mugs
+    label_mugs(api)
+    grid = {"histogram_step": 0.05, "dimension_ratio_step": 0.05, "vfh_step": 50}
+    accepted = call(api, "POST", "/v1/maps/scene/sweep", status=202, json=grid)
+    process_all(api)
+    ps = call(api, "GET", f"/v1/parameter-sets/{accepted['parameter_set_id']}")
+    assert ps["state"] == "ready", ps
+    m = ps["metrics"]
+    assert m["labelled_segments"] == 6 and m["classes"] == 2
+    assert m["chosen_scores"]["classwise_precision"] == 1.0
+    assert len(m["fifths"]) == 5 and m["settings_per_sweep"] == 11 * 11 * 6
+    # the red/blue pair was scored with some histogram distance: the chosen H is below it
+    assert ps["histogram"] is not None and ps["histogram"] < 1.0
+    activated = call(api, "POST", f"/v1/parameter-sets/{ps['parameter_set_id']}/activate",
+                     status=202)  # fmt: skip
+    process_all(api)
+    settings = call(api, "GET", "/v1/maps/scene")["settings"]
+    assert settings["histogram_threshold"] == ps["histogram"]
+    c = call(api, "GET", f"/v1/clusterings/{activated['clustering_id']}")
+    assert c["state"] == "active" and c["metrics"]["classwise_precision"] == 1.0
+    assert call(api, "GET", f"/v1/parameter-sets/{ps['parameter_set_id']}")["state"] == "active"
+
+
+def test_sweep_without_labels_fails_with_the_reason(mugs):
+    api = mugs
+    accepted = call(api, "POST", "/v1/maps/scene/sweep", status=202, json={})
+    process_all(api)
+    job = call(api, "GET", f"/v1/jobs/{accepted['job_id']}")
+    assert job["state"] == "dead" and "no labelled segments" in job["error"]
+    ps = call(api, "GET", f"/v1/parameter-sets/{accepted['parameter_set_id']}")
+    assert ps["state"] == "failed" and "no labelled segments" in ps["error"]
+    call(api, "POST", f"/v1/parameter-sets/{accepted['parameter_set_id']}/activate", status=409)
+    call(api, "POST", "/v1/maps/scene/sweep", status=422, json={"histogram_step": 0})
+
+
+def test_dp_words_and_kmeans_words_versions(mugs):
+    api = mugs
+    label_mugs(api)
+    dp = recluster(api, algorithm="dp-words", params={"n_scans": 50, "seed": 1})
+    m = dp["metrics"]
+    assert dp["state"] == "ready" and m["words"] >= 2 and m["vocabulary_artifact"] >= 1
+    assert m["segments"] == 6 and 0 <= m["segments_without_words"] <= 6
+    assert set(m["pairwise_instances"]) == {"precision", "recall", "f1", "ari"}
+    km = recluster(api, algorithm="kmeans-words", params={"k": 2})
+    assert km["state"] == "ready" and km["metrics"]["k"] <= 2

@@ -3,6 +3,7 @@ Ctrl-C/SIGTERM without losing queued jobs, restart with all data, a killed worke
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -122,4 +123,36 @@ def test_killed_worker_process_is_replaced(up):
         jobs = admin.wait_for_jobs(_post(admin, 2), timeout_s=60)
         assert {j.state.value for j in jobs} == {"done"}
     db.client.close()
+    assert up.stop() == 0
+
+
+def test_scheduler_in_up_fires_reclusters_and_the_cli_follows_one(up):
+    from tests.helpers.scenes import BOX, render, table_world
+    from tests.helpers.scenes import frame_parts as parts
+
+    up.start(workers=1)
+    shot = render(table_world({"box": BOX}), {1: (0, 2.4, 2.0, 0.0)}, eye=(3.4, 2.8, 1.45))
+    p = parts(shot, "box-0")
+    meta, files = p["data"]["meta"], p["files"]
+    with Client(up.url, ADMIN_KEY) as admin:
+        accepted = admin.post_frame(json.loads(meta), files["color"][1], files["depth"][1])
+        assert admin.wait_for_jobs([accepted.job_id], timeout_s=60)[0].state.value == "done"
+        schedule = admin.create_schedule(name="often", kind="recluster",
+                                         params={"map_id": "scene"}, interval_s=1)  # fmt: skip
+        deadline = time.monotonic() + 60
+        while not [c for c in admin.list_clusterings("scene") if c.state.value == "ready"]:
+            assert time.monotonic() < deadline, "the scheduler of `up` fired nothing"
+            time.sleep(0.5)
+        admin.update_schedule(schedule.schedule_id, enabled=False)
+        fired = admin.list_schedules()[0]
+        assert fired.runs >= 1 and fired.last_job_id
+    cli = subprocess.run(
+        [sys.executable, "-m", "service", "recluster", "--map", "scene", "--wait",
+         "--url", up.url],
+        env=dict(os.environ, OBJECTWORLD_API_KEY=ADMIN_KEY), cwd=ROOT, capture_output=True,
+        text=True, timeout=120,
+    )  # fmt: skip
+    assert cli.returncode == 0, cli.stderr
+    assert "(graph, ready): 1 segments -> 1 instances, 1 classes" in cli.stdout
+    assert "100%" in cli.stderr  # the progress bar reached the end
     assert up.stop() == 0

@@ -23,7 +23,7 @@ from service.store.util import ts, utcnow
 from worker.clustering import graph as graph_algo
 from worker.clustering.dp import DPMultinomialMixture
 from worker.clustering.kmeans_tv import kmeans_tv
-from worker.clustering.metrics import association_score
+from worker.clustering.metrics import association_score, pairwise_score
 from worker.clustering.stable_ids import stable_ids
 from worker.clustering.words import Vocabulary, learn_vocabulary
 from worker.jobs.cluster_data import MapSegments, load_edges, load_labels, load_orb, load_segments
@@ -153,6 +153,12 @@ def quality(store: Store, seg: MapSegments, inst: list[Any], cls: list[Any]) -> 
         out["classwise_precision"] = round(score.classwise_precision, 4)
         out["intra_instance_recall"] = round(score.intra_instance_recall, 4)
         out["inter_instance_recall"] = round(score.inter_instance_recall, 4)
+        for level, predicted, truth in (
+            ("instances", inst, labels.obj),
+            ("classes", cls, labels.cls),
+        ):
+            pw = pairwise_score([predicted[i] for i in idx], truth.tolist())
+            out[f"pairwise_{level}"] = {k: round(v, 4) for k, v in vars(pw).items()}
     return out
 
 
