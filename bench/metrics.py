@@ -24,7 +24,7 @@ from worker.clustering.metrics import (  # noqa: F401  (re-exported for the benc
     pairwise_score,
 )
 
-Box = tuple[float, float, float, float]  # u0, v0, u1, v1 (exclusive ends)
+Box = Sequence[float]  # u0, v0, u1, v1 (exclusive ends)
 
 
 def _pairs(n: int) -> int:

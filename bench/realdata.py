@@ -52,7 +52,7 @@ def run_mosd(directory: Path, *, url: str | None = None, api_key: str | None = N
     """POST each labelled scene (its own map: scenes share no frame), read the segments
     back and score them with the 50-50 rule against the objects of the label image."""
     scenes = list(read_mosd(directory))
-    rows = []
+    rows: list[dict[str, Any]] = []
     with service(url, api_key, workers) as (base, admin_key), Client(base, admin_key) as admin:
         robot = Client(base, admin.create_key("robot", name="bench-mosd").api_key)
         run_id = int(time.time())
@@ -130,7 +130,7 @@ def run_kitchen(directory: Path, *, url: str | None = None, api_key: str | None 
         planes = admin.list_planes(map_id)
         per_frame = [len(admin.get_frame_segments(a.frame_id)) for a in accepted]
         instances = admin.list_instances(map_id=map_id)
-        rows = []
+        rows: list[dict[str, Any]] = []
         for inst in instances:
             sightings = admin.instance_history(inst.instance_id)
             points = [(s.position.x, s.position.y, s.position.z) for s in sightings]

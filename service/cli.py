@@ -158,7 +158,10 @@ def cmd_bench_discovery(args: argparse.Namespace, settings: Settings) -> int:
 
     from bench.discovery import format_table, run
 
-    resolution = tuple(int(v) for v in args.resolution.split("x")) if args.resolution else None
+    resolution = None
+    if args.resolution:
+        width, height = (int(v) for v in args.resolution.split("x"))
+        resolution = (width, height)
     result = run(
         args.world,
         url=args.url,
@@ -167,7 +170,7 @@ def cmd_bench_discovery(args: argparse.Namespace, settings: Settings) -> int:
         resolution=resolution,
         limit=args.limit,
         show_progress=not args.json,
-    )  # type: ignore[arg-type]
+    )
     print(json.dumps(result, indent=1) if args.json else format_table(result))
     return 0
 

@@ -216,7 +216,7 @@ class WorldQueries:
             first, last = doc.get("first_seen"), doc.get("last_seen")
             if not first or first["stamp"] > t:
                 continue
-            if last["stamp"] <= t:
+            if last and last["stamp"] <= t:
                 s = self.sighting(last)
             else:
                 seg = self.store.segments.last_before(int(doc["_id"]), t)

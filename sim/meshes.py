@@ -27,7 +27,8 @@ def lathe(profile: list[tuple[float, float]], segments: int = 40) -> Mesh:
     """Surface of revolution of (radius, z) profile points about the z axis."""
     angles = np.linspace(0, 2 * np.pi, segments, endpoint=False)
     ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
-    verts, tris = [], []
+    verts: list[tuple[float, float, float]] = []
+    tris: list[tuple[int, int, int]] = []
     index: list[list[int]] = []
     for r, z in profile:
         if r <= 1e-9:

@@ -135,8 +135,9 @@ class SessionScene:
         verts, tris = mesh
         world_verts = verts @ part.rotation.T + part.translation
         tmesh = o3d.t.geometry.TriangleMesh()
-        tmesh.vertex.positions = o3d.core.Tensor(world_verts.astype(np.float32))
-        tmesh.triangle.indices = o3d.core.Tensor(tris.astype(np.int32))
+        # the open3d stubs reject plain ndarrays, which Tensor accepts
+        tmesh.vertex.positions = o3d.core.Tensor(world_verts.astype(np.float32))  # type: ignore[call-overload]
+        tmesh.triangle.indices = o3d.core.Tensor(tris.astype(np.int32))  # type: ignore[call-overload]
         geometry_id = int(self.scene.add_triangles(tmesh))
         self.parts[geometry_id] = part
 
@@ -152,7 +153,7 @@ class SessionScene:
         rot = camera_to_map[:3, :3].astype(np.float32)
         dirs = cam_dirs @ rot.T  # camera z = 1, so t_hit is the z depth
         origins = np.broadcast_to(camera_to_map[:3, 3].astype(np.float32), dirs.shape)
-        rays = o3d.core.Tensor(np.hstack([origins, dirs]).astype(np.float32))
+        rays = o3d.core.Tensor(np.hstack([origins, dirs]).astype(np.float32))  # type: ignore[call-overload]
         result = self.scene.cast_rays(rays)
         t_hit = result["t_hit"].numpy()
         geometry = result["geometry_ids"].numpy().astype(np.int64)

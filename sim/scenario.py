@@ -110,7 +110,7 @@ class _Placer:
 def build_scenario(world: World) -> Scenario:
     """Deterministic for the world's seed."""
     rng = np.random.default_rng(world.seed)
-    objects = []
+    objects: list[SimObject] = []
     for ci, cls in enumerate(world.classes):
         for _ in range(cls.instances):
             objects.append(SimObject(len(objects) + 1, ci, cls.name))
@@ -135,7 +135,7 @@ def build_scenario(world: World) -> Scenario:
             occupied.setdefault(p.surface, []).append(
                 (p.x, p.y, footprint_radius(world.classes[objects[oid - 1].class_index]))
             )
-        change = {"moved": [], "disappeared": [], "appeared": []}
+        change: dict[str, list[int]] = {"moved": [], "disappeared": [], "appeared": []}
         decisions = {}
         for obj in objects:
             cls = world.classes[obj.class_index]

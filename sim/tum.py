@@ -139,7 +139,8 @@ def read_camera(
         if len(values) not in (4, 6):
             raise SequenceError("intrinsics must be fx,fy,cx,cy[,width,height]")
         w, h = (int(values[4]), int(values[5])) if len(values) == 6 else (640, 480)
-        return Camera(*values[:4], w, h, depth_scale or TUM_DEPTH_SCALE)
+        fx, fy, cx, cy = values[:4]
+        return Camera(fx, fy, cx, cy, w, h, depth_scale or TUM_DEPTH_SCALE)
     if path.is_file():
         cam = json.loads(path.read_text())
         return Camera(
@@ -151,10 +152,10 @@ def read_camera(
             int(cam.get("height", 480)),
             float(depth_scale or cam.get("depth_scale", TUM_DEPTH_SCALE)),
         )
-    for key, values in TUM_DEFAULTS.items():
+    for key, defaults in TUM_DEFAULTS.items():
         if key in str(directory.resolve()):
             return Camera(
-                **values, width=640, height=480, depth_scale=depth_scale or TUM_DEPTH_SCALE
+                **defaults, width=640, height=480, depth_scale=depth_scale or TUM_DEPTH_SCALE
             )
     raise SequenceError(
         f"{directory}: no camera.json and not a freiburg1/2/3 sequence; pass --intrinsics"

@@ -192,8 +192,8 @@ def _prepare(crop: np.ndarray, scale: float, max_side: int) -> PreparedCrop:
     hw = mask.size
     flat = slot[index] * hw + (yy * mask.shape[1] + xx)[:, None]
     used = slot[index] >= 0  # bins of (near) zero total weight are left out
-    layers = np.bincount(flat[used], weight[used], minlength=len(active) * hw)
-    layers = layers.astype(np.float32).reshape(len(active), *mask.shape)
+    counts = np.bincount(flat[used], weight[used], minlength=len(active) * hw)
+    layers = counts.astype(np.float32).reshape(len(active), *mask.shape)
     integral = np.zeros((len(active), mask.shape[0] + 1, mask.shape[1] + 1), dtype=np.float32)
     integral[:, 1:, 1:] = layers.cumsum(axis=1).cumsum(axis=2)
     return PreparedCrop(mask, histogram, active, integral)

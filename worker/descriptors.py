@@ -162,7 +162,8 @@ def orb_features(
     mask = np.zeros(h * w, dtype=np.uint8)
     mask[pixels] = 255
     mask = np.ascontiguousarray(mask.reshape(h, w)[b0:b1, a0:a1])
-    orb = cv2.ORB_create(nfeatures=n_features, edgeThreshold=8, patchSize=15)
+    # ORB_create is missing from the cv2 stubs
+    orb = cv2.ORB_create(nfeatures=n_features, edgeThreshold=8, patchSize=15)  # type: ignore[attr-defined]
     keypoints, descriptors = orb.detectAndCompute(gray, mask)
     if descriptors is None or not keypoints:
         return np.zeros((0, 2), np.float32), np.zeros((0, 32), np.uint8)

@@ -46,7 +46,7 @@ def list_labels(
     docs = store.labels.page(map_id=map_id, limit=limit, after=cursor)
     data = [
         LabelPublic(segment_id=d["_id"], map_id=d["map_id"], object=d["object"],
-                    class_=d["class"], labelled_at=from_ts(d["labelled_at"]))
+                    **{"class": d["class"]}, labelled_at=from_ts(d["labelled_at"]))
         for d in docs
     ]  # fmt: skip
     return Page[LabelPublic](

@@ -90,7 +90,7 @@ def add_object_routes(
         cursor: CursorQuery = None,
     ) -> Page[Sighting]:
         """Time-ordered sightings, optionally between ``from`` and ``to``."""
-        _, found = world.history(
+        _resolved, found = world.history(
             kind,
             obj_id,
             start=parse_time(from_, "from"),

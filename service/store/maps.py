@@ -76,7 +76,9 @@ class MapRepository:
 
     def regions(self, map_id: str) -> list[RegionPublic]:
         return [
-            RegionPublic(**{k: d.get(k) for k in ("map_id", "name", "polygon", "z_min", "z_max")})
+            RegionPublic.model_validate(
+                {k: d.get(k) for k in ("map_id", "name", "polygon", "z_min", "z_max")}
+            )
             for d in self._regions.find({"map_id": map_id}).sort("_id", 1)
         ]
 

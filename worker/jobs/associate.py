@@ -109,7 +109,7 @@ class Associator:
         self,
         store: Store,
         frame: FrameDoc,
-        cloud: PreparedCloud,
+        cloud: PreparedCloud | None,
         centres: np.ndarray,
         *,
         thresholds: ClassThresholds,
@@ -144,7 +144,7 @@ class Associator:
         cached = self.store.icp_cache.get(self.frame.id, other_frame, key)
         if cached is not None:
             self.stats.icp_cache_hits += 1
-            transform = np.asarray(cached["transform"], dtype=np.float64).reshape(4, 4)
+            transform: np.ndarray = np.asarray(cached["transform"], np.float64).reshape(4, 4)
             if cached["source"] != self.frame.id:
                 transform = np.linalg.inv(transform)
             if not cached.get("accepted"):
@@ -153,7 +153,7 @@ class Associator:
                 self._registered.add(other_frame)
         else:
             target = self.clouds.get(self.store, other_frame)
-            if target is None:
+            if target is None or self.cloud is None:  # nothing to register: keep the poses
                 return np.eye(4)
             start = time.perf_counter()
             result = register(self.cloud, target, self.icp, centres=self.centres)
@@ -217,7 +217,7 @@ class Associator:
                 and hulls_overlap(grown, np.asarray(light[i]["hull"], dtype=float))
             ]
             per: dict[int, int] = {}
-            picked = []
+            picked: list[dict[str, Any]] = []
             for c in sorted(near, key=lambda c: -c["stamp"]):
                 iid = int(c["instance_id"])
                 if per.get(iid, 0) < CANDIDATES_PER_INSTANCE:
@@ -247,7 +247,7 @@ class Associator:
         chosen: dict[str, list[dict[str, Any]]] = {}
         for seg_id, d in items:
             per: dict[int, int] = {}
-            picked = []
+            picked: list[dict[str, Any]] = []
             docs = sorted((light[i] for i in ids[seg_id] if i in light), key=lambda c: -c["stamp"])
             for c in docs:
                 iid = c.get("instance_id")

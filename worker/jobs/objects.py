@@ -64,12 +64,12 @@ def attach_segment(
 
     new_instance = not instances
     if new_instance:
-        instance_id, merged_instances = instance_ids.next(), []
+        instance_id, merged_instances = instance_ids.next(), list[int]()
     else:
         instance_id, merged_instances = survivor(instances)
     new_class = not class_docs
     if new_class:
-        class_id, merged_classes = class_ids.next(), []
+        class_id, merged_classes = class_ids.next(), list[int]()
     else:
         class_id, merged_classes = survivor(class_docs)
 

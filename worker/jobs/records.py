@@ -59,6 +59,8 @@ def encode_png(image: np.ndarray) -> bytes:
 
 def decode_rgba(data: bytes) -> np.ndarray:
     image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise ValueError("stored crop is not a decodable image")
     return cv2.cvtColor(image, cv2.COLOR_BGRA2RGBA)
 
 
