@@ -48,15 +48,17 @@ bench-ingest: install
 	$(BIN)/python -m bench.ingest $(BENCH_ARGS)
 
 # DATA points at the shared real data (a user's clone has only tests/data excerpts)
-DATA ?= ../shared/data
+DATA    ?= ../shared/data
+MOSD    ?= $(DATA)/mosd-learn
+KITCHEN ?= $(DATA)/kitchen
 
 bench-discovery: install
 	$(BIN)/objectworld bench discovery tiny
 	$(BIN)/objectworld bench discovery office
 
 bench-real: install
-	$(BIN)/objectworld bench segmentation mosd $(DATA)/mosd-learn
-	$(BIN)/objectworld bench kitchen $(DATA)/kitchen
+	$(BIN)/objectworld bench segmentation mosd $(MOSD)
+	$(BIN)/objectworld bench kitchen $(KITCHEN)
 
 bench-scale: install
 	$(BIN)/python -m bench.scale $(BENCH_ARGS)

@@ -43,15 +43,17 @@ def _clustering(
             "wall_s": round(wall, 1), **c.metrics}  # fmt: skip
 
 
-def _incremental(good: list[LabelledSegment]) -> dict[str, Any]:
+def _incremental(labelled: list[LabelledSegment]) -> dict[str, Any]:
+    """The live graph's scores; cluster counts over all segments, as for the versions."""
+    good = [s for s in labelled if s.object_id is not None]
     inst = [s.segment.instance_id for s in good]
     cls = [s.segment.class_id for s in good]
     gi, gc = [s.gt_instance for s in good], [s.gt_class for s in good]
     a = association_score(cls, gi, gc)
     return {
         "algorithm": "incremental",
-        "instances": len(set(inst)),
-        "classes": len(set(cls)),
+        "instances": len({s.segment.instance_id for s in labelled}),
+        "classes": len({s.segment.class_id for s in labelled}),
         "classwise_precision": a.classwise_precision,
         "intra_instance_recall": a.intra_instance_recall,
         "inter_instance_recall": a.inter_instance_recall,
@@ -68,7 +70,7 @@ def batch(
              "class": f"class-{s.gt_class}"} for s in good]  # fmt: skip
     for k in range(0, len(rows), 5000):
         admin.post_labels(rows[k : k + 5000])
-    out: dict[str, Any] = {"labelled_segments": len(rows), "rows": [_incremental(good)]}
+    out: dict[str, Any] = {"labelled_segments": len(rows), "rows": [_incremental(labelled)]}
     accepted = admin.sweep(map_id)
     wall = _wait(admin, accepted.job_id)
     ps = admin.get_parameter_set(accepted.parameter_set_id)

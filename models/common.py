@@ -15,6 +15,8 @@ UNIT_QUATERNION_TOL = 1e-3
 
 #: Identifiers chosen by clients: robots, maps, frames, regions.
 ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._:\-]{0,127}$"
+#: Region names are for people ("kitchen table"): inner spaces allowed.
+NAME_PATTERN = r"^[A-Za-z0-9](?:[A-Za-z0-9 ._:\-]{0,126}[A-Za-z0-9._:\-])?$"
 ClientId = Annotated[str, Field(pattern=ID_PATTERN, max_length=128)]
 
 

@@ -9,7 +9,7 @@ from fastapi import APIRouter, Path, Query
 
 from api.deps import Admin, Operator, StoreDep, WorldDep
 from api.routes.objects_common import FromQuery, ToQuery, parse_time
-from models.common import ID_PATTERN, ErrorResponse, Page
+from models.common import ID_PATTERN, NAME_PATTERN, ErrorResponse, Page
 from models.world import (
     ChangesPublic,
     MapPublic,
@@ -26,7 +26,7 @@ _ERRORS: dict[int | str, dict[str, Any]] = {
     s: {"model": ErrorResponse} for s in (401, 403, 404, 422)
 }
 MapPath = Annotated[str, Path(pattern=ID_PATTERN, max_length=128)]
-NamePath = Annotated[str, Path(pattern=ID_PATTERN, max_length=128)]
+NamePath = Annotated[str, Path(pattern=NAME_PATTERN, max_length=128)]
 
 
 def _map(store: StoreDep, map_id: str) -> MapPublic:

@@ -150,12 +150,12 @@ def test_queries_on_instances_segments_and_maps(boxes):
     table = [p for p in planes if not p["is_floor"]]
     assert len(table) == 1 and table[0]["height"] == pytest.approx(0.75, abs=0.01)
     region = api.http.put(
-        "/v1/maps/scene/regions/kitchen-table",
+        "/v1/maps/scene/regions/kitchen table",
         headers=api.headers("operator"),
         json={"polygon": [[1.8, 1.55], [3.2, 1.55], [3.2, 2.45], [1.8, 2.45]]},
     )
     assert region.status_code == 200
-    assert get(api, f"/v1/instances/{iid}/last-seen")["region"] == "kitchen-table"
+    assert get(api, f"/v1/instances/{iid}/last-seen")["region"] == "kitchen table"
     objects = get(api, "/v1/maps/scene/objects", at="2026-12-14T09:00:05Z")
     assert objects["count"] == 2 and all(
         o["sighting"]["frame_id"] == "box_0" for o in objects["data"]
@@ -190,5 +190,9 @@ def test_unknown_ids_and_bad_parameters(api):
         "/v1/maps/m/regions/t", headers=api.headers("operator"), json={"polygon": [[0, 0], [1, 1]]}
     )
     assert r.status_code == 422 and r.json()["error"]["field"] == "polygon"
+    square = {"polygon": [[0, 0], [1, 0], [1, 1]]}
+    for name in (" table", "table ", "ta/ble"):
+        r = api.http.put(f"/v1/maps/m/regions/{name}", headers=api.headers("operator"), json=square)
+        assert r.status_code in (404, 422), name  # a slash is another path
     r = api.http.get("/v1/instances", headers=api.headers("robot"))
     assert r.status_code == 403
