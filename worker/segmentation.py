@@ -2,7 +2,19 @@
 masked by depth discontinuities and by large planes of other orientations, as connected
 components in the image; components with too few points or larger than the size limit
 (0.7 m, Mason 2012) are dropped, and so are components that do not rest on their plane
-(floating noise, the underside of a shelf board seen from below)."""
+(floating noise, the underside of a shelf board seen from below).
+
+Departures from the paper, each measured on the office world (192 frames, 50-50 rule, run
+in-process, 2026-12-14) and on the real mOSD scenes:
+- only the far side of a depth jump is masked (``depth_edges``), and an inside seen over
+  a rim is joined to its outside (``merge_nested``): mugs and bowls were cut in two, which
+  the 50-50 rule counts as wrong (Mason 2014 counts such partial segments as good);
+- the floating test accepts a base hidden by a nearer occluder or by the object itself;
+- shelf panels (filling the gap to the board above) and strips are furniture;
+- a structure's plane is masked a little beyond the structure (the wall just above a
+  table, where smoothed normals are not vertical).
+Together: office precision 0.686 -> 0.893, recall 0.838 -> 0.945; mOSD precision
+0.989 -> 0.991, recall 0.639 -> 0.782."""
 
 from __future__ import annotations
 
@@ -12,6 +24,7 @@ import cv2
 import numpy as np
 
 from worker.planes import PlaneState, depth_sigma_m, supporting_plane_index
+from worker.polygons import inside_convex
 
 
 @dataclass(frozen=True)
@@ -21,25 +34,32 @@ class SegmentMask:
     height_m: float  # top of the segment above its plane
 
 
-def depth_edges(depth_m: np.ndarray, *, base_m: float = 0.01, sigmas: float = 3.0) -> np.ndarray:
+def depth_edges(
+    depth_m: np.ndarray, *, base_m: float = 0.01, sigmas: float = 3.0, far_side_only: bool = False
+) -> np.ndarray:
     """Pixels next to a depth jump larger than ``base_m`` plus ``sigmas`` times the noise of
-    a depth difference (sqrt(2) sigma of the sensor); invalid pixels count as edges."""
+    a depth difference (sqrt(2) sigma of the sensor); invalid pixels count as edges.
+
+    With ``far_side_only`` only the farther pixel of a jump is marked: the nearer one is the
+    occluding contour and belongs to its surface, so thin near parts (a mug's rim, a bowl's
+    lip) keep joining the object's front to its inside. The mark is then one pixel wide:
+    label the rest with 4-connectivity so that a diagonal mark still separates."""
     d = np.where(np.isfinite(depth_m) & (depth_m > 0), depth_m, np.nan)
     threshold = base_m + sigmas * np.sqrt(2.0) * depth_sigma_m(np.nan_to_num(d, nan=0.0))
     edges = ~np.isfinite(d)
     for axis in (0, 1):
-        diff = np.abs(np.diff(d, axis=axis))
+        lo = (slice(None, -1), slice(None)) if axis == 0 else (slice(None), slice(None, -1))
+        hi = (slice(1, None), slice(None)) if axis == 0 else (slice(None), slice(1, None))
+        diff = d[hi] - d[lo]
         with np.errstate(invalid="ignore"):
-            if axis == 0:
-                jump = diff > np.minimum(threshold[1:, :], threshold[:-1, :])
-                jump |= ~np.isfinite(diff)
-                edges[1:, :] |= jump
-                edges[:-1, :] |= jump
+            jump = np.abs(diff) > np.minimum(threshold[hi], threshold[lo])
+            if far_side_only:
+                edges[hi] |= jump & (diff > 0)
+                edges[lo] |= jump & (diff < 0)
             else:
-                jump = diff > np.minimum(threshold[:, 1:], threshold[:, :-1])
                 jump |= ~np.isfinite(diff)
-                edges[:, 1:] |= jump
-                edges[:, :-1] |= jump
+                edges[hi] |= jump
+                edges[lo] |= jump
     return edges
 
 
@@ -51,13 +71,17 @@ def vertical_structures(
     max_tilt_deg: float = 20.0,
     max_normal_change_deg: float = 15.0,
     max_step_m: float = 0.03,
+    grow_px: int = 10,
+    plane_tol_m: float = 0.015,
 ) -> np.ndarray:
     """Pixels on near-vertical smooth surfaces larger than ``min_extent_m`` (walls, shelf
     panels, cupboard doors): Mason masks "planes of all orientations" before segmenting.
 
     Near-vertical pixels are split where neighbouring normals turn by more than
     ``max_normal_change_deg`` or the surface jumps by more than ``max_step_m``; a connected
-    piece that spans more than ``min_extent_m`` is a structure, not an object."""
+    piece that spans more than ``min_extent_m`` is a structure, not an object. With
+    ``grow_px``, pixels within that many pixels of a structure's image box that lie within
+    ``plane_tol_m`` of its fitted plane are structure too."""
     h, w, _ = points.shape
     with np.errstate(invalid="ignore"):
         vertical = np.isfinite(normals).all(axis=2) & (
@@ -93,7 +117,132 @@ def vertical_structures(
     big[0] = False
     mask = big[labels]
     # give back the split lines inside a structure
-    return cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & vertical
+    mask = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & vertical
+    if grow_px > 0:
+        mask |= _on_structure_planes(points, labels, np.flatnonzero(big), grow_px, plane_tol_m)
+    return mask
+
+
+def _on_structure_planes(
+    points: np.ndarray, labels: np.ndarray, structures: np.ndarray, grow_px: int, tol_m: float
+) -> np.ndarray:
+    """Pixels near a structure in the image that lie on its fitted plane: the strip of wall
+    just above a table, where smoothed normals blend the two surfaces and are not vertical."""
+    h, w, _ = points.shape
+    out = np.zeros((h, w), dtype=bool)
+    for label in structures:
+        v, u = np.nonzero(labels == label)
+        sample = points[v, u][:: max(1, len(v) // 2000)]
+        centre = sample.mean(axis=0)
+        normal = np.linalg.svd(sample - centre, full_matrices=False)[2][-1]
+        v0, v1 = max(v.min() - grow_px, 0), min(v.max() + grow_px + 1, h)
+        u0, u1 = max(u.min() - grow_px, 0), min(u.max() + grow_px + 1, w)
+        window = points[v0:v1, u0:u1]
+        with np.errstate(invalid="ignore"):
+            out[v0:v1, u0:u1] |= np.abs((window - centre) @ normal) < tol_m
+    return out
+
+
+def reaches_plane_above(
+    pts: np.ndarray, plane: int, planes: list[PlaneState], *, reach_m: float = 0.07
+) -> bool:
+    """Whether a component's top meets the underside of a higher supporting plane over it:
+    the side panel of a shelf between two boards, not an object standing on the lower one.
+    ``reach_m`` covers a board's thickness and the noise."""
+    top = float(np.nanmax(pts[:, 2]))
+    upper = pts[pts[:, 2] >= top - 0.03, :2]
+    for i, other in enumerate(planes):
+        if i == plane or other.height <= planes[plane].height + reach_m:
+            continue
+        if other.height - reach_m <= top <= other.height + reach_m:
+            if inside_convex(upper, other.hull, margin=-0.05).mean() > 0.5:
+                return True
+    return False
+
+
+def is_strip(extent: np.ndarray, *, max_thin_m: float = 0.05, min_long_m: float = 0.25) -> bool:
+    """A component thin in two directions and long in the third: the edge of a panel or a
+    board seen end-on (what shows of a shelf's back panel above its top board), not one of
+    the compact objects that rest on surfaces."""
+    e = np.sort(extent)
+    return bool(e[1] < max_thin_m and e[2] > min_long_m)
+
+
+def merge_nested(
+    pieces: list[np.ndarray],
+    flat_points: np.ndarray,
+    flat_depth: np.ndarray,
+    width: int,
+    *,
+    slack_m: float = 0.02,
+    min_overlap: float = 0.25,
+) -> list[np.ndarray]:
+    """Join a piece to a bigger, nearer one that holds it: its map-frame z range (widened by
+    ``slack_m``) lies in the bigger one's, ``min_overlap`` of its x-y box lies in the bigger
+    one's, it is farther from the camera, and the two touch in the image. That is the inside
+    of a mug or bowl seen over its front rim, which the rim's depth jump cuts from the
+    outside. Objects side by side overlap in x-y only partly, one standing on another sits
+    above it in z, and an object in front of a panel is nearer than the panel, so none of
+    these is joined."""
+    if len(pieces) < 2:
+        return pieces
+    lo = np.array([np.nanmin(flat_points[p], axis=0) for p in pieces])
+    hi = np.array([np.nanmax(flat_points[p], axis=0) for p in pieces])
+    v_u = [np.divmod(p, width) for p in pieces]
+    box = np.array([(u.min(), v.min(), u.max(), v.max()) for v, u in v_u])
+    depth = np.array([np.nanmedian(flat_depth[p]) for p in pieces])
+    parent = list(range(len(pieces)))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    by_size = sorted(range(len(pieces)), key=lambda i: -len(pieces[i]))
+    for a_rank, a in enumerate(by_size):
+        for b in by_size[a_rank + 1 :]:  # b is not bigger than a
+            within_z = lo[b, 2] >= lo[a, 2] - slack_m and hi[b, 2] <= hi[a, 2] + slack_m
+            over = np.clip(
+                np.minimum(hi[a, :2], hi[b, :2]) - np.maximum(lo[a, :2], lo[b, :2]), 0, None
+            )
+            area_b = np.prod(np.maximum(hi[b, :2] - lo[b, :2], 1e-3))
+            inside = within_z and float(np.prod(over)) >= min_overlap * area_b
+            touch = (
+                box[b, 0] <= box[a, 2] + 2
+                and box[a, 0] <= box[b, 2] + 2
+                and box[b, 1] <= box[a, 3] + 2
+                and box[a, 1] <= box[b, 3] + 2
+            )
+            if inside and touch and depth[b] > depth[a]:
+                parent[root(b)] = root(a)
+    groups: dict[int, list[np.ndarray]] = {}
+    for i, p in enumerate(pieces):
+        groups.setdefault(root(i), []).append(p)
+    return [np.concatenate(g) if len(g) > 1 else g[0] for g in groups.values()]
+
+
+def base_hidden(
+    pixels: np.ndarray, depth_m: np.ndarray, *, occluder_m: float = 0.03, rows: int = 3
+) -> bool:
+    """Whether the bottom of a component is hidden from the camera: under most of its
+    columns, one of the ``rows`` pixels below its lowest pixel is nearer by ``occluder_m``
+    (or the component touches the bottom of the image). Looking under a floating blob one
+    sees farther things instead. "Below in the image" is "below in the map" for the upright
+    cameras of mobile bases (roll of a few degrees)."""
+    h, w = depth_m.shape
+    v, u = np.divmod(pixels, w)
+    lowest = np.full(w, -1)
+    np.maximum.at(lowest, u, v)
+    cols = np.flatnonzero(lowest >= 0)
+    vmax = lowest[cols]
+    hidden = vmax >= h - 1
+    own = depth_m[vmax, cols]
+    for k in range(1, rows + 1):
+        below = depth_m[np.minimum(vmax + k, h - 1), cols]
+        with np.errstate(invalid="ignore"):
+            hidden |= (vmax + k < h) & (below < own - occluder_m)
+    return bool(hidden.mean() >= 0.5)
 
 
 def segment_frame(
@@ -109,6 +258,10 @@ def segment_frame(
     noise_sigmas: float = 2.5,
     plane_margin_m: float = 0.03,
     max_base_m: float = 0.03,
+    max_base_fraction: float = 0.35,
+    occluder_m: float = 0.03,
+    far_side_edges: bool = True,
+    furniture_rules: bool = True,
 ) -> list[SegmentMask]:
     """Segments of one frame over the map's supporting planes (floors excluded by the caller).
 
@@ -125,7 +278,13 @@ def segment_frame(
     plane_margin_m : the plane hull is shrunk by this much (walls behind a table)
     exclude : (H, W) pixels that belong to structures (see ``vertical_structures``)
     max_base_m : the lowest points of a segment must be this close to its plane (plus the
-        noise threshold): objects rest on their supporting surface
+        noise threshold): objects rest on their supporting surface. A segment whose base is
+        higher is still kept when that base is within ``max_base_fraction`` of its height
+        (round objects hide their own contact: a ball seen from above) or when something
+        nearer hides it (``base_hidden``: a shelf board's front edge, another object)
+    far_side_edges : mark only the far side of depth jumps (see ``depth_edges``)
+    furniture_rules : drop strips (``is_strip``) and components that fill the gap up to a
+        higher plane (``reaches_plane_above``)
     """
     if not planes:
         return []
@@ -145,28 +304,42 @@ def segment_frame(
     plane_of[idx] = plane_idx
     height_of = np.full(h * w, np.nan)
     height_of[idx] = above
-    candidate &= ~depth_edges(depth_m).reshape(-1)
+    candidate &= ~depth_edges(depth_m, far_side_only=far_side_edges).reshape(-1)
     if exclude is not None:
         candidate &= ~exclude.reshape(-1)
 
-    n, labels = cv2.connectedComponents(candidate.reshape(h, w).astype(np.uint8), connectivity=8)
+    n, labels = cv2.connectedComponents(
+        candidate.reshape(h, w).astype(np.uint8), connectivity=4 if far_side_edges else 8
+    )
     flat_labels = labels.reshape(-1)
     order = np.argsort(flat_labels, kind="stable")
     counts = np.bincount(flat_labels, minlength=n)
     starts = np.concatenate([[0], np.cumsum(counts)])
+    pieces = [
+        order[starts[label] : starts[label + 1]]
+        for label in range(1, n)
+        if counts[label] >= max(1, min_points // 4)
+    ]
+    if far_side_edges:
+        pieces = merge_nested(pieces, flat, depth_m.reshape(-1), w)
     segments = []
-    for label in range(1, n):
-        if counts[label] < min_points:
+    for pix in pieces:
+        if len(pix) < min_points:
             continue
-        pix = order[starts[label] : starts[label + 1]]
         pts = flat[pix]
         extent = pts.max(axis=0) - pts.min(axis=0)
         plane = int(np.bincount(plane_of[pix][plane_of[pix] >= 0]).argmax())
         top = float(np.nanmax(pts[:, 2]) - planes[plane].height)
         if max(extent[0], extent[1], top) > max_extent_m or top < min_height_m:
             continue
+        if furniture_rules and (is_strip(extent) or reaches_plane_above(pts, plane, planes)):
+            continue
         base = float(np.percentile(height_of[pix], 5))
-        if base > max_base_m + float(np.median(threshold)):
+        if (
+            base > max_base_m + float(np.median(threshold))
+            and base > max_base_fraction * top
+            and not base_hidden(pix, depth_m, occluder_m=occluder_m)
+        ):
             continue  # floating: noise, or a surface seen from below
         segments.append(SegmentMask(np.sort(pix), plane, top))
     return segments

@@ -35,6 +35,11 @@ BLUE_MUG = {
     "size": [0.11, 0.08, 0.10],
     "appearance": {"kind": "solid", "colors": [[30, 60, 170]]},
 }
+BOWL = {
+    "shape": "bowl",
+    "size": [0.18, 0.18, 0.08],
+    "appearance": {"kind": "solid", "colors": [[235, 235, 230]]},
+}
 
 
 def table_world(classes: dict[str, dict[str, Any]], *, seed: int = 3) -> World:

@@ -1,0 +1,114 @@
+"""The segmentation rules beyond plain connected components, each on a constructed case:
+far-side depth edges keep a mug's inside joined to its outside, a base hidden by something
+nearer is not "floating", shelf panels and strips are furniture, not objects."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.helpers.scenes import BOWL, RED_MUG, render, table_world
+from worker.pipeline import (
+    PipelineConfig,
+    find_segments,
+    frame_geometry,
+    observe_planes,
+    update_plane_state,
+)
+from worker.planes import PlaneState
+from worker.polygons import convex_hull
+from worker.segmentation import (
+    base_hidden,
+    depth_edges,
+    is_strip,
+    merge_nested,
+    reaches_plane_above,
+)
+
+CONFIG = PipelineConfig()
+
+
+def _frame(shot):
+    c = shot.camera
+    geom = frame_geometry(
+        shot.rendered.color, shot.rendered.depth_mm, 1000.0, (c.fx, c.fy, c.cx, c.cy),
+        shot.pose, CONFIG,
+    )  # fmt: skip
+    ids = iter(range(1, 100))
+    planes = update_plane_state([], observe_planes(geom, CONFIG), lambda: next(ids), CONFIG)
+    return geom, planes.planes
+
+
+def test_far_side_edges_mark_only_the_farther_pixel_of_a_jump():
+    depth = np.full((6, 8), 1.0)
+    depth[:, 4:] = 1.5  # a plate at 1 m in front of a wall at 1.5 m
+    both = depth_edges(depth)
+    far = depth_edges(depth, far_side_only=True)
+    assert both[:, 3].all() and both[:, 4].all()
+    assert not far[:, 3].any() and far[:, 4].all()
+    assert far.sum() == 6 and both.sum() == 12
+    depth[2, 1] = np.nan  # a dropout is an edge either way
+    assert depth_edges(depth, far_side_only=True)[2, 1]
+
+
+@pytest.mark.parametrize("shape", ["mug", "bowl"])
+@pytest.mark.parametrize("eye", [(3.4, 2.8, 1.45), (3.25, 2.95, 1.5), (1.7, 2.9, 1.45)])
+def test_open_vessel_seen_from_above_is_one_segment(shape, eye):
+    world = table_world({shape: RED_MUG if shape == "mug" else BOWL})
+    shot = render(world, {1: (0, 2.75, 2.15, 0.0)}, eye=eye)
+    geom, planes = _frame(shot)
+    masks = find_segments(geom, planes, CONFIG)
+    ids = shot.rendered.object_ids[:: geom.scale, :: geom.scale].reshape(-1)
+    assert len(masks) == 1
+    visible = np.count_nonzero(ids == 1)
+    assert np.count_nonzero(ids[masks[0].pixels] == 1) >= 0.8 * visible
+
+
+def test_nested_piece_joins_only_a_nearer_piece_that_holds_it():
+    w = 10
+    points = np.full((100, 3), np.nan)
+    depth = np.full(100, np.nan)
+    outside = np.arange(0, 30)  # rows 0-2: the mug's outside, near
+    inside = np.arange(30, 40)  # row 3: its inside, farther, within its box
+    points[outside] = np.c_[np.linspace(0, 0.08, 30), np.linspace(0, 0.08, 30), np.full(30, 0.05)]
+    points[inside] = np.c_[np.linspace(0.02, 0.06, 10), np.linspace(0.02, 0.06, 10),
+                           np.full(10, 0.06)]  # fmt: skip
+    depth[outside], depth[inside] = 1.0, 1.05
+    assert len(merge_nested([outside, inside], points, depth, w)) == 1
+    depth[inside] = 0.95  # nearer: an object in front of a panel stays apart
+    assert len(merge_nested([outside, inside], points, depth, w)) == 2
+    depth[inside] = 1.05
+    points[inside, 2] = 0.3  # above the other one: stacked, not nested
+    assert len(merge_nested([outside, inside], points, depth, w)) == 2
+
+
+def test_base_hidden_by_a_nearer_occluder_but_not_over_free_space():
+    depth = np.full((20, 10), 3.0)  # far background
+    blob = np.array([v * 10 + u for v in range(5, 9) for u in range(3, 7)])
+    depth.reshape(-1)[blob] = 1.5
+    assert not base_hidden(blob, depth)  # under it one sees farther: floating
+    depth[9:, :] = 1.2  # a shelf board's front edge just below, nearer
+    assert base_hidden(blob, depth)
+    at_bottom = np.array([v * 10 + u for v in range(16, 20) for u in range(3, 7)])
+    assert base_hidden(at_bottom, np.full((20, 10), 3.0))  # cut by the image border
+
+
+def _plane(pid, height, x0, x1, y0, y1):
+    hull = convex_hull(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], float))
+    return PlaneState(pid, height, np.array([0, 0, 1.0]), hull, (x1 - x0) * (y1 - y0), 1000)
+
+
+def test_component_filling_the_gap_to_the_board_above_is_furniture():
+    planes = [_plane(1, 0.35, 0, 1, 0, 0.4), _plane(2, 0.78, 0, 1, 0, 0.4)]
+    z = np.linspace(0.36, 0.75, 50)
+    panel = np.c_[np.full(50, 0.99), np.linspace(0.0, 0.4, 50), z]  # side panel at x = 1
+    assert reaches_plane_above(panel, 0, planes)
+    bottle = np.c_[np.full(50, 0.5), np.full(50, 0.2), np.linspace(0.36, 0.65, 50)]
+    assert not reaches_plane_above(bottle, 0, planes)
+    assert not reaches_plane_above(panel, 0, planes[:1])  # no board above
+
+
+def test_strips_are_not_objects_but_books_are():
+    assert is_strip(np.array([0.02, 0.39, 0.04]))  # a panel's top edge above a board
+    assert not is_strip(np.array([0.22, 0.16, 0.03]))  # a book lying flat
+    assert not is_strip(np.array([0.07, 0.07, 0.12]))  # a can
