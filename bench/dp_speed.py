@@ -1,5 +1,6 @@
-"""``make bench-dp``: Gibbs sampler speed (flips per second, one core) on 2,000 segments x
-250 visual words, the size the issue names, and recovery of the planted mixture.
+"""``python -m bench.dp_speed`` (in ``make bench-recluster``): Gibbs sampler speed (flips
+per second, one core) on 2,000 segments x 250 visual words, the size the issue names, and
+recovery of the planted mixture.
 
 Bags of words are drawn from a planted mixture (20 objects, sparse word distributions,
 60 words per segment, fixed seed). The numba kernel is compiled before timing. Median of

@@ -37,6 +37,16 @@ INSTANCE_MAX_HISTOGRAM = 0.4
 #: different (distances near 1).
 INSTANCE_MAX_HISTOGRAM_STRONG = 0.6
 STRONG_OVERLAP = 0.3
+#: Deviation from the paper: an instance edge also needs the two segments to reach about
+#: the same height above their plane (ratio at least this, or within HEIGHT_SLACK_M). The
+#: top above the supporting plane does not depend on the viewpoint, not even when the base
+#: is hidden, but another object put where the first one stood is often of another height.
+#: Measured on the office world (192 frames): of the instance pairs passing the voxel and
+#: histogram tests, 95% of same-object pairs have a ratio of at least 0.87; different
+#: objects linked this way had 0.36, 0.51, 0.53 and 0.75 (and 0.86-0.99: identical objects,
+#: which no appearance test tells apart).
+INSTANCE_MIN_HEIGHT_RATIO = 0.8
+HEIGHT_SLACK_M = 0.02
 MAX_DEPTH_DIFFERENCE_M = 1.0
 #: crops are compared at no more than this many pixels on a side
 MATCH_MAX_SIDE_PX = 64
@@ -132,6 +142,13 @@ def voxel_overlap(
     subset = s_in_t == len(s) or t_in_s == len(t)
     same = (s_in_t > fraction * len(s) and t_in_s >= fraction * len(t)) or subset
     return same, s_in_t, t_in_s
+
+
+def similar_height(a: float, b: float) -> bool:
+    """The instance-edge height test (see INSTANCE_MIN_HEIGHT_RATIO)."""
+    if abs(a - b) <= HEIGHT_SLACK_M:
+        return True
+    return min(a, b) >= INSTANCE_MIN_HEIGHT_RATIO * max(a, b)
 
 
 def dimension_ratio(a: tuple[float, float, float], b: tuple[float, float, float]) -> float:

@@ -35,15 +35,22 @@ class SegmentMask:
 
 
 def depth_edges(
-    depth_m: np.ndarray, *, base_m: float = 0.01, sigmas: float = 3.0, far_side_only: bool = False
+    depth_m: np.ndarray,
+    *,
+    base_m: float = 0.01,
+    sigmas: float = 3.0,
+    far_side_only: bool = False,
+    far_width: int = 2,
 ) -> np.ndarray:
     """Pixels next to a depth jump larger than ``base_m`` plus ``sigmas`` times the noise of
     a depth difference (sqrt(2) sigma of the sensor); invalid pixels count as edges.
 
     With ``far_side_only`` only the farther pixel of a jump is marked: the nearer one is the
     occluding contour and belongs to its surface, so thin near parts (a mug's rim, a bowl's
-    lip) keep joining the object's front to its inside. The mark is then one pixel wide:
-    label the rest with 4-connectivity so that a diagonal mark still separates."""
+    lip) keep joining the object's front to its inside. The mark is ``far_width`` pixels
+    deep into the far side: one pixel leaks where noise makes a small jump flicker around
+    the threshold (two objects a few centimetres apart in depth). Label the rest with
+    4-connectivity so that a diagonal mark still separates."""
     d = np.where(np.isfinite(depth_m) & (depth_m > 0), depth_m, np.nan)
     threshold = base_m + sigmas * np.sqrt(2.0) * depth_sigma_m(np.nan_to_num(d, nan=0.0))
     edges = ~np.isfinite(d)
@@ -54,8 +61,16 @@ def depth_edges(
         with np.errstate(invalid="ignore"):
             jump = np.abs(diff) > np.minimum(threshold[hi], threshold[lo])
             if far_side_only:
-                edges[hi] |= jump & (diff > 0)
-                edges[lo] |= jump & (diff < 0)
+                away = np.zeros_like(edges)  # marks moving to higher indices
+                back = np.zeros_like(edges)  # marks moving to lower indices
+                away[hi] = jump & (diff > 0)
+                back[lo] = jump & (diff < 0)
+                edges |= away | back
+                for _ in range(far_width - 1):  # widen the mark into the far side
+                    step_away, step_back = np.zeros_like(edges), np.zeros_like(edges)
+                    step_away[hi], step_back[lo] = away[lo], back[hi]
+                    away, back = step_away, step_back
+                    edges |= away | back
             else:
                 jump |= ~np.isfinite(diff)
                 edges[hi] |= jump
@@ -176,6 +191,7 @@ def merge_nested(
     *,
     slack_m: float = 0.02,
     min_overlap: float = 0.25,
+    max_holder_m: float = 0.35,
 ) -> list[np.ndarray]:
     """Join a piece to a bigger, nearer one that holds it: its map-frame z range (widened by
     ``slack_m``) lies in the bigger one's, ``min_overlap`` of its x-y box lies in the bigger
@@ -183,7 +199,8 @@ def merge_nested(
     of a mug or bowl seen over its front rim, which the rim's depth jump cuts from the
     outside. Objects side by side overlap in x-y only partly, one standing on another sits
     above it in z, and an object in front of a panel is nearer than the panel, so none of
-    these is joined."""
+    these is joined. The holder must be vessel-sized (``max_holder_m`` across in x-y): an
+    object never joins a piece of furniture behind it."""
     if len(pieces) < 2:
         return pieces
     lo = np.array([np.nanmin(flat_points[p], axis=0) for p in pieces])
@@ -200,7 +217,10 @@ def merge_nested(
         return i
 
     by_size = sorted(range(len(pieces)), key=lambda i: -len(pieces[i]))
+    small = np.hypot(*(hi[:, :2] - lo[:, :2]).T) <= max_holder_m
     for a_rank, a in enumerate(by_size):
+        if not small[a]:
+            continue
         for b in by_size[a_rank + 1 :]:  # b is not bigger than a
             within_z = lo[b, 2] >= lo[a, 2] - slack_m and hi[b, 2] <= hi[a, 2] + slack_m
             over = np.clip(

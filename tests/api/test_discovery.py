@@ -55,6 +55,21 @@ def test_two_identical_boxes_are_two_instances_and_one_class(boxes):
         assert inst["class_id"] == classes[0]["class_id"]
 
 
+def test_a_lower_object_put_where_another_stood_is_a_new_instance(api):
+    """Same place, same colours, 30 cm vs 12 cm tall: the voxels overlap and the histograms
+    match, but the height above the table does not (``similar_height``)."""
+    low = {**BOX, "size": [0.2, 0.1, 0.12]}
+    world = table_world({"tall": BOX, "low": low})
+    for i, eye in enumerate(EYES[:2]):
+        post(api, render(world, {1: (0, 2.5, 2.0, 30.0)}, eye=eye, seed=i), f"t_{i}", i)
+    for i, eye in enumerate(EYES[:2]):
+        post(api, render(world, {2: (1, 2.5, 2.0, 30.0)}, eye=eye, seed=9 + i), f"l_{i}", 60 + i)
+    assert process_all(api) == 4
+    instances = get(api, "/v1/instances", map_id="scene")["data"]
+    assert len(instances) == 2, instances
+    assert sorted(i["sightings"] for i in instances) == [2, 2]
+
+
 def test_red_and_blue_mug_are_two_classes(api):
     world = table_world({"red": RED_MUG, "blue": BLUE_MUG})
     objects = {1: (0, 2.3, 1.9, 0.0), 2: (1, 2.75, 2.15, 0.0)}

@@ -4,6 +4,8 @@ rebuild, the parameter sweep, the DP tracker, the K-means baseline, visual words
 from __future__ import annotations
 
 import itertools
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -161,6 +163,33 @@ def test_gibbs_sampler_recovers_a_planted_mixture():
     dp.fit(x)
     assert adjusted_rand_score(truth, dp.labels_) >= 0.95
     assert dp.flips_ == 60 * len(x)
+
+
+def test_gibbs_sampler_lets_other_threads_run():
+    """The worker's heartbeat is a thread: a sampler holding the GIL for its whole run (the
+    paper's 5000 scans take minutes) would let the job's lease expire."""
+    x, _ = planted(n_clusters=10, per_cluster=100)
+    DPMultinomialMixture(n_scans=2, rng=0).fit(x[:10])  # compile outside the measurement
+    ticks, done = [], threading.Event()
+
+    def ticker():
+        while not done.is_set():
+            ticks.append(time.perf_counter())
+            time.sleep(0.002)
+
+    fit = threading.Thread(target=lambda: DPMultinomialMixture(n_scans=400, rng=1).fit(x))
+    t = threading.Thread(target=ticker)
+    t.start()
+    time.sleep(0.01)
+    start = time.perf_counter()
+    fit.start()
+    fit.join()
+    end = time.perf_counter()
+    done.set()
+    t.join()
+    during = [k for k in ticks if start < k < end]
+    assert end - start > 0.05  # long enough to tell
+    assert len(during) >= 5, f"{len(during)} ticks in {end - start:.2f} s"
 
 
 def test_gibbs_sampler_is_deterministic_for_a_seed():

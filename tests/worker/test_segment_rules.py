@@ -43,10 +43,13 @@ def test_far_side_edges_mark_only_the_farther_pixel_of_a_jump():
     depth = np.full((6, 8), 1.0)
     depth[:, 4:] = 1.5  # a plate at 1 m in front of a wall at 1.5 m
     both = depth_edges(depth)
-    far = depth_edges(depth, far_side_only=True)
-    assert both[:, 3].all() and both[:, 4].all()
-    assert not far[:, 3].any() and far[:, 4].all()
-    assert far.sum() == 6 and both.sum() == 12
+    far = depth_edges(depth, far_side_only=True, far_width=1)
+    assert both[:, 3].all() and both[:, 4].all() and both.sum() == 12
+    assert not far[:, 3].any() and far[:, 4].all() and far.sum() == 6
+    deep = depth_edges(depth, far_side_only=True)  # two pixels into the far side
+    assert not deep[:, :4].any() and deep[:, 4:6].all() and deep.sum() == 12
+    mirrored = depth_edges(depth[:, ::-1], far_side_only=True)[:, ::-1]
+    assert np.array_equal(mirrored, deep)
     depth[2, 1] = np.nan  # a dropout is an edge either way
     assert depth_edges(depth, far_side_only=True)[2, 1]
 

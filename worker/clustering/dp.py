@@ -43,7 +43,7 @@ from scipy.special import gammaln
 MG_SLOTS = 8
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _log_weights(
     m: int,
     indptr: np.ndarray,
@@ -81,7 +81,7 @@ def _log_weights(
     out[n_active] = log_alpha + s
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _gibbs(
     indptr: np.ndarray,
     words: np.ndarray,

@@ -81,7 +81,7 @@ class SweepResult:
         )
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _pass(
     parent: np.ndarray,
     size: np.ndarray,

@@ -27,6 +27,7 @@ from worker.association import (
     HistogramMatcher,
     class_scores,
     dimension_ratio,
+    similar_height,
     voxel_overlap,
 )
 from worker.descriptors import transform_keys
@@ -331,7 +332,7 @@ class Associator:
                 strong = shared >= STRONG_OVERLAP
                 same = histogram <= (
                     INSTANCE_MAX_HISTOGRAM_STRONG if strong else INSTANCE_MAX_HISTOGRAM
-                )
+                ) and similar_height(d.dims.height, c.dims[0])
             self._edges.append(
                 {
                     "kind": INSTANCE,
