@@ -6,15 +6,18 @@ components in the image; components with too few points or larger than the size 
 
 Departures from the paper, each measured on the office world (192 frames, 50-50 rule, run
 in-process, 2026-12-14) and on the real mOSD scenes:
-- only the far side of a depth jump is masked (``depth_edges``), and an inside seen over
-  a rim is joined to its outside (``merge_nested``): mugs and bowls were cut in two, which
-  the 50-50 rule counts as wrong (Mason 2014 counts such partial segments as good);
+- only the far side of a depth jump is masked, two pixels deep (``depth_edges``), and an
+  inside seen over a rim is joined to its outside (``merge_nested``): mugs and bowls were
+  cut in two, which the 50-50 rule counts as wrong (Mason 2014 counts such partial
+  segments as good);
 - the floating test accepts a base hidden by a nearer occluder or by the object itself;
 - shelf panels (filling the gap to the board above) and strips are furniture;
 - a structure's plane is masked a little beyond the structure (the wall just above a
   table, where smoothed normals are not vertical).
-Together: office precision 0.686 -> 0.893, recall 0.838 -> 0.945; mOSD precision
-0.989 -> 0.991, recall 0.639 -> 0.782."""
+Together: office precision 0.686 -> 0.885, recall 0.838 -> 0.946; mOSD precision
+0.989 -> 0.991, recall 0.639 -> 0.782 (docs/benchmarks.md). The office association got
+worse with them (more shelf objects found, more places reused between sessions); see the
+height test on instance edges in ``worker/association.py``."""
 
 from __future__ import annotations
 
