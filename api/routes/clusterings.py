@@ -9,7 +9,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Path, Query, status
 
 from api.deps import JobsDep, Operator, StoreDep
-from api.pagination import CursorQuery, LimitQuery
+from api.pagination import CursorQuery, LimitQuery, next_cursor
 from api.routes.objects_common import int_cursor
 from models.clustering import (
     Algorithm,
@@ -116,9 +116,10 @@ def list_clusterings(
 ) -> Page[ClusteringPublic]:
     """Clustering versions, newest first."""
     docs = store.clusterings.page(map_id=map_id, limit=limit, after=int_cursor(cursor))
-    nxt = str(docs[-1]["_id"]) if docs and len(docs) == limit else None
     return Page[ClusteringPublic](
-        data=[clustering_public(d) for d in docs], count=len(docs), next_cursor=nxt
+        data=[clustering_public(d) for d in docs],
+        count=len(docs),
+        next_cursor=next_cursor([str(d["_id"]) for d in docs], limit),
     )
 
 
@@ -177,9 +178,10 @@ def list_parameter_sets(
     cursor: CursorQuery = None,
 ) -> Page[ParameterSetPublic]:
     docs = store.parameter_sets.page(map_id=map_id, limit=limit, after=int_cursor(cursor))
-    nxt = str(docs[-1]["_id"]) if docs and len(docs) == limit else None
     return Page[ParameterSetPublic](
-        data=[parameter_set_public(d) for d in docs], count=len(docs), next_cursor=nxt
+        data=[parameter_set_public(d) for d in docs],
+        count=len(docs),
+        next_cursor=next_cursor([str(d["_id"]) for d in docs], limit),
     )
 
 

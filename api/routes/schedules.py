@@ -9,7 +9,7 @@ from typing import Any
 from fastapi import APIRouter, Response, status
 
 from api.deps import Admin, StoreDep
-from api.pagination import CursorQuery, LimitQuery
+from api.pagination import CursorQuery, LimitQuery, next_cursor
 from api.routes.objects_common import int_cursor
 from models.common import ErrorResponse, Page
 from models.schedules import ScheduleIn, SchedulePatch, SchedulePublic
@@ -81,8 +81,11 @@ def list_schedules(
     store: StoreDep, _: Admin, limit: LimitQuery = 50, cursor: CursorQuery = None
 ) -> Page[SchedulePublic]:
     docs = store.schedules.page(limit=limit, after=int_cursor(cursor))
-    nxt = str(docs[-1]["_id"]) if docs and len(docs) == limit else None
-    return Page[SchedulePublic](data=[_public(d) for d in docs], count=len(docs), next_cursor=nxt)
+    return Page[SchedulePublic](
+        data=[_public(d) for d in docs],
+        count=len(docs),
+        next_cursor=next_cursor([str(d["_id"]) for d in docs], limit),
+    )
 
 
 @router.get("/{schedule_id}", response_model=SchedulePublic, responses=_ERRORS)
