@@ -51,8 +51,11 @@ def _graph(store: Store, seg: MapSegments, params: dict[str, Any], progress: Pro
 
 
 def _words(
-    store: Store, seg: MapSegments, n_words: int, seed: int, progress: Progress
-) -> tuple[Any, dict[str, Any]]:
+    store: Store, seg: MapSegments, params: dict[str, Any], progress: Progress
+) -> tuple[Any, np.ndarray, dict[str, Any]]:
+    """Bags of visual words of the segments (Mason 2012 Sec. VII), which of them have any,
+    and what to report (the vocabulary is stored as an artifact)."""
+    n_words, seed = int(params.get("words", 250)), int(params.get("seed", 0))
     progress(0.1, "loading ORB descriptors")
     per_segment = load_orb(store, seg.ids)
     progress(0.3, "learning visual words")
@@ -67,7 +70,21 @@ def _words(
         descriptors=int(sum(len(d) for d in per_segment)),
     )
     bags = Vocabulary(vocabulary.centroids).bags(per_segment)
-    return bags, {"vocabulary_artifact": artifact, "words": vocabulary.size}
+    has_words = np.asarray(bags.sum(axis=1)).ravel() > 0
+    info = {
+        "vocabulary_artifact": artifact,
+        "words": vocabulary.size,
+        "segments_without_words": int((~has_words).sum()),
+    }
+    return bags, has_words, info
+
+
+def _by_words(
+    store: Store, seg: MapSegments, has_words: np.ndarray, labels: np.ndarray
+) -> tuple[list[Any], list[Any]]:
+    """Instances and classes from the word clusters of the segments that have words."""
+    cls = _with_wordless(seg, has_words, labels)
+    return _instances_within(seg, load_edges(store, seg), cls), cls
 
 
 def _with_wordless(seg: MapSegments, has_words: np.ndarray, labels: np.ndarray) -> list[Any]:
@@ -92,9 +109,7 @@ def _instances_within(seg: MapSegments, edges: graph_algo.EdgeSet, cls: list[Any
 def _dp_words(
     store: Store, seg: MapSegments, params: dict[str, Any], progress: Progress
 ) -> Labelling:
-    bags, info = _words(store, seg, int(params.get("words", 250)), int(params.get("seed", 0)),
-                        progress)  # fmt: skip
-    has_words = np.asarray(bags.sum(axis=1)).ravel() > 0
+    bags, has_words, info = _words(store, seg, params, progress)
     progress(0.4, f"Gibbs sampling ({params.get('n_scans', 5000)} scans)")
     dp = DPMultinomialMixture(
         alpha=params.get("alpha", 9.0),
@@ -104,12 +119,10 @@ def _dp_words(
         rng=int(params.get("seed", 0)),
         prior_weight=params.get("prior_weight", "words"),
     ).fit(bags[has_words])
-    cls = _with_wordless(seg, has_words, dp.labels_)
     progress(0.9, "instances within clusters")
-    inst = _instances_within(seg, load_edges(store, seg), cls)
+    inst, cls = _by_words(store, seg, has_words, dp.labels_)
     info.update(
         clusters=dp.n_clusters_,
-        segments_without_words=int((~has_words).sum()),
         flips_per_second=round(dp.flips_per_second_),
         sampler_seconds=round(dp.seconds_, 2),
     )
@@ -119,15 +132,12 @@ def _dp_words(
 def _kmeans_words(
     store: Store, seg: MapSegments, params: dict[str, Any], progress: Progress
 ) -> Labelling:
-    bags, info = _words(store, seg, int(params.get("words", 250)), int(params.get("seed", 0)),
-                        progress)  # fmt: skip
-    has_words = np.asarray(bags.sum(axis=1)).ravel() > 0
+    bags, has_words, info = _words(store, seg, params, progress)
     k = min(int(params["k"]), int(has_words.sum()))
     progress(0.5, f"K-means (k={k}, total variation)")
     labels = kmeans_tv(bags[has_words].toarray(), k, rng=int(params.get("seed", 0)))
-    cls = _with_wordless(seg, has_words, labels)
-    inst = _instances_within(seg, load_edges(store, seg), cls)
-    info.update(k=k, segments_without_words=int((~has_words).sum()))
+    inst, cls = _by_words(store, seg, has_words, labels)
+    info.update(k=k)
     return inst, cls, info
 
 
