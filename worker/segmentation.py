@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from worker.clustering.graph import components
 from worker.planes import PlaneState, depth_sigma_m, supporting_plane_index
 from worker.polygons import inside_convex
 
@@ -211,14 +212,7 @@ def merge_nested(
     v_u = [np.divmod(p, width) for p in pieces]
     box = np.array([(u.min(), v.min(), u.max(), v.max()) for v, u in v_u])
     depth = np.array([np.nanmedian(flat_depth[p]) for p in pieces])
-    parent = list(range(len(pieces)))
-
-    def root(i: int) -> int:
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
+    joins: list[tuple[int, int]] = []
     by_size = sorted(range(len(pieces)), key=lambda i: -len(pieces[i]))
     small = np.hypot(*(hi[:, :2] - lo[:, :2]).T) <= max_holder_m
     for a_rank, a in enumerate(by_size):
@@ -238,10 +232,10 @@ def merge_nested(
                 and box[a, 1] <= box[b, 3] + 2
             )
             if inside and touch and depth[b] > depth[a]:
-                parent[root(b)] = root(a)
+                joins.append((a, b))
     groups: dict[int, list[np.ndarray]] = {}
-    for i, p in enumerate(pieces):
-        groups.setdefault(root(i), []).append(p)
+    for label, p in zip(components(len(pieces), np.array(joins)), pieces, strict=True):
+        groups.setdefault(int(label), []).append(p)
     return [np.concatenate(g) if len(g) > 1 else g[0] for g in groups.values()]
 
 
