@@ -58,20 +58,12 @@ def frame_truth(frame: SimFrame) -> FrameTruth:
 
 
 def frame_meta(frame: SimFrame, map_id: str, robot_id: str = "sim") -> dict[str, object]:
-    c = frame.camera
     return {
         "robot_id": robot_id,
         "map_id": map_id,
         "frame_id": f"{map_id}-{frame.view.frame_id}",
         "stamp": frame.view.stamp.isoformat(),
-        "intrinsics": {
-            "fx": c.fx,
-            "fy": c.fy,
-            "cx": c.cx,
-            "cy": c.cy,
-            "width": c.width,
-            "height": c.height,
-        },
+        "intrinsics": frame.camera.intrinsics(),
         "depth_scale": DEPTH_SCALE,
         "pose": pose_dict(frame.view.reported_pose),
     }

@@ -119,6 +119,12 @@ class CameraSpec:
             (self.cy + 0.5) * sy - 0.5,
         )
 
+    def intrinsics(self) -> dict[str, float | int]:
+        """The frame contract's ``intrinsics`` object."""
+        return dict(
+            fx=self.fx, fy=self.fy, cx=self.cx, cy=self.cy, width=self.width, height=self.height
+        )
+
 
 @dataclass(frozen=True)
 class RobotSpec:

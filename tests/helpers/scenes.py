@@ -96,21 +96,13 @@ def frame_parts(
     pose: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """Keyword arguments for ``TestClient.post`` of this shot as a frame."""
-    c = shot.camera
     stamp = datetime(2026, 12, 14, 9, 0, tzinfo=UTC) + timedelta(seconds=seconds)
     meta = {
         "robot_id": "r1",
         "map_id": map_id,
         "frame_id": frame_id,
         "stamp": stamp.isoformat(),
-        "intrinsics": {
-            "fx": c.fx,
-            "fy": c.fy,
-            "cx": c.cx,
-            "cy": c.cy,
-            "width": c.width,
-            "height": c.height,
-        },
+        "intrinsics": shot.camera.intrinsics(),
         "depth_scale": 1000.0,
         "pose": pose_dict(shot.pose if pose is None else pose),
     }
