@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from worker.clustering.graph import components
+from worker.descriptors import pixel_box
 from worker.planes import PlaneState, depth_sigma_m, supporting_plane_index
 from worker.polygons import inside_convex
 
@@ -209,8 +210,7 @@ def merge_nested(
         return pieces
     lo = np.array([np.nanmin(flat_points[p], axis=0) for p in pieces])
     hi = np.array([np.nanmax(flat_points[p], axis=0) for p in pieces])
-    v_u = [np.divmod(p, width) for p in pieces]
-    box = np.array([(u.min(), v.min(), u.max(), v.max()) for v, u in v_u])
+    box = np.array([pixel_box(p, width) for p in pieces])  # exclusive upper ends
     depth = np.array([np.nanmedian(flat_depth[p]) for p in pieces])
     joins: list[tuple[int, int]] = []
     by_size = sorted(range(len(pieces)), key=lambda i: -len(pieces[i]))
@@ -225,11 +225,11 @@ def merge_nested(
             )
             area_b = np.prod(np.maximum(hi[b, :2] - lo[b, :2], 1e-3))
             inside = within_z and float(np.prod(over)) >= min_overlap * area_b
-            touch = (
-                box[b, 0] <= box[a, 2] + 2
-                and box[a, 0] <= box[b, 2] + 2
-                and box[b, 1] <= box[a, 3] + 2
-                and box[a, 1] <= box[b, 3] + 2
+            touch = (  # the image boxes are at most 2 pixels apart
+                box[b, 0] <= box[a, 2] + 1
+                and box[a, 0] <= box[b, 2] + 1
+                and box[b, 1] <= box[a, 3] + 1
+                and box[a, 1] <= box[b, 3] + 1
             )
             if inside and touch and depth[b] > depth[a]:
                 joins.append((a, b))
