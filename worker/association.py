@@ -13,9 +13,8 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
-from worker.descriptors import HIST_BINS, VOXEL_BITS, VOXEL_MASK
+from worker.descriptors import HIST_BINS, VOXEL_BITS
 from worker.vfh import chi_square
 
 OVERLAP_FRACTION = 0.1
@@ -34,8 +33,12 @@ INSTANCE_MAX_HISTOGRAM = 0.4
 #: ... relaxed to this when the overlap is strong (both shared fractions at least
 #: STRONG_OVERLAP): two views of one object in one place overlap far more than neighbours
 #: do, but another object put where the first stood overlaps strongly too and looks
-#: different (distances near 1).
-INSTANCE_MAX_HISTOGRAM_STRONG = 0.6
+#: different (distances near 1). Was 0.6; on the office world (192 frames) the only
+#: strong pairs of different objects passing were a paper cup and a white bowl at 0.465
+#: and 0.475 (after an ICP correction that left 17 cm of error), which merged the two
+#: classes (classwise precision 0.753); at 0.45 they fail, 58 of the 2,523 right edges
+#: fail with them and intra-instance recall goes 0.916 -> 0.908 (offline, stored edges).
+INSTANCE_MAX_HISTOGRAM_STRONG = 0.45
 STRONG_OVERLAP = 0.3
 #: Deviation from the paper: an instance edge also needs the two segments to reach about
 #: the same height above their plane (ratio at least this, or within HEIGHT_SLACK_M). The
@@ -47,6 +50,15 @@ STRONG_OVERLAP = 0.3
 #: which no appearance test tells apart).
 INSTANCE_MIN_HEIGHT_RATIO = 0.8
 HEIGHT_SLACK_M = 0.02
+#: Deviation from the paper: a class pair is scored only if the two heights above the plane
+#: differ by at most this (width and depth keep the ratio V). Width and depth depend on how
+#: much of the object a view shows; the top above the plane does not, and is measured to a
+#: few millimetres. Measured on the office world (192 frames): a cereal box (27 cm) and its
+#: 10% smaller copy (25 cm, same print) passed H, V and F (dimension ratios 0.84-0.92) and
+#: became one class, classwise precision 0.876; their heights differ by 1.45-1.8 cm, while
+#: of the right class edges 90% differ by at most 4 mm and 98% by at most 9 mm. With this
+#: test: classwise precision 0.969, intra 0.908, inter 0.831 (offline, stored edges).
+CLASS_HEIGHT_TOLERANCE_M = 0.01
 MAX_DEPTH_DIFFERENCE_M = 1.0
 #: crops are compared at no more than this many pixels on a side
 MATCH_MAX_SIDE_PX = 64
@@ -91,37 +103,22 @@ def _offsets(radius: int) -> np.ndarray:
     return (di << (2 * VOXEL_BITS)) + (dj << VOXEL_BITS) + dk
 
 
-def _ijk(keys: np.ndarray) -> np.ndarray:
-    return np.stack(
-        [
-            (keys >> (2 * VOXEL_BITS)) & VOXEL_MASK,
-            (keys >> VOXEL_BITS) & VOXEL_MASK,
-            keys & VOXEL_MASK,
-        ],
-        axis=1,
-    )
-
-
 def _count_near_both(a: np.ndarray, b: np.ndarray, radius: int) -> tuple[int, int]:
-    """(voxels of ``a`` with a voxel of ``b`` within ``radius``, and the other way round),
-    on a dense occupancy grid over the two sets' bounding box, dilated once each."""
-    ia, ib = _ijk(a), _ijk(b)
-    lo = np.minimum(ia.min(axis=0), ib.min(axis=0)) - radius
-    hi = np.maximum(ia.max(axis=0), ib.max(axis=0)) + radius
-    shape = tuple(int(x) for x in hi - lo + 1)
-    if np.prod(shape) > 8_000_000:  # far apart: nothing can be near
-        return 0, 0
-    ia, ib = ia - lo, ib - lo
-    structure = np.ones((2 * radius + 1,) * 3, dtype=bool)
-    grid_b = np.zeros(shape, dtype=bool)
-    grid_b[ib[:, 0], ib[:, 1], ib[:, 2]] = True
-    near_b = ndimage.binary_dilation(grid_b, structure)
-    grid_a = np.zeros(shape, dtype=bool)
-    grid_a[ia[:, 0], ia[:, 1], ia[:, 2]] = True
-    near_a = ndimage.binary_dilation(grid_a, structure)
-    return int(near_b[ia[:, 0], ia[:, 1], ia[:, 2]].sum()), int(
-        near_a[ib[:, 0], ib[:, 1], ib[:, 2]].sum()
-    )
+    """(voxels of ``a`` with a voxel of ``b`` within ``radius`` in every axis, and the other
+    way round) for sorted unique keys: each shifted copy of ``a`` is looked up in ``b`` by
+    binary search, and a hit a + o = b also marks that b is near a. (The earlier dense
+    occupancy grid with two 3-D dilations gave the same counts at 17% of a worker's time on
+    the office world.)"""
+    near_a = np.zeros(len(a), dtype=bool)
+    near_b = np.zeros(len(b), dtype=bool)
+    last = len(b) - 1
+    for offset in _offsets(radius):
+        shifted = a + offset
+        at = np.minimum(np.searchsorted(b, shifted), last)
+        hit = b[at] == shifted
+        near_a |= hit
+        near_b[at[hit]] = True
+    return int(near_a.sum()), int(near_b.sum())
 
 
 def voxel_overlap(
@@ -149,6 +146,11 @@ def similar_height(a: float, b: float) -> bool:
     if abs(a - b) <= HEIGHT_SLACK_M:
         return True
     return min(a, b) >= INSTANCE_MIN_HEIGHT_RATIO * max(a, b)
+
+
+def class_height(a: float, b: float) -> bool:
+    """The class-pair height pre-test (see CLASS_HEIGHT_TOLERANCE_M)."""
+    return abs(a - b) <= CLASS_HEIGHT_TOLERANCE_M
 
 
 def dimension_ratio(a: tuple[float, float, float], b: tuple[float, float, float]) -> float:

@@ -70,6 +70,22 @@ def test_a_lower_object_put_where_another_stood_is_a_new_instance(api):
     assert sorted(i["sightings"] for i in instances) == [2, 2]
 
 
+def test_a_box_and_its_slightly_smaller_copy_are_two_classes(api):
+    """Same colour, same orientation, 30 cm vs 27.5 cm tall (every dimension ratio above
+    V = 0.84, so histogram, ratio and VFH all pass): the heights above the table differ by
+    more than ``CLASS_HEIGHT_TOLERANCE_M``."""
+    big = {**BOX, "appearance": {"kind": "solid", "colors": [[230, 190, 40]]}}
+    small = {**big, "size": [0.19, 0.095, 0.275]}
+    world = table_world({"big": big, "small": small})
+    objects = {1: (0, 2.2, 1.8, 10.0), 2: (1, 2.6, 2.3, 10.0)}
+    for i, eye in enumerate(EYES[:2]):
+        post(api, render(world, objects, eye=eye, seed=i), f"pair_{i}", seconds=i)
+    assert process_all(api) == 2
+    instances = get(api, "/v1/instances")["data"]
+    classes = get(api, "/v1/classes")["data"]
+    assert len(instances) == 2 and len(classes) == 2, (instances, classes)
+
+
 def test_red_and_blue_mug_are_two_classes(api):
     world = table_world({"red": RED_MUG, "blue": BLUE_MUG})
     objects = {1: (0, 2.3, 1.9, 0.0), 2: (1, 2.75, 2.15, 0.0)}

@@ -59,6 +59,18 @@ def test_voxel_overlap_rule():
     assert not voxel_overlap(s, _cube((0.0, 0.0, 0.105)), tolerance=1)[0]
 
 
+@pytest.mark.parametrize("tolerance", [1, 2])
+def test_voxel_overlap_tolerance_counts_match_brute_force(tolerance):
+    rng = np.random.default_rng(tolerance)
+    a = voxel_keys(rng.normal(0, 0.04, (400, 3)) + 1.0)
+    b = voxel_keys(rng.normal(0, 0.04, (300, 3)) + [1.03, 1.0, 0.98])
+    ia, ib = voxel_centres(a), voxel_centres(b)
+    cheb = np.abs(ia[:, None, :] - ib[None, :, :]).max(axis=2) <= tolerance * 0.01 + 1e-6
+    same, a_in_b, b_in_a = voxel_overlap(a, b, tolerance=tolerance)
+    assert (a_in_b, b_in_a) == (int(cheb.any(axis=1).sum()), int(cheb.any(axis=0).sum()))
+    assert 0 < a_in_b < len(a)
+
+
 def _crop(color, w=40, h=30, pattern=False):
     img = np.zeros((h, w, 4), np.uint8)
     img[..., :3] = color

@@ -25,6 +25,7 @@ from worker.association import (
     STRONG_OVERLAP,
     ClassThresholds,
     HistogramMatcher,
+    class_height,
     class_scores,
     dimension_ratio,
     similar_height,
@@ -236,7 +237,7 @@ class Associator:
         """Per new segment, earlier segments whose height, width and depth are each within
         the ratio V (from the dimension index), newest first, a few per instance; pairs
         viewed at depths more than 1 m apart are skipped (Mason VI-B: too different in
-        scale to compare)."""
+        scale to compare), and so are pairs of different heights (``class_height``)."""
         ratio = self.thresholds.dimension_ratio
         ids = {
             sid: self.store.shapes.lookup(self.frame.map_id, d.dims_tuple, ratio)
@@ -256,6 +257,8 @@ class Associator:
                 if not iid or dimension_ratio(dims, d.dims_tuple) < ratio:
                     continue
                 if abs(float(c["view_depth_m"]) - d.view_depth_m) > MAX_DEPTH_DIFFERENCE_M:
+                    continue
+                if not class_height(dims[0], d.dims.height):
                     continue
                 if (
                     per.get(iid, 0) >= CLASS_CANDIDATES_PER_INSTANCE
@@ -359,6 +362,7 @@ class Associator:
             for c in self._attached
             if dimension_ratio(c.dims, d.dims_tuple) >= ratio
             and abs(c.view_depth_m - d.view_depth_m) <= MAX_DEPTH_DIFFERENCE_M
+            and class_height(c.dims[0], d.dims.height)
         ]
         class_neighbours: set[int] = set()
         for c in here + class_candidates:
