@@ -9,6 +9,14 @@ and point-to-point ICP slid along the dominant planes (median residual 4.5 cm fr
 We align only the region within ``crop_radius_m`` of the new frame's segments,
 point-to-plane with a Tukey robust loss on a 3 cm grid: median residual 0.95 cm, 0.05 s a
 pair (two stages, 4 cm then 2 cm: 0.85 cm, 0.09 s; not worth the time).
+
+On the office world (5 sessions, relative pose errors between frames up to ~30 cm at the
+objects) that single stage (3 cm grid, 10 cm correspondences, corrections over 15 cm
+refused) left more than 5 cm of error at some segment of the frame in 43 of 200 sampled
+pairs (p90 12 cm, median 8.6 mm, 57 ms a pair): it cannot reach errors beyond its
+correspondence distance. Now a coarse stage (6 cm grid, 25 cm correspondences, Tukey
+k 10 cm) then a fine one (3 cm, 6 cm, k 3 cm) on a 0.8 m region, corrections up to 40 cm:
+17 of 200 above 5 cm, p90 3.9 cm, median 6.0 mm, 28 ms a pair.
 """
 
 from __future__ import annotations
@@ -27,13 +35,14 @@ NORMAL_NEIGHBOURS = 15
 
 @dataclass(frozen=True)
 class IcpParams:
-    #: (voxel, max correspondence distance, iterations) per stage, coarse to fine
-    stages: tuple[tuple[float, float, int], ...] = ((0.03, 0.10, 30),)
+    #: (voxel, max correspondence distance, iterations[, Tukey k]) per stage, coarse to
+    #: fine; a stage without its own k uses ``tukey_k_m``
+    stages: tuple[tuple[float, ...], ...] = ((0.06, 0.25, 20, 0.10), (0.03, 0.06, 10))
     tukey_k_m: float = 0.03
-    crop_radius_m: float = 1.0
+    crop_radius_m: float = 0.8
     #: a correction moving the region of interest farther than this, or rotating it more,
     #: is not believed (ICP slid along a plane or locked onto the wrong surface)
-    max_translation_m: float = 0.15
+    max_translation_m: float = 0.4
     max_rotation_deg: float = 10.0
     min_fitness: float = 0.2
     #: clouds kept per frame for ICP are downsampled to this voxel
@@ -78,7 +87,7 @@ class PreparedCloud:
         self.stages: list[tuple[o3d.geometry.PointCloud, np.ndarray]] = []
         self._regions: dict[tuple[int, float, bytes], o3d.geometry.PointCloud] = {}
         base = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
-        for voxel, _, _ in params.stages:
+        for voxel, *_ in params.stages:
             cloud = base.voxel_down_sample(voxel)
             cloud.estimate_normals(
                 o3d.geometry.KDTreeSearchParamHybrid(radius=3 * voxel, max_nn=NORMAL_NEIGHBOURS)
@@ -107,15 +116,16 @@ def register(source: np.ndarray | PreparedCloud, target: np.ndarray | PreparedCl
     tgt_prep = target if isinstance(target, PreparedCloud) else PreparedCloud(target, params)
     transform = np.eye(4)
     result = None
-    for stage, (_, distance, iterations) in enumerate(params.stages):
+    for stage, (_, distance, iterations, *own_k) in enumerate(params.stages):
+        loss = _REG.TukeyLoss(k=own_k[0] if own_k else params.tukey_k_m)
         src = src_prep.around(stage, centres, params.crop_radius_m)
         tgt = tgt_prep.around(stage, centres, params.crop_radius_m)
         if len(src.points) < 30 or len(tgt.points) < 30:
             return IcpResult(np.eye(4), 0.0, 0.0, False)
         result = _REG.registration_icp(
             src, tgt, distance, transform,
-            _REG.TransformationEstimationPointToPlane(_REG.TukeyLoss(k=params.tukey_k_m)),
-            _REG.ICPConvergenceCriteria(max_iteration=iterations, relative_fitness=1e-6,
+            _REG.TransformationEstimationPointToPlane(loss),
+            _REG.ICPConvergenceCriteria(max_iteration=int(iterations), relative_fitness=1e-6,
                                         relative_rmse=1e-6),
         )  # fmt: skip
         transform = np.asarray(result.transformation)
