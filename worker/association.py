@@ -9,6 +9,7 @@ by more than 1 m are skipped.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import cv2
@@ -64,6 +65,10 @@ MAX_DEPTH_DIFFERENCE_M = 1.0
 MATCH_MAX_SIDE_PX = 64
 #: a window counts only if it covers this fraction of the smaller segment's mask
 MIN_WINDOW_COVERAGE = 0.5
+#: Scale corrections are rounded to steps of 2^(1/SCALE_STEPS_PER_OCTAVE) (9%), so that a
+#: segment compared with many candidates at slightly different depths is prepared at a few
+#: scales, not one per candidate (the window sweep does not notice a 4% size change).
+SCALE_STEPS_PER_OCTAVE = 8
 
 
 @dataclass(frozen=True)
@@ -226,20 +231,39 @@ def _box_hist(
 
 class HistogramMatcher:
     """The sliding-window histogram distance with the prepared crops remembered by key (a
-    segment id): a new segment is compared with many candidates at few scales."""
+    segment id, whose crop never changes): a new segment is compared with many candidates
+    at few scales, and a worker meets the same candidates frame after frame. With
+    ``max_bytes`` the least recently used preparations are dropped beyond that size."""
 
-    def __init__(self, *, stride_px: int = 2, max_side_px: int = MATCH_MAX_SIDE_PX) -> None:
+    def __init__(
+        self,
+        *,
+        stride_px: int = 2,
+        max_side_px: int = MATCH_MAX_SIDE_PX,
+        max_bytes: int | None = None,
+    ) -> None:
         self.stride_px = stride_px
         self.max_side_px = max_side_px
-        self._prepared: dict[tuple[str, int], PreparedCrop] = {}
+        self.max_bytes = max_bytes
+        self._prepared: OrderedDict[tuple[str, int], PreparedCrop] = OrderedDict()
+        self._bytes = 0
 
     def _get(self, key: str | None, crop: np.ndarray, scale: float) -> PreparedCrop:
+        level = round(-SCALE_STEPS_PER_OCTAVE * np.log2(scale)) if scale < 1.0 else 0
+        scale = 2.0 ** (-level / SCALE_STEPS_PER_OCTAVE)
         if key is None:
             return _prepare(crop, scale, self.max_side_px)
-        slot = (key, round(scale * 256))
-        if slot not in self._prepared:
-            self._prepared[slot] = _prepare(crop, scale, self.max_side_px)
-        return self._prepared[slot]
+        slot = (key, level)
+        found = self._prepared.get(slot)
+        if found is not None:
+            self._prepared.move_to_end(slot)
+            return found
+        prepared = self._prepared[slot] = _prepare(crop, scale, self.max_side_px)
+        self._bytes += prepared.integral.nbytes
+        while self.max_bytes is not None and self._bytes > self.max_bytes and self._prepared:
+            _, dropped = self._prepared.popitem(last=False)
+            self._bytes -= dropped.integral.nbytes
+        return prepared
 
     def distance(
         self,

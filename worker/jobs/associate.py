@@ -117,6 +117,7 @@ class Associator:
         thresholds: ClassThresholds,
         icp: IcpParams,
         clouds: FrameClouds,
+        matcher: HistogramMatcher | None = None,
         tolerance: int = DEFAULT_TOLERANCE_VOXELS,
     ) -> None:
         self.store = store
@@ -127,7 +128,7 @@ class Associator:
         self.icp = icp
         self.clouds = clouds
         self.stats = AssociationStats()
-        self.matcher = HistogramMatcher()
+        self.matcher = matcher or HistogramMatcher()
         self.tolerance = tolerance
         self._transforms: dict[str, np.ndarray] = {}
         self._aligned = 0
@@ -306,8 +307,11 @@ class Associator:
         overlaps: dict[str, list[tuple[Candidate, bool, int, int, int]]] = {}
         for seg_id, d in items:
             rows = []
+            moved_to: dict[str, np.ndarray] = {}  # the voxels moved into each other frame
             for c in instance_candidates[seg_id]:
-                moved = transform_keys(d.voxels, self.correction(c.frame_id))
+                if c.frame_id not in moved_to:
+                    moved_to[c.frame_id] = transform_keys(d.voxels, self.correction(c.frame_id))
+                moved = moved_to[c.frame_id]
                 same, a_in_b, b_in_a = voxel_overlap(moved, c.voxels, tolerance=self.tolerance)
                 rows.append((c, same, a_in_b, b_in_a, len(moved)))
             overlaps[seg_id] = rows

@@ -25,7 +25,7 @@ from service.queue.registry import JobContext
 from service.store import Store
 from service.store.locks import LockTimeout
 from service.store.util import utcnow
-from worker.association import ClassThresholds
+from worker.association import ClassThresholds, HistogramMatcher
 from worker.cloud import bounding_box
 from worker.geometry import pose_matrix
 from worker.jobs.associate import Associator, FrameClouds, encode_cloud
@@ -42,6 +42,8 @@ from worker.pipeline import (
 
 #: ICP clouds of recently seen frames, shared by the jobs of this worker process.
 _CLOUDS = FrameClouds(PipelineConfig().icp)
+#: ... and the colour crops of segments prepared for histogram matching.
+_MATCHER = HistogramMatcher(max_bytes=48 << 20)
 MAP_LOCK_TTL_S = 120.0
 #: How long association waits for a running clustering activation before the job retries.
 ACTIVATION_WAIT_S = 900.0
@@ -162,6 +164,7 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
                 thresholds=thresholds,
                 icp=config.icp,
                 clouds=_CLOUDS,
+                matcher=_MATCHER,
             )
             attached = {s["_id"] for s in graph.segments.by_frame(frame.id) if s.get("instance_id")}
             associator.associate_all(
