@@ -49,6 +49,11 @@ STRONG_OVERLAP = 0.3
 #: histogram tests, 95% of same-object pairs have a ratio of at least 0.87; different
 #: objects linked this way had 0.36, 0.51, 0.53 and 0.75 (and 0.86-0.99: identical objects,
 #: which no appearance test tells apart).
+#: The tops may also simply be at the same height in the map frame (within HEIGHT_SLACK_M):
+#: two views of one object measured against different planes (a shelf board not yet found,
+#: so the board below was taken) disagree on the height but not on the top. Office world: a
+#: mug on a shelf was two instances, 0.51 m tall over the lower board in the first two
+#: sessions and 0.09 m over its own board later, tops both at 1.293 m.
 INSTANCE_MIN_HEIGHT_RATIO = 0.8
 HEIGHT_SLACK_M = 0.02
 #: Deviation from the paper: a class pair is scored only if the two heights above the plane
@@ -146,9 +151,14 @@ def voxel_overlap(
     return same, s_in_t, t_in_s
 
 
-def similar_height(a: float, b: float) -> bool:
-    """The instance-edge height test (see INSTANCE_MIN_HEIGHT_RATIO)."""
+def similar_height(
+    a: float, b: float, top_a: float | None = None, top_b: float | None = None
+) -> bool:
+    """The instance-edge height test on heights above the plane ``a``, ``b`` and, if given,
+    the tops in the map frame (see INSTANCE_MIN_HEIGHT_RATIO)."""
     if abs(a - b) <= HEIGHT_SLACK_M:
+        return True
+    if top_a is not None and top_b is not None and abs(top_a - top_b) <= HEIGHT_SLACK_M:
         return True
     return min(a, b) >= INSTANCE_MIN_HEIGHT_RATIO * max(a, b)
 

@@ -18,7 +18,16 @@ from service.store.graph import SLOTS, Slot
 from service.store.util import update_matching
 
 #: Light fields that choose candidates, before their descriptors are fetched.
-SELECTION_FIELDS = ("frame_id", "stamp", "instance_id", "class_id", "hull", "dims", "view_depth_m")
+SELECTION_FIELDS = (
+    "frame_id",
+    "stamp",
+    "instance_id",
+    "class_id",
+    "hull",
+    "dims",
+    "aabb_max",
+    "view_depth_m",
+)
 #: Fields association reads from the chosen candidate segments.
 ASSOCIATION_FIELDS = (
     "frame_id",

@@ -11,6 +11,7 @@ from worker.association import (
     HistogramMatcher,
     dimension_ratio,
     histogram_distance,
+    similar_height,
     voxel_overlap,
 )
 from worker.descriptors import (
@@ -69,6 +70,16 @@ def test_voxel_overlap_tolerance_counts_match_brute_force(tolerance):
     same, a_in_b, b_in_a = voxel_overlap(a, b, tolerance=tolerance)
     assert (a_in_b, b_in_a) == (int(cheb.any(axis=1).sum()), int(cheb.any(axis=0).sum()))
     assert 0 < a_in_b < len(a)
+
+
+def test_instance_height_test_uses_the_top_when_the_planes_disagree():
+    assert similar_height(0.30, 0.29)  # within 2 cm
+    assert similar_height(0.10, 0.085)  # ratio 0.85
+    assert not similar_height(0.30, 0.12)  # a lower object where a tall one stood
+    # one view measured over the board below (0.51 m), the other over its own board
+    assert not similar_height(0.51, 0.09)
+    assert similar_height(0.51, 0.09, 1.293, 1.288)
+    assert not similar_height(0.30, 0.12, 1.10, 0.92)  # same plane: the tops differ too
 
 
 def _crop(color, w=40, h=30, pattern=False):

@@ -46,7 +46,9 @@ CANDIDATES_PER_INSTANCE = 3
 HULL_SLACK_M = 0.10
 #: Frames aligned with ICP per new frame (the rest use the localization poses); tiny world:
 #: intra-instance recall 0.94 with 4-6 frames against 0.75 with 2, at +0.05 s a frame.
-MAX_ICP_FRAMES = 4
+#: Office world (two-stage ICP, 28 ms a pair): 6 frames against 4 gave intra-instance recall
+#: 0.931 against 0.926, and pose-only comparisons made 5 of the 8 wrong instance edges.
+MAX_ICP_FRAMES = 6
 #: Class association looks at this many dimension-compatible segments, newest first,
 CLASS_CANDIDATES = 80
 #: ... and at most this many per other instance.
@@ -339,7 +341,7 @@ class Associator:
                 strong = shared >= STRONG_OVERLAP
                 same = histogram <= (
                     INSTANCE_MAX_HISTOGRAM_STRONG if strong else INSTANCE_MAX_HISTOGRAM
-                ) and similar_height(d.dims.height, c.dims[0])
+                ) and similar_height(d.dims.height, c.dims[0], float(d.aabb_max[2]), c.top_z)
             self._edges.append(
                 {
                     "kind": INSTANCE,
