@@ -54,7 +54,7 @@ KITCHEN ?= $(DATA)/kitchen
 
 bench-discovery: install
 	$(BIN)/objectworld bench discovery tiny
-	$(BIN)/objectworld bench discovery office
+	$(BIN)/objectworld bench discovery office --workers 1
 
 bench-real: install
 	$(BIN)/objectworld bench segmentation mosd $(MOSD)

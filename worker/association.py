@@ -5,6 +5,10 @@ Instance level (VI-A): 1 cm voxel overlap after ICP correction, |S n T| > 0.1 |S
 histogram distance (total variation) with the z_s / z_t scale correction <= H, the ratio of
 each of height, width and depth >= V, VFH chi-square <= F; pairs whose viewing depths differ
 by more than 1 m are skipped.
+
+Our deviations, each measured where it is defined: a 1-voxel tolerance in the overlap, an
+appearance gate and a height test on instance edges, and a tighter height test (1 cm) on
+class pairs.
 """
 
 from __future__ import annotations
