@@ -88,7 +88,9 @@ def collection_counts(db: Any) -> dict[str, int]:
 def api(wire_db, test_settings):
     """The API on a fresh embedded-server database, with one key per role."""
     from tests.helpers.app import make_harness
+    from worker.jobs.process_frame import reset_caches
 
+    reset_caches()  # frame ids repeat from test to test; the worker caches are by id
     harness = make_harness(wire_db, test_settings)
     with harness.http:
         yield harness

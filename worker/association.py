@@ -262,6 +262,10 @@ class HistogramMatcher:
         self._prepared: OrderedDict[tuple[str, int], PreparedCrop] = OrderedDict()
         self._bytes = 0
 
+    def clear(self) -> None:
+        self._prepared.clear()
+        self._bytes = 0
+
     def _get(self, key: str | None, crop: np.ndarray, scale: float) -> PreparedCrop:
         level = round(-SCALE_STEPS_PER_OCTAVE * np.log2(scale)) if scale < 1.0 else 0
         scale = 2.0 ** (-level / SCALE_STEPS_PER_OCTAVE)

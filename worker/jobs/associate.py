@@ -80,6 +80,9 @@ class FrameClouds:
             self._items.popitem(last=False)
         return prepared
 
+    def clear(self) -> None:
+        self._items.clear()
+
     def get(self, store: Store, frame_id: str) -> PreparedCloud | None:
         if frame_id in self._items:
             self._items.move_to_end(frame_id)

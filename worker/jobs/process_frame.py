@@ -42,8 +42,18 @@ from worker.pipeline import (
 
 #: ICP clouds of recently seen frames, shared by the jobs of this worker process.
 _CLOUDS = FrameClouds(PipelineConfig().icp)
-#: ... and the colour crops of segments prepared for histogram matching.
+#: ... and the colour crops of segments prepared for histogram matching. Both are keyed by
+#: frame and segment id, which the API never reuses for other content within a database.
 _MATCHER = HistogramMatcher(max_bytes=48 << 20)
+
+
+def reset_caches() -> None:
+    """Forget the cached clouds and crops (a process that switches to another database, as
+    the tests do, where frame ids repeat)."""
+    _CLOUDS.clear()
+    _MATCHER.clear()
+
+
 MAP_LOCK_TTL_S = 120.0
 #: How long association waits for a running clustering activation before the job retries.
 ACTIVATION_WAIT_S = 900.0
