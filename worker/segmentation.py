@@ -11,7 +11,7 @@ in-process, 2026-12-14) and on the real mOSD scenes:
   cut in two, which the 50-50 rule counts as wrong (Mason 2014 counts such partial
   segments as good);
 - the floating test accepts a base hidden by a nearer occluder or by the object itself;
-- shelf panels (filling the gap to the board above) and strips are furniture;
+- shelf panels (filling the gap to the board above), strips and tall thin plates are furniture;
 - a structure's plane is masked a little beyond the structure (the wall just above a
   table, where smoothed normals are not vertical).
 Together: office precision 0.686 -> 0.885, recall 0.838 -> 0.946; mOSD precision
@@ -188,6 +188,24 @@ def is_strip(extent: np.ndarray, *, max_thin_m: float = 0.05, min_long_m: float 
     return bool(e[1] < max_thin_m and e[2] > min_long_m)
 
 
+def is_plate(
+    extent: np.ndarray,
+    *,
+    max_thin_m: float = 0.03,
+    min_long_m: float = 0.30,
+    min_tall_m: float = 0.10,
+) -> bool:
+    """A vertical plate: thin in one horizontal direction, long in the other and tall (the
+    visible part of a shelf's back or side panel, cut off by the board above or the image
+    edge, too small for ``vertical_structures``). Objects seen face-on look thin too, so
+    only plates longer than the objects we expect on surfaces count: on the office world
+    (192 frames) this drops 14 of the 110 non-object segments and no object (precision
+    0.885 -> 0.894, recall 0.946 either way; mOSD and the kitchen unchanged). Thinner
+    limits (4 cm, 25 cm long, 8 cm tall) dropped 28, but would take a face-on box."""
+    (a, b), tall = sorted(extent[:2]), extent[2]
+    return bool(a < max_thin_m and b >= min_long_m and tall >= min_tall_m)
+
+
 def merge_nested(
     pieces: list[np.ndarray],
     flat_points: np.ndarray,
@@ -300,8 +318,8 @@ def segment_frame(
         (round objects hide their own contact: a ball seen from above) or when something
         nearer hides it (``base_hidden``: a shelf board's front edge, another object)
     far_side_edges : mark only the far side of depth jumps (see ``depth_edges``)
-    furniture_rules : drop strips (``is_strip``) and components that fill the gap up to a
-        higher plane (``reaches_plane_above``)
+    furniture_rules : drop strips (``is_strip``), vertical plates (``is_plate``) and
+        components that fill the gap up to a higher plane (``reaches_plane_above``)
     """
     if not planes:
         return []
@@ -349,7 +367,9 @@ def segment_frame(
         top = float(np.nanmax(pts[:, 2]) - planes[plane].height)
         if max(extent[0], extent[1], top) > max_extent_m or top < min_height_m:
             continue
-        if furniture_rules and (is_strip(extent) or reaches_plane_above(pts, plane, planes)):
+        if furniture_rules and (
+            is_strip(extent) or is_plate(extent) or reaches_plane_above(pts, plane, planes)
+        ):
             continue
         base = float(np.percentile(height_of[pix], 5))
         if (

@@ -20,6 +20,7 @@ from worker.polygons import convex_hull
 from worker.segmentation import (
     base_hidden,
     depth_edges,
+    is_plate,
     is_strip,
     merge_nested,
     reaches_plane_above,
@@ -115,3 +116,11 @@ def test_strips_are_not_objects_but_books_are():
     assert is_strip(np.array([0.02, 0.39, 0.04]))  # a panel's top edge above a board
     assert not is_strip(np.array([0.22, 0.16, 0.03]))  # a book lying flat
     assert not is_strip(np.array([0.07, 0.07, 0.12]))  # a can
+
+
+def test_vertical_plates_are_not_objects_but_boxes_seen_face_on_are():
+    assert is_plate(np.array([0.02, 0.48, 0.17]))  # a back panel below the board above
+    assert is_plate(np.array([0.45, 0.01, 0.30]))  # either horizontal axis
+    assert not is_plate(np.array([0.01, 0.19, 0.27]))  # a cereal box face-on
+    assert not is_plate(np.array([0.02, 0.40, 0.05]))  # a low ledge: not tall
+    assert not is_plate(np.array([0.10, 0.45, 0.30]))  # not thin
