@@ -45,6 +45,10 @@ class IcpParams:
     max_translation_m: float = 0.4
     max_rotation_deg: float = 10.0
     min_fitness: float = 0.2
+    #: a stage stops when fitness and inlier RMSE change by less than this (relative); on
+    #: 200 office pairs 1e-4 against 1e-6: 22 against 28 ms a pair, 18 against 17 pairs
+    #: left more than 5 cm off, median error 6.2 against 6.0 mm
+    relative_change: float = 1e-4
     #: clouds kept per frame for ICP are downsampled to this voxel
     voxel_m: float = 0.03
     version: int = 3
@@ -125,8 +129,9 @@ def register(source: np.ndarray | PreparedCloud, target: np.ndarray | PreparedCl
         result = _REG.registration_icp(
             src, tgt, distance, transform,
             _REG.TransformationEstimationPointToPlane(loss),
-            _REG.ICPConvergenceCriteria(max_iteration=int(iterations), relative_fitness=1e-6,
-                                        relative_rmse=1e-6),
+            _REG.ICPConvergenceCriteria(max_iteration=int(iterations),
+                                        relative_fitness=params.relative_change,
+                                        relative_rmse=params.relative_change),
         )  # fmt: skip
         transform = np.asarray(result.transformation)
     assert result is not None
