@@ -16,7 +16,8 @@ refused) left more than 5 cm of error at some segment of the frame in 43 of 200 
 pairs (p90 12 cm, median 8.6 mm, 57 ms a pair): it cannot reach errors beyond its
 correspondence distance. Now a coarse stage (6 cm grid, 25 cm correspondences, Tukey
 k 10 cm) then a fine one (3 cm, 6 cm, k 3 cm) on a 0.8 m region, corrections up to 40 cm:
-17 of 200 above 5 cm, p90 3.9 cm, median 6.0 mm, 28 ms a pair.
+17 of 200 above 5 cm, p90 3.9 cm, median 6.0 mm, 28 ms a pair; stopping each stage at a
+relative change of 1e-4: 18, 3.8 cm, 6.2 mm, 22 ms.
 """
 
 from __future__ import annotations

@@ -188,22 +188,30 @@ def is_strip(extent: np.ndarray, *, max_thin_m: float = 0.05, min_long_m: float 
     return bool(e[1] < max_thin_m and e[2] > min_long_m)
 
 
+def footprint_sides(points: np.ndarray) -> tuple[float, float]:
+    """(short, long) sides of the smallest rectangle around the points' x-y footprint."""
+    _, (a, b), _ = cv2.minAreaRect(np.asarray(points[:, :2], dtype=np.float32))
+    return (float(min(a, b)), float(max(a, b)))
+
+
 def is_plate(
-    extent: np.ndarray,
+    sides: tuple[float, float],
+    tall: float,
     *,
     max_thin_m: float = 0.03,
     min_long_m: float = 0.30,
     min_tall_m: float = 0.10,
 ) -> bool:
-    """A vertical plate: thin in one horizontal direction, long in the other and tall (the
-    visible part of a shelf's back or side panel, cut off by the board above or the image
-    edge, too small for ``vertical_structures``). Objects seen face-on look thin too, so
-    only plates longer than the objects we expect on surfaces count: on the office world
-    (192 frames) this drops 14 of the 110 non-object segments and no object (precision
-    0.885 -> 0.894, recall 0.946 either way; mOSD and the kitchen unchanged). Thinner
-    limits (4 cm, 25 cm long, 8 cm tall) dropped 28, but would take a face-on box."""
-    (a, b), tall = sorted(extent[:2]), extent[2]
-    return bool(a < max_thin_m and b >= min_long_m and tall >= min_tall_m)
+    """A vertical plate: a footprint (``footprint_sides``) thin one way and long the other,
+    and tall (the visible part of a shelf's back or side panel, cut off by the board above
+    or the image edge, too small for ``vertical_structures``). Objects seen face-on look
+    thin too, so only plates longer than the objects we expect on surfaces count: on the
+    office world (192 frames) this drops 18 of the 110 non-object segments and no object
+    (precision 0.885 -> 0.897, recall 0.946 either way; mOSD and the kitchen unchanged).
+    Looser limits (4 cm thin, 25 cm long, 8 cm tall, axis-aligned extents) dropped 28, but
+    would take a box seen face-on."""
+    short, long = sides
+    return bool(short < max_thin_m and long >= min_long_m and tall >= min_tall_m)
 
 
 def merge_nested(
@@ -368,7 +376,9 @@ def segment_frame(
         if max(extent[0], extent[1], top) > max_extent_m or top < min_height_m:
             continue
         if furniture_rules and (
-            is_strip(extent) or is_plate(extent) or reaches_plane_above(pts, plane, planes)
+            is_strip(extent)
+            or is_plate(footprint_sides(pts), float(extent[2]))
+            or reaches_plane_above(pts, plane, planes)
         ):
             continue
         base = float(np.percentile(height_of[pix], 5))

@@ -20,6 +20,7 @@ from worker.polygons import convex_hull
 from worker.segmentation import (
     base_hidden,
     depth_edges,
+    footprint_sides,
     is_plate,
     is_strip,
     merge_nested,
@@ -119,8 +120,13 @@ def test_strips_are_not_objects_but_books_are():
 
 
 def test_vertical_plates_are_not_objects_but_boxes_seen_face_on_are():
-    assert is_plate(np.array([0.02, 0.48, 0.17]))  # a back panel below the board above
-    assert is_plate(np.array([0.45, 0.01, 0.30]))  # either horizontal axis
-    assert not is_plate(np.array([0.01, 0.19, 0.27]))  # a cereal box face-on
-    assert not is_plate(np.array([0.02, 0.40, 0.05]))  # a low ledge: not tall
-    assert not is_plate(np.array([0.10, 0.45, 0.30]))  # not thin
+    assert is_plate((0.02, 0.48), 0.17)  # a back panel below the board above
+    assert not is_plate((0.01, 0.19), 0.27)  # a cereal box face-on
+    assert not is_plate((0.02, 0.40), 0.05)  # a low ledge: not tall
+    assert not is_plate((0.10, 0.45), 0.30)  # not thin
+    # the footprint is measured in any direction: a panel at 45 degrees to the map axes
+    t = np.linspace(0.0, 0.45, 50)
+    diagonal = np.stack([t / np.sqrt(2), t / np.sqrt(2), np.zeros_like(t)], axis=1)
+    short, long = footprint_sides(diagonal)
+    assert short < 0.01 and long == pytest.approx(0.45, abs=0.01)
+    assert is_plate((short, long), 0.2)
