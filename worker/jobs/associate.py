@@ -237,6 +237,18 @@ class Associator:
             sid: [loaded[c["_id"]] for c in cs if c["_id"] in loaded] for sid, cs in chosen.items()
         }
 
+    def _comparable(
+        self, dims: tuple[float, float, float], view_depth_m: float, d: SegmentDescriptor
+    ) -> bool:
+        """Whether a segment of these dimensions, seen at this depth, is scored as a class
+        pair with ``d``: each dimension within the ratio V, viewing depths within 1 m, and
+        heights within ``class_height``."""
+        return (
+            dimension_ratio(dims, d.dims_tuple) >= self.thresholds.dimension_ratio
+            and abs(view_depth_m - d.view_depth_m) <= MAX_DEPTH_DIFFERENCE_M
+            and class_height(dims[0], d.dims.height)
+        )
+
     def _class_candidates(
         self, items: list[tuple[str, SegmentDescriptor]]
     ) -> dict[str, list[Candidate]]:
@@ -260,11 +272,7 @@ class Associator:
             for c in docs:
                 iid = c.get("instance_id")
                 dims = (c["dims"]["height"], c["dims"]["width"], c["dims"]["depth"])
-                if not iid or dimension_ratio(dims, d.dims_tuple) < ratio:
-                    continue
-                if abs(float(c["view_depth_m"]) - d.view_depth_m) > MAX_DEPTH_DIFFERENCE_M:
-                    continue
-                if not class_height(dims[0], d.dims.height):
+                if not iid or not self._comparable(dims, float(c["view_depth_m"]), d):
                     continue
                 if (
                     per.get(iid, 0) >= CLASS_CANDIDATES_PER_INSTANCE
@@ -365,14 +373,7 @@ class Associator:
             if same:
                 instance_neighbours.add(int(c.instance_id))  # type: ignore[arg-type]
                 self.stats.instance_edges += 1
-        ratio = self.thresholds.dimension_ratio
-        here = [
-            c
-            for c in self._attached
-            if dimension_ratio(c.dims, d.dims_tuple) >= ratio
-            and abs(c.view_depth_m - d.view_depth_m) <= MAX_DEPTH_DIFFERENCE_M
-            and class_height(c.dims[0], d.dims.height)
-        ]
+        here = [c for c in self._attached if self._comparable(c.dims, c.view_depth_m, d)]
         class_neighbours: set[int] = set()
         for c in here + class_candidates:
             if c.instance_id in instance_neighbours:
