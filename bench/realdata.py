@@ -47,6 +47,16 @@ def _boxes(mask_by_label: dict[int, np.ndarray]) -> list[tuple[int, int, int, in
     return out
 
 
+# What a true object is (``LabelledScene.object_masks``): the headline counts each visible
+# object once; "parts" scores against every label, "whole" joins the pieces of an object on
+# both sides of an occluder.
+TRUTHS = {
+    "objects": "visible objects (touching parts of one object joined)",
+    "parts": "labelled parts (each label its own object)",
+    "whole": "whole objects (also pieces apart behind an occluder joined)",
+}
+
+
 def run_mosd(directory: Path, *, url: str | None = None, api_key: str | None = None,
              workers: int = 2, show_progress: bool = True) -> dict[str, Any]:  # fmt: skip
     """POST each labelled scene (its own map: scenes share no frame), read the segments
@@ -64,25 +74,28 @@ def run_mosd(directory: Path, *, url: str | None = None, api_key: str | None = N
             accepted.append(robot.post_frame(meta, scene.color, scene.depth))
         robot.close()
         admin.wait_for_jobs([a.job_id for a in accepted], timeout_s=1800)
+        truths: dict[str, list[list[tuple[int, int, int, int]]]] = {k: [] for k in TRUTHS}
         for scene, a in zip(scenes, accepted, strict=True):
             segments = admin.get_frame_segments(a.frame_id)
-            truth = _boxes(scene.object_masks())
             predicted = [tuple(s.pixel_box) for s in segments]
+            truth = _boxes(scene.object_masks())
             score = segmentation_score([(predicted, truth)])
             rows.append({"scene": scene.name, "objects": len(truth), "segments": len(predicted),
-                         "correct": score.correct, "found": score.found})  # fmt: skip
-    predicted = sum(r["segments"] for r in rows)
-    objects = sum(r["objects"] for r in rows)
-    correct = sum(r["correct"] for r in rows)
-    found = sum(r["found"] for r in rows)
-    return {
-        "scenes": len(rows),
-        "objects": objects,
-        "segments": predicted,
-        "precision": correct / predicted if predicted else 0.0,
-        "recall": found / objects if objects else 0.0,
-        "per_scene": rows,
-    }
+                         "correct": score.correct, "found": score.found,
+                         "predicted": predicted})  # fmt: skip
+            truths["objects"].append(truth)
+            truths["parts"].append(_boxes(scene.part_masks()))
+            truths["whole"].append(_boxes(scene.object_masks(join_hidden=True)))
+    out: dict[str, Any] = {"scenes": len(rows), "segments": sum(r["segments"] for r in rows)}
+    out["against"] = {}
+    for key, boxes in truths.items():
+        s = segmentation_score((r["predicted"], t) for r, t in zip(rows, boxes, strict=True))
+        out["against"][key] = {"objects": s.objects, "precision": s.precision, "recall": s.recall}
+    out.update(out["against"]["objects"])  # the headline: visible objects
+    for r in rows:
+        del r["predicted"]
+    out["per_scene"] = rows
+    return out
 
 
 def format_mosd(r: dict[str, Any], verbose: bool = False) -> str:
@@ -91,6 +104,10 @@ def format_mosd(r: dict[str, Any], verbose: bool = False) -> str:
         f"objects, {r['segments']} segments",
         f"  precision {r['precision']:.3f}   recall {r['recall']:.3f}",
     ]
+    for key, what in TRUTHS.items():
+        t = r["against"][key]
+        lines.append(f"  against {what}: {t['objects']} objects, precision "
+                     f"{t['precision']:.3f}, recall {t['recall']:.3f}")  # fmt: skip
     if verbose:
         lines.append(
             f"  {'scene':10s} {'objects':>7s} {'segments':>8s} {'correct':>7s} {'found':>5s}"

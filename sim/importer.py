@@ -86,11 +86,43 @@ class LabelledScene:
     name: str
     color: bytes
     depth: bytes
-    labels: np.ndarray  # (H, W) uint16: 0 no depth, 1-9 table, >= 20 one object each
+    labels: np.ndarray  # (H, W) uint16: 0 no depth, 1-9 table, >= 20 object parts
     meta: dict[str, Any]
 
-    def object_masks(self) -> dict[int, np.ndarray]:
+    def part_masks(self) -> dict[int, np.ndarray]:
+        """Each label >= 20 on its own, as stored."""
         return {int(v): self.labels == v for v in np.unique(self.labels) if v >= 20}
+
+    def object_masks(self, *, join_hidden: bool = False) -> dict[int, np.ndarray]:
+        """The objects of the scene, keyed by their lowest label.
+
+        The learn scenes label surface parts, not objects: labels with the same tens digit
+        are parts of one object (a mug's body 30 and rim 31, a bowl's outside 40 and inside
+        41, a pot's body and handles 50-53; seen in the label images of learn33-41). Parts
+        that touch in the image (within 3 px) are one object. Parts kept apart by an
+        occluder (learn18, learn27-32: a box behind another box, seen on both sides of
+        it) are separate visible pieces, since no segmentation into connected regions can
+        join them, unless ``join_hidden``."""
+        parts = self.part_masks()
+        labels = sorted(parts)
+        root = {k: k for k in labels}
+
+        def find(k: int) -> int:
+            while root[k] != k:
+                k = root[k]
+            return k
+
+        near = np.ones((7, 7), np.uint8)
+        for i, a in enumerate(labels):
+            grown = cv2.dilate(parts[a].astype(np.uint8), near) > 0
+            for b in labels[i + 1 :]:
+                if a // 10 == b // 10 and (join_hidden or bool((grown & parts[b]).any())):
+                    root[find(b)] = find(a)
+        objects: dict[int, np.ndarray] = {}
+        for k in labels:
+            r = find(k)
+            objects[r] = objects[r] | parts[k] if r in objects else parts[k]
+        return objects
 
 
 def read_mosd(directory: Path) -> Iterator[LabelledScene]:

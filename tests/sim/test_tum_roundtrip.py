@@ -10,7 +10,7 @@ import pytest
 
 from service.client import Client
 from sim.dataset import write_dataset
-from sim.importer import import_tum, read_mosd
+from sim.importer import LabelledScene, import_tum, read_mosd
 from sim.tum import SequenceError, interpolate_pose, read_camera, read_poses, read_sequence
 from sim.world import load_world
 from tests.helpers.live import serve
@@ -68,6 +68,26 @@ def test_kitchen_excerpt_and_mosd_readers():
     scenes = list(read_mosd(DATA / "mosd"))
     assert [s.name for s in scenes] == ["learn0", "learn1", "learn2", "learn3"]
     assert all(len(s.object_masks()) >= 1 for s in scenes)
+
+
+def test_mosd_parts_that_touch_are_one_object():
+    """Labels with one tens digit are parts of one object: a mug's body 30 and rim 31
+    touching are one object; 40 and 41 apart (an occluder between) are two visible pieces,
+    one whole object; 20 touching 30 stays another object."""
+    labels = np.zeros((40, 60), np.uint16)
+    labels[5:15, 5:20] = 20
+    labels[15:25, 5:20] = 30  # touches 20: a different object
+    labels[25:30, 5:20] = 31  # touches 30: its rim
+    labels[5:15, 30:35] = 40
+    labels[5:15, 45:50] = 41  # 10 px away from 40
+    scene = LabelledScene("x", b"", b"", labels, {})
+    assert sorted(scene.part_masks()) == [20, 30, 31, 40, 41]
+    objects = scene.object_masks()
+    assert sorted(objects) == [20, 30, 40, 41]
+    assert objects[30].sum() == 150 + 75
+    whole = scene.object_masks(join_hidden=True)
+    assert sorted(whole) == [20, 30, 40]
+    assert whole[40].sum() == 100
 
 
 def test_pose_interpolation_and_association(tmp_path):
