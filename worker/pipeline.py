@@ -57,6 +57,7 @@ class PipelineConfig:
     min_segment_points: int = 200
     max_extent_m: float = 0.7  # Mason 2012
     min_height_m: float = 0.02
+    edge_reach_m: float = 0.1  # objects in front of a plane's hull (segment_frame)
     voxel_m: float = 0.01  # Mason 2014 Sec. VI-A
     cell_m: float = 0.2
     ply_voxel_m: float = 0.005
@@ -249,6 +250,8 @@ def find_segments(
         min_points=config.scaled_count(config.min_segment_points, h * w),
         max_extent_m=config.max_extent_m,
         min_height_m=config.min_height_m,
+        viewpoint=geom.viewpoint,
+        edge_reach_m=config.edge_reach_m,
     )
     return [replace(m, plane=planes.index(support[m.plane])) for m in masks]
 

@@ -13,7 +13,10 @@ in-process, 2026-12-14) and on the real mOSD scenes:
 - the floating test accepts a base hidden by a nearer occluder or by the object itself;
 - shelf panels (filling the gap to the board above), strips and tall thin plates are furniture;
 - a structure's plane is masked a little beyond the structure (the wall just above a
-  table, where smoothed normals are not vertical).
+  table, where smoothed normals are not vertical);
+- points up to 10 cm in front of a hull, on the camera side, belong to its plane
+  (``reach_from_camera_side``): objects at the near edge of the view. mOSD recall 0.892 ->
+  0.908 (visible objects), office precision 0.897 -> 0.899, recall 0.946 -> 0.948.
 Together: office precision 0.686 -> 0.885, recall 0.838 -> 0.946; mOSD precision
 0.989 -> 0.991, recall 0.639 -> 0.782 (docs/benchmarks.md). The office association got
 worse with them (more shelf objects found, more places reused between sessions); see the
@@ -288,6 +291,49 @@ def base_hidden(
     return bool(hidden.mean() >= 0.5)
 
 
+def reach_from_camera_side(
+    xyz: np.ndarray,
+    planes: list[PlaneState],
+    viewpoint: np.ndarray,
+    *,
+    reach_m: float = 0.1,
+    steps: int = 4,
+    margin_m: float = 0.03,
+    max_height_m: float = 0.7,
+) -> tuple[np.ndarray, np.ndarray]:
+    """For points outside every hull: the plane whose hull they reach within ``reach_m``
+    moving horizontally away from the camera, and their height above it (-1, NaN if none).
+
+    A plane's hull ends where the frame stops seeing it, so an object at the near edge of
+    the view (a mug at the bottom of the image) stands in front of its own plane's hull:
+    the table under it is out of view or hidden by the mug. Only the camera side is
+    reached: a wall behind a table reaches the table going towards the camera, never away
+    from it, so it stays out. On mOSD this finds the two objects that stood at the bottom
+    of the image (a tin and a mug)."""
+    best = np.full(len(xyz), -1, dtype=np.int64)
+    above = np.full(len(xyz), np.nan)
+    if not len(xyz) or not planes:
+        return best, above
+    heights = np.array([p.height for p in planes])
+    with np.errstate(invalid="ignore"):
+        near = (xyz[:, 2] > heights.min()) & (xyz[:, 2] <= heights.max() + max_height_m)
+    todo = np.flatnonzero(near)
+    away = xyz[todo, :2] - np.asarray(viewpoint, dtype=float)[:2]
+    away /= np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-9)
+    for k in range(1, steps + 1):
+        if not len(todo):
+            break
+        moved = xyz[todo].copy()
+        moved[:, :2] += away * (reach_m * k / steps)
+        got, got_above = supporting_plane_index(
+            moved, planes, margin_m=margin_m, max_height_m=max_height_m
+        )
+        hit = got >= 0
+        best[todo[hit]], above[todo[hit]] = got[hit], got_above[hit]
+        todo, away = todo[~hit], away[~hit]
+    return best, above
+
+
 def segment_frame(
     points: np.ndarray,
     depth_m: np.ndarray,
@@ -305,6 +351,8 @@ def segment_frame(
     occluder_m: float = 0.03,
     far_side_edges: bool = True,
     furniture_rules: bool = True,
+    viewpoint: np.ndarray | None = None,
+    edge_reach_m: float = 0.1,
 ) -> list[SegmentMask]:
     """Segments of one frame over the map's supporting planes (floors excluded by the caller).
 
@@ -328,6 +376,9 @@ def segment_frame(
     far_side_edges : mark only the far side of depth jumps (see ``depth_edges``)
     furniture_rules : drop strips (``is_strip``), vertical plates (``is_plate``) and
         components that fill the gap up to a higher plane (``reaches_plane_above``)
+    viewpoint, edge_reach_m : a point outside every hull also belongs to a plane whose
+        hull it reaches within ``edge_reach_m`` going away from the camera at ``viewpoint``
+        (see ``reach_from_camera_side``)
     """
     if not planes:
         return []
@@ -338,6 +389,13 @@ def segment_frame(
     plane_idx, above = supporting_plane_index(
         flat[idx], planes, margin_m=plane_margin_m, max_height_m=max_extent_m
     )
+    if viewpoint is not None and edge_reach_m > 0:
+        out = np.flatnonzero(plane_idx < 0)
+        got, got_above = reach_from_camera_side(
+            flat[idx[out]], planes, viewpoint, reach_m=edge_reach_m,
+            margin_m=plane_margin_m, max_height_m=max_extent_m,
+        )  # fmt: skip
+        plane_idx[out], above[out] = got, got_above
     threshold = np.maximum(min_above_m, noise_sigmas * depth_sigma_m(depth_m.reshape(-1)[idx]))
     with np.errstate(invalid="ignore"):
         keep = (plane_idx >= 0) & (above > threshold)

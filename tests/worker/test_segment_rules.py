@@ -4,6 +4,8 @@ nearer is not "floating", shelf panels and strips are furniture, not objects."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -24,6 +26,7 @@ from worker.segmentation import (
     is_plate,
     is_strip,
     merge_nested,
+    reach_from_camera_side,
     reaches_plane_above,
 )
 
@@ -130,3 +133,34 @@ def test_vertical_plates_are_not_objects_but_boxes_seen_face_on_are():
     short, long = footprint_sides(diagonal)
     assert short < 0.01 and long == pytest.approx(0.45, abs=0.01)
     assert is_plate((short, long), 0.2)
+
+
+def test_points_in_front_of_a_hull_reach_it_only_from_the_camera_side():
+    planes = [_plane(1, 0.75, 0, 1, 0, 1)]
+    camera = np.array([0.5, -1.0, 1.5])
+    points = np.array([
+        [0.5, -0.02, 0.80],  # the front of a mug standing at the near edge of the view
+        [0.5, 1.02, 0.80],  # a wall just behind the table
+        [0.5, -0.20, 0.80],  # farther in front than the reach
+        [0.5, -0.02, 0.60],  # below the table
+    ])  # fmt: skip
+    plane, above = reach_from_camera_side(points, planes, camera, reach_m=0.1)
+    assert plane.tolist() == [0, -1, -1, -1]
+    assert above[0] == pytest.approx(0.05)
+
+
+@pytest.mark.parametrize("y", [1.80, 1.84])
+def test_a_mug_at_the_bottom_of_the_image_is_found_whole(y):
+    """The table in front of the mug is out of view, so the mug's front stands outside the
+    table's hull; without the reach it is lost or only its top is found."""
+    world = table_world({"mug": RED_MUG})
+    shot = render(world, {1: (0, 2.5, y, 30.0)}, eye=(2.5, 1.3, 1.35), target=(2.5, 2.6, 0.75))
+    geom, planes = _frame(shot)
+    ids = shot.rendered.object_ids[:: geom.scale, :: geom.scale].reshape(-1)
+    visible = np.count_nonzero(ids == 1)
+    assert np.nonzero(ids.reshape(geom.shape) == 1)[0].max() == geom.shape[0] - 1
+    masks = find_segments(geom, planes, CONFIG)
+    assert len(masks) == 1
+    assert np.count_nonzero(ids[masks[0].pixels] == 1) >= 0.8 * visible
+    without = find_segments(geom, planes, replace(CONFIG, edge_reach_m=0.0))
+    assert all(np.count_nonzero(ids[m.pixels] == 1) < 0.5 * visible for m in without)
