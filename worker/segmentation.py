@@ -297,7 +297,7 @@ def reach_from_camera_side(
     viewpoint: np.ndarray,
     *,
     reach_m: float = 0.1,
-    steps: int = 4,
+    steps: int = 2,
     margin_m: float = 0.03,
     max_height_m: float = 0.7,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -316,8 +316,22 @@ def reach_from_camera_side(
         return best, above
     heights = np.array([p.height for p in planes])
     with np.errstate(invalid="ignore"):
-        near = (xyz[:, 2] > heights.min()) & (xyz[:, 2] <= heights.max() + max_height_m)
-    todo = np.flatnonzero(near)
+        todo = np.flatnonzero(
+            (xyz[:, 2] > heights.min()) & (xyz[:, 2] <= heights.max() + max_height_m)
+        )
+    near = np.zeros(len(todo), dtype=bool)
+    q = xyz[todo]
+    for p in planes:  # within reach of the plane's box, above it
+        lo, hi = p.hull.min(axis=0) - reach_m, p.hull.max(axis=0) + reach_m
+        near |= (
+            (q[:, 2] > p.height)
+            & (q[:, 2] <= p.height + max_height_m)
+            & (q[:, 0] >= lo[0])
+            & (q[:, 0] <= hi[0])
+            & (q[:, 1] >= lo[1])
+            & (q[:, 1] <= hi[1])
+        )
+    todo = todo[near]
     away = xyz[todo, :2] - np.asarray(viewpoint, dtype=float)[:2]
     away /= np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-9)
     for k in range(1, steps + 1):
