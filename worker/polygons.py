@@ -48,6 +48,25 @@ def inside_convex(xy: np.ndarray, hull: np.ndarray, *, margin: float = 0.0) -> n
     return inside
 
 
+def boundary_distance(xy: np.ndarray, poly: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distance of each point to the nearest edge of a polygon (inside or outside), and
+    that edge's index (edge i runs from vertex i to vertex i + 1)."""
+    xy = np.asarray(xy, dtype=np.float64)
+    best = np.full(len(xy), np.inf)
+    nearest = np.full(len(xy), -1, dtype=np.int64)
+    if len(poly) < 2:
+        return best, nearest
+    a = np.asarray(poly, dtype=np.float64)
+    ab = np.roll(a, -1, axis=0) - a
+    length2 = np.maximum((ab**2).sum(axis=1), 1e-18)
+    for i, (start, edge, l2) in enumerate(zip(a, ab, length2, strict=True)):
+        t = np.clip((xy - start) @ edge / l2, 0.0, 1.0)
+        d = np.hypot(*(xy - start - t[:, None] * edge).T)
+        closer = d < best
+        best[closer], nearest[closer] = d[closer], i
+    return best, nearest
+
+
 def intersection_area(a: np.ndarray, b: np.ndarray) -> float:
     """Area of the intersection of two convex polygons."""
     if len(a) < 3 or len(b) < 3:

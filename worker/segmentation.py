@@ -11,7 +11,8 @@ in-process, 2026-12-14) and on the real mOSD scenes:
   cut in two, which the 50-50 rule counts as wrong (Mason 2014 counts such partial
   segments as good);
 - the floating test accepts a base hidden by a nearer occluder or by the object itself;
-- shelf panels (filling the gap to the board above), strips and tall thin plates are furniture;
+- shelf panels (filling the gap to the board above), strips, tall thin plates and
+  components along the edge of their plane's hull are furniture;
 - a structure's plane is masked a little beyond the structure (the wall just above a
   table, where smoothed normals are not vertical);
 - points up to 10 cm in front of a hull, on the camera side, belong to its plane
@@ -32,7 +33,7 @@ import numpy as np
 from worker.clustering.graph import components
 from worker.descriptors import pixel_box
 from worker.planes import PlaneState, depth_sigma_m, supporting_plane_index
-from worker.polygons import inside_convex
+from worker.polygons import boundary_distance, inside_convex
 
 
 @dataclass(frozen=True)
@@ -189,6 +190,40 @@ def is_strip(extent: np.ndarray, *, max_thin_m: float = 0.05, min_long_m: float 
     the compact objects that rest on surfaces."""
     e = np.sort(extent)
     return bool(e[1] < max_thin_m and e[2] > min_long_m)
+
+
+def along_edge(
+    points: np.ndarray,
+    hull: np.ndarray,
+    viewpoint: np.ndarray | None = None,
+    *,
+    band_m: float = 0.05,
+    min_fraction: float = 0.8,
+) -> bool:
+    """Whether most of a component lies along the edge of its plane's hull: within
+    ``band_m`` of the boundary (either side) for ``min_fraction`` of its points. That is
+    the furniture at a board's end: the tops of a shelf's side and back panels rising
+    above its top board, or a panel piece between two boards. The hull is the union of
+    the board as seen from many poses, so localization error grows it a few centimetres
+    past the board, and the hull margin no longer keeps the panels out. Objects standing
+    at an edge have most of their points farther in: on the office world this drops 19
+    of the 92 non-object segments and no object (precision 0.898 -> 0.911, recall 0.948
+    either way; mOSD and the kitchen unchanged). A book standing against a shelf's side
+    panel, spine to the camera, would be lost.
+
+    With the ``viewpoint``, edges that face the camera do not count: the near edge of a
+    plane seen in few frames is where the view ends (a mug at the bottom of the image),
+    and the panels are at the back and the sides."""
+    hull = np.asarray(hull, dtype=np.float64)
+    d, edge = boundary_distance(points[:, :2], hull)
+    near = d < band_m
+    if viewpoint is not None and len(hull) >= 3:
+        start = hull
+        vec = np.roll(hull, -1, axis=0) - hull
+        to_camera = np.asarray(viewpoint, dtype=float)[:2] - start
+        facing = vec[:, 0] * to_camera[:, 1] - vec[:, 1] * to_camera[:, 0] < 0  # camera outside
+        near &= ~facing[edge]
+    return bool(np.mean(near) >= min_fraction)
 
 
 def footprint_sides(points: np.ndarray) -> tuple[float, float]:
@@ -388,8 +423,9 @@ def segment_frame(
         (round objects hide their own contact: a ball seen from above) or when something
         nearer hides it (``base_hidden``: a shelf board's front edge, another object)
     far_side_edges : mark only the far side of depth jumps (see ``depth_edges``)
-    furniture_rules : drop strips (``is_strip``), vertical plates (``is_plate``) and
-        components that fill the gap up to a higher plane (``reaches_plane_above``)
+    furniture_rules : drop strips (``is_strip``), vertical plates (``is_plate``),
+        components that fill the gap up to a higher plane (``reaches_plane_above``) and
+        components along the hull's edge (``along_edge``)
     viewpoint, edge_reach_m : a point outside every hull also belongs to a plane whose
         hull it reaches within ``edge_reach_m`` going away from the camera at ``viewpoint``
         (see ``reach_from_camera_side``)
@@ -451,6 +487,7 @@ def segment_frame(
             is_strip(extent)
             or is_plate(footprint_sides(pts), float(extent[2]))
             or reaches_plane_above(pts, plane, planes)
+            or along_edge(pts, planes[plane].hull, viewpoint)
         ):
             continue
         base = float(np.percentile(height_of[pix], 5))

@@ -18,8 +18,9 @@ from worker.pipeline import (
     update_plane_state,
 )
 from worker.planes import PlaneState
-from worker.polygons import convex_hull
+from worker.polygons import boundary_distance, convex_hull
 from worker.segmentation import (
+    along_edge,
     base_hidden,
     depth_edges,
     footprint_sides,
@@ -164,3 +165,33 @@ def test_a_mug_at_the_bottom_of_the_image_is_found_whole(y):
     assert np.count_nonzero(ids[masks[0].pixels] == 1) >= 0.8 * visible
     without = find_segments(geom, planes, replace(CONFIG, edge_reach_m=0.0))
     assert all(np.count_nonzero(ids[m.pixels] == 1) < 0.5 * visible for m in without)
+
+
+def test_boundary_distance_to_the_nearest_edge_inside_or_outside():
+    square = convex_hull(np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float))
+    d, edge = boundary_distance(np.array([[0.5, 0.5], [1.2, 0.5], [0.5, 0.9]]), square)
+    assert d == pytest.approx([0.5, 0.2, 0.1])
+    ends = np.roll(square, -1, axis=0)
+    top = np.flatnonzero(np.isclose(square[:, 1], 1.0) & np.isclose(ends[:, 1], 1.0))
+    assert edge[2] == top[0]  # the edge from (1, 1) to (0, 1)
+
+
+def test_panels_along_a_board_edge_are_furniture_but_objects_and_the_near_edge_are_not():
+    board = _plane(1, 0.82, 0, 1, 0, 0.4).hull
+    camera = np.array([0.5, -1.5, 1.3])  # in front of the board, looking at it
+    rng = np.random.default_rng(0)
+
+    def cloud(x0, x1, y0, y1):
+        return np.c_[rng.uniform(x0, x1, 300), rng.uniform(y0, y1, 300), np.full(300, 0.85)]
+
+    back_panel_top = cloud(0.1, 0.9, 0.38, 0.42)  # 5 cm above the top board, at its back
+    side_panel_top = cloud(0.98, 1.02, 0.0, 0.4)
+    mug = cloud(0.45, 0.53, 0.15, 0.23)
+    at_the_back = cloud(0.45, 0.53, 0.30, 0.38)  # a can pushed to the back: half within 5 cm
+    at_the_front = cloud(0.45, 0.53, 0.0, 0.04)  # where the view of the board may end
+    assert along_edge(back_panel_top, board, camera)
+    assert along_edge(side_panel_top, board, camera)
+    assert not along_edge(mug, board, camera)
+    assert not along_edge(at_the_back, board, camera)
+    assert not along_edge(at_the_front, board, camera)
+    assert along_edge(at_the_front, board)  # without the camera every edge counts
