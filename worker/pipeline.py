@@ -4,7 +4,7 @@ Association with earlier segments needs the store and lives in ``worker/jobs``."
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import cv2
@@ -234,11 +234,20 @@ def update_plane_state(
 
 
 def find_segments(
-    geom: FrameGeometry, planes: list[PlaneState], config: PipelineConfig
+    geom: FrameGeometry,
+    planes: list[PlaneState],
+    config: PipelineConfig,
+    seen: Sequence[tuple[int, np.ndarray]] = (),
 ) -> list[SegmentMask]:
-    """Step 3: segments over the non-floor supporting planes."""
+    """Step 3: segments over the non-floor supporting planes; ``seen`` are (plane id,
+    hull) of the planes as observed in this frame (``PlaneUpdate.observed``)."""
     h, w = geom.shape
     support = [p for p in planes if not p.is_floor]
+    seen_hulls: list[list[np.ndarray]] = [[] for _ in support]
+    index = {p.id: i for i, p in enumerate(support)}
+    for pid, hull in seen:
+        if pid in index:
+            seen_hulls[index[pid]].append(hull)
     depth = np.where(geom.depth_m <= config.max_segment_depth_m, geom.depth_m, np.nan)
     points = np.where(np.isfinite(depth)[..., None], geom.points, np.nan)
     structures = vertical_structures(geom.points, geom.normals, min_extent_m=config.max_extent_m)
@@ -252,6 +261,7 @@ def find_segments(
         min_height_m=config.min_height_m,
         viewpoint=geom.viewpoint,
         edge_reach_m=config.edge_reach_m,
+        seen_hulls=seen_hulls,
     )
     return [replace(m, plane=planes.index(support[m.plane])) for m in masks]
 

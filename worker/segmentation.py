@@ -208,8 +208,11 @@ def along_edge(
     past the board, and the hull margin no longer keeps the panels out. Objects standing
     at an edge have most of their points farther in: on the office world this drops 19
     of the 92 non-object segments and no object (precision 0.898 -> 0.911, recall 0.948
-    either way; mOSD and the kitchen unchanged). A book standing against a shelf's side
-    panel, spine to the camera, would be lost.
+    either way; mOSD unchanged; on the kitchen a chair's top rail behind the table).
+    ``segment_frame`` also applies it, tighter (3 cm, 95%), to the plane as seen in the
+    frame itself, where the board and the panel share one pose error: 23 more non-object
+    segments and 2 objects (precision 0.928, recall 0.946). A book standing against a
+    shelf's side panel, spine to the camera, is lost.
 
     With the ``viewpoint``, edges that face the camera do not count: the near edge of a
     plane seen in few frames is where the view ends (a mug at the bottom of the image),
@@ -402,6 +405,7 @@ def segment_frame(
     furniture_rules: bool = True,
     viewpoint: np.ndarray | None = None,
     edge_reach_m: float = 0.1,
+    seen_hulls: list[list[np.ndarray]] | None = None,
 ) -> list[SegmentMask]:
     """Segments of one frame over the map's supporting planes (floors excluded by the caller).
 
@@ -429,6 +433,9 @@ def segment_frame(
     viewpoint, edge_reach_m : a point outside every hull also belongs to a plane whose
         hull it reaches within ``edge_reach_m`` going away from the camera at ``viewpoint``
         (see ``reach_from_camera_side``)
+    seen_hulls : per plane, the hulls of that plane seen in this frame, for the tighter
+        edge test (``along_edge`` with 3 cm, 95%): in one frame the board and the panel
+        at its end share one pose error, so the panel stands right at the board's end
     """
     if not planes:
         return []
@@ -488,6 +495,10 @@ def segment_frame(
             or is_plate(footprint_sides(pts), float(extent[2]))
             or reaches_plane_above(pts, plane, planes)
             or along_edge(pts, planes[plane].hull, viewpoint)
+            or any(
+                along_edge(pts, hull, viewpoint, band_m=0.03, min_fraction=0.95)
+                for hull in (seen_hulls[plane] if seen_hulls else [])
+            )
         ):
             continue
         base = float(np.percentile(height_of[pix], 5))

@@ -29,6 +29,7 @@ from worker.segmentation import (
     merge_nested,
     reach_from_camera_side,
     reaches_plane_above,
+    segment_frame,
 )
 
 CONFIG = PipelineConfig()
@@ -195,3 +196,24 @@ def test_panels_along_a_board_edge_are_furniture_but_objects_and_the_near_edge_a
     assert not along_edge(at_the_back, board, camera)
     assert not along_edge(at_the_front, board, camera)
     assert along_edge(at_the_front, board)  # without the camera every edge counts
+
+
+def test_a_panel_at_the_end_of_the_board_seen_in_this_frame_is_furniture():
+    """The map's hull of the board reaches 10 cm past its end (pose error over many
+    frames); the board as seen in this frame ends at the panel."""
+    camera = np.array([0.5, -1.0, 1.3])
+    map_board = _plane(1, 0.82, 0, 1, 0, 0.5)
+    seen_board = _plane(1, 0.82, 0, 1, 0, 0.4).hull
+    h, w = 30, 40
+    points = np.full((h, w, 3), np.nan)
+    v, u = np.mgrid[5:25, 5:35]  # a panel's top, 20 cm of it, 2-5 cm above the board
+    points[v, u] = np.stack(
+        [0.2 + 0.2 * (u - 5) / 29, 0.39 + 0.01 * (u % 2), 0.87 - 0.03 * (v - 5) / 19], axis=-1
+    )
+    depth = np.linalg.norm(points - camera, axis=2)
+    masks = segment_frame(points, depth, [map_board], viewpoint=camera, min_points=100)
+    assert len(masks) == 1  # the map's hull alone keeps it
+    masks = segment_frame(
+        points, depth, [map_board], viewpoint=camera, min_points=100, seen_hulls=[[seen_board]]
+    )
+    assert masks == []

@@ -148,7 +148,8 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
             store.planes.save(frame.map_id, changed, update.merged)
     ctx.progress(0.4, "segments")
     with timer.stage("segments"):
-        masks = find_segments(geom, update.planes, config)
+        seen = [(pid, o.hull) for pid, o in zip(update.observed, observations, strict=True)]
+        masks = find_segments(geom, update.planes, config, seen)
     with timer.stage("descriptors"):
         descriptors = [
             describe_segment(geom, m, update.planes[m.plane], i, config)
