@@ -52,19 +52,16 @@ def boundary_distance(xy: np.ndarray, poly: np.ndarray) -> tuple[np.ndarray, np.
     """Distance of each point to the nearest edge of a polygon (inside or outside), and
     that edge's index (edge i runs from vertex i to vertex i + 1)."""
     xy = np.asarray(xy, dtype=np.float64)
-    best = np.full(len(xy), np.inf)
-    nearest = np.full(len(xy), -1, dtype=np.int64)
-    if len(poly) < 2:
-        return best, nearest
+    if len(poly) < 2 or not len(xy):
+        return np.full(len(xy), np.inf), np.full(len(xy), -1, dtype=np.int64)
     a = np.asarray(poly, dtype=np.float64)
     ab = np.roll(a, -1, axis=0) - a
     length2 = np.maximum((ab**2).sum(axis=1), 1e-18)
-    for i, (start, edge, l2) in enumerate(zip(a, ab, length2, strict=True)):
-        t = np.clip((xy - start) @ edge / l2, 0.0, 1.0)
-        d = np.hypot(*(xy - start - t[:, None] * edge).T)
-        closer = d < best
-        best[closer], nearest[closer] = d[closer], i
-    return best, nearest
+    rel = xy[:, None, :] - a[None, :, :]  # (N, E, 2)
+    t = np.clip((rel * ab[None]).sum(axis=2) / length2[None], 0.0, 1.0)
+    d = np.hypot(*np.moveaxis(rel - t[..., None] * ab[None], 2, 0))
+    nearest = d.argmin(axis=1)
+    return d[np.arange(len(xy)), nearest], nearest
 
 
 def intersection_area(a: np.ndarray, b: np.ndarray) -> float:

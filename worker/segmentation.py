@@ -218,7 +218,8 @@ def along_edge(
     plane seen in few frames is where the view ends (a mug at the bottom of the image),
     and the panels are at the back and the sides."""
     hull = np.asarray(hull, dtype=np.float64)
-    d, edge = boundary_distance(points[:, :2], hull)
+    xy = points[:: max(1, len(points) // 256), :2]  # a fraction: a few hundred points do
+    d, edge = boundary_distance(xy, hull)
     near = d < band_m
     if viewpoint is not None and len(hull) >= 3:
         start = hull
