@@ -199,6 +199,7 @@ def along_edge(
     *,
     band_m: float = 0.05,
     min_fraction: float = 0.8,
+    confirm: tuple[np.ndarray, float] | None = None,
 ) -> bool:
     """Whether most of a component lies along the edge of its plane's hull: within
     ``band_m`` of the boundary (either side) for ``min_fraction`` of its points. That is
@@ -210,9 +211,12 @@ def along_edge(
     of the 92 non-object segments and no object (precision 0.898 -> 0.911, recall 0.948
     either way; mOSD unchanged; on the kitchen a chair's top rail behind the table).
     ``segment_frame`` also applies it, tighter (3 cm, 95%), to the plane as seen in the
-    frame itself, where the board and the panel share one pose error: 23 more non-object
-    segments and 2 objects (precision 0.928, recall 0.946). A book standing against a
-    shelf's side panel, spine to the camera, is lost.
+    frame itself, where the board and the panel share one pose error, counting only the
+    edges of that view that run within ``confirm`` (10 cm, the pose error's reach) of the
+    map hull's edge: elsewhere the view of the board ends at the image border or an
+    occluder, not at the board's end (on the tiny world two cans there were lost without
+    this). 6 more non-object segments and no object (precision 0.916, recall 0.948). A
+    book standing against a shelf's side panel, spine to the camera, is lost.
 
     With the ``viewpoint``, edges that face the camera do not count: the near edge of a
     plane seen in few frames is where the view ends (a mug at the bottom of the image),
@@ -227,6 +231,14 @@ def along_edge(
         to_camera = np.asarray(viewpoint, dtype=float)[:2] - start
         facing = vec[:, 0] * to_camera[:, 1] - vec[:, 1] * to_camera[:, 0] < 0  # camera outside
         near &= ~facing[edge]
+    if confirm is not None:  # only edges that run along another hull's edge, all of them
+        other, within_m = confirm
+        steps = np.linspace(0.0, 1.0, 5)
+        sides = np.roll(hull, -1, axis=0) - hull
+        along = hull[:, None, :] + steps[None, :, None] * sides[:, None, :]
+        d_other, _ = boundary_distance(along.reshape(-1, 2), np.asarray(other, dtype=np.float64))
+        runs_along = np.all(d_other.reshape(len(hull), len(steps)) <= within_m, axis=1)
+        near &= np.asarray(runs_along)[edge]
     return bool(np.mean(near) >= min_fraction)
 
 
@@ -435,8 +447,9 @@ def segment_frame(
         hull it reaches within ``edge_reach_m`` going away from the camera at ``viewpoint``
         (see ``reach_from_camera_side``)
     seen_hulls : per plane, the hulls of that plane seen in this frame, for the tighter
-        edge test (``along_edge`` with 3 cm, 95%): in one frame the board and the panel
-        at its end share one pose error, so the panel stands right at the board's end
+        edge test (``along_edge`` with 3 cm, 95%, on the view's edges within 10 cm of the
+        map hull's edge): in one frame the board and the panel at its end share one pose
+        error, so the panel stands right at the board's end
     """
     if not planes:
         return []
@@ -497,7 +510,8 @@ def segment_frame(
             or reaches_plane_above(pts, plane, planes)
             or along_edge(pts, planes[plane].hull, viewpoint)
             or any(
-                along_edge(pts, hull, viewpoint, band_m=0.03, min_fraction=0.95)
+                along_edge(pts, hull, viewpoint, band_m=0.03, min_fraction=0.95,
+                           confirm=(planes[plane].hull, 0.1))  # fmt: skip
                 for hull in (seen_hulls[plane] if seen_hulls else [])
             )
         ):

@@ -199,10 +199,10 @@ def test_panels_along_a_board_edge_are_furniture_but_objects_and_the_near_edge_a
 
 
 def test_a_panel_at_the_end_of_the_board_seen_in_this_frame_is_furniture():
-    """The map's hull of the board reaches 10 cm past its end (pose error over many
+    """The map's hull of the board reaches 8 cm past its end (pose error over many
     frames); the board as seen in this frame ends at the panel."""
     camera = np.array([0.5, -1.0, 1.3])
-    map_board = _plane(1, 0.82, 0, 1, 0, 0.5)
+    map_board = _plane(1, 0.82, 0, 1, 0, 0.48)
     seen_board = _plane(1, 0.82, 0, 1, 0, 0.4).hull
     h, w = 30, 40
     points = np.full((h, w, 3), np.nan)
@@ -217,3 +217,12 @@ def test_a_panel_at_the_end_of_the_board_seen_in_this_frame_is_furniture():
         points, depth, [map_board], viewpoint=camera, min_points=100, seen_hulls=[[seen_board]]
     )
     assert masks == []
+    # where this frame's view of the board ends far inside the map's hull (the image
+    # border, an occluder), its edge is not the board's end: a thin object there stays
+    points[..., 1] -= 0.2
+    depth = np.linalg.norm(points - camera, axis=2)
+    view_limited = _plane(1, 0.82, 0, 1, 0, 0.2).hull
+    masks = segment_frame(
+        points, depth, [map_board], viewpoint=camera, min_points=100, seen_hulls=[[view_limited]]
+    )
+    assert len(masks) == 1
