@@ -7,9 +7,9 @@ components in the image; components with too few points or larger than the size 
 Departures from the paper, each measured on the office world (192 frames, 50-50 rule, run
 in-process, 2026-12-14) and on the real mOSD scenes:
 - only the far side of a depth jump is masked, two pixels deep (``depth_edges``), and an
-  inside seen over a rim is joined to its outside (``merge_nested``): mugs and bowls were
-  cut in two, which the 50-50 rule counts as wrong (Mason 2014 counts such partial
-  segments as good);
+  inside seen over a rim is joined to its outside (``merge_nested``, also when it lies
+  behind the outside across the line of sight): mugs and bowls were cut in two, which
+  the 50-50 rule counts as wrong (Mason 2014 counts such partial segments as good);
 - the floating test accepts a base hidden by a nearer occluder or by the object itself;
 - shelf panels (filling the gap to the board above), strips, tall thin plates and
   components along the edge of their plane's hull are furniture;
@@ -277,15 +277,27 @@ def merge_nested(
     slack_m: float = 0.02,
     min_overlap: float = 0.25,
     max_holder_m: float = 0.35,
+    viewpoint: np.ndarray | None = None,
+    max_floor: float = 0.5,
+    depth_factor: float = 1.3,
 ) -> list[np.ndarray]:
-    """Join a piece to a bigger, nearer one that holds it: its map-frame z range (widened by
-    ``slack_m``) lies in the bigger one's, ``min_overlap`` of its x-y box lies in the bigger
-    one's, it is farther from the camera, and the two touch in the image. That is the inside
-    of a mug or bowl seen over its front rim, which the rim's depth jump cuts from the
-    outside. Objects side by side overlap in x-y only partly, one standing on another sits
-    above it in z, and an object in front of a panel is nearer than the panel, so none of
-    these is joined. The holder must be vessel-sized (``max_holder_m`` across in x-y): an
-    object never joins a piece of furniture behind it."""
+    """Join a piece to a nearer one that holds it: the inside of a mug or bowl seen over
+    its front rim, which the rim's depth jump cuts from the outside. Both: the farther
+    piece's map-frame z range (widened by ``slack_m``) lies in the nearer one's, and the
+    two touch in the image. Then either the farther piece is not bigger and ``min_overlap``
+    of its x-y box lies in the nearer one's, or, with the ``viewpoint``, it lies behind the
+    nearer one across the line of sight (``_behind_within``: seen from the front, a
+    vessel's outside covers only the front half of its footprint, so the x-y boxes may not
+    overlap) and its lowest point is in the lower ``max_floor`` of the nearer one's height
+    (a vessel's floor is seen near the table; a box standing behind another shows only its
+    part above the front one). Objects side by side overlap in x-y only partly, one
+    standing on another sits above it in z, and an object in front of a panel is nearer
+    than the panel, so none of these is joined. The holder must be vessel-sized
+    (``max_holder_m`` across in x-y): an object never joins a piece of furniture behind it.
+
+    The second test: mOSD precision 0.939 -> 0.990 (a pot and mugs were two segments),
+    recall 0.908 either way; office precision 0.916 -> 0.925 (17 bowls were two segments),
+    recall 0.948 -> 0.946 (a can or bottle behind a bowl or mug, 4 of 1,249 objects)."""
     if len(pieces) < 2:
         return pieces
     lo = np.array([np.nanmin(flat_points[p], axis=0) for p in pieces])
@@ -293,30 +305,69 @@ def merge_nested(
     box = np.array([pixel_box(p, width) for p in pieces])  # exclusive upper ends
     depth = np.array([np.nanmedian(flat_depth[p]) for p in pieces])
     joins: list[tuple[int, int]] = []
-    by_size = sorted(range(len(pieces)), key=lambda i: -len(pieces[i]))
     small = np.hypot(*(hi[:, :2] - lo[:, :2]).T) <= max_holder_m
-    for a_rank, a in enumerate(by_size):
-        if not small[a]:
-            continue
-        for b in by_size[a_rank + 1 :]:  # b is not bigger than a
+    for a in np.flatnonzero(small):  # a holds, b is held
+        for b in range(len(pieces)):
+            if b == a or not depth[b] > depth[a]:
+                continue
             within_z = lo[b, 2] >= lo[a, 2] - slack_m and hi[b, 2] <= hi[a, 2] + slack_m
-            over = np.clip(
-                np.minimum(hi[a, :2], hi[b, :2]) - np.maximum(lo[a, :2], lo[b, :2]), 0, None
-            )
-            area_b = np.prod(np.maximum(hi[b, :2] - lo[b, :2], 1e-3))
-            inside = within_z and float(np.prod(over)) >= min_overlap * area_b
             touch = (  # the image boxes are at most 2 pixels apart
                 box[b, 0] <= box[a, 2] + 1
                 and box[a, 0] <= box[b, 2] + 1
                 and box[b, 1] <= box[a, 3] + 1
                 and box[a, 1] <= box[b, 3] + 1
             )
-            if inside and touch and depth[b] > depth[a]:
-                joins.append((a, b))
+            if not (within_z and touch):
+                continue
+            over = np.clip(
+                np.minimum(hi[a, :2], hi[b, :2]) - np.maximum(lo[a, :2], lo[b, :2]), 0, None
+            )
+            area_b = np.prod(np.maximum(hi[b, :2] - lo[b, :2], 1e-3))
+            inside = len(pieces[b]) <= len(pieces[a]) and float(np.prod(over)) >= (
+                min_overlap * area_b
+            )
+            if not inside and viewpoint is not None:
+                floor = (lo[b, 2] - lo[a, 2]) / max(hi[a, 2] - lo[a, 2], 1e-3)
+                inside = floor <= max_floor and _behind_within(
+                    flat_points[pieces[a]], flat_points[pieces[b]], viewpoint,
+                    min_overlap=min_overlap, slack_m=slack_m, depth_factor=depth_factor,
+                )  # fmt: skip
+            if inside:
+                joins.append((int(a), b))
     groups: dict[int, list[np.ndarray]] = {}
     for label, p in zip(components(len(pieces), np.array(joins)), pieces, strict=True):
         groups.setdefault(int(label), []).append(p)
     return [np.concatenate(g) if len(g) > 1 else g[0] for g in groups.values()]
+
+
+def _behind_within(
+    near: np.ndarray,
+    far: np.ndarray,
+    viewpoint: np.ndarray,
+    *,
+    min_overlap: float,
+    slack_m: float,
+    depth_factor: float,
+) -> bool:
+    """Whether ``far`` lies behind ``near`` seen from ``viewpoint``, in horizontal
+    coordinates along and across the line of sight to ``near``: ``min_overlap`` of its
+    width across lies within ``near``'s, and it ends within ``depth_factor`` times
+    ``near``'s width behind ``near``'s front (a round vessel is as deep as it is wide; its
+    outside is seen a little narrower than it is)."""
+    near, far = near[np.isfinite(near).all(axis=1), :2], far[np.isfinite(far).all(axis=1), :2]
+    ahead = near.mean(axis=0) - np.asarray(viewpoint, dtype=float)[:2]
+    ahead /= max(float(np.linalg.norm(ahead)), 1e-9)
+    across = np.array([-ahead[1], ahead[0]])
+    a_along, a_across = near @ ahead, near @ across
+    b_along, b_across = far @ ahead, far @ across
+    wide = float(a_across.max() - a_across.min())
+    shared = min(a_across.max(), b_across.max()) - max(a_across.min(), b_across.min())
+    b_wide = max(float(b_across.max() - b_across.min()), 1e-3)
+    return bool(
+        shared >= min_overlap * b_wide
+        and b_along.min() >= a_along.min() - slack_m
+        and b_along.max() <= a_along.min() + depth_factor * wide + slack_m
+    )
 
 
 def base_hidden(
@@ -493,7 +544,7 @@ def segment_frame(
         if counts[label] >= max(1, min_points // 4)
     ]
     if far_side_edges:
-        pieces = merge_nested(pieces, flat, depth_m.reshape(-1), w)
+        pieces = merge_nested(pieces, flat, depth_m.reshape(-1), w, viewpoint=viewpoint)
     segments = []
     for pix in pieces:
         if len(pix) < min_points:
@@ -510,8 +561,14 @@ def segment_frame(
             or reaches_plane_above(pts, plane, planes)
             or along_edge(pts, planes[plane].hull, viewpoint)
             or any(
-                along_edge(pts, hull, viewpoint, band_m=0.03, min_fraction=0.95,
-                           confirm=(planes[plane].hull, 0.1))  # fmt: skip
+                along_edge(
+                    pts,
+                    hull,
+                    viewpoint,
+                    band_m=0.03,
+                    min_fraction=0.95,
+                    confirm=(planes[plane].hull, 0.1),
+                )  # fmt: skip
                 for hull in (seen_hulls[plane] if seen_hulls else [])
             )
         ):

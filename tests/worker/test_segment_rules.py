@@ -226,3 +226,26 @@ def test_a_panel_at_the_end_of_the_board_seen_in_this_frame_is_furniture():
         points, depth, [map_board], viewpoint=camera, min_points=100, seen_hulls=[[view_limited]]
     )
     assert len(masks) == 1
+
+
+def test_inside_seen_behind_a_vessels_front_wall_joins_but_a_box_behind_does_not():
+    """Seen from the front, a bowl's outside covers only the front half of its footprint
+    and its inside lies behind, so their x-y boxes do not overlap."""
+    w = 10
+    points = np.full((100, 3), np.nan)
+    depth = np.full(100, np.nan)
+    inside = np.arange(0, 40)  # rows 0-3: the inside, farther, and bigger
+    outside = np.arange(40, 70)  # rows 4-6: the front wall, nearer
+    points[outside] = np.c_[np.linspace(-0.05, 0.05, 30), np.linspace(-0.05, -0.01, 30),
+                            np.linspace(0.0, 0.08, 30)]  # fmt: skip
+    points[inside] = np.c_[np.linspace(-0.045, 0.045, 40), np.linspace(0.0, 0.05, 40),
+                           np.linspace(0.01, 0.08, 40)]  # fmt: skip
+    depth[outside], depth[inside] = 1.0, 1.05
+    camera = np.array([0.0, -2.0, 1.5])
+    assert len(merge_nested([outside, inside], points, depth, w, viewpoint=camera)) == 1
+    assert len(merge_nested([outside, inside], points, depth, w)) == 2  # x-y boxes apart
+    points[inside, 2] = np.linspace(0.05, 0.08, 40)  # only its top shows: a box behind
+    assert len(merge_nested([outside, inside], points, depth, w, viewpoint=camera)) == 2
+    points[inside, 2] = np.linspace(0.01, 0.08, 40)
+    points[inside, 1] += 0.1  # farther behind than the front wall is wide
+    assert len(merge_nested([outside, inside], points, depth, w, viewpoint=camera)) == 2
