@@ -280,6 +280,7 @@ def merge_nested(
     viewpoint: np.ndarray | None = None,
     max_floor: float = 0.5,
     depth_factor: float = 1.3,
+    max_overhang: float = 0.15,
 ) -> list[np.ndarray]:
     """Join a piece to a nearer one that holds it: the inside of a mug or bowl seen over
     its front rim, which the rim's depth jump cuts from the outside. Both: the farther
@@ -290,14 +291,18 @@ def merge_nested(
     vessel's outside covers only the front half of its footprint, so the x-y boxes may not
     overlap) and its lowest point is in the lower ``max_floor`` of the nearer one's height
     (a vessel's floor is seen near the table; a box standing behind another shows only its
-    part above the front one). Objects side by side overlap in x-y only partly, one
-    standing on another sits above it in z, and an object in front of a panel is nearer
-    than the panel, so none of these is joined. The holder must be vessel-sized
-    (``max_holder_m`` across in x-y): an object never joins a piece of furniture behind it.
+    part above the front one), and its image columns lie within the nearer one's, give or
+    take ``max_overhang`` of its width (an inside is seen over the rim, framed by the
+    outside; a box behind a box shows on both sides of it, learn0). Objects side by side
+    overlap in x-y only partly, one standing on another sits above it in z, and an object
+    in front of a panel is nearer than the panel, so none of these is joined. The holder
+    must be vessel-sized (``max_holder_m`` across in x-y): an object never joins a piece
+    of furniture behind it.
 
-    The second test: mOSD precision 0.939 -> 0.990 (a pot and mugs were two segments),
-    recall 0.908 either way; office precision 0.916 -> 0.925 (17 bowls were two segments),
-    recall 0.948 -> 0.946 (a can or bottle behind a bowl or mug, 4 of 1,249 objects)."""
+    The second test: mOSD precision 0.939 -> 0.991 (a pot and mugs were two segments),
+    recall 0.908 either way; office precision 0.916 -> 0.924 (bowls were two segments),
+    recall 0.948 either way. Without the framing it also joined two boxes in learn0 and a
+    can or bottle standing just behind a bowl or mug (4 of 1,249 office objects)."""
     if len(pieces) < 2:
         return pieces
     lo = np.array([np.nanmin(flat_points[p], axis=0) for p in pieces])
@@ -328,7 +333,9 @@ def merge_nested(
             )
             if not inside and viewpoint is not None:
                 floor = (lo[b, 2] - lo[a, 2]) / max(hi[a, 2] - lo[a, 2], 1e-3)
-                inside = floor <= max_floor and _behind_within(
+                spare = max_overhang * (box[a, 2] - box[a, 0])  # seen over the rim, so
+                framed = box[b, 0] >= box[a, 0] - spare and box[b, 2] <= box[a, 2] + spare
+                inside = framed and floor <= max_floor and _behind_within(
                     flat_points[pieces[a]], flat_points[pieces[b]], viewpoint,
                     min_overlap=min_overlap, slack_m=slack_m, depth_factor=depth_factor,
                 )  # fmt: skip

@@ -249,3 +249,9 @@ def test_inside_seen_behind_a_vessels_front_wall_joins_but_a_box_behind_does_not
     points[inside, 2] = np.linspace(0.01, 0.08, 40)
     points[inside, 1] += 0.1  # farther behind than the front wall is wide
     assert len(merge_nested([outside, inside], points, depth, w, viewpoint=camera)) == 2
+    points[inside, 1] -= 0.1
+    wall = points[outside].copy()
+    narrow = np.array([v * w + u for v in range(4, 9) for u in range(2, 8)])  # columns 2-7
+    points[narrow], depth[narrow] = wall, 1.0  # the same wall, seen narrower in the image
+    # the farther piece shows on both sides of the nearer one: not framed by a rim
+    assert len(merge_nested([narrow, inside], points, depth, w, viewpoint=camera)) == 2
