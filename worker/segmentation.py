@@ -18,8 +18,9 @@ in-process, 2026-12-14) and on the real mOSD scenes:
 - points up to 10 cm in front of a hull, on the camera side, belong to its plane
   (``reach_from_camera_side``): objects at the near edge of the view. mOSD recall 0.892 ->
   0.908 (visible objects), office precision 0.897 -> 0.899, recall 0.946 -> 0.948.
-Together: office precision 0.686 -> 0.885, recall 0.838 -> 0.946; mOSD precision
-0.989 -> 0.991, recall 0.639 -> 0.782 (docs/benchmarks.md). The office association got
+Together: office precision 0.686 -> 0.924, recall 0.838 -> 0.948; mOSD, scored per label
+as first measured, 0.989 / 0.639 -> 0.991 / 0.776, and against the visible objects now
+0.991 / 0.908 (docs/benchmarks.md). The office association got
 worse with them (more shelf objects found, more places reused between sessions); see the
 height test on instance edges in ``worker/association.py``."""
 
@@ -225,10 +226,9 @@ def along_edge(
     xy = points[:: max(1, len(points) // 256), :2]  # a fraction: a few hundred points do
     d, edge = boundary_distance(xy, hull)
     near = d < band_m
-    if viewpoint is not None and len(hull) >= 3:
-        start = hull
+    if viewpoint is not None and len(hull) >= 3:  # hulls are counter-clockwise
         vec = np.roll(hull, -1, axis=0) - hull
-        to_camera = np.asarray(viewpoint, dtype=float)[:2] - start
+        to_camera = np.asarray(viewpoint, dtype=float)[:2] - hull
         facing = vec[:, 0] * to_camera[:, 1] - vec[:, 1] * to_camera[:, 0] < 0  # camera outside
         near &= ~facing[edge]
     if confirm is not None:  # only edges that run along another hull's edge, all of them
