@@ -16,6 +16,7 @@ import numpy as np
 from models.frames import FrameAccepted
 from service.client import Client
 from sim.tum import Camera, read_camera, read_sequence
+from worker.clustering.graph import components
 from worker.geometry import matrix_to_quaternion
 
 
@@ -105,23 +106,19 @@ class LabelledScene:
         join them, unless ``join_hidden``."""
         parts = self.part_masks()
         labels = sorted(parts)
-        root = {k: k for k in labels}
-
-        def find(k: int) -> int:
-            while root[k] != k:
-                k = root[k]
-            return k
-
         near = np.ones((7, 7), np.uint8)
+        pairs = []
         for i, a in enumerate(labels):
             grown = cv2.dilate(parts[a].astype(np.uint8), near) > 0
-            for b in labels[i + 1 :]:
+            for j in range(i + 1, len(labels)):
+                b = labels[j]
                 if a // 10 == b // 10 and (join_hidden or bool((grown & parts[b]).any())):
-                    root[find(b)] = find(a)
+                    pairs.append((i, j))
         objects: dict[int, np.ndarray] = {}
-        for k in labels:
-            r = find(k)
-            objects[r] = objects[r] | parts[k] if r in objects else parts[k]
+        first: dict[int, int] = {}  # component -> its lowest label (labels are sorted)
+        for label, comp in zip(labels, components(len(labels), np.array(pairs)), strict=True):
+            key = first.setdefault(int(comp), label)
+            objects[key] = objects[key] | parts[label] if key in objects else parts[label]
         return objects
 
 
