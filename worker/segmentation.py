@@ -193,52 +193,63 @@ def is_strip(extent: np.ndarray, *, max_thin_m: float = 0.05, min_long_m: float 
     return bool(e[1] < max_thin_m and e[2] > min_long_m)
 
 
-def along_edge(
-    points: np.ndarray,
+def counted_edges(
     hull: np.ndarray,
     viewpoint: np.ndarray | None = None,
-    *,
-    band_m: float = 0.05,
-    min_fraction: float = 0.8,
     confirm: tuple[np.ndarray, float] | None = None,
-) -> bool:
-    """Whether most of a component lies along the edge of its plane's hull: within
-    ``band_m`` of the boundary (either side) for ``min_fraction`` of its points. That is
-    the furniture at a board's end: the tops of a shelf's side and back panels rising
-    above its top board, or a panel piece between two boards. The hull is the union of
-    the board as seen from many poses, so localization error grows it a few centimetres
-    past the board, and the hull margin no longer keeps the panels out. Objects standing
-    at an edge have most of their points farther in: on the office world this drops 19
-    of the 92 non-object segments and no object (precision 0.898 -> 0.911, recall 0.948
-    either way; mOSD unchanged; on the kitchen a chair's top rail behind the table).
-    ``segment_frame`` also applies it, tighter (3 cm, 95%), to the plane as seen in the
-    frame itself, where the board and the panel share one pose error, counting only the
-    edges of that view that run within ``confirm`` (10 cm, the pose error's reach) of the
-    map hull's edge: elsewhere the view of the board ends at the image border or an
-    occluder, not at the board's end (on the tiny world two cans there were lost without
-    this). 6 more non-object segments and no object (precision 0.916, recall 0.948). A
-    book standing against a shelf's side panel, spine to the camera, is lost.
-
-    With the ``viewpoint``, edges that face the camera do not count: the near edge of a
-    plane seen in few frames is where the view ends (a mug at the bottom of the image),
-    and the panels are at the back and the sides."""
+) -> np.ndarray:
+    """Which edges of a counter-clockwise hull ``along_edge`` counts (edge i runs from
+    vertex i to vertex i + 1). With the ``viewpoint``, not those that face the camera:
+    the near edge of a plane seen in few frames is where the view ends (a mug at the bottom
+    of the image), and the panels are at the back and the sides. With ``confirm`` (another
+    hull, a distance), only those that run within that distance of the other hull's edge
+    along their whole length."""
     hull = np.asarray(hull, dtype=np.float64)
-    xy = points[:: max(1, len(points) // 256), :2]  # a fraction: a few hundred points do
-    d, edge = boundary_distance(xy, hull)
-    near = d < band_m
-    if viewpoint is not None and len(hull) >= 3:  # hulls are counter-clockwise
+    counted = np.ones(len(hull), dtype=bool)
+    if viewpoint is not None and len(hull) >= 3:
         vec = np.roll(hull, -1, axis=0) - hull
         to_camera = np.asarray(viewpoint, dtype=float)[:2] - hull
-        facing = vec[:, 0] * to_camera[:, 1] - vec[:, 1] * to_camera[:, 0] < 0  # camera outside
-        near &= ~facing[edge]
-    if confirm is not None:  # only edges that run along another hull's edge, all of them
+        counted &= vec[:, 0] * to_camera[:, 1] - vec[:, 1] * to_camera[:, 0] >= 0
+    if confirm is not None:
         other, within_m = confirm
         steps = np.linspace(0.0, 1.0, 5)
         sides = np.roll(hull, -1, axis=0) - hull
         along = hull[:, None, :] + steps[None, :, None] * sides[:, None, :]
         d_other, _ = boundary_distance(along.reshape(-1, 2), np.asarray(other, dtype=np.float64))
-        runs_along = np.all(d_other.reshape(len(hull), len(steps)) <= within_m, axis=1)
-        near &= np.asarray(runs_along)[edge]
+        counted &= np.all(d_other.reshape(len(hull), len(steps)) <= within_m, axis=1)
+    return counted
+
+
+def along_edge(
+    points: np.ndarray,
+    hull: np.ndarray,
+    counted: np.ndarray | None = None,
+    *,
+    band_m: float = 0.05,
+    min_fraction: float = 0.8,
+) -> bool:
+    """Whether most of a component lies along the edge of its plane's hull: within
+    ``band_m`` of a ``counted`` edge (``counted_edges``; all edges if None), either side,
+    for ``min_fraction`` of its points. That is the furniture at a board's end: the tops
+    of a shelf's side and back panels rising above its top board, or a panel piece between
+    two boards. The hull is the union of the board as seen from many poses, so
+    localization error grows it a few centimetres past the board, and the hull margin no
+    longer keeps the panels out. Objects standing at an edge have most of their points
+    farther in: on the office world this drops 19 of the 92 non-object segments and no
+    object (precision 0.898 -> 0.911, recall 0.948 either way; mOSD unchanged; on the
+    kitchen a chair's top rail behind the table). ``segment_frame`` also applies it,
+    tighter (3 cm, 95%), to the plane as seen in the frame itself, where the board and the
+    panel share one pose error, counting only the edges of that view that run within 10 cm
+    (the pose error's reach) of the map hull's edge: elsewhere the view of the board ends
+    at the image border or an occluder, not at the board's end (on the tiny world two cans
+    there were lost without this). 6 more non-object segments and no object (precision
+    0.916, recall 0.948). A book standing against a shelf's side panel, spine to the
+    camera, is lost."""
+    xy = points[:: max(1, len(points) // 256), :2]  # a fraction: a few hundred points do
+    d, edge = boundary_distance(xy, np.asarray(hull, dtype=np.float64))
+    near = d < band_m
+    if counted is not None:
+        near &= counted[edge]
     return bool(np.mean(near) >= min_fraction)
 
 
@@ -552,6 +563,12 @@ def segment_frame(
     ]
     if far_side_edges:
         pieces = merge_nested(pieces, flat, depth_m.reshape(-1), w, viewpoint=viewpoint)
+    # the hull edges the edge tests count depend on the hull and the camera, not on a piece
+    map_edges = [counted_edges(p.hull, viewpoint) for p in planes]
+    seen_edges = [
+        [(hull, counted_edges(hull, viewpoint, confirm=(p.hull, 0.1))) for hull in seen]
+        for p, seen in zip(planes, seen_hulls or [[] for _ in planes], strict=True)
+    ]
     segments = []
     for pix in pieces:
         if len(pix) < min_points:
@@ -566,17 +583,10 @@ def segment_frame(
             is_strip(extent)
             or is_plate(footprint_sides(pts), float(extent[2]))
             or reaches_plane_above(pts, plane, planes)
-            or along_edge(pts, planes[plane].hull, viewpoint)
+            or along_edge(pts, planes[plane].hull, map_edges[plane])
             or any(
-                along_edge(
-                    pts,
-                    hull,
-                    viewpoint,
-                    band_m=0.03,
-                    min_fraction=0.95,
-                    confirm=(planes[plane].hull, 0.1),
-                )  # fmt: skip
-                for hull in (seen_hulls[plane] if seen_hulls else [])
+                along_edge(pts, hull, counted, band_m=0.03, min_fraction=0.95)
+                for hull, counted in seen_edges[plane]
             )
         ):
             continue

@@ -22,6 +22,7 @@ from worker.polygons import boundary_distance, convex_hull
 from worker.segmentation import (
     along_edge,
     base_hidden,
+    counted_edges,
     depth_edges,
     footprint_sides,
     is_plate,
@@ -190,11 +191,12 @@ def test_panels_along_a_board_edge_are_furniture_but_objects_and_the_near_edge_a
     mug = cloud(0.45, 0.53, 0.15, 0.23)
     at_the_back = cloud(0.45, 0.53, 0.30, 0.38)  # a can pushed to the back: half within 5 cm
     at_the_front = cloud(0.45, 0.53, 0.0, 0.04)  # where the view of the board may end
-    assert along_edge(back_panel_top, board, camera)
-    assert along_edge(side_panel_top, board, camera)
-    assert not along_edge(mug, board, camera)
-    assert not along_edge(at_the_back, board, camera)
-    assert not along_edge(at_the_front, board, camera)
+    counted = counted_edges(board, camera)
+    assert along_edge(back_panel_top, board, counted)
+    assert along_edge(side_panel_top, board, counted)
+    assert not along_edge(mug, board, counted)
+    assert not along_edge(at_the_back, board, counted)
+    assert not along_edge(at_the_front, board, counted)
     assert along_edge(at_the_front, board)  # without the camera every edge counts
 
 
