@@ -152,7 +152,7 @@ class Candidate:
     class_id: int | None
     hull: np.ndarray
     dims: tuple[float, float, float]
-    top_z: float  # the highest point, map frame
+    top_z: float | None  # the highest point, map frame (None: a document without it)
     view_depth_m: float
     pixels_per_metre: float
     raw: dict[str, Any] = field(repr=False)
@@ -187,7 +187,7 @@ def candidate(doc: dict[str, Any], store: Store | None = None) -> Candidate:
         class_id=doc.get("class_id") or None,
         hull=np.asarray(doc["hull"], dtype=np.float64),
         dims=(float(dims["height"]), float(dims["width"]), float(dims["depth"])),
-        top_z=float(doc["aabb_max"]["z"]) if "aabb_max" in doc else float("nan"),
+        top_z=float(doc["aabb_max"]["z"]) if "aabb_max" in doc else None,
         view_depth_m=float(doc["view_depth_m"]),
         pixels_per_metre=float(doc["pixels_per_metre"]),
         raw=doc,
