@@ -27,7 +27,7 @@ from service.client import Client
 from service.embedded import discover
 from service.images import encode_color_png, encode_depth_png
 from service.store.cells import SEGMENTS_PER_CELL
-from service.store.shapes import SEGMENTS_PER_BUCKET, bucket
+from service.store.shapes import SEGMENTS_PER_BUCKET, ShapeEntry, bucket, encode_entry
 from sim.patrol import render_patrol
 from sim.robot import frame_meta
 from sim.scenario import build_scenario
@@ -72,7 +72,9 @@ class Filler:
 
     def fill(self, target: int, *, with_descriptors: bool, batch: int = 500) -> None:
         while self.count < target:
-            segs, descs, cells, shapes, instances, classes = [], [], {}, {}, [], []
+            segs, descs, instances, classes = [], [], [], []
+            cells: dict[str, list[Any]] = {}
+            shapes: dict[str, list[Any]] = {}
             for _ in range(min(batch, target - self.count)):
                 t = random.choice(self.templates)
                 obj = self.next_object // 20  # 20 sightings per filler object
@@ -94,7 +96,8 @@ class Filler:
                     cells.setdefault(f"{MAP}|{c}", []).append(sid)
                 dims = (t["dims"]["height"], t["dims"]["width"], t["dims"]["depth"])
                 key = "|".join(str(v) for v in bucket(dims))
-                shapes.setdefault(f"{MAP}|{key}", []).append(sid)
+                entry = ShapeEntry(sid, dims, t["view_depth_m"], doc["stamp"])
+                shapes.setdefault(f"{MAP}|{key}", []).append(encode_entry(entry))
                 if self.next_object % 20 == 0:
                     sighting = {"stamp": doc["stamp"], "map_id": MAP, "position": doc["centroid"],
                                 "plane_id": doc["plane_id"], "frame_id": doc["frame_id"],
@@ -115,8 +118,9 @@ class Filler:
             _push_ids(self.db["shape_index"], shapes, SEGMENTS_PER_BUCKET)
 
 
-def _push_ids(coll: Any, ids: dict[str, list[str]], keep: int) -> None:
-    """Append segment ids to index documents, keeping the newest ``keep`` as the store does."""
+def _push_ids(coll: Any, ids: dict[str, list[Any]], keep: int) -> None:
+    """Append entries (segment ids, or shape entries) to index documents, keeping the newest
+    ``keep`` as the store does."""
     push = {k: {"$push": {"segs": {"$each": v, "$slice": -keep}}} for k, v in ids.items()}
     coll.bulk_write([UpdateOne({"_id": k}, u, upsert=True) for k, u in push.items()], ordered=False)
 

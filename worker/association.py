@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from worker.descriptors import HIST_BINS, VOXEL_BITS
+from worker.descriptors import HIST_BINS, VOXEL_BITS, voxel_ijk
 from worker.vfh import chi_square
 
 OVERLAP_FRACTION = 0.1
@@ -117,12 +117,22 @@ def _offsets(radius: int) -> np.ndarray:
     return (di << (2 * VOXEL_BITS)) + (dj << VOXEL_BITS) + dk
 
 
+def _within_box(keys: np.ndarray, ijk: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    return keys[((ijk >= lo) & (ijk <= hi)).all(axis=1)]
+
+
 def _count_near_both(a: np.ndarray, b: np.ndarray, radius: int) -> tuple[int, int]:
     """(voxels of ``a`` with a voxel of ``b`` within ``radius`` in every axis, and the other
     way round) for sorted unique keys: each shifted copy of ``a`` is looked up in ``b`` by
     binary search, and a hit a + o = b also marks that b is near a. (The earlier dense
     occupancy grid with two 3-D dilations gave the same counts at 17% of a worker's time on
-    the office world.)"""
+    the office world.) Only the voxels inside the other set's box grown by ``radius`` can
+    count, so the search is over those alone (neighbouring objects often share none)."""
+    ia, ib = voxel_ijk(a), voxel_ijk(b)
+    a = _within_box(a, ia, ib.min(axis=0) - radius, ib.max(axis=0) + radius)
+    b = _within_box(b, ib, ia.min(axis=0) - radius, ia.max(axis=0) + radius)
+    if len(a) == 0 or len(b) == 0:
+        return 0, 0
     near_a = np.zeros(len(a), dtype=bool)
     near_b = np.zeros(len(b), dtype=bool)
     last = len(b) - 1
@@ -178,38 +188,63 @@ def dimension_ratio(a: tuple[float, float, float], b: tuple[float, float, float]
     return float(min(ratios))
 
 
-@dataclass(frozen=True)
 class PreparedCrop:
-    """A crop at one scale: its masked histogram, and integral images of the bins it uses
-    (a crop rarely uses more than a dozen of the 64 bins, so the integrals stay small)."""
+    """A crop at one scale: its masked histogram and, made on first use, integral images of
+    the bins it uses. Only the larger crop of a pair is swept over, so only it needs the
+    integrals; most crops are the smaller one of most of their pairs and never build them
+    (they are also most of the memory the cache holds)."""
 
-    mask: np.ndarray  # (H, W) bool
-    histogram: np.ndarray  # (64,) counts
-    bins: np.ndarray  # (K,) the bins with any pixel
-    integral: np.ndarray  # (K, H + 1, W + 1)
+    def __init__(self, crop: np.ndarray, histogram: np.ndarray) -> None:
+        self.crop = crop  # RGBA at this scale
+        self.mask = crop[..., 3] > 127  # (H, W) bool
+        self.histogram = histogram  # (64,) counts
+        self.bins = np.flatnonzero(histogram > 1e-6)  # (K,) the bins with any weight
+        self._integral: np.ndarray | None = None
+        self.cached = False  # held by a HistogramMatcher (whose memory count includes it)
+
+    @property
+    def integral(self) -> np.ndarray:
+        """(K, H + 1, W + 1) summed-area tables of the soft-binned pixels, bin by bin."""
+        if self._integral is None:
+            yy, xx = np.nonzero(self.mask)
+            index, weight = soft_bins(self.crop[yy, xx, :3])
+            slot = np.full(HIST_BINS**3, -1)
+            slot[self.bins] = np.arange(len(self.bins))
+            hw = self.mask.size
+            flat = slot[index] * hw + (yy * self.mask.shape[1] + xx)[:, None]
+            used = slot[index] >= 0  # bins of (near) zero total weight are left out
+            counts = np.bincount(flat[used], weight[used], minlength=len(self.bins) * hw)
+            layers = counts.astype(np.float32).reshape(len(self.bins), *self.mask.shape)
+            h, w = self.mask.shape
+            integral = np.zeros((len(self.bins), h + 1, w + 1), dtype=np.float32)
+            integral[:, 1:, 1:] = layers.cumsum(axis=1).cumsum(axis=2)
+            self._integral = integral
+        return self._integral
+
+    @property
+    def nbytes(self) -> int:
+        extra = self._integral.nbytes if self._integral is not None else 0
+        return int(self.crop.nbytes + self.mask.nbytes + self.histogram.nbytes + extra)
 
 
 def soft_bins(rgb: np.ndarray, bins: int = HIST_BINS) -> tuple[np.ndarray, np.ndarray]:
     """Each pixel's weight in the joint RGB histogram, shared between the two nearest bins
     of every channel (linear interpolation between bin centres): 8 (bin, weight) pairs per
-    pixel summing to 1. Returns (bin indices (N, 8), weights (N, 8))."""
+    pixel summing to 1. Returns (bin indices (N, 8), weights (N, 8)); pair p takes the upper
+    bin in channel c where bit c of p is set."""
     x = rgb.astype(np.float32) * bins / 256.0 - 0.5  # position in bin units, centres at k
     lo = np.floor(x)
     frac = x - lo
-    lo_i = np.clip(lo, 0, bins - 1).astype(np.int64)
-    hi_i = np.clip(lo + 1, 0, bins - 1).astype(np.int64)
-    index, weight = [], []
-    for pick in range(8):
-        choose = [(pick >> c) & 1 for c in range(3)]
-        idx = np.zeros(len(rgb), dtype=np.int64)
-        w = np.ones(len(rgb), dtype=np.float32)
-        for c in range(3):
-            side = hi_i[:, c] if choose[c] else lo_i[:, c]
-            idx = idx * bins + side
-            w *= frac[:, c] if choose[c] else 1.0 - frac[:, c]
-        index.append(idx)
-        weight.append(w)
-    return np.stack(index, axis=1), np.stack(weight, axis=1)
+    side = np.stack([np.clip(lo, 0, bins - 1), np.clip(lo + 1, 0, bins - 1)], axis=2)
+    side = side.astype(np.int64)  # (N, channel, lower/upper)
+    share = np.stack([1.0 - frac, frac], axis=2)  # (N, channel, lower/upper)
+    # axes (N, blue, green, red) so that the flattened pair index has red as bit 0
+    index = (side[:, 0, None, None, :] * bins + side[:, 1, None, :, None]) * bins + side[
+        :, 2, :, None, None
+    ]
+    weight = share[:, 0, None, None, :] * share[:, 1, None, :, None] * share[:, 2, :, None, None]
+    n = len(rgb)
+    return index.reshape(n, 8), weight.reshape(n, 8).astype(np.float32)
 
 
 def _prepare(crop: np.ndarray, scale: float, max_side: int) -> PreparedCrop:
@@ -218,23 +253,10 @@ def _prepare(crop: np.ndarray, scale: float, max_side: int) -> PreparedCrop:
     if scale < 1.0:
         size = (max(1, round(w * scale)), max(1, round(h * scale)))
         crop = cv2.resize(crop, size, interpolation=cv2.INTER_AREA)
-    mask = crop[..., 3] > 127
-    yy, xx = np.nonzero(mask)
+    yy, xx = np.nonzero(crop[..., 3] > 127)
     index, weight = soft_bins(crop[yy, xx, :3])
-    histogram = np.bincount(index.ravel(), weight.ravel(), minlength=HIST_BINS**3).astype(
-        np.float32
-    )
-    active = np.flatnonzero(histogram > 1e-6)
-    slot = np.full(HIST_BINS**3, -1)
-    slot[active] = np.arange(len(active))
-    hw = mask.size
-    flat = slot[index] * hw + (yy * mask.shape[1] + xx)[:, None]
-    used = slot[index] >= 0  # bins of (near) zero total weight are left out
-    counts = np.bincount(flat[used], weight[used], minlength=len(active) * hw)
-    layers = counts.astype(np.float32).reshape(len(active), *mask.shape)
-    integral = np.zeros((len(active), mask.shape[0] + 1, mask.shape[1] + 1), dtype=np.float32)
-    integral[:, 1:, 1:] = layers.cumsum(axis=1).cumsum(axis=2)
-    return PreparedCrop(mask, histogram, active, integral)
+    histogram = np.bincount(index.ravel(), weight.ravel(), minlength=HIST_BINS**3)
+    return PreparedCrop(crop, histogram.astype(np.float32))
 
 
 def _box_hist(
@@ -263,6 +285,8 @@ class HistogramMatcher:
         self._bytes = 0
 
     def clear(self) -> None:
+        for prepared in self._prepared.values():
+            prepared.cached = False
         self._prepared.clear()
         self._bytes = 0
 
@@ -277,11 +301,25 @@ class HistogramMatcher:
             self._prepared.move_to_end(slot)
             return found
         prepared = self._prepared[slot] = _prepare(crop, scale, self.max_side_px)
-        self._bytes += prepared.integral.nbytes
+        prepared.cached = True
+        self._bytes += prepared.nbytes
+        self._trim()
+        return prepared
+
+    def _trim(self) -> None:
         while self.max_bytes is not None and self._bytes > self.max_bytes and self._prepared:
             _, dropped = self._prepared.popitem(last=False)
-            self._bytes -= dropped.integral.nbytes
-        return prepared
+            dropped.cached = False
+            self._bytes -= dropped.nbytes
+
+    def _integral(self, prepared: PreparedCrop) -> np.ndarray:
+        """``prepared.integral``, counting its memory when it is built for a cached crop."""
+        before = prepared.nbytes
+        integral = prepared.integral
+        if prepared.cached:
+            self._bytes += prepared.nbytes - before
+            self._trim()
+        return integral
 
     def distance(
         self,
@@ -320,7 +358,7 @@ class HistogramMatcher:
         dxs = np.arange(0, max(wb - wa, 0) + 1, self.stride_px)
         dy, dx = (g.reshape(-1) for g in np.meshgrid(dys, dxs, indexing="ij"))
         y1, x1 = np.minimum(dy + ha, hb), np.minimum(dx + wa, wb)
-        hist_b = _box_hist(b.integral, dy, dx, y1, x1)  # (K_b, windows)
+        hist_b = _box_hist(self._integral(b), dy, dx, y1, x1)  # (K_b, windows)
         nb = hist_b.sum(axis=0)
         ok = nb >= MIN_WINDOW_COVERAGE * na_total
         if not ok.any():

@@ -31,8 +31,9 @@ def voxel_keys(points: np.ndarray, voxel_m: float = 0.01) -> np.ndarray:
     return np.unique(keys)
 
 
-def voxel_centres(keys: np.ndarray, voxel_m: float = 0.01) -> np.ndarray:
-    ijk = np.stack(
+def voxel_ijk(keys: np.ndarray) -> np.ndarray:
+    """(N, 3) integer grid coordinates (offset by VOXEL_OFFSET) of voxel keys."""
+    return np.stack(
         [
             (keys >> (2 * VOXEL_BITS)) & VOXEL_MASK,
             (keys >> VOXEL_BITS) & VOXEL_MASK,
@@ -40,7 +41,10 @@ def voxel_centres(keys: np.ndarray, voxel_m: float = 0.01) -> np.ndarray:
         ],
         axis=1,
     )
-    return (ijk - VOXEL_OFFSET + 0.5) * voxel_m
+
+
+def voxel_centres(keys: np.ndarray, voxel_m: float = 0.01) -> np.ndarray:
+    return (voxel_ijk(keys) - VOXEL_OFFSET + 0.5) * voxel_m
 
 
 def encode_keys(keys: np.ndarray) -> bytes:

@@ -80,8 +80,18 @@ def near(points: np.ndarray, centres: np.ndarray, radius_m: float) -> np.ndarray
         return np.arange(len(points))
     xy = np.asarray(points[:, :2], dtype=np.float32)
     c = np.asarray(centres, dtype=np.float32)[:, :2]
-    d2 = ((xy[:, None, :] - c[None, :, :]) ** 2).sum(axis=2).min(axis=1)
-    return np.flatnonzero(d2 <= radius_m**2)
+    # only points in the centres' box grown by the radius can be near one; then one pass per
+    # centre (a frame has a few dozen at most) instead of an (N, C) distance table
+    lo, hi = c.min(axis=0) - radius_m, c.max(axis=0) + radius_m
+    inside = np.flatnonzero(
+        (xy[:, 0] >= lo[0]) & (xy[:, 0] <= hi[0]) & (xy[:, 1] >= lo[1]) & (xy[:, 1] <= hi[1])
+    )
+    x, y = xy[inside, 0], xy[inside, 1]
+    keep = np.zeros(len(inside), dtype=bool)
+    r2 = np.float32(radius_m**2)
+    for cx, cy in c:
+        keep |= (x - cx) ** 2 + (y - cy) ** 2 <= r2
+    return inside[keep]
 
 
 class PreparedCloud:

@@ -27,6 +27,7 @@ SELECTION_FIELDS = (
     "dims",
     "aabb_max",
     "view_depth_m",
+    "pixels_per_metre",
 )
 #: Fields association reads from the chosen candidate segments.
 ASSOCIATION_FIELDS = (
@@ -131,6 +132,16 @@ class SegmentRepository:
     def descriptor(self, segment_id: str, field: str) -> Any:
         doc = self._descriptors.find_one({"_id": segment_id}, {field: 1})
         return None if doc is None else doc.get(field)
+
+    def descriptors(self, ids: list[str], fields: tuple[str, ...]) -> dict[str, dict[str, Any]]:
+        """{segment id: its ``fields``} from the descriptor documents, for segments whose
+        light fields were already read (the embedded database's cost is per document)."""
+        if not ids or not fields:
+            return {}
+        return {
+            d["_id"]: d
+            for d in self._descriptors.find({"_id": {"$in": ids}}, dict.fromkeys(fields, 1))
+        }
 
     def by_frame(self, frame_id: str, *, public: bool = True) -> list[dict[str, Any]]:
         projection = PUBLIC_EXCLUDE if public else None

@@ -2,11 +2,19 @@
 the most recent segments in it. Class association (Mason 2014 Sec. VI-B) only compares
 segments whose dimensions are each within a ratio V; looking up the neighbouring buckets by
 id keeps that search independent of the size of the map (nx-27017 answers range and
-``$in`` queries on secondary fields with a full scan: 220 ms at 50,000 segments)."""
+``$in`` queries on secondary fields with a full scan: 220 ms at 50,000 segments).
+
+Each entry also carries the segment's dimensions, viewing depth and stamp, which never change,
+so association can drop most incompatible segments before reading any segment document (the
+embedded database's cost is per document read: about 0.35 ms). An entry is one string,
+"id height width depth view_depth stamp" (ids never hold a space; nx-27017 0.8.1 stores
+sub-documents pushed with ``$each`` as JSON text, so they would not round-trip). Entries
+written before that are bare ids and are always read."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from itertools import product
 from typing import Any
 
@@ -36,29 +44,62 @@ def _id(map_id: str, key: tuple[int, int, int]) -> str:
     return f"{map_id}|{key[0]}|{key[1]}|{key[2]}"
 
 
+@dataclass(frozen=True)
+class ShapeEntry:
+    """One indexed segment; ``dims`` and ``view_depth_m`` are None for a bare-id entry."""
+
+    segment_id: str
+    dims: tuple[float, float, float] | None = None
+    view_depth_m: float | None = None
+    stamp: float | None = None
+
+
+def encode_entry(e: ShapeEntry) -> str:
+    assert e.dims is not None and e.view_depth_m is not None and e.stamp is not None
+    h, w, d = e.dims
+    return f"{e.segment_id} {h:.5f} {w:.5f} {d:.5f} {e.view_depth_m:.4f} {e.stamp!r}"
+
+
+def _decode(item: str) -> ShapeEntry:
+    parts = item.split(" ")
+    if len(parts) != 6:  # a bare id (written before the entries carried their shape)
+        return ShapeEntry(parts[0])
+    h, w, d, z, t = (float(x) for x in parts[1:])
+    return ShapeEntry(parts[0], (h, w, d), z, t)
+
+
 class ShapeIndexRepository:
     def __init__(self, db: Database[dict[str, Any]]) -> None:
         self._col = db["shape_index"]
 
-    def add(self, map_id: str, segments: dict[str, tuple[float, float, float]]) -> None:
-        """Index segments ({segment id: (height, width, depth)}) in one bulk write."""
+    def add(self, map_id: str, segments: dict[str, ShapeEntry]) -> None:
+        """Index segments ({segment id: its entry}) in one bulk write."""
         by_bucket: dict[tuple[int, int, int], list[str]] = {}
-        for segment_id, dims in segments.items():
-            by_bucket.setdefault(bucket(dims), []).append(segment_id)
+        for e in segments.values():
+            assert e.dims is not None
+            by_bucket.setdefault(bucket(e.dims), []).append(encode_entry(e))
         ops = [
             UpdateOne(
                 {"_id": _id(map_id, key)},
-                {"$push": {"segs": {"$each": ids, "$slice": -SEGMENTS_PER_BUCKET}}},
+                {"$push": {"segs": {"$each": items, "$slice": -SEGMENTS_PER_BUCKET}}},
                 upsert=True,
             )
-            for key, ids in by_bucket.items()
+            for key, items in by_bucket.items()
         ]
         if ops:
             self._col.bulk_write(ops, ordered=False)
 
-    def lookup(self, map_id: str, dims: tuple[float, float, float], ratio: float) -> set[str]:
-        ids = [_id(map_id, key) for key in neighbours(dims, ratio)]
-        found: set[str] = set()
-        for doc in self._col.find({"_id": {"$in": ids}}, {"segs": 1}):
-            found.update(doc.get("segs") or [])
-        return found
+    def lookup(
+        self, map_id: str, dims: list[tuple[float, float, float]], ratio: float
+    ) -> list[list[ShapeEntry]]:
+        """For each of ``dims``, the indexed segments in the buckets that can hold a segment
+        whose dimensions are each within ``ratio`` of it (one query for all of them)."""
+        wanted = [[_id(map_id, key) for key in neighbours(x, ratio)] for x in dims]
+        every = sorted({i for ids in wanted for i in ids})
+        if not every:
+            return [[] for _ in dims]
+        found = {
+            doc["_id"]: [_decode(str(item)) for item in doc.get("segs") or []]
+            for doc in self._col.find({"_id": {"$in": every}}, {"segs": 1})
+        }
+        return [[e for i in ids for e in found.get(i, ())] for ids in wanted]

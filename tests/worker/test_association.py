@@ -135,3 +135,21 @@ def test_union_find_keeps_the_oldest_id():
     assert survivor([7, 4, 4, 12]) == (4, [7, 12])
     with pytest.raises(ValueError):
         survivor([])
+
+
+def test_the_matcher_builds_integrals_only_for_the_swept_crop_and_bounds_its_memory():
+    big = _crop((30, 120, 30), w=60, h=40, pattern=True)
+    small = _crop((30, 120, 30), w=20, h=15)
+    uncached = histogram_distance(small, 500.0, big, 500.0)
+    matcher = HistogramMatcher()
+    assert matcher.distance(small, 500.0, big, 500.0, key_a="s", key_b="b") == uncached
+    prepared = {key[0]: p for key, p in matcher._prepared.items()}
+    assert prepared["b"]._integral is not None  # swept over: it needs its integrals
+    assert prepared["s"]._integral is None  # only its histogram is used
+    assert matcher._bytes == sum(p.nbytes for p in matcher._prepared.values())
+    # again from the cache, same answer; a cache too small for both keeps within its bound
+    assert matcher.distance(small, 500.0, big, 500.0, key_a="s", key_b="b") == uncached
+    tight = HistogramMatcher(max_bytes=prepared["b"].nbytes)
+    assert tight.distance(small, 500.0, big, 500.0, key_a="s", key_b="b") == uncached
+    assert tight._bytes <= prepared["b"].nbytes
+    assert tight._bytes == sum(p.nbytes for p in tight._prepared.values())

@@ -17,6 +17,7 @@ from models.frames import FrameDoc
 from service.store import Store
 from service.store.edges import CLASS, INSTANCE
 from service.store.segments import SELECTION_FIELDS
+from service.store.shapes import ShapeEntry
 from worker.association import (
     DEFAULT_TOLERANCE_VOXELS,
     INSTANCE_MAX_HISTOGRAM,
@@ -140,7 +141,7 @@ class Associator:
         self._registered: set[str] = set()  # frames with an accepted ICP correction
         self._edges: list[dict[str, Any]] = []
         self._cells: dict[str, list[int]] = {}
-        self._shapes: dict[str, tuple[float, float, float]] = {}
+        self._shapes: dict[str, ShapeEntry] = {}
         self._attached: list[Candidate] = []  # this frame's segments, once attached
 
     # -- ICP -------------------------------------------------------------------------------
@@ -188,20 +189,11 @@ class Associator:
     def _candidates(
         self, light: list[dict[str, Any]], fields: tuple[str, ...]
     ) -> dict[str, Candidate]:
-        """Candidates for the chosen light documents, with the descriptor ``fields``."""
-        wanted = (*SELECTION_FIELDS, "pixels_per_metre", *fields)
-        docs = self.store.segments.many(sorted({c["_id"] for c in light}), wanted)
-        return {d["_id"]: candidate(d, self.store) for d in docs}
-
-    def _preload(self, candidates: list[Candidate], field_name: str) -> None:
-        """Fetch one descriptor field for many candidates in one query."""
-        missing = sorted({c.id for c in candidates if field_name not in c.raw})
-        if not missing:
-            return
-        found = {d["_id"]: d for d in self.store.segments.many(missing, (field_name,))}
-        for c in candidates:
-            if c.id in found and field_name in found[c.id]:
-                c.raw[field_name] = found[c.id][field_name]
+        """Candidates for the chosen light documents (read with SELECTION_FIELDS), with the
+        descriptor ``fields`` joined in from one more query."""
+        docs = {d["_id"]: d for d in light}
+        heavy = self.store.segments.descriptors(sorted(docs), fields)
+        return {i: candidate({**heavy.get(i, {}), **d}, self.store) for i, d in docs.items()}
 
     def _instance_candidates(
         self, items: list[tuple[str, SegmentDescriptor]]
@@ -232,7 +224,9 @@ class Associator:
                     per[iid] = per.get(iid, 0) + 1
                     picked.append(c)
             chosen[seg_id] = picked
-        loaded = self._candidates([c for cs in chosen.values() for c in cs], ("voxels",))
+        # the crop too: it is needed for every pair that passes the voxel test, and the
+        # embedded database's cost is per document, not per field
+        loaded = self._candidates([c for cs in chosen.values() for c in cs], ("voxels", "crop"))
         return {
             sid: [loaded[c["_id"]] for c in cs if c["_id"] in loaded] for sid, cs in chosen.items()
         }
@@ -257,9 +251,16 @@ class Associator:
         viewed at depths more than 1 m apart are skipped (Mason VI-B: too different in
         scale to compare), and so are pairs of different heights (``class_height``)."""
         ratio = self.thresholds.dimension_ratio
+        found = self.store.shapes.lookup(self.frame.map_id, [d.dims_tuple for _, d in items], ratio)
         ids = {
-            sid: self.store.shapes.lookup(self.frame.map_id, d.dims_tuple, ratio)
-            for sid, d in items
+            sid: {
+                e.segment_id
+                for e in entries
+                if e.dims is None
+                or e.view_depth_m is None
+                or self._comparable(e.dims, e.view_depth_m, d)
+            }
+            for (sid, d), entries in zip(items, found, strict=True)
         }
         mine = self.frame.id + ":"
         all_ids = {i for found in ids.values() for i in found if not i.startswith(mine)}
@@ -328,7 +329,6 @@ class Associator:
                 same, a_in_b, b_in_a = voxel_overlap(moved, c.voxels, tolerance=self.tolerance)
                 rows.append((c, same, a_in_b, b_in_a, len(moved)))
             overlaps[seg_id] = rows
-        self._preload([r[0] for rows in overlaps.values() for r in rows if r[1]], "crop")
         class_candidates = self._class_candidates(items)
         for seg_id, d in items:
             self._associate(seg_id, d, overlaps[seg_id], class_candidates[seg_id])
@@ -425,7 +425,9 @@ class Associator:
         self.stats.merged_instances += attached.merged_instances
         self.stats.merged_classes += attached.merged_classes
         self._cells[seg_id] = d.cells
-        self._shapes[seg_id] = d.dims_tuple
+        self._shapes[seg_id] = ShapeEntry(
+            seg_id, d.dims_tuple, d.view_depth_m, self.frame.stamp.timestamp()
+        )
         self._attached.append(
             descriptor_candidate(seg_id, self.frame, d, attached.instance_id, attached.class_id)
         )

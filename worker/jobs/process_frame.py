@@ -44,7 +44,7 @@ from worker.pipeline import (
 _CLOUDS = FrameClouds(PipelineConfig().icp)
 #: ... and the colour crops of segments prepared for histogram matching. Both are keyed by
 #: frame and segment id, which the API never reuses for other content within a database.
-_MATCHER = HistogramMatcher(max_bytes=48 << 20)
+_MATCHER = HistogramMatcher(max_bytes=128 << 20)
 
 
 def reset_caches() -> None:
