@@ -153,3 +153,31 @@ def test_the_matcher_builds_integrals_only_for_the_swept_crop_and_bounds_its_mem
     assert tight.distance(small, 500.0, big, 500.0, key_a="s", key_b="b") == uncached
     assert tight._bytes <= prepared["b"].nbytes
     assert tight._bytes == sum(p.nbytes for p in tight._prepared.values())
+
+
+def test_descriptor_cache_reads_each_document_once_and_keeps_within_its_bound():
+    from worker.jobs.associate import DescriptorCache
+
+    class Segments:
+        def __init__(self) -> None:
+            self.reads: list[str] = []
+
+        def descriptors(self, ids, fields):
+            self.reads += ids
+            return {i: {f: f"{i}-{f}".encode() for f in fields} for i in ids}
+
+    class Store:
+        segments = Segments()
+
+    store = Store()
+    cache = DescriptorCache(max_bytes=1000)
+    first = cache.fetch(store, ["a", "b"], ("voxels", "crop"))
+    assert first["a"] == {"voxels": b"a-voxels", "crop": b"a-crop"}
+    again = cache.fetch(store, ["a", "b"], ("crop",))
+    assert again["b"]["crop"] == b"b-crop" and store.segments.reads == ["a", "b"]
+    cache.fetch(store, ["a"], ("vfh",))  # a field not held yet: read again, merged
+    assert store.segments.reads == ["a", "b", "a"]
+    assert cache.fetch(store, ["a"], ("voxels", "vfh"))["a"]["vfh"] == b"a-vfh"
+    tiny = DescriptorCache(max_bytes=10)
+    assert tiny.fetch(store, ["c", "d"], ("crop",))["d"] == {"crop": b"d-crop"}
+    assert tiny._bytes <= 10

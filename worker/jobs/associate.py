@@ -95,6 +95,44 @@ class FrameClouds:
         return self.put(frame_id, decode_cloud(store.blobs.get(blob)))
 
 
+class DescriptorCache:
+    """Descriptor fields (stored bytes) of earlier segments, least recently used dropped
+    beyond ``max_bytes``. They never change once written, and a worker reads the same
+    candidates frame after frame: on the office world each was read about ten times, at
+    about 0.35 ms a document on the embedded database."""
+
+    def __init__(self, max_bytes: int = 64 << 20) -> None:
+        self.max_bytes = max_bytes
+        self._items: OrderedDict[str, dict[str, bytes]] = OrderedDict()
+        self._bytes = 0
+
+    def clear(self) -> None:
+        self._items.clear()
+        self._bytes = 0
+
+    def fetch(self, store: Store, ids: list[str], fields: tuple[str, ...]) -> dict[str, Any]:
+        """{segment id: {field: bytes}} for ``ids``, reading only what is not held."""
+        out: dict[str, dict[str, bytes]] = {}
+        missing = []
+        for i in ids:
+            held = self._items.get(i)
+            if held is not None and all(f in held for f in fields):
+                self._items.move_to_end(i)
+                out[i] = held
+            else:
+                missing.append(i)
+        for i, doc in store.segments.descriptors(missing, fields).items():
+            entry = self._items.pop(i, {})
+            self._bytes -= sum(len(v) for v in entry.values())
+            entry.update({f: bytes(doc[f]) for f in fields if f in doc})
+            self._items[i] = out[i] = entry
+            self._bytes += sum(len(v) for v in entry.values())
+        while self._bytes > self.max_bytes and self._items:
+            _, dropped = self._items.popitem(last=False)
+            self._bytes -= sum(len(v) for v in dropped.values())
+        return out
+
+
 @dataclass
 class AssociationStats:
     candidates: int = 0
@@ -123,6 +161,7 @@ class Associator:
         thresholds: ClassThresholds,
         icp: IcpParams,
         clouds: FrameClouds,
+        descriptors: DescriptorCache | None = None,
         matcher: HistogramMatcher | None = None,
         tolerance: int = DEFAULT_TOLERANCE_VOXELS,
     ) -> None:
@@ -133,6 +172,7 @@ class Associator:
         self.thresholds = thresholds
         self.icp = icp
         self.clouds = clouds
+        self.descriptors = descriptors or DescriptorCache(max_bytes=0)
         self.stats = AssociationStats()
         self.matcher = matcher or HistogramMatcher()
         self.tolerance = tolerance
@@ -192,7 +232,7 @@ class Associator:
         """Candidates for the chosen light documents (read with SELECTION_FIELDS), with the
         descriptor ``fields`` joined in from one more query."""
         docs = {d["_id"]: d for d in light}
-        heavy = self.store.segments.descriptors(sorted(docs), fields)
+        heavy = self.descriptors.fetch(self.store, sorted(docs), fields)
         return {i: candidate({**heavy.get(i, {}), **d}, self.store) for i, d in docs.items()}
 
     def _instance_candidates(

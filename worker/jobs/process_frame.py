@@ -28,7 +28,7 @@ from service.store.util import utcnow
 from worker.association import ClassThresholds, HistogramMatcher
 from worker.cloud import bounding_box
 from worker.geometry import pose_matrix
-from worker.jobs.associate import Associator, FrameClouds, encode_cloud
+from worker.jobs.associate import Associator, DescriptorCache, FrameClouds, encode_cloud
 from worker.jobs.records import plane_doc, plane_from_doc, segment_doc, segment_id
 from worker.pipeline import (
     PipelineConfig,
@@ -42,16 +42,21 @@ from worker.pipeline import (
 
 #: ICP clouds of recently seen frames, shared by the jobs of this worker process.
 _CLOUDS = FrameClouds(PipelineConfig().icp)
-#: ... and the colour crops of segments prepared for histogram matching. Both are keyed by
-#: frame and segment id, which the API never reuses for other content within a database.
+#: ... the colour crops of segments prepared for histogram matching (the same candidates are
+#: met frame after frame; office world: 62% of the requests hit with 48 MiB, 70% with 128,
+#: 76% with no bound, which held 637 MiB) ...
 _MATCHER = HistogramMatcher(max_bytes=128 << 20)
+#: ... and the stored descriptors (voxels, crops, VFH) of candidate segments. All three are
+#: keyed by frame or segment id, which the API never reuses for other content in a database.
+_DESCRIPTORS = DescriptorCache(max_bytes=64 << 20)
 
 
 def reset_caches() -> None:
-    """Forget the cached clouds and crops (a process that switches to another database, as
-    the tests do, where frame ids repeat)."""
+    """Forget the cached clouds, crops and descriptors (a process that switches to another
+    database, as the tests do, where frame ids repeat)."""
     _CLOUDS.clear()
     _MATCHER.clear()
+    _DESCRIPTORS.clear()
 
 
 MAP_LOCK_TTL_S = 120.0
@@ -175,6 +180,7 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
                 thresholds=thresholds,
                 icp=config.icp,
                 clouds=_CLOUDS,
+                descriptors=_DESCRIPTORS,
                 matcher=_MATCHER,
             )
             attached = {s["_id"] for s in graph.segments.by_frame(frame.id) if s.get("instance_id")}
