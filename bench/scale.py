@@ -2,11 +2,16 @@
 
 1. Start ``objectworld up`` (one worker), patrol session 0 of the ``tiny`` world: its
    segments are the templates.
-2. Fill the map with copies of the templates (with their descriptors, grid cells and
+2. POST session 1 once, not timed: every later frame then has at least as many earlier
+   frames around it as association aligns with (``MAX_ICP_FRAMES``), so both timed rounds
+   below do the same ICP work and differ only in the size of the map (without it, the
+   round at 50,000 aligned with the frames of the round at 1,000 too, which the first
+   round could not).
+3. Fill the map with copies of the templates (with their descriptors, grid cells and
    dimension-index entries) at other places until it holds N segments, then POST session 1
    of ``tiny`` again under new frame ids and read the association time of each frame from
    its summary. N = 1,000 and 50,000.
-3. Fill on (light documents) to 100,000 segments with one instance and class per object,
+4. Fill on (light documents) to 100,000 segments with one instance and class per object,
    and time ``GET /v1/classes/{id}/last-seen`` over HTTP (p50/p95).
 """
 
@@ -142,6 +147,8 @@ def run(
             )
             filler = Filler(client["objectworld"])
             result: dict[str, Any] = {"templates": filler.count}
+            admin.wait_for_jobs(_post_session(robot, 1, "warm"), timeout_s=600)
+            filler.count = client["objectworld"]["segments"].count_documents({"map_id": MAP})
             for n in sizes:
                 t0 = time.monotonic()
                 filler.fill(n, with_descriptors=True)
