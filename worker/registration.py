@@ -110,17 +110,21 @@ class PreparedCloud:
             self.stages.append((cloud, np.asarray(cloud.points)))
 
     def around(
-        self, stage: int, centres: np.ndarray | None, radius_m: float
+        self, stage: int, centres: np.ndarray | None, radius_m: float, *, remember: bool = True
     ) -> o3d.geometry.PointCloud:
-        """This stage's cloud, only within ``radius_m`` of the centres (cached per region:
-        a new frame is aligned with several others around the same centres)."""
+        """This stage's cloud, only within ``radius_m`` of the centres; with ``remember``
+        the region is kept (a new frame is aligned with several others around the same
+        centres; a target's region, around another frame's centres, is used once)."""
         cloud, pts = self.stages[stage]
         if centres is None:
             return cloud
         key = (stage, radius_m, np.asarray(centres).round(3).tobytes())
-        if key not in self._regions:
-            self._regions[key] = cloud.select_by_index(near(pts, centres, radius_m).tolist())
-        return self._regions[key]
+        found = self._regions.get(key)
+        if found is None:
+            found = cloud.select_by_index(near(pts, centres, radius_m).tolist())
+            if remember:
+                self._regions[key] = found
+        return found
 
 
 def register(source: np.ndarray | PreparedCloud, target: np.ndarray | PreparedCloud,
@@ -134,7 +138,7 @@ def register(source: np.ndarray | PreparedCloud, target: np.ndarray | PreparedCl
     for stage, (_, distance, iterations, *own_k) in enumerate(params.stages):
         loss = _REG.TukeyLoss(k=own_k[0] if own_k else params.tukey_k_m)
         src = src_prep.around(stage, centres, params.crop_radius_m)
-        tgt = tgt_prep.around(stage, centres, params.crop_radius_m)
+        tgt = tgt_prep.around(stage, centres, params.crop_radius_m, remember=False)
         if len(src.points) < 30 or len(tgt.points) < 30:
             return IcpResult(np.eye(4), 0.0, 0.0, False)
         result = _REG.registration_icp(

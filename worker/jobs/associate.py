@@ -66,9 +66,12 @@ def decode_cloud(blob: bytes) -> np.ndarray:
 
 class FrameClouds:
     """ICP clouds of recent frames, prepared (downsampled, normals) once and kept in memory:
-    a worker aligns new frames with the same neighbouring frames again and again."""
+    a worker aligns new frames with the same neighbouring frames again and again. A frame
+    holds about 4,000 points over its two stages (~0.2 MB); with 48 frames, reloading
+    evicted ones was 4% of an office worker's time (a session there is 38 frames, and a
+    new frame is aligned with frames of earlier sessions)."""
 
-    def __init__(self, params: IcpParams, capacity: int = 48) -> None:
+    def __init__(self, params: IcpParams, capacity: int = 128) -> None:
         self.params = params
         self.capacity = capacity
         self._items: OrderedDict[str, PreparedCloud] = OrderedDict()
