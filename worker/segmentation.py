@@ -169,19 +169,43 @@ def _on_structure_planes(
 
 
 def reaches_plane_above(
-    pts: np.ndarray, plane: int, planes: list[PlaneState], *, reach_m: float = 0.07
+    pts: np.ndarray,
+    plane: int,
+    planes: list[PlaneState],
+    *,
+    reach_m: float = 0.07,
+    min_edge_m: float = 0.15,
+    min_tall_m: float = 0.2,
+    near_m: float = 0.5,
 ) -> bool:
     """Whether a component's top meets the underside of a higher supporting plane over it:
     the side panel of a shelf between two boards, not an object standing on the lower one.
-    ``reach_m`` covers a board's thickness and the noise."""
+    ``reach_m`` covers a board's thickness and the noise.
+
+    The board's hull need not be known over the component when the component is tall
+    (``min_tall_m``) and its top is a level edge at least ``min_edge_m`` long, within
+    ``near_m`` of that hull: a camera about level with a shelf's top board sees the board
+    nearly edge-on and never over its whole depth, so the back and side panels that rise
+    from the board below to 5 cm past it end beside no known part of it. Office world (192
+    frames, in-process): 14 of the 97 segments that matched no object were such panels of
+    one shelf's upper compartment; none that matched an object is dropped (segmentation
+    precision 0.924 -> 0.934, recall 0.948 either way)."""
     top = float(np.nanmax(pts[:, 2]))
     upper = pts[pts[:, 2] >= top - 0.03, :2]
+    level = pts[pts[:, 2] >= top - 0.02, :2]
+    edge = float(np.hypot(*(level.max(axis=0) - level.min(axis=0))))
+    cut_off = top - float(np.nanmin(pts[:, 2])) >= min_tall_m and edge >= min_edge_m
     for i, other in enumerate(planes):
         if i == plane or other.height <= planes[plane].height + reach_m:
             continue
         if other.height - reach_m <= top <= other.height + reach_m:
             if inside_convex(upper, other.hull, margin=-0.05).mean() > 0.5:
                 return True
+            if cut_off and len(other.hull) >= 3:
+                centre = level.mean(axis=0, keepdims=True)
+                inside = bool(inside_convex(centre, other.hull)[0])
+                if inside or float(boundary_distance(centre, other.hull)[0][0]) <= near_m:
+                    return True
     return False
 
 

@@ -18,7 +18,7 @@ from worker.pipeline import (
     update_plane_state,
 )
 from worker.planes import PlaneState
-from worker.polygons import boundary_distance, convex_hull
+from worker.polygons import boundary_distance, convex_hull, inside_convex
 from worker.segmentation import (
     along_edge,
     base_hidden,
@@ -117,6 +117,24 @@ def test_component_filling_the_gap_to_the_board_above_is_furniture():
     bottle = np.c_[np.full(50, 0.5), np.full(50, 0.2), np.linspace(0.36, 0.65, 50)]
     assert not reaches_plane_above(bottle, 0, planes)
     assert not reaches_plane_above(panel, 0, planes[:1])  # no board above
+
+
+def test_a_panel_rising_past_a_board_seen_only_edge_on_is_furniture():
+    """Only the front 15 cm of the top board were ever seen, so its hull does not reach
+    over the back panel, which rises from the board below to 5 cm past it."""
+    planes = [_plane(1, 0.35, 0, 1, 0, 0.4), _plane(2, 0.78, 0, 1, 0, 0.15)]
+    x, z = np.meshgrid(np.linspace(0.1, 0.6, 26), np.linspace(0.36, 0.83, 25))
+    back = np.c_[x.ravel(), np.full(x.size, 0.38), z.ravel()]
+    assert not inside_convex(back[:, :2], planes[1].hull, margin=-0.05).any()
+    assert reaches_plane_above(back, 0, planes)
+    # an object whose top is near the board's height, but not a long level edge
+    x, z = np.meshgrid(np.linspace(0.3, 0.38, 5), np.linspace(0.36, 0.8, 25))
+    tall_box = np.c_[x.ravel(), np.full(x.size, 0.3), z.ravel()]
+    assert not reaches_plane_above(tall_box, 0, planes)
+    # a panel of another height, and the same panel far from any board at its height
+    assert not reaches_plane_above(back[back[:, 2] <= 0.65], 0, planes)
+    far = [planes[0], _plane(2, 0.78, 2.0, 3.0, 0, 0.15)]
+    assert not reaches_plane_above(back, 0, far)
 
 
 def test_strips_are_not_objects_but_books_are():
