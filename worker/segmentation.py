@@ -283,6 +283,38 @@ def footprint_sides(points: np.ndarray) -> tuple[float, float]:
     return (float(min(a, b)), float(max(a, b)))
 
 
+def thin_from_above(
+    pts: np.ndarray,
+    sides: tuple[float, float],
+    hull: np.ndarray,
+    viewpoint: np.ndarray | None,
+    *,
+    max_thin_m: float = 0.03,
+    min_long_m: float = 0.08,
+    min_elevation_deg: float = 12.0,
+    edge_m: float = 0.15,
+) -> bool:
+    """A thin piece (footprint under ``max_thin_m`` one way, ``min_long_m`` or more the
+    other) seen from ``min_elevation_deg`` or more above its top, near its plane's hull edge
+    (median distance ``edge_m``: the hull's overshoot with the pose error, and the panels'
+    offsets): a panel top or a piece of a panel. Seen from above, a compact object shows its
+    top face, so its footprint is as deep as the object; seen from lower, a book lying flat
+    looks as thin as a panel top (on the office world, 9 objects had such footprints, all
+    seen from 11 degrees or less). Office (192 frames, in-process): 21 of the 83 segments
+    that matched no object, and no object. A plate standing near a board's edge (a thin
+    book, a tablet) is lost with them."""
+    if viewpoint is None or len(hull) < 3:
+        return False
+    short, long = sides
+    if short >= max_thin_m or long < min_long_m:
+        return False
+    top = float(np.nanmax(pts[:, 2]))
+    reach = float(np.hypot(*(pts[:, :2].mean(axis=0) - np.asarray(viewpoint)[:2])))
+    if np.degrees(np.arctan2(float(viewpoint[2]) - top, reach)) < min_elevation_deg:
+        return False
+    return float(np.median(boundary_distance(pts[:, :2], hull)[0])) <= edge_m
+
+
 def is_plate(
     sides: tuple[float, float],
     tall: float,
@@ -605,7 +637,8 @@ def segment_frame(
             continue
         if furniture_rules and (
             is_strip(extent)
-            or is_plate(footprint_sides(pts), float(extent[2]))
+            or is_plate(sides := footprint_sides(pts), float(extent[2]))
+            or thin_from_above(pts, sides, planes[plane].hull, viewpoint)
             or reaches_plane_above(pts, plane, planes)
             or along_edge(pts, planes[plane].hull, map_edges[plane])
             or any(

@@ -31,6 +31,7 @@ from worker.segmentation import (
     reach_from_camera_side,
     reaches_plane_above,
     segment_frame,
+    thin_from_above,
 )
 
 CONFIG = PipelineConfig()
@@ -137,6 +138,28 @@ def test_a_panel_rising_past_a_board_seen_only_edge_on_is_furniture():
     assert not reaches_plane_above(back, 0, far)
 
 
+def test_thin_pieces_seen_from_above_at_a_board_edge_are_furniture():
+    """A panel top 2 cm thin at the back edge of a board, seen from 20 degrees above, is
+    furniture; a book lying flat looks as thin only from near its own height, and a thin
+    piece in the middle of the board is left alone."""
+    hull = convex_hull(np.array([[0, 0], [1, 0], [1, 0.4], [0, 0.4]], float))
+    x, z = np.meshgrid(np.linspace(0.2, 0.5, 16), np.linspace(0.80, 0.85, 6))
+    panel_top = np.c_[x.ravel(), np.full(x.size, 0.39), z.ravel()]
+    sides = footprint_sides(panel_top)
+    assert sides[0] < 0.03 and sides[1] > 0.25
+    above = np.array([0.35, -1.2, 0.85 + np.tan(np.radians(20)) * 1.59])  # 20 deg over the top
+    level = np.array([0.35, -1.2, 0.85 + np.tan(np.radians(5)) * 1.59])
+    assert thin_from_above(panel_top, sides, hull, above)
+    assert not thin_from_above(panel_top, sides, hull, level)  # could be a book's edge
+    assert not thin_from_above(panel_top, sides, hull, None)
+    middle = panel_top - [0, 0.19, 0]
+    assert not thin_from_above(middle, footprint_sides(middle), hull, above)
+    # not thin: the top face of a box seen from above gives its footprint depth
+    x, y = np.meshgrid(np.linspace(0.2, 0.32, 13), np.linspace(0.26, 0.38, 13))
+    box_top = np.c_[x.ravel(), y.ravel(), np.full(x.size, 0.90)]
+    assert not thin_from_above(box_top, footprint_sides(box_top), hull, above)
+
+
 def test_strips_are_not_objects_but_books_are():
     assert is_strip(np.array([0.02, 0.39, 0.04]))  # a panel's top edge above a board
     assert not is_strip(np.array([0.22, 0.16, 0.03]))  # a book lying flat
@@ -220,8 +243,9 @@ def test_panels_along_a_board_edge_are_furniture_but_objects_and_the_near_edge_a
 
 def test_a_panel_at_the_end_of_the_board_seen_in_this_frame_is_furniture():
     """The map's hull of the board reaches 8 cm past its end (pose error over many
-    frames); the board as seen in this frame ends at the panel."""
-    camera = np.array([0.5, -1.0, 1.3])
+    frames); the board as seen in this frame ends at the panel. The camera is 8 degrees
+    above the panel's top, too low for ``thin_from_above`` to take it."""
+    camera = np.array([0.5, -1.0, 1.07])
     map_board = _plane(1, 0.82, 0, 1, 0, 0.48)
     seen_board = _plane(1, 0.82, 0, 1, 0, 0.4).hull
     h, w = 30, 40
