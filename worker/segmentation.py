@@ -299,10 +299,10 @@ def thin_from_above(
     (median distance ``edge_m``: the hull's overshoot with the pose error, and the panels'
     offsets): a panel top or a piece of a panel. Seen from above, a compact object shows its
     top face, so its footprint is as deep as the object; seen from lower, a book lying flat
-    looks as thin as a panel top (on the office world, 9 objects had such footprints, all
-    seen from 11 degrees or less). Office (192 frames, in-process): 21 of the 83 segments
-    that matched no object, and no object. A plate standing near a board's edge (a thin
-    book, a tablet) is lost with them."""
+    looks as thin as a panel top (on the office world, 9 segments of objects had such
+    footprints, all seen from 11 degrees or less). Office (192 frames, in-process): 21 of
+    the 83 segments that matched no object, and no object. A plate standing near a board's
+    edge (a thin book, a tablet) is lost with them."""
     if viewpoint is None or len(hull) < 3:
         return False
     short, long = sides
@@ -635,9 +635,10 @@ def segment_frame(
         top = float(np.nanmax(pts[:, 2]) - planes[plane].height)
         if max(extent[0], extent[1], top) > max_extent_m or top < min_height_m:
             continue
+        sides = footprint_sides(pts) if furniture_rules else (0.0, 0.0)
         if furniture_rules and (
             is_strip(extent)
-            or is_plate(sides := footprint_sides(pts), float(extent[2]))
+            or is_plate(sides, float(extent[2]))
             or thin_from_above(pts, sides, planes[plane].hull, viewpoint)
             or reaches_plane_above(pts, plane, planes)
             or along_edge(pts, planes[plane].hull, map_edges[plane])

@@ -55,9 +55,11 @@ class ShapeEntry:
 
 
 def encode_entry(e: ShapeEntry) -> str:
+    """The stored string; floats in full (``repr`` round-trips), so the test made on the
+    entry is exactly the one made later on the segment document."""
     assert e.dims is not None and e.view_depth_m is not None and e.stamp is not None
-    h, w, d = e.dims
-    return f"{e.segment_id} {h:.5f} {w:.5f} {d:.5f} {e.view_depth_m:.4f} {e.stamp!r}"
+    h, w, d = (float(x) for x in e.dims)
+    return f"{e.segment_id} {h!r} {w!r} {d!r} {float(e.view_depth_m)!r} {float(e.stamp)!r}"
 
 
 def _decode(item: str) -> ShapeEntry:

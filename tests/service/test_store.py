@@ -167,6 +167,4 @@ def test_shape_index_entries_keep_their_shape_and_old_bare_ids_still_read(store,
     assert [e.segment_id for e in kept] == [f"f{i}:0" for i in range(2, SEGMENTS_PER_BUCKET + 2)]
     for e in kept:
         want = entries[e.segment_id]
-        assert e.dims == pytest.approx(want.dims, abs=1e-5)
-        assert e.view_depth_m == pytest.approx(want.view_depth_m, abs=1e-4)
-        assert e.stamp == want.stamp
+        assert e == want  # exactly: the entry's test must be the document's
