@@ -230,14 +230,13 @@ def counted_edges(
     along their whole length."""
     hull = np.asarray(hull, dtype=np.float64)
     counted = np.ones(len(hull), dtype=bool)
+    sides = np.roll(hull, -1, axis=0) - hull  # edge i, from vertex i to vertex i + 1
     if viewpoint is not None and len(hull) >= 3:
-        vec = np.roll(hull, -1, axis=0) - hull
         to_camera = np.asarray(viewpoint, dtype=float)[:2] - hull
-        counted &= vec[:, 0] * to_camera[:, 1] - vec[:, 1] * to_camera[:, 0] >= 0
+        counted &= sides[:, 0] * to_camera[:, 1] - sides[:, 1] * to_camera[:, 0] >= 0
     if confirm is not None:
         other, within_m = confirm
         steps = np.linspace(0.0, 1.0, 5)
-        sides = np.roll(hull, -1, axis=0) - hull
         along = hull[:, None, :] + steps[None, :, None] * sides[:, None, :]
         d_other, _ = boundary_distance(along.reshape(-1, 2), np.asarray(other, dtype=np.float64))
         counted &= np.all(d_other.reshape(len(hull), len(steps)) <= within_m, axis=1)

@@ -161,14 +161,9 @@ class SegmentRepository:
             self._out(d)
             for d in self._col.find({"_id": {"$in": ids}}, self._proj(dict.fromkeys(light, 1)))
         ]
-        heavy = [f for f in fields if f in DESCRIPTOR_FIELDS]
+        heavy = tuple(f for f in fields if f in DESCRIPTOR_FIELDS)
         if heavy and docs:
-            extra = {
-                d["_id"]: d
-                for d in self._descriptors.find(
-                    {"_id": {"$in": [d["_id"] for d in docs]}}, {f: 1 for f in heavy}
-                )
-            }
+            extra = self.descriptors([d["_id"] for d in docs], heavy)
             docs = [{**extra.get(d["_id"], {}), **d} for d in docs]
         return docs
 
