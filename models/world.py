@@ -44,6 +44,7 @@ class SegmentPublic(BaseModel):
     dims: Dims
     view_depth_m: float
     voxel_count: int
+    flatness: float | None = None  # worker/sides.py: >= the map's split is flat-sided
     instance_id: int | None
     class_id: int | None
     region: str | None = None
@@ -144,6 +145,13 @@ class MapSettings(StrictModel):
     histogram_threshold: Annotated[float, Field(ge=0, le=1.0)] = 0.21
     dimension_ratio_threshold: Annotated[float, Field(ge=0, le=1.0)] = 0.84
     vfh_threshold: Annotated[float, Field(ge=0, le=1000.0)] = 121.0
+    side_flatness_split: Annotated[float, Field(ge=0, le=1.0)] | None = Field(
+        default=0.425,
+        description=(
+            "class pairs of a flat-sided and a round segment are not compared (side-normal "
+            "directions, worker/sides.py; not in Mason 2014); null: the paper's three tests only"
+        ),
+    )
 
 
 class MapPublic(BaseModel):

@@ -97,6 +97,7 @@ class WorldQueries:
             ),
             view_depth_m=doc["view_depth_m"],
             voxel_count=doc["voxel_count"],
+            flatness=doc.get("flatness"),
             instance_id=doc.get("instance_id") or None,
             class_id=doc.get("class_id") or None,
             region=self.region(doc["map_id"], doc["centroid"]),

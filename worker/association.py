@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from worker.descriptors import HIST_BINS, VOXEL_BITS, voxel_ijk
+from worker.sides import FLAT_SIDED_SPLIT
 from worker.vfh import chi_square
 
 OVERLAP_FRACTION = 0.1
@@ -88,6 +89,8 @@ class ClassThresholds:
     histogram: float = 0.21
     dimension_ratio: float = 0.84
     vfh: float = 121.0
+    #: not the paper's: flat-sided and round segments are not compared (worker/sides.py)
+    flatness_split: float | None = FLAT_SIDED_SPLIT
 
     def accepts(self, scores: ClassScores) -> bool:
         return (

@@ -35,6 +35,7 @@ from worker.planes import (
 from worker.polygons import convex_hull
 from worker.registration import IcpParams, downsample, near
 from worker.segmentation import SegmentMask, segment_frame, vertical_structures
+from worker.sides import side_flatness
 from worker.vfh import vfh
 
 REFERENCE_PIXELS = 640 * 480
@@ -286,6 +287,7 @@ class SegmentDescriptor:
     cells: list[int]
     color_hist: np.ndarray
     vfh: np.ndarray
+    flatness: float | None  # side_flatness: flat-sided (box) or round (None: no sides seen)
     crop: np.ndarray  # RGBA, alpha = mask
     crop_scale: float
     pixels_per_metre: float  # of the crop, at the segment's depth (for histogram matching)
@@ -336,6 +338,7 @@ def describe_segment(
         cells=footprint_cells(hull, config.cell_m),
         color_hist=color_histogram(geom.color_full.reshape(-1, 3)[full]),
         vfh=vfh(pts, normals, geom.viewpoint),
+        flatness=side_flatness(pts, normals, plane.height),
         crop=crop,
         crop_scale=crop_scale,
         pixels_per_metre=geom.fx_full * crop_scale / max(view_depth, 1e-3),

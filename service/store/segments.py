@@ -28,6 +28,7 @@ SELECTION_FIELDS = (
     "aabb_max",
     "view_depth_m",
     "pixels_per_metre",
+    "flatness",
 )
 #: Fields association reads from the chosen candidate segments.
 ASSOCIATION_FIELDS = (
@@ -41,6 +42,7 @@ ASSOCIATION_FIELDS = (
     "view_depth_m",
     "crop",
     "pixels_per_metre",
+    "flatness",
     "vfh",
     "centroid",
     "pixel_count",

@@ -86,6 +86,35 @@ def test_a_box_and_its_slightly_smaller_copy_are_two_classes(api):
     assert len(instances) == 2 and len(classes) == 2, (instances, classes)
 
 
+YELLOW = {"kind": "solid", "colors": [[230, 200, 30]]}
+
+
+@pytest.mark.parametrize("split", [0.425, None])
+def test_a_yellow_cube_and_a_yellow_cylinder_are_two_classes(api, split):
+    """The office world's confusers: same colour, same 12 cm size, so histogram, dimension
+    ratio and VFH all pass; only the side-normal test (``side_flatness_split``) tells the
+    flat sides from the round. With it switched off they are one class."""
+    cube = {"shape": "box", "size": [0.12, 0.12, 0.12], "appearance": YELLOW}
+    cylinder = {"shape": "cylinder", "size": [0.12, 0.12, 0.12], "appearance": YELLOW}
+    r = api.http.put(
+        "/v1/maps/scene/settings",
+        headers=api.headers("admin"),
+        json={"side_flatness_split": split},
+    )
+    assert r.status_code == 200 and r.json()["settings"]["side_flatness_split"] == split
+    world = table_world({"cube": cube, "cylinder": cylinder})
+    objects = {1: (0, 2.3, 1.9, 25.0), 2: (1, 2.75, 2.15, 25.0)}
+    for i, eye in enumerate(EYES[:2]):
+        post(api, render(world, objects, eye=eye, seed=i), f"yellow_{i}", seconds=i)
+    assert process_all(api) == 2
+    instances = get(api, "/v1/instances")["data"]
+    classes = get(api, "/v1/classes")["data"]
+    assert len(instances) == 2, instances
+    assert len(classes) == (2 if split else 1), classes
+    segments = get(api, "/v1/frames/yellow_0/segments")["data"]
+    assert sorted(s["flatness"] >= 0.425 for s in segments) == [False, True]
+
+
 def test_red_and_blue_mug_are_two_classes(api):
     world = table_world({"red": RED_MUG, "blue": BLUE_MUG})
     objects = {1: (0, 2.3, 1.9, 0.0), 2: (1, 2.75, 2.15, 0.0)}

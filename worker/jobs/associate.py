@@ -38,6 +38,7 @@ from worker.jobs.records import Candidate, candidate, descriptor_candidate, sigh
 from worker.pipeline import SegmentDescriptor
 from worker.polygons import expand_hull, hulls_overlap
 from worker.registration import IcpParams, PreparedCloud, register
+from worker.sides import same_side_shape
 
 #: The most recent segments of each nearby instance that are tested for overlap.
 CANDIDATES_PER_INSTANCE = 3
@@ -275,15 +276,21 @@ class Associator:
         }
 
     def _comparable(
-        self, dims: tuple[float, float, float], view_depth_m: float, d: SegmentDescriptor
+        self,
+        dims: tuple[float, float, float],
+        view_depth_m: float,
+        d: SegmentDescriptor,
+        flatness: float | None = None,
     ) -> bool:
         """Whether a segment of these dimensions, seen at this depth, is scored as a class
-        pair with ``d``: each dimension within the ratio V, viewing depths within 1 m, and
-        heights within ``class_height``."""
+        pair with ``d``: each dimension within the ratio V, viewing depths within 1 m,
+        heights within ``class_height``, and not one flat-sided and one round
+        (``same_side_shape``; None: not known yet, as in the dimension index)."""
         return (
             dimension_ratio(dims, d.dims_tuple) >= self.thresholds.dimension_ratio
             and abs(view_depth_m - d.view_depth_m) <= MAX_DEPTH_DIFFERENCE_M
             and class_height(dims[0], d.dims.height)
+            and same_side_shape(flatness, d.flatness, self.thresholds.flatness_split)
         )
 
     def _class_candidates(
@@ -292,7 +299,8 @@ class Associator:
         """Per new segment, earlier segments whose height, width and depth are each within
         the ratio V (from the dimension index), newest first, a few per instance; pairs
         viewed at depths more than 1 m apart are skipped (Mason VI-B: too different in
-        scale to compare), and so are pairs of different heights (``class_height``)."""
+        scale to compare), and so are pairs of different heights (``class_height``) or
+        side shapes (``same_side_shape``)."""
         ratio = self.thresholds.dimension_ratio
         found = self.store.shapes.lookup(self.frame.map_id, [d.dims_tuple for _, d in items], ratio)
         ids = {
@@ -316,7 +324,8 @@ class Associator:
             for c in docs:
                 iid = c.get("instance_id")
                 dims = (c["dims"]["height"], c["dims"]["width"], c["dims"]["depth"])
-                if not iid or not self._comparable(dims, float(c["view_depth_m"]), d):
+                flatness = c.get("flatness")
+                if not iid or not self._comparable(dims, float(c["view_depth_m"]), d, flatness):
                     continue
                 if (
                     per.get(iid, 0) >= CLASS_CANDIDATES_PER_INSTANCE
@@ -416,7 +425,9 @@ class Associator:
             if same:
                 instance_neighbours.add(int(c.instance_id))  # type: ignore[arg-type]
                 self.stats.instance_edges += 1
-        here = [c for c in self._attached if self._comparable(c.dims, c.view_depth_m, d)]
+        here = [
+            c for c in self._attached if self._comparable(c.dims, c.view_depth_m, d, c.flatness)
+        ]
         class_neighbours: set[int] = set()
         for c in here + class_candidates:
             if c.instance_id in instance_neighbours:

@@ -87,6 +87,7 @@ def pipeline_config(settings: MapSettings) -> tuple[PipelineConfig, ClassThresho
             histogram=settings.histogram_threshold,
             dimension_ratio=settings.dimension_ratio_threshold,
             vfh=settings.vfh_threshold,
+            flatness_split=settings.side_flatness_split,
         ),
     )
 

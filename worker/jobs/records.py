@@ -130,6 +130,7 @@ def segment_doc(frame: FrameDoc, d: SegmentDescriptor) -> dict[str, Any]:
         "cells": d.cells,
         "color_hist": [float(x) for x in d.color_hist],
         "vfh": Binary(d.vfh.astype("<f4").tobytes()),
+        "flatness": d.flatness,
         "crop_png": Binary(encode_png(d.crop)),
         "crop": Binary(encode_crop(d.crop)),
         "crop_scale": d.crop_scale,
@@ -155,6 +156,7 @@ class Candidate:
     top_z: float | None  # the highest point, map frame (None: a document without it)
     view_depth_m: float
     pixels_per_metre: float
+    flatness: float | None  # worker.sides.side_flatness (None: unmeasured or older)
     raw: dict[str, Any] = field(repr=False)
     store: Store | None = field(default=None, repr=False)
 
@@ -190,6 +192,7 @@ def candidate(doc: dict[str, Any], store: Store | None = None) -> Candidate:
         top_z=float(doc["aabb_max"]["z"]) if "aabb_max" in doc else None,
         view_depth_m=float(doc["view_depth_m"]),
         pixels_per_metre=float(doc["pixels_per_metre"]),
+        flatness=None if doc.get("flatness") is None else float(doc["flatness"]),
         raw=doc,
         store=store,
     )
@@ -210,6 +213,7 @@ def descriptor_candidate(
         top_z=float(d.aabb_max[2]),
         view_depth_m=d.view_depth_m,
         pixels_per_metre=d.pixels_per_metre,
+        flatness=d.flatness,
         raw={},
     )
     c.__dict__.update(voxels=d.voxels, vfh=d.vfh, crop=d.crop)  # fill the cached properties
