@@ -31,6 +31,7 @@ from worker.planes import (
     matching_planes,
     merge_observation,
     merge_planes,
+    plane_z,
 )
 from worker.polygons import convex_hull
 from worker.registration import IcpParams, downsample, near
@@ -59,6 +60,7 @@ class PipelineConfig:
     max_extent_m: float = 0.7  # Mason 2012
     min_height_m: float = 0.02
     edge_reach_m: float = 0.1  # objects in front of a plane's hull (segment_frame)
+    frame_plane_heights: bool = True  # segments measured against this frame's planes
     voxel_m: float = 0.01  # Mason 2014 Sec. VI-A
     cell_m: float = 0.2
     ply_voxel_m: float = 0.005
@@ -212,6 +214,7 @@ def update_plane_state(
                 obs.area,
                 obs.point_count,
                 is_floor=config.is_floor(obs.height),
+                anchor=obs.anchor,
             )
             changed.add(pid)
             observed.append(pid)
@@ -232,6 +235,33 @@ def update_plane_state(
             new = merged[new]
         merged[old] = new
     return PlaneUpdate(sorted(state.values(), key=lambda p: p.id), changed, merged, observed)
+
+
+def planes_as_seen(
+    update: PlaneUpdate, observations: Sequence[PlaneObservation], config: PipelineConfig
+) -> list[PlaneState]:
+    """The map's planes (``update.planes``, same order) with the height and tilt this frame
+    measured for the ones it saw (its largest observation of each), hulls kept from the map.
+
+    Segments are measured against these (step 3 and 4): a surface is seen through this
+    frame's depth errors and pose, and the map's plane averages other frames' views of
+    other parts of it. Departure from Mason 2014, which keeps one plane state. Kitchen
+    (7-Scenes, 100 frames): the table's right end stood 1-2 cm above the map's plane
+    (which is level in x there) and became three "instances"; with this, instances with
+    sightings more than 10 cm apart 7 -> 5. Office world (192 frames, in-process):
+    segmentation precision 0.950 -> 0.952, recall 0.948 -> 0.950."""
+    if not config.frame_plane_heights:
+        return list(update.planes)
+    best: dict[int, PlaneObservation] = {}
+    for pid, obs in zip(update.observed, observations, strict=True):
+        if obs.anchor is not None and (pid not in best or obs.point_count > best[pid].point_count):
+            best[pid] = obs
+    return [
+        replace(p, height=o.height, normal=o.normal, anchor=o.anchor)
+        if (o := best.get(p.id))
+        else p
+        for p in update.planes
+    ]
 
 
 def find_segments(
@@ -264,7 +294,8 @@ def find_segments(
         edge_reach_m=config.edge_reach_m,
         seen_hulls=seen_hulls,
     )
-    return [replace(m, plane=planes.index(support[m.plane])) for m in masks]
+    position = {p.id: i for i, p in enumerate(planes)}
+    return [replace(m, plane=position[support[m.plane].id]) for m in masks]
 
 
 @dataclass(frozen=True)
@@ -312,6 +343,7 @@ def describe_segment(
     rgb = geom.color.reshape(-1, 3)[mask.pixels]
     voxels = voxel_keys(pts, config.voxel_m)
     hull = convex_hull(pts[:, :2])
+    base = float(plane_z(plane, pts[:, :2].mean(axis=0))[0])  # the plane's height here
     full = geom.full_pixels(mask.pixels)
     full_w = geom.full_size[1] or w
     box = pixel_box(full, full_w)
@@ -331,14 +363,14 @@ def describe_segment(
         centroid=pts.mean(axis=0),
         aabb_min=pts.min(axis=0),
         aabb_max=pts.max(axis=0),
-        dims=dimensions(pts, plane.height, len(voxels), config.voxel_m),
+        dims=dimensions(pts, base, len(voxels), config.voxel_m),
         view_depth_m=view_depth,
         voxels=voxels,
         hull=hull,
         cells=footprint_cells(hull, config.cell_m),
         color_hist=color_histogram(geom.color_full.reshape(-1, 3)[full]),
         vfh=vfh(pts, normals, geom.viewpoint),
-        flatness=side_flatness(pts, normals, plane.height),
+        flatness=side_flatness(pts, normals, base),
         crop=crop,
         crop_scale=crop_scale,
         pixels_per_metre=geom.fx_full * crop_scale / max(view_depth, 1e-3),

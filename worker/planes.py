@@ -1,5 +1,12 @@
 """Horizontal supporting planes (Mason 2014 Sec. V, after Trevor et al.): detection in one
-frame and merging into the map's global plane state (same height, overlapping hull)."""
+frame and merging into the map's global plane state (same height, overlapping hull).
+
+A plane is a height at an anchor point plus its fitted normal, so a surface a little off
+level keeps its height above it everywhere (``plane_z``). Departure from a flat height per
+plane: the real kitchen table (7-Scenes) rises 2.5 cm a metre in the map frame (1.6 cm
+between y = 1.3 and 2.0 m), and its far part stood 1-2 cm above one flat height, so
+pieces of the table top became objects and their instances' sightings lay up to 0.9 m
+apart."""
 
 from __future__ import annotations
 
@@ -24,6 +31,7 @@ class PlaneObservation:
     area: float  # hull area, m^2
     point_count: int
     pixels: np.ndarray  # flat pixel indices of the inliers
+    anchor: np.ndarray | None = None  # (2,) x, y where the surface is at ``height``
 
 
 @dataclass(frozen=True)
@@ -38,6 +46,27 @@ class PlaneState:
     support: int  # points observed, for weighting
     observations: int = 1
     is_floor: bool = False
+    #: (2,) x, y where the surface is at ``height``; None: level (planes stored before)
+    anchor: np.ndarray | None = None
+
+
+#: A fitted tilt beyond this is not trusted for heights (noise on a small patch); the
+#: plane is then taken as level. Detection admits normals up to 10 degrees.
+MAX_TILT_DEG = 5.0
+
+
+def plane_z(plane: PlaneState | PlaneObservation, xy: np.ndarray) -> np.ndarray:
+    """Height of the plane's surface at map points ``xy`` (N, 2): through ``height`` at the
+    anchor, perpendicular to the normal."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    n = plane.normal
+    if plane.anchor is None or n[2] < np.cos(np.radians(MAX_TILT_DEG)):
+        return np.full(len(xy), plane.height)
+    return plane.height - ((xy - plane.anchor) @ n[:2]) / n[2]
+
+
+def _anchor(plane: PlaneState) -> np.ndarray:
+    return plane.anchor if plane.anchor is not None else plane.hull.mean(axis=0)
 
 
 def detect_horizontal_planes(
@@ -94,6 +123,7 @@ def detect_horizontal_planes(
         # refine the height on the band, then take the inliers around it
         height0 = float(np.median(z[band]))
         inliers = candidate & ~taken & (np.abs(z - height0) < tolerance_m + margin)
+        inliers = _refit_inliers(points, inliers, candidate & ~taken, tolerance_m + margin)
         mask = cv2.morphologyEx(inliers.astype(np.uint8), cv2.MORPH_CLOSE, kernel) & inliers
         n, labels, stats, _ = cv2.connectedComponentsWithStats(
             mask.astype(np.uint8), connectivity=8
@@ -107,6 +137,26 @@ def detect_horizontal_planes(
                 found.append(obs)
                 taken.reshape(-1)[pix] = True
     return found
+
+
+def _refit_inliers(
+    points: np.ndarray, inliers: np.ndarray, allowed: np.ndarray, tolerance: np.ndarray
+) -> np.ndarray:
+    """The inliers again around a plane fitted to them, when it is off level by less than
+    ``MAX_TILT_DEG``: a flat band misses the far end of a slightly tilted table."""
+    pts = points[inliers]
+    if len(pts) < 3:
+        return inliers
+    centre = pts.mean(axis=0)
+    design = np.column_stack([pts[:, :2] - centre[:2], np.ones(len(pts))])
+    coef, *_ = np.linalg.lstsq(design, pts[:, 2], rcond=None)
+    if np.hypot(coef[0], coef[1]) > np.tan(np.radians(MAX_TILT_DEG)):
+        return inliers
+    fitted = (
+        coef[2] + (points[..., 0] - centre[0]) * coef[0] + (points[..., 1] - centre[1]) * coef[1]
+    )
+    with np.errstate(invalid="ignore"):
+        return allowed & (np.abs(points[..., 2] - fitted) < tolerance)
 
 
 def depth_sigma_m(depth_m: np.ndarray) -> np.ndarray:
@@ -129,24 +179,29 @@ def _fit(
     if min(a, b) < min_extent_m or max(a, b) < min_length_m:
         return None
     hull = convex_hull(xy)
+    anchor = xy.mean(axis=0)
     return PlaneObservation(
-        height=float(np.median(pts[:, 2])),
+        height=float(coef[0] * anchor[0] + coef[1] * anchor[1] + coef[2]),  # the fit's z there
         normal=normal,
         hull=hull,
         area=hull_area(hull),
         point_count=len(pts),
         pixels=pixels,
+        anchor=anchor,
     )
 
 
 def matching_planes(
     obs: PlaneObservation, planes: list[PlaneState], *, height_tolerance_m: float = 0.03
 ) -> list[PlaneState]:
-    """Planes of the global state this observation belongs to: same height, hulls overlap."""
+    """Planes of the global state this observation belongs to: same height (where the
+    observation was seen), hulls overlap."""
+    at = obs.anchor if obs.anchor is not None else obs.hull.mean(axis=0)
     return [
         p
         for p in planes
-        if abs(p.height - obs.height) <= height_tolerance_m and hulls_overlap(p.hull, obs.hull)
+        if abs(float(plane_z(p, at)[0]) - obs.height) <= height_tolerance_m
+        and hulls_overlap(p.hull, obs.hull)
     ]
 
 
@@ -154,11 +209,15 @@ def merge_observation(plane: PlaneState, obs: PlaneObservation) -> PlaneState:
     """Grow a plane by an observation: hull of the union, support-weighted height/normal."""
     w_old = min(plane.support, MAX_HEIGHT_WEIGHT)
     w_new = obs.point_count
+    # the weighted mean of two points of one plane lies on it: height at the mean anchor
+    at_new = obs.anchor if obs.anchor is not None else obs.hull.mean(axis=0)
+    anchor = (_anchor(plane) * w_old + at_new * w_new) / (w_old + w_new)
     height = (plane.height * w_old + obs.height * w_new) / (w_old + w_new)
     normal = plane.normal * w_old + obs.normal * w_new
     hull = convex_hull(np.vstack([plane.hull, obs.hull]))
     return replace(
         plane,
+        anchor=anchor,
         height=float(height),
         normal=normal / np.linalg.norm(normal),
         hull=hull,
@@ -175,6 +234,7 @@ def merge_planes(survivor: PlaneState, other: PlaneState) -> PlaneState:
     normal = survivor.normal * w1 + other.normal * w2
     return replace(
         survivor,
+        anchor=(_anchor(survivor) * w1 + _anchor(other) * w2) / (w1 + w2),
         height=float((survivor.height * w1 + other.height * w2) / (w1 + w2)),
         normal=normal / np.linalg.norm(normal),
         hull=hull,
@@ -200,7 +260,7 @@ def supporting_plane_index(
     order = sorted(range(len(planes)), key=lambda i: planes[i].height)
     for i in order:  # ascending: a higher plane overrides a lower one
         plane = planes[i]
-        dz = xyz[:, 2] - plane.height
+        dz = xyz[:, 2] - plane_z(plane, xyz[:, :2])
         lo, hi = plane.hull.min(axis=0) + margin_m, plane.hull.max(axis=0) - margin_m
         near = (dz > -0.05) & (dz <= max_height_m)
         near &= (

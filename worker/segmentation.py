@@ -33,8 +33,12 @@ import numpy as np
 
 from worker.clustering.graph import components
 from worker.descriptors import pixel_box
-from worker.planes import PlaneState, depth_sigma_m, supporting_plane_index
+from worker.planes import PlaneState, depth_sigma_m, plane_z, supporting_plane_index
 from worker.polygons import boundary_distance, inside_convex
+
+#: How far a tilted plane's surface may lie from its height at the anchor over its hull
+#: (``plane_z``), for the coarse height filters.
+TILT_SLACK_M = 0.1
 
 
 @dataclass(frozen=True)
@@ -195,10 +199,13 @@ def reaches_plane_above(
     level = pts[pts[:, 2] >= top - 0.02, :2]
     edge = float(np.hypot(*(level.max(axis=0) - level.min(axis=0))))
     cut_off = top - float(np.nanmin(pts[:, 2])) >= min_tall_m and edge >= min_edge_m
+    here = upper.mean(axis=0)
+    own = float(plane_z(planes[plane], here)[0])
     for i, other in enumerate(planes):
-        if i == plane or other.height <= planes[plane].height + reach_m:
+        height = float(plane_z(other, here)[0])
+        if i == plane or height <= own + reach_m:
             continue
-        if other.height - reach_m <= top <= other.height + reach_m:
+        if height - reach_m <= top <= height + reach_m:
             if inside_convex(upper, other.hull, margin=-0.05).mean() > 0.5:
                 return True
             if cut_off and len(other.hull) >= 3:
@@ -492,15 +499,17 @@ def reach_from_camera_side(
     heights = np.array([p.height for p in planes])
     with np.errstate(invalid="ignore"):
         todo = np.flatnonzero(
-            (xyz[:, 2] > heights.min()) & (xyz[:, 2] <= heights.max() + max_height_m)
+            (xyz[:, 2] > heights.min() - TILT_SLACK_M)
+            & (xyz[:, 2] <= heights.max() + TILT_SLACK_M + max_height_m)
         )
     near = np.zeros(len(todo), dtype=bool)
     q = xyz[todo]
     for p in planes:  # within reach of the plane's box, above it
         lo, hi = p.hull.min(axis=0) - reach_m, p.hull.max(axis=0) + reach_m
+        surface = plane_z(p, q[:, :2])
         near |= (
-            (q[:, 2] > p.height)
-            & (q[:, 2] <= p.height + max_height_m)
+            (q[:, 2] > surface)
+            & (q[:, 2] <= surface + max_height_m)
             & (q[:, 0] >= lo[0])
             & (q[:, 0] <= hi[0])
             & (q[:, 1] >= lo[1])
@@ -631,7 +640,7 @@ def segment_frame(
         pts = flat[pix]
         extent = pts.max(axis=0) - pts.min(axis=0)
         plane = int(np.bincount(plane_of[pix][plane_of[pix] >= 0]).argmax())
-        top = float(np.nanmax(pts[:, 2]) - planes[plane].height)
+        top = float(np.nanmax(pts[:, 2]) - plane_z(planes[plane], pts[:, :2].mean(axis=0))[0])
         if max(extent[0], extent[1], top) > max_extent_m or top < min_height_m:
             continue
         sides = footprint_sides(pts) if furniture_rules else (0.0, 0.0)

@@ -37,6 +37,7 @@ from worker.pipeline import (
     frame_geometry,
     icp_cloud,
     observe_planes,
+    planes_as_seen,
     update_plane_state,
 )
 
@@ -155,11 +156,11 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
     ctx.progress(0.4, "segments")
     with timer.stage("segments"):
         seen = [(pid, o.hull) for pid, o in zip(update.observed, observations, strict=True)]
-        masks = find_segments(geom, update.planes, config, seen)
+        planes_here = planes_as_seen(update, observations, config)
+        masks = find_segments(geom, planes_here, config, seen)
     with timer.stage("descriptors"):
         descriptors = [
-            describe_segment(geom, m, update.planes[m.plane], i, config)
-            for i, m in enumerate(masks)
+            describe_segment(geom, m, planes_here[m.plane], i, config) for i, m in enumerate(masks)
         ]
     with timer.stage("store"):
         centres = np.array([d.centroid for d in descriptors]).reshape(-1, 3)

@@ -28,6 +28,7 @@ def plane_from_doc(doc: dict[str, Any]) -> PlaneState:
         support=int(doc["support"]),
         observations=int(doc.get("observations", 1)),
         is_floor=bool(doc.get("is_floor")),
+        anchor=np.asarray(doc["anchor"], dtype=np.float64) if doc.get("anchor") else None,
     )
 
 
@@ -41,6 +42,7 @@ def plane_doc(p: PlaneState) -> dict[str, Any]:
         "support": p.support,
         "observations": p.observations,
         "is_floor": 1 if p.is_floor else 0,
+        "anchor": None if p.anchor is None else [float(v) for v in p.anchor],
     }
 
 
