@@ -151,10 +151,12 @@ def run_kitchen(directory: Path, *, url: str | None = None, api_key: str | None 
         for inst in instances:
             sightings = admin.instance_history(inst.instance_id)
             points = [(s.position.x, s.position.y, s.position.z) for s in sightings]
+            widths = [admin.get_segment(s.segment_id).dims.width for s in sightings]
             rows.append({
                 "instance_id": inst.instance_id, "class_id": inst.class_id,
                 "sightings": len(sightings), "position": list(np.mean(points, axis=0).round(3)),
                 "spread_m": round(_spread(points), 3),
+                "width_m": round(max(widths, default=0.0), 3),
                 "exemplar": sightings[len(sightings) // 2].segment_id if sightings else None,
             })  # fmt: skip
         if crops is not None:
@@ -185,6 +187,11 @@ def run_kitchen(directory: Path, *, url: str | None = None, api_key: str | None 
         "instances": rows,
         "classes": len({r["class_id"] for r in rows}),
         "instances_spread_over_limit": sum(r["spread_m"] > SPREAD_LIMIT_M for r in rows),
+        # a diagnostic, not the target: partial views of a large object (a 35 cm magazine
+        # stack cut by the image border) move its sightings' centroids by up to its size
+        "instances_spread_beyond_width": sum(
+            r["spread_m"] > SPREAD_LIMIT_M + r["width_m"] for r in rows
+        ),
         "multi_sighting_instances": sum(r["sightings"] > 1 for r in rows),
         "icp_runs": sum(s.icp_runs for s in summaries if s),
         "icp_cache_hits": sum(s.icp_cache_hits for s in summaries if s),
@@ -207,11 +214,15 @@ def format_kitchen(r: dict[str, Any]) -> str:
         f"instances: {len(r['instances'])} ({r['multi_sighting_instances']} seen more than "
         f"once) in {r['classes']} classes; with sightings > {SPREAD_LIMIT_M * 100:.0f} cm "
         f"apart: {r['instances_spread_over_limit']}",
+        f"  (diagnostic) farther apart than {SPREAD_LIMIT_M * 100:.0f} cm plus the instance's "
+        f"widest view: {r['instances_spread_beyond_width']}",
         f"ICP runs {r['icp_runs']}, cache hits {r['icp_cache_hits']}",
-        f"  {'instance':>8s} {'class':>5s} {'sightings':>9s} {'spread m':>8s}  position (m)",
+        f"  {'instance':>8s} {'class':>5s} {'sightings':>9s} {'spread m':>8s} {'width m':>7s}"
+        "  position (m)",
     ]
     for row in sorted(r["instances"], key=lambda x: -x["sightings"]):
         x, y, z = row["position"]
         lines.append(f"  {row['instance_id']:8d} {row['class_id'] or 0:5d} {row['sightings']:9d} "
-                     f"{row['spread_m']:8.3f}  ({x:.2f}, {y:.2f}, {z:.2f})")  # fmt: skip
+                     f"{row['spread_m']:8.3f} {row['width_m']:7.3f}  "
+                     f"({x:.2f}, {y:.2f}, {z:.2f})")  # fmt: skip
     return "\n".join(lines)

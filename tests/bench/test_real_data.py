@@ -1,4 +1,4 @@
-"""The mOSD benchmark end to end on the four excerpt scenes in tests/data: frames POSTed
+"""The mOSD and kitchen benchmarks end to end on the excerpts in tests/data: frames POSTed
 through the HTTP API of a running service, segmented by its worker, read back and scored."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from bench.realdata import format_mosd, run_mosd
+from bench.realdata import format_kitchen, format_mosd, run_kitchen, run_mosd
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 
@@ -20,3 +20,17 @@ def test_mosd_excerpt_each_object_is_one_segment():
     assert set(r["against"]) == {"objects", "parts", "whole"}
     assert [row["found"] for row in r["per_scene"]] == [2, 2, 2, 2]
     assert "precision 1.000" in format_mosd(r, verbose=True)
+
+
+@pytest.mark.slow
+def test_kitchen_excerpt_table_is_one_plane_and_objects_stay_put():
+    """The first 12 real frames: the table (-0.77 m) is one plane, the mug and the
+    magazines are instances seen several times, none with sightings 10 cm apart."""
+    r = run_kitchen(DATA / "kitchen", workers=1, show_progress=False)
+    assert r["frames"] == 12 and r["failed_jobs"] == 0
+    tables = [p for p in r["planes"] if not p["is_floor"] and abs(p["height"] + 0.77) < 0.02]
+    assert len(tables) == 1 and tables[0]["area"] > 0.5
+    assert r["multi_sighting_instances"] >= 2
+    assert r["instances_spread_over_limit"] == r["instances_spread_beyond_width"] == 0
+    assert all(row["width_m"] > 0 for row in r["instances"])
+    assert "sightings > 10 cm apart: 0" in format_kitchen(r)
