@@ -101,9 +101,13 @@ class ClassPublic(BaseModel):
 
 
 class PlanePublic(BaseModel):
+    """A supporting plane: at ``height`` over ``anchor`` (x, y), tilted to ``normal``
+    (planes stored before anchors were kept are level: ``anchor`` null)."""
+
     plane_id: int
     map_id: str
     height: float
+    anchor: list[float] | None = None
     normal: Vec3
     hull: list[list[float]]
     area: float

@@ -1,6 +1,7 @@
 """The global supporting-plane state of each map (``planes``). Plane documents:
-``{_id: int, map_id, height, normal [3], hull [[x, y]...], area, support, observations,
-is_floor, merged_into (0 = live)}``."""
+``{_id: int, map_id, height, anchor [x, y] (where the plane is at ``height``; null on
+planes written before anchors: level), normal [3], hull [[x, y]...], area, support,
+observations, is_floor, merged_into (0 = live)}``."""
 
 from __future__ import annotations
 
@@ -13,7 +14,16 @@ from models.common import Vec3
 from models.world import PlanePublic
 from service.store.util import ts, utcnow
 
-PLANE_FIELDS = ("height", "normal", "hull", "area", "support", "observations", "is_floor")
+PLANE_FIELDS = (
+    "height",
+    "anchor",
+    "normal",
+    "hull",
+    "area",
+    "support",
+    "observations",
+    "is_floor",
+)
 
 
 class PlaneRepository:
@@ -37,7 +47,7 @@ class PlaneRepository:
                         "map_id": map_id,
                         "merged_into": 0,
                         "updated_at": now,
-                        **{k: p[k] for k in PLANE_FIELDS},
+                        **{k: p.get(k) for k in PLANE_FIELDS},
                     },
                     "$setOnInsert": {"created_at": now},
                 },
@@ -67,6 +77,7 @@ class PlaneRepository:
                 plane_id=doc["_id"],
                 map_id=map_id,
                 height=doc["height"],
+                anchor=doc.get("anchor"),
                 normal=Vec3(x=doc["normal"][0], y=doc["normal"][1], z=doc["normal"][2]),
                 hull=doc["hull"],
                 area=doc["area"],

@@ -209,6 +209,8 @@ def test_queries_on_instances_segments_and_maps(boxes):
     planes = get(api, "/v1/maps/scene/planes")["data"]
     table = [p for p in planes if not p["is_floor"]]
     assert len(table) == 1 and table[0]["height"] == pytest.approx(0.75, abs=0.01)
+    x, y = table[0]["anchor"]  # where the table is at that height: on it
+    assert 1.8 <= x <= 3.2 and 1.55 <= y <= 2.45
     region = api.http.put(
         "/v1/maps/scene/regions/kitchen table",
         headers=api.headers("operator"),
