@@ -257,23 +257,20 @@ def supporting_plane_index(
     Returns (plane index per point, height above that plane)."""
     best = np.full(len(xyz), -1, dtype=np.int64)
     above = np.full(len(xyz), np.nan)
+    x, y, z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
     order = sorted(range(len(planes)), key=lambda i: planes[i].height)
     for i in order:  # ascending: a higher plane overrides a lower one
         plane = planes[i]
-        dz = xyz[:, 2] - plane_z(plane, xyz[:, :2])
         lo, hi = plane.hull.min(axis=0) + margin_m, plane.hull.max(axis=0) - margin_m
-        near = (dz > -0.05) & (dz <= max_height_m)
-        near &= (
-            (xyz[:, 0] >= lo[0])
-            & (xyz[:, 0] <= hi[0])
-            & (xyz[:, 1] >= lo[1])
-            & (xyz[:, 1] <= hi[1])
-        )
-        if not near.any():
+        idx = np.flatnonzero((x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1]))
+        if not len(idx):
             continue
-        idx = np.flatnonzero(near)
+        dz = z[idx] - plane_z(plane, xyz[idx, :2])  # heights only inside the hull's box
+        keep = (dz > -0.05) & (dz <= max_height_m)
+        idx, dz = idx[keep], dz[keep]
+        if not len(idx):
+            continue
         inside = inside_convex(xyz[idx, :2], plane.hull, margin=margin_m)
-        idx = idx[inside]
-        best[idx] = i
-        above[idx] = dz[idx]
+        best[idx[inside]] = i
+        above[idx[inside]] = dz[inside]
     return best, above

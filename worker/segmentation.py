@@ -506,15 +506,11 @@ def reach_from_camera_side(
     q = xyz[todo]
     for p in planes:  # within reach of the plane's box, above it
         lo, hi = p.hull.min(axis=0) - reach_m, p.hull.max(axis=0) + reach_m
-        surface = plane_z(p, q[:, :2])
-        near |= (
-            (q[:, 2] > surface)
-            & (q[:, 2] <= surface + max_height_m)
-            & (q[:, 0] >= lo[0])
-            & (q[:, 0] <= hi[0])
-            & (q[:, 1] >= lo[1])
-            & (q[:, 1] <= hi[1])
+        box = np.flatnonzero(
+            (q[:, 0] >= lo[0]) & (q[:, 0] <= hi[0]) & (q[:, 1] >= lo[1]) & (q[:, 1] <= hi[1])
         )
+        dz = q[box, 2] - plane_z(p, q[box, :2])
+        near[box[(dz > 0) & (dz <= max_height_m)]] = True
     todo = todo[near]
     away = xyz[todo, :2] - np.asarray(viewpoint, dtype=float)[:2]
     away /= np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-9)
