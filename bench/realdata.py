@@ -20,6 +20,7 @@ from bench.runner import running_service
 from models.world import MapSettings
 from service.client import Client
 from sim.importer import import_tum, read_mosd
+from sim.registration import SEVEN_SCENES_KINECT
 from sim.tum import read_camera, read_sequence
 
 #: The kitchen sequence's floor, about 1.5 m below the table's camera (see its README).
@@ -126,10 +127,13 @@ def _spread(points: list[tuple[float, float, float]]) -> float:
 def run_kitchen(directory: Path, *, url: str | None = None, api_key: str | None = None,
                 workers: int = 2, floor_z_m: float = KITCHEN_FLOOR_Z_M,
                 crops: Path | None = None, limit: int | None = None,
-                show_progress: bool = True) -> dict[str, Any]:  # fmt: skip
+                show_progress: bool = True, register: bool = True) -> dict[str, Any]:  # fmt: skip
     """POST the static kitchen sequence; report planes, segments, instances and how many
-    instances have sightings farther apart than SPREAD_LIMIT_M."""
-    read_camera(Path(directory))  # fail early on a wrong directory
+    instances have sightings farther apart than SPREAD_LIMIT_M. With ``register`` (and a
+    camera.json saying the depth is not registered, as 7-Scenes') the depth is re-projected
+    into the colour camera first (``sim.registration.SEVEN_SCENES_KINECT``)."""
+    camera = read_camera(Path(directory))  # fail early on a wrong directory
+    calibration = SEVEN_SCENES_KINECT if register and not camera.depth_registered else None
     total = sum(1 for _ in read_sequence(Path(directory)))
     with service(url, api_key, workers) as (base, admin_key), Client(base, admin_key) as admin:
         map_id = f"kitchen-{int(time.time())}"
@@ -139,7 +143,8 @@ def run_kitchen(directory: Path, *, url: str | None = None, api_key: str | None 
                    disable=not show_progress)  # fmt: skip
         start = time.monotonic()
         accepted = import_tum(Path(directory), robot, robot_id="kinect", map_id=map_id,
-                              limit=limit, progress=bar.update)  # fmt: skip
+                              limit=limit, progress=bar.update,
+                              depth_to_color=calibration)  # fmt: skip
         bar.close()
         robot.close()
         jobs = admin.wait_for_jobs([a.job_id for a in accepted], timeout_s=3600)
@@ -168,6 +173,7 @@ def run_kitchen(directory: Path, *, url: str | None = None, api_key: str | None 
         summaries = [admin.get_frame(a.frame_id).summary for a in accepted]
     return {
         "frames": len(accepted),
+        "depth_registered": calibration is not None,
         "failed_jobs": sum(j.state.value != "done" for j in jobs),
         "planes": [
             {
@@ -202,7 +208,8 @@ def run_kitchen(directory: Path, *, url: str | None = None, api_key: str | None 
 def format_kitchen(r: dict[str, Any]) -> str:
     lines = [
         f"kitchen benchmark: {r['frames']} frames ({r['failed_jobs']} failed), "
-        f"{r['frames_per_s']:.2f} frames/s end to end",
+        f"{r['frames_per_s']:.2f} frames/s end to end, depth "
+        + ("re-projected into the colour camera" if r["depth_registered"] else "as recorded"),
         "planes: "
         + "; ".join(
             f"{p['plane_id']} at {p['height']:.2f} m, {p['area']:.2f} m2"

@@ -78,6 +78,7 @@ def cmd_sim_patrol(args: argparse.Namespace, settings: Settings) -> int:
 
 def cmd_import_tum(args: argparse.Namespace, settings: Settings) -> int:
     from sim.importer import import_tum
+    from sim.registration import SEVEN_SCENES_KINECT
     from sim.tum import read_sequence
 
     directory = Path(args.directory)
@@ -86,7 +87,9 @@ def cmd_import_tum(args: argparse.Namespace, settings: Settings) -> int:
         bar = tqdm(total=min(total, args.limit or total), desc="import", unit="frame")
         accepted = import_tum(directory, client, robot_id=args.robot, map_id=args.map,
                               intrinsics=args.intrinsics, depth_scale=args.depth_scale,
-                              limit=args.limit, rate_hz=args.rate, progress=bar.update)  # fmt: skip
+                              limit=args.limit, rate_hz=args.rate, progress=bar.update,
+                              depth_to_color=SEVEN_SCENES_KINECT if args.register_7scenes
+                              else None)  # fmt: skip
         bar.close()
         print(f"posted {len(accepted)} frames of {directory} to map {args.map}")
         if args.wait:
@@ -112,7 +115,7 @@ def cmd_bench_kitchen(args: argparse.Namespace, settings: Settings) -> int:
     result = run_kitchen(Path(args.directory), url=args.url, api_key=args.api_key,
                          workers=args.workers or 2, floor_z_m=args.floor_z,
                          crops=Path(args.crops) if args.crops else None, limit=args.limit,
-                         show_progress=not args.json)  # fmt: skip
+                         show_progress=not args.json, register=not args.raw_depth)  # fmt: skip
     print(json.dumps(result, indent=1) if args.json else format_kitchen(result))
     return 0
 
@@ -212,6 +215,9 @@ def add_commands(sub: Any, add: Any) -> None:
     s.add_argument("--intrinsics", help="fx,fy,cx,cy[,width,height] (default: camera.json or "
                                         "the freiburg1/2/3 values)")  # fmt: skip
     s.add_argument("--depth-scale", type=float, help="depth units per metre (TUM: 5000)")
+    s.add_argument("--register-7scenes", action="store_true",
+                   help="re-project raw Kinect depth into the colour camera with the "
+                        "calibration estimated on 7-Scenes (sim/registration.py)")  # fmt: skip
     s.add_argument("--limit", type=int)
     s.add_argument("--rate", type=float)
     s.add_argument("--wait", action="store_true")
@@ -340,6 +346,8 @@ def add_bench_commands(bench_sub: Any) -> None:
     b.add_argument("--floor-z", type=float, default=-1.5, help="the map's floor height (m)")
     b.add_argument("--crops", help="write crops of the most seen instances here")
     b.add_argument("--limit", type=int)
+    b.add_argument("--raw-depth", action="store_true",
+                   help="post the depth as recorded (7-Scenes: not registered)")  # fmt: skip
     b = bench_sub.add_parser("recluster", help="sweep, graph, dp-words and K-means on a world")
     b.set_defaults(func=cmd_bench_recluster)
     b.add_argument("world", help="tiny, office, warehouse-shelves or a world TOML file")

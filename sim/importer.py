@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +15,8 @@ import numpy as np
 
 from models.frames import FrameAccepted
 from service.client import Client
+from service.images import decode_depth, encode_depth_png
+from sim.registration import DepthToColor, color_pose, register_depth
 from sim.tum import Camera, read_camera, read_sequence
 from worker.clustering.graph import components
 from worker.geometry import matrix_to_quaternion
@@ -54,9 +56,20 @@ def import_tum(
     limit: int | None = None,
     rate_hz: float | None = None,
     progress: Callable[[int], None] | None = None,
+    depth_to_color: DepthToColor | None = None,
 ) -> list[FrameAccepted]:
-    """POST every associated frame; frame ids are ``<map>_<stamp>`` so a re-run is idempotent."""
+    """POST every associated frame; frame ids are ``<map>_<stamp>`` so a re-run is idempotent.
+
+    ``depth_to_color``: re-project each depth image into the colour camera first and post
+    the colour camera's intrinsics and pose (``sim.registration``), for a sequence whose
+    depth is not registered to its colour; refused for one whose camera.json says it is."""
     camera = read_camera(Path(directory), intrinsics=intrinsics, depth_scale=depth_scale)
+    if depth_to_color is not None and camera.depth_registered:
+        raise ValueError(f"{directory}: camera.json says depth is already registered to colour")
+    posted = camera
+    if depth_to_color is not None:
+        c = depth_to_color
+        posted = replace(camera, fx=c.fx, fy=c.fy, cx=c.cx, cy=c.cy, depth_registered=True)
     accepted = []
     interval = 1.0 / rate_hz if rate_hz else 0.0
     next_at = time.monotonic()
@@ -71,10 +84,15 @@ def import_tum(
             map_id=map_id,
             frame_id=f"{map_id}_{frame.stamp:.6f}",
             stamp=frame.stamp,
-            camera=camera,
-            pose=frame.pose,
+            camera=posted,
+            pose=frame.pose if depth_to_color is None else color_pose(frame.pose, depth_to_color),
         )
-        accepted.append(client.post_frame(meta, frame.rgb.read_bytes(), frame.depth.read_bytes()))
+        depth = frame.depth.read_bytes()
+        if depth_to_color is not None:
+            raw = decode_depth(depth)
+            intr = (camera.fx, camera.fy, camera.cx, camera.cy)
+            depth = encode_depth_png(register_depth(raw, intr, camera.depth_scale, depth_to_color))
+        accepted.append(client.post_frame(meta, frame.rgb.read_bytes(), depth))
         if progress:
             progress(1)
     return accepted

@@ -46,6 +46,8 @@ class Camera:
     width: int
     height: int
     depth_scale: float
+    #: camera.json's ``depth_registered_to_color`` (7-Scenes: false, raw Kinect depth)
+    depth_registered: bool = True
 
     def intrinsics(self) -> dict[str, float | int]:
         return dict(
@@ -151,11 +153,13 @@ def read_camera(
             int(cam.get("width", 640)),
             int(cam.get("height", 480)),
             float(depth_scale or cam.get("depth_scale", TUM_DEPTH_SCALE)),
+            bool(cam.get("depth_registered_to_color", True)),
         )
     for key, defaults in TUM_DEFAULTS.items():
         if key in str(directory.resolve()):
+            d = defaults
             return Camera(
-                **defaults, width=640, height=480, depth_scale=depth_scale or TUM_DEPTH_SCALE
+                d["fx"], d["fy"], d["cx"], d["cy"], 640, 480, depth_scale or TUM_DEPTH_SCALE
             )
     raise SequenceError(
         f"{directory}: no camera.json and not a freiburg1/2/3 sequence; pass --intrinsics"

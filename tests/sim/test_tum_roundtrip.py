@@ -65,6 +65,7 @@ def test_kitchen_excerpt_and_mosd_readers():
     assert len(frames) == 12
     cam = read_camera(DATA / "kitchen")
     assert (cam.fx, cam.cx, cam.depth_scale) == (585.0, 320.0, 1000.0)
+    assert cam.depth_registered is False  # 7-Scenes: raw Kinect depth
     scenes = list(read_mosd(DATA / "mosd"))
     assert [s.name for s in scenes] == ["learn0", "learn1", "learn2", "learn3"]
     assert all(len(s.object_masks()) >= 1 for s in scenes)
@@ -113,3 +114,33 @@ def test_missing_intrinsics_is_a_clear_error(tmp_path):
     freiburg = tmp_path / "rgbd_dataset_freiburg1_xyz"
     freiburg.mkdir()
     assert read_camera(freiburg).fx == pytest.approx(517.3)
+
+
+def test_depth_is_reprojected_into_the_colour_camera(dataset):
+    """A wall 2 m away seen by the depth camera: in the colour camera (3.1 cm to the side,
+    shorter focal length) it is still 2 m away, covers a smaller part of the image, and
+    its pixel (u, v) lands where the pinhole model puts it; nearer readings win."""
+    from sim.registration import DepthToColor, color_pose, register_depth
+
+    cal = DepthToColor(527.2, 527.2, 322.8, 238.1, (0.031, 0.0, 0.0))
+    depth = np.full((480, 640), 2000, np.uint16)
+    depth[:, :5] = 0
+    out = register_depth(depth, (585.0, 585.0, 320.0, 240.0), 1000.0, cal)
+    assert set(np.unique(out)) == {0, 2000}
+    cols = np.flatnonzero(out[240] > 0)
+    # depth column 5 (x = (5 - 320) * 2 / 585 m) lands at cx + f (x - 0.031) / 2
+    x5 = (5 - 320) * 2.0 / 585.0
+    assert cols.min() == round(322.8 + 527.2 * (x5 - 0.031) / 2.0)
+    assert cols.max() == round(322.8 + 527.2 * ((639 - 320) * 2.0 / 585.0 - 0.031) / 2.0)
+    assert (out[240, cols.min() : cols.max() + 1] > 0).all()  # shrinking leaves no holes
+    # a nearer box in front of the wall wins where both land
+    depth[200:280, 300:340] = 1000
+    out = register_depth(depth, (585.0, 585.0, 320.0, 240.0), 1000.0, cal)
+    u_box = round(322.8 + 527.2 * ((320 - 320) * 1.0 / 585.0 - 0.031) / 1.0)
+    assert out[240, u_box] == 1000
+    pose = color_pose(np.eye(4), cal)
+    assert pose[:3, 3].tolist() == [0.031, 0.0, 0.0]
+    with pytest.raises(ValueError, match="uint16"):
+        register_depth(depth.astype(np.float32), (585.0, 585.0, 320.0, 240.0), 1000.0, cal)
+    with pytest.raises(ValueError, match="already registered"):  # the simulator's are
+        import_tum(dataset[0], None, robot_id="r", map_id="m", depth_to_color=cal)  # type: ignore[arg-type]
