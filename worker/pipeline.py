@@ -35,7 +35,7 @@ from worker.planes import (
 )
 from worker.polygons import convex_hull
 from worker.registration import IcpParams, downsample, near
-from worker.segmentation import SegmentMask, segment_frame, vertical_structures
+from worker.segmentation import SegmentMask, segment_frame, top_hidden, vertical_structures
 from worker.sides import side_flatness
 from worker.vfh import vfh
 
@@ -319,6 +319,7 @@ class SegmentDescriptor:
     color_hist: np.ndarray
     vfh: np.ndarray
     flatness: float | None  # side_flatness: flat-sided (box) or round (None: no sides seen)
+    top_hidden: bool  # its top is cut off by the image or hidden: its height is a lower bound
     crop: np.ndarray  # RGBA, alpha = mask
     crop_scale: float
     pixels_per_metre: float  # of the crop, at the segment's depth (for histogram matching)
@@ -371,6 +372,7 @@ def describe_segment(
         color_hist=color_histogram(geom.color_full.reshape(-1, 3)[full]),
         vfh=vfh(pts, normals, geom.viewpoint),
         flatness=side_flatness(pts, normals, base),
+        top_hidden=top_hidden(mask.pixels, geom.depth_m),
         crop=crop,
         crop_scale=crop_scale,
         pixels_per_metre=geom.fx_full * crop_scale / max(view_depth, 1e-3),

@@ -458,18 +458,44 @@ def base_hidden(
     (or the component touches the bottom of the image). Looking under a floating blob one
     sees farther things instead. "Below in the image" is "below in the map" for the upright
     cameras of mobile bases (roll of a few degrees)."""
+    return _edge_hidden(pixels, depth_m, +1, occluder_m=occluder_m, rows=rows)
+
+
+def top_hidden(
+    pixels: np.ndarray, depth_m: np.ndarray, *, occluder_m: float = 0.03, rows: int = 4
+) -> bool:
+    """Whether the top of a component is hidden, as ``base_hidden`` upwards: over most of
+    its columns something nearer (a shelf board's front edge, another object) or the top
+    of the image is right above its highest pixel, so its height is only a lower bound.
+    ``rows`` reaches past the 2 pixels that depth-edge masking takes from the far side."""
+    return _edge_hidden(pixels, depth_m, -1, occluder_m=occluder_m, rows=rows)
+
+
+def _edge_hidden(
+    pixels: np.ndarray, depth_m: np.ndarray, step: int, *, occluder_m: float, rows: int
+) -> bool:
+    """Per column, the component's last pixel going ``step`` (+1 down, -1 up) in the image:
+    whether the image ends there or one of the next ``rows`` pixels is nearer by
+    ``occluder_m``; true when that holds for half of the columns or more."""
     h, w = depth_m.shape
     v, u = np.divmod(pixels, w)
-    lowest = np.full(w, -1)
-    np.maximum.at(lowest, u, v)
-    cols = np.flatnonzero(lowest >= 0)
-    vmax = lowest[cols]
-    hidden = vmax >= h - 1
-    own = depth_m[vmax, cols]
+    if step > 0:
+        edge = np.full(w, -1)
+        np.maximum.at(edge, u, v)
+        cols = np.flatnonzero(edge >= 0)
+    else:
+        edge = np.full(w, h)
+        np.minimum.at(edge, u, v)
+        cols = np.flatnonzero(edge < h)
+    vlast = edge[cols]
+    hidden = (vlast >= h - 1) if step > 0 else (vlast <= 0)
+    own = depth_m[vlast, cols]
     for k in range(1, rows + 1):
-        below = depth_m[np.minimum(vmax + k, h - 1), cols]
+        nxt = vlast + step * k
+        inside = (nxt >= 0) & (nxt < h)
+        beyond = depth_m[np.clip(nxt, 0, h - 1), cols]
         with np.errstate(invalid="ignore"):
-            hidden |= (vmax + k < h) & (below < own - occluder_m)
+            hidden |= inside & (beyond < own - occluder_m)
     return bool(hidden.mean() >= 0.5)
 
 

@@ -29,6 +29,7 @@ SELECTION_FIELDS = (
     "view_depth_m",
     "pixels_per_metre",
     "flatness",
+    "top_hidden",
 )
 #: Fields association reads from the chosen candidate segments.
 ASSOCIATION_FIELDS = (

@@ -70,6 +70,24 @@ def test_a_lower_object_put_where_another_stood_is_a_new_instance(api):
     assert sorted(i["sightings"] for i in instances) == [2, 2]
 
 
+def test_a_view_with_the_top_cut_off_is_still_the_same_instance(api):
+    """The box seen whole, then from low and close with its top above the image: that view
+    measures it 23.5 of its 30 cm (below the 0.8 height ratio, tops 6.5 cm apart), but the
+    top is cut off (``top_hidden``), so its height is only a lower bound: one instance."""
+    world = table_world({"box": BOX})
+    objects = {1: (0, 2.5, 2.0, 30.0)}
+    post(api, render(world, objects, eye=EYES[0], seed=0), "whole", seconds=0)
+    low = render(world, objects, eye=(3.1, 2.5, 0.95), target=(2.5, 2.0, 0.64), seed=1)
+    post(api, low, "cut", seconds=1)
+    assert process_all(api) == 2
+    heights = sorted(
+        get(api, f"/v1/frames/{f}/segments")["data"][0]["dims"]["height"] for f in ("cut", "whole")
+    )
+    assert heights[0] < 0.8 * heights[1] and heights[1] == pytest.approx(0.30, abs=0.01)
+    instances = get(api, "/v1/instances")["data"]
+    assert len(instances) == 1 and instances[0]["sightings"] == 2, instances
+
+
 def test_a_box_and_its_slightly_smaller_copy_are_two_classes(api):
     """Same colour, same orientation, 30 cm vs 27.5 cm tall (every dimension ratio above
     V = 0.84, so histogram, ratio and VFH all pass): the heights above the table differ by

@@ -32,6 +32,7 @@ from worker.segmentation import (
     reaches_plane_above,
     segment_frame,
     thin_from_above,
+    top_hidden,
 )
 
 CONFIG = PipelineConfig()
@@ -299,3 +300,21 @@ def test_inside_seen_behind_a_vessels_front_wall_joins_but_a_box_behind_does_not
     points[narrow], depth[narrow] = wall, 1.0  # the same wall, seen narrower in the image
     # the farther piece shows on both sides of the nearer one: not framed by a rim
     assert len(merge_nested([narrow, inside], points, depth, w, viewpoint=camera)) == 2
+
+
+def test_top_hidden_by_the_image_border_or_a_nearer_surface():
+    """A 20 x 20 px component at 2 m: its top is seen against a far wall, hidden when it
+    reaches the top of the image, or when a nearer board (1.5 m) is just above it."""
+    depth = np.full((100, 100), 4.0)
+    depth[40:60, 40:60] = 2.0
+    pixels = np.flatnonzero((depth == 2.0).reshape(-1))
+    assert not top_hidden(pixels, depth)
+    board = depth.copy()
+    board[35:38, 30:70] = 1.5  # 2 rows of far-side masking between, within reach
+    assert top_hidden(pixels, board)
+    high = np.full((100, 100), 4.0)
+    high[0:20, 40:60] = 2.0
+    assert top_hidden(np.flatnonzero((high == 2.0).reshape(-1)), high)
+    half = depth.copy()
+    half[35:38, 40:48] = 1.5  # over 8 of its 20 columns: most of the top is seen
+    assert not top_hidden(pixels, half)

@@ -402,9 +402,13 @@ class Associator:
                 )
                 shared = min(a_in_b / max(a_voxels, 1), b_in_a / max(len(c.voxels), 1))
                 strong = shared >= STRONG_OVERLAP
+                lower_cut = d.top_hidden if d.dims.height < c.dims[0] else c.top_hidden
                 same = histogram <= (
                     INSTANCE_MAX_HISTOGRAM_STRONG if strong else INSTANCE_MAX_HISTOGRAM
-                ) and similar_height(d.dims.height, c.dims[0], float(d.aabb_max[2]), c.top_z)
+                ) and (
+                    lower_cut  # the shorter one's top is not seen: its height is a lower bound
+                    or similar_height(d.dims.height, c.dims[0], float(d.aabb_max[2]), c.top_z)
+                )
             self._edges.append(
                 {
                     "kind": INSTANCE,

@@ -133,6 +133,7 @@ def segment_doc(frame: FrameDoc, d: SegmentDescriptor) -> dict[str, Any]:
         "color_hist": [float(x) for x in d.color_hist],
         "vfh": Binary(d.vfh.astype("<f4").tobytes()),
         "flatness": d.flatness,
+        "top_hidden": d.top_hidden,
         "crop_png": Binary(encode_png(d.crop)),
         "crop": Binary(encode_crop(d.crop)),
         "crop_scale": d.crop_scale,
@@ -159,6 +160,7 @@ class Candidate:
     view_depth_m: float
     pixels_per_metre: float
     flatness: float | None  # worker.sides.side_flatness (None: unmeasured or older)
+    top_hidden: bool  # worker.segmentation.top_hidden (False for older documents)
     raw: dict[str, Any] = field(repr=False)
     store: Store | None = field(default=None, repr=False)
 
@@ -195,6 +197,7 @@ def candidate(doc: dict[str, Any], store: Store | None = None) -> Candidate:
         view_depth_m=float(doc["view_depth_m"]),
         pixels_per_metre=float(doc["pixels_per_metre"]),
         flatness=None if doc.get("flatness") is None else float(doc["flatness"]),
+        top_hidden=bool(doc.get("top_hidden")),
         raw=doc,
         store=store,
     )
@@ -216,6 +219,7 @@ def descriptor_candidate(
         view_depth_m=d.view_depth_m,
         pixels_per_metre=d.pixels_per_metre,
         flatness=d.flatness,
+        top_hidden=d.top_hidden,
         raw={},
     )
     c.__dict__.update(voxels=d.voxels, vfh=d.vfh, crop=d.crop)  # fill the cached properties
