@@ -61,11 +61,11 @@ STRONG_OVERLAP = 0.3
 #: sessions and 0.09 m over its own board later, tops both at 1.293 m.
 #: The test is skipped when the shorter segment's top is not seen (cut off by the image or
 #: hidden behind something nearer, ``worker.segmentation.top_hidden``): its height is then
-#: only a lower bound. Office world (192 frames, one worker): of the same-object pairs the
-#: live graph missed, most had passed the voxel and histogram tests and failed this one,
-#: views under a shelf board or at the top of the image (0.157 against 0.271 m, 0.478
-#: against 0.620 m); with the skip intra-instance recall 0.952 -> 0.982, inter 0.865 ->
-#: 0.881, classwise precision 1.000 either way.
+#: only a lower bound. Office world (192 frames, one worker): in 12 of the 20 pieces the
+#: live graph split off a true instance, a pair passed the voxel and histogram tests and
+#: failed only this one: views under a shelf board or at the top of the image (0.157
+#: against 0.271 m, 0.478 against 0.620 m). With the skip intra-instance recall 0.952 ->
+#: 0.982, inter 0.865 -> 0.881, classwise precision 1.000 either way.
 INSTANCE_MIN_HEIGHT_RATIO = 0.8
 HEIGHT_SLACK_M = 0.02
 #: Deviation from the paper: a class pair is scored only if the two heights above the plane
