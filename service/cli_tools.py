@@ -79,22 +79,26 @@ def cmd_sim_patrol(args: argparse.Namespace, settings: Settings) -> int:
 def cmd_import_tum(args: argparse.Namespace, settings: Settings) -> int:
     from sim.importer import import_tum
     from sim.registration import SEVEN_SCENES_KINECT
-    from sim.tum import read_sequence
+    from sim.tum import SequenceError, read_sequence
 
     directory = Path(args.directory)
-    total = sum(1 for _ in read_sequence(directory))
-    with _client(args) as client:
-        bar = tqdm(total=min(total, args.limit or total), desc="import", unit="frame")
-        accepted = import_tum(directory, client, robot_id=args.robot, map_id=args.map,
-                              intrinsics=args.intrinsics, depth_scale=args.depth_scale,
-                              limit=args.limit, rate_hz=args.rate, progress=bar.update,
-                              depth_to_color=SEVEN_SCENES_KINECT if args.register_7scenes
-                              else None)  # fmt: skip
-        bar.close()
-        print(f"posted {len(accepted)} frames of {directory} to map {args.map}")
-        if args.wait:
+    try:
+        total = sum(1 for _ in read_sequence(directory))
+        with _client(args) as client:
+            bar = tqdm(total=min(total, args.limit or total), desc="import", unit="frame")
+            accepted = import_tum(directory, client, robot_id=args.robot, map_id=args.map,
+                                  intrinsics=args.intrinsics, depth_scale=args.depth_scale,
+                                  limit=args.limit, rate_hz=args.rate, progress=bar.update,
+                                  depth_to_color=SEVEN_SCENES_KINECT if args.register_7scenes
+                                  else None)  # fmt: skip
+            bar.close()
+    except SequenceError as exc:
+        raise SystemExit(f"objectworld import tum: {exc}") from exc
+    print(f"posted {len(accepted)} frames of {directory} to map {args.map}")
+    if args.wait:
+        with _client(args) as client:
             client.wait_for_jobs([a.job_id for a in accepted], timeout_s=3600)
-            print("all processed")
+        print("all processed")
     return 0
 
 

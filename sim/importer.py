@@ -17,7 +17,7 @@ from models.frames import FrameAccepted
 from service.client import Client
 from service.images import decode_depth, encode_depth_png
 from sim.registration import DepthToColor, color_pose, register_depth
-from sim.tum import Camera, read_camera, read_sequence
+from sim.tum import Camera, SequenceError, read_camera, read_sequence
 from worker.clustering.graph import components
 from worker.geometry import matrix_to_quaternion
 
@@ -65,7 +65,7 @@ def import_tum(
     depth is not registered to its colour; refused for one whose camera.json says it is."""
     camera = read_camera(Path(directory), intrinsics=intrinsics, depth_scale=depth_scale)
     if depth_to_color is not None and camera.depth_registered:
-        raise ValueError(f"{directory}: camera.json says depth is already registered to colour")
+        raise SequenceError(f"{directory}: camera.json says its depth is registered to colour")
     posted = camera
     if depth_to_color is not None:
         c = depth_to_color

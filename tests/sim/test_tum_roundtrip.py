@@ -142,5 +142,5 @@ def test_depth_is_reprojected_into_the_colour_camera(dataset):
     assert pose[:3, 3].tolist() == [0.031, 0.0, 0.0]
     with pytest.raises(ValueError, match="uint16"):
         register_depth(depth.astype(np.float32), (585.0, 585.0, 320.0, 240.0), 1000.0, cal)
-    with pytest.raises(ValueError, match="already registered"):  # the simulator's are
+    with pytest.raises(SequenceError, match="is registered to colour"):  # the simulator's are
         import_tum(dataset[0], None, robot_id="r", map_id="m", depth_to_color=cal)  # type: ignore[arg-type]
