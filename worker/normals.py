@@ -8,6 +8,17 @@ import cv2
 import numpy as np
 
 
+def finite_with_normals(points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The (N, 3) points and their normals as float64, without the rows where either is
+    undefined (NaN); ValueError unless both are (N, 3)."""
+    points = np.asarray(points, dtype=np.float64)
+    normals = np.asarray(normals, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3 or normals.shape != points.shape:
+        raise ValueError("points and normals must both be (N, 3)")
+    keep = np.isfinite(points).all(axis=1) & np.isfinite(normals).all(axis=1)
+    return points[keep], normals[keep]
+
+
 def _box_mean(image: np.ndarray, valid: np.ndarray, size: int) -> np.ndarray:
     """Mean of valid pixels in a size x size window (NaN where no valid pixel)."""
     weight = cv2.boxFilter(valid.astype(np.float32), -1, (size, size), normalize=False)

@@ -65,7 +65,8 @@ def plane_z(plane: PlaneState | PlaneObservation, xy: np.ndarray) -> np.ndarray:
     return plane.height - ((xy - plane.anchor) @ n[:2]) / n[2]
 
 
-def _anchor(plane: PlaneState) -> np.ndarray:
+def _anchor(plane: PlaneState | PlaneObservation) -> np.ndarray:
+    """Where the plane is at its height; the hull's mean point for one stored without."""
     return plane.anchor if plane.anchor is not None else plane.hull.mean(axis=0)
 
 
@@ -196,7 +197,7 @@ def matching_planes(
 ) -> list[PlaneState]:
     """Planes of the global state this observation belongs to: same height (where the
     observation was seen), hulls overlap."""
-    at = obs.anchor if obs.anchor is not None else obs.hull.mean(axis=0)
+    at = _anchor(obs)
     return [
         p
         for p in planes
@@ -210,8 +211,7 @@ def merge_observation(plane: PlaneState, obs: PlaneObservation) -> PlaneState:
     w_old = min(plane.support, MAX_HEIGHT_WEIGHT)
     w_new = obs.point_count
     # the weighted mean of two points of one plane lies on it: height at the mean anchor
-    at_new = obs.anchor if obs.anchor is not None else obs.hull.mean(axis=0)
-    anchor = (_anchor(plane) * w_old + at_new * w_new) / (w_old + w_new)
+    anchor = (_anchor(plane) * w_old + _anchor(obs) * w_new) / (w_old + w_new)
     height = (plane.height * w_old + obs.height * w_new) / (w_old + w_new)
     normal = plane.normal * w_old + obs.normal * w_new
     hull = convex_hull(np.vstack([plane.hull, obs.hull]))

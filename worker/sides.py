@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from worker.normals import finite_with_normals
+
 #: Side points: normals within this of horizontal (|n_z| below), above the plane by more
 #: than ``SIDE_BASE_M`` and below the top by more than ``SIDE_TOP_M`` (the rims, where the
 #: smoothed normals bend into the top face and the plane).
@@ -43,12 +45,7 @@ def side_flatness(points: np.ndarray, normals: np.ndarray, plane_height: float) 
         where a normal is undefined)
     plane_height : height of the supporting plane (m)
     """
-    points = np.asarray(points, dtype=np.float64)
-    normals = np.asarray(normals, dtype=np.float64)
-    if points.ndim != 2 or points.shape[1] != 3 or normals.shape != points.shape:
-        raise ValueError("points and normals must both be (N, 3)")
-    ok = np.isfinite(points).all(axis=1) & np.isfinite(normals).all(axis=1)
-    points, normals = points[ok], normals[ok]
+    points, normals = finite_with_normals(points, normals)
     if len(points) < MIN_SIDE_POINTS:
         return None
     z = points[:, 2]

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from worker.normals import finite_with_normals
+
 BINS_F = 45
 BINS_VP = 128
 SIZE = 3 * BINS_F + BINS_F + BINS_VP  # 308
@@ -60,12 +62,7 @@ def vfh(
     size_component: bool = False,
 ) -> np.ndarray:
     """The 308-bin VFH of a cluster with unit normals, seen from ``viewpoint``."""
-    points = np.asarray(points, dtype=np.float64)
-    normals = np.asarray(normals, dtype=np.float64)
-    if points.ndim != 2 or points.shape[1] != 3 or normals.shape != points.shape:
-        raise ValueError("points and normals must both be (N, 3)")
-    keep = np.isfinite(normals).all(axis=1) & np.isfinite(points).all(axis=1)
-    points, normals = points[keep], normals[keep]
+    points, normals = finite_with_normals(points, normals)
     out = np.zeros(SIZE)
     if len(points) < 2:
         return out

@@ -26,6 +26,13 @@ def post(api, shot, frame_id, seconds, **kw):
     return r.json()
 
 
+def post_views(api, world, objects, name, *, seed=0, seconds=0):
+    """The scene seen from the first two EYES, posted as frames ``{name}_0``, ``{name}_1``."""
+    for i, eye in enumerate(EYES[:2]):
+        shot = render(world, objects, eye=eye, seed=seed + i)
+        post(api, shot, f"{name}_{i}", seconds=seconds + i)
+
+
 def get(api, path, **params):
     r = api.http.get(path, headers=api.headers("operator"), params=params)
     assert r.status_code == 200, r.text
@@ -60,10 +67,8 @@ def test_a_lower_object_put_where_another_stood_is_a_new_instance(api):
     match, but the height above the table does not (``similar_height``)."""
     low = {**BOX, "size": [0.2, 0.1, 0.12]}
     world = table_world({"tall": BOX, "low": low})
-    for i, eye in enumerate(EYES[:2]):
-        post(api, render(world, {1: (0, 2.5, 2.0, 30.0)}, eye=eye, seed=i), f"t_{i}", i)
-    for i, eye in enumerate(EYES[:2]):
-        post(api, render(world, {2: (1, 2.5, 2.0, 30.0)}, eye=eye, seed=9 + i), f"l_{i}", 60 + i)
+    post_views(api, world, {1: (0, 2.5, 2.0, 30.0)}, "t")
+    post_views(api, world, {2: (1, 2.5, 2.0, 30.0)}, "l", seed=9, seconds=60)
     assert process_all(api) == 4
     instances = get(api, "/v1/instances", map_id="scene")["data"]
     assert len(instances) == 2, instances
@@ -96,8 +101,7 @@ def test_a_box_and_its_slightly_smaller_copy_are_two_classes(api):
     small = {**big, "size": [0.19, 0.095, 0.275]}
     world = table_world({"big": big, "small": small})
     objects = {1: (0, 2.2, 1.8, 10.0), 2: (1, 2.6, 2.3, 10.0)}
-    for i, eye in enumerate(EYES[:2]):
-        post(api, render(world, objects, eye=eye, seed=i), f"pair_{i}", seconds=i)
+    post_views(api, world, objects, "pair")
     assert process_all(api) == 2
     instances = get(api, "/v1/instances")["data"]
     classes = get(api, "/v1/classes")["data"]
@@ -122,8 +126,7 @@ def test_a_yellow_cube_and_a_yellow_cylinder_are_two_classes(api, split):
     assert r.status_code == 200 and r.json()["settings"]["side_flatness_split"] == split
     world = table_world({"cube": cube, "cylinder": cylinder})
     objects = {1: (0, 2.3, 1.9, 25.0), 2: (1, 2.75, 2.15, 25.0)}
-    for i, eye in enumerate(EYES[:2]):
-        post(api, render(world, objects, eye=eye, seed=i), f"yellow_{i}", seconds=i)
+    post_views(api, world, objects, "yellow")
     assert process_all(api) == 2
     instances = get(api, "/v1/instances")["data"]
     classes = get(api, "/v1/classes")["data"]
@@ -136,8 +139,7 @@ def test_a_yellow_cube_and_a_yellow_cylinder_are_two_classes(api, split):
 def test_red_and_blue_mug_are_two_classes(api):
     world = table_world({"red": RED_MUG, "blue": BLUE_MUG})
     objects = {1: (0, 2.3, 1.9, 0.0), 2: (1, 2.75, 2.15, 0.0)}
-    for i, eye in enumerate(EYES[:2]):
-        post(api, render(world, objects, eye=eye, seed=i), f"mug_{i}", seconds=i)
+    post_views(api, world, objects, "mug")
     process_all(api)
     classes = get(api, "/v1/classes")["data"]
     instances = get(api, "/v1/instances")["data"]
