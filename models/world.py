@@ -39,6 +39,10 @@ class SegmentPublic(BaseModel):
     pixel_count: int
     mask: MaskRle
     centroid: Vec3
+    #: where this sighting puts the object: the centroid of its voxels fused with those of
+    #: the earlier views it matched (worker.association.fused_position); the centroid
+    #: until the segment is associated
+    position: Vec3
     aabb_min: Vec3
     aabb_max: Vec3
     dims: Dims

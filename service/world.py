@@ -22,6 +22,7 @@ from models.world import (
 )
 from service.errors import NotFound
 from service.store import Store
+from service.store.segments import sighting_position
 from service.store.util import from_ts, ts
 
 #: A disappeared and an appeared instance of one class closer than this are one move.
@@ -64,9 +65,9 @@ class WorldQueries:
         return Sighting(
             stamp=from_ts(doc["stamp"]),
             map_id=doc["map_id"],
-            position=_position(doc["centroid"]),
+            position=_position(sighting_position(doc)),
             plane_id=doc.get("plane_id"),
-            region=self.region(doc["map_id"], doc["centroid"]),
+            region=self.region(doc["map_id"], sighting_position(doc)),
             frame_id=doc["frame_id"],
             segment_id=doc["_id"],
             instance_id=doc.get("instance_id") or None,
@@ -86,6 +87,7 @@ class WorldQueries:
             pixel_count=doc["pixel_count"],
             mask=MaskRle(**doc["mask"]),
             centroid=v("centroid"),
+            position=Vec3(**sighting_position(doc)),
             aabb_min=v("aabb_min"),
             aabb_max=v("aabb_max"),
             dims=Dims(
@@ -288,7 +290,7 @@ class WorldQueries:
         seg = self.store.segments.last_before(instance_id, before)
         if seg is None:
             return None
-        return {"stamp": seg["stamp"], "map_id": seg["map_id"], "position": seg["centroid"],
+        return {"stamp": seg["stamp"], "map_id": seg["map_id"], "position": sighting_position(seg),
                 "plane_id": seg.get("plane_id"), "frame_id": seg["frame_id"],
                 "segment_id": seg["_id"], "instance_id": instance_id}  # fmt: skip
 

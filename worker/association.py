@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from worker.descriptors import HIST_BINS, VOXEL_BITS, voxel_ijk
+from worker.descriptors import HIST_BINS, VOXEL_BITS, transform_keys, voxel_centres, voxel_ijk
 from worker.sides import FLAT_SIDED_SPLIT
 from worker.vfh import chi_square
 
@@ -173,6 +173,27 @@ def voxel_overlap(
     subset = s_in_t == len(s) or t_in_s == len(t)
     same = (s_in_t > fraction * len(s) and t_in_s >= fraction * len(t)) or subset
     return same, s_in_t, t_in_s
+
+
+def fused_position(
+    own: np.ndarray, matched: list[tuple[np.ndarray, np.ndarray]], voxel_m: float = 0.01
+) -> np.ndarray:
+    """Centre of the object a sighting shows: the centroid of the union of its own 1 cm
+    voxels and those of the earlier segments it matched as the same instance, each moved
+    into this view's map frame by the inverse of its ICP correction (``matched`` holds
+    (keys, correction) pairs). Not in Mason 2014, whose sighting is the segment itself.
+
+    A view's centroid is that of the surface seen: a mug's front half, or the corner of a
+    magazine stack the image border leaves. Kitchen sequence (100 frames): the views of a
+    mug 9 cm wide had centroids 13 cm apart, the slivers at the image border at both ends;
+    the union of the views that overlap this one is the object as far as it is known."""
+    if not matched:
+        return voxel_centres(own, voxel_m).mean(axis=0)
+    parts = [own]
+    for keys, correction in matched:
+        back = np.linalg.inv(correction)
+        parts.append(keys if np.allclose(back, np.eye(4)) else transform_keys(keys, back, voxel_m))
+    return voxel_centres(np.unique(np.concatenate(parts)), voxel_m).mean(axis=0)
 
 
 def similar_height(

@@ -54,6 +54,7 @@ SIGHTING_FIELDS = {
     "stamp": 1,
     "map_id": 1,
     "centroid": 1,
+    "position": 1,
     "plane_id": 1,
     "instance_id": 1,
     "class_id": 1,
@@ -62,6 +63,14 @@ SIGHTING_FIELDS = {
 #: Fields stored in ``segment_descriptors``.
 DESCRIPTOR_FIELDS = ("voxels", "vfh", "crop", "crop_png", "orb", "orb_xy", "color_hist", "ply")
 PUBLIC_EXCLUDE = {"cells": 0}
+
+
+def sighting_position(doc: dict[str, Any]) -> dict[str, float]:
+    """Where a segment's sighting puts its object: the fused position recorded when it was
+    associated (``worker.association.fused_position``), else (segments stored before it
+    was recorded) the segment's centroid."""
+    position: dict[str, float] = doc.get("position") or doc["centroid"]
+    return position
 
 
 #: Every slot's graph fields, 0 (unassigned) on a new segment.
@@ -170,11 +179,22 @@ class SegmentRepository:
             docs = [{**extra.get(d["_id"], {}), **d} for d in docs]
         return docs
 
-    def set_graph(self, segment_id: str, instance_id: int, class_id: int) -> None:
-        self._col.update_one(
-            {"_id": segment_id},
-            {"$set": {self.slot.instance_field: instance_id, self.slot.class_field: class_id}},
-        )
+    def set_graph(
+        self,
+        segment_id: str,
+        instance_id: int,
+        class_id: int,
+        position: dict[str, float] | None = None,
+    ) -> None:
+        """The segment's instance and class in this slot, and (live association) the
+        position its sighting gives the object."""
+        update: dict[str, Any] = {
+            self.slot.instance_field: instance_id,
+            self.slot.class_field: class_id,
+        }
+        if position is not None:
+            update["position"] = position
+        self._col.update_one({"_id": segment_id}, {"$set": update})
 
     # Lookups go value by value (an equality on an indexed field is fast on every backend, a
     # ``$in`` on it scans on nx-27017), updates by id (see ``update_matching``).

@@ -62,6 +62,26 @@ def test_two_identical_boxes_are_two_instances_and_one_class(boxes):
         assert inst["class_id"] == classes[0]["class_id"]
 
 
+def test_sightings_put_the_object_where_its_fused_views_are(boxes):
+    """The third eye looks at box 1 from the other end of the table: that view's centroid is
+    5 cm from the first two, but its sighting is the union of all three views, and stays
+    within about a centimetre of where the first two put the box."""
+    api = boxes
+    near = [i for i in get(api, "/v1/instances", map_id="scene")["data"]
+            if abs(i["last_seen"]["position"]["x"] - 2.2) < 0.2]  # fmt: skip
+    assert len(near) == 1
+    history = get(api, f"/v1/instances/{near[0]['instance_id']}/history")["data"]
+    assert [s["frame_id"] for s in history] == ["box_0", "box_1", "box_2"]
+    xy = lambda p: np.array([p["x"], p["y"]])  # noqa: E731
+    positions = [xy(s["position"]) for s in history]
+    centroids = [xy(get(api, f"/v1/segments/{s['segment_id']}")["centroid"]) for s in history]
+    assert np.linalg.norm(centroids[2] - centroids[0]) > 0.04
+    assert np.linalg.norm(positions[2] - positions[0]) < 0.015
+    assert np.linalg.norm(positions[0] - centroids[0]) < 0.01  # the first: its own voxels
+    last = get(api, f"/v1/instances/{near[0]['instance_id']}/last-seen")
+    assert xy(last["position"]) == pytest.approx(positions[2])
+
+
 def test_a_lower_object_put_where_another_stood_is_a_new_instance(api):
     """Same place, same colours, 30 cm vs 12 cm tall: the voxels overlap and the histograms
     match, but the height above the table does not (``similar_height``)."""

@@ -10,6 +10,7 @@ from worker.association import (
     ClassThresholds,
     HistogramMatcher,
     dimension_ratio,
+    fused_position,
     histogram_distance,
     similar_height,
     voxel_overlap,
@@ -89,6 +90,25 @@ def _crop(color, w=40, h=30, pattern=False):
         img[: h // 2, :, :3] = (250, 250, 250)
     img[..., 3] = 255
     return img
+
+
+def test_fused_position_is_the_centre_of_the_views_it_matched():
+    """The front and back walls of a 10 cm box: each alone is 5 cm off the centre in x; the
+    back wall as stored by a frame whose correction moved this frame's points 3 cm in y is
+    moved back before the union, so the union's centre is the box's."""
+    g = np.arange(0.0, 0.1, 0.01) + 0.005
+    yy, zz = (a.reshape(-1) for a in np.meshgrid(g, g, indexing="ij"))
+    front = voxel_keys(np.stack([np.full_like(yy, 1.095), 2.0 + yy, zz], axis=1))
+    back = voxel_keys(np.stack([np.full_like(yy, 1.005), 2.0 + yy, zz], axis=1))
+    correction = np.eye(4)
+    correction[1, 3] = 0.03  # this frame's map-frame points -> the other frame's
+    back_there = transform_keys(back, correction)
+    assert fused_position(front, []) == pytest.approx([1.095, 2.05, 0.05], abs=1e-9)
+    centre = fused_position(front, [(back_there, correction)])
+    assert centre == pytest.approx([1.05, 2.05, 0.05], abs=1e-9)
+    # a view matched twice counts once (a union, not a weighted mean)
+    twice = fused_position(front, [(back_there, correction), (back, np.eye(4))])
+    assert twice == pytest.approx([1.05, 2.05, 0.05], abs=1e-9)
 
 
 def test_histogram_distance_identical_different_and_scaled():

@@ -29,11 +29,12 @@ from service.store.clusterings import Assignment
 from service.store.graph import READER_GRACE_S, SLOTS, GraphState, Slot
 from service.store.locks import LockTimeout
 from service.store.objects import ClassRepository, InstanceRepository
+from service.store.segments import sighting_position
 from service.store.util import ts, utcnow
 from worker.clustering.stable_ids import IdMapping, restore_ids, stable_ids
 
 ACTIVATION_TTL_S = 900.0
-ROW_FIELDS = ("stamp", "centroid", "plane_id", "frame_id")
+ROW_FIELDS = ("stamp", "centroid", "position", "plane_id", "frame_id")
 ACTIVATABLE = {ClusteringState.READY.value, ClusteringState.INACTIVE.value}
 
 
@@ -41,7 +42,7 @@ def _sighting(row: dict[str, Any], instance_id: int) -> dict[str, Any]:
     return {
         "stamp": row["stamp"],
         "map_id": row["map_id"],
-        "position": row["centroid"],
+        "position": sighting_position(row),
         "plane_id": row.get("plane_id"),
         "frame_id": row["frame_id"],
         "segment_id": row["_id"],

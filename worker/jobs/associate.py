@@ -29,6 +29,7 @@ from worker.association import (
     class_height,
     class_scores,
     dimension_ratio,
+    fused_position,
     similar_height,
     voxel_overlap,
 )
@@ -429,6 +430,12 @@ class Associator:
             if same:
                 instance_neighbours.add(int(c.instance_id))  # type: ignore[arg-type]
                 self.stats.instance_edges += 1
+        # the object's views here: every candidate of an instance this segment joins
+        matched = [
+            (c.voxels, self.correction(c.frame_id))
+            for c, *_ in overlaps
+            if c.instance_id in instance_neighbours
+        ]
         here = [
             c for c in self._attached if self._comparable(c.dims, c.view_depth_m, d, c.flatness)
         ]
@@ -472,7 +479,7 @@ class Associator:
             self.store,
             map_id=self.frame.map_id,
             segment_id=seg_id,
-            sighting=sighting(self.frame, d, seg_id),
+            sighting=sighting(self.frame, d, seg_id, fused_position(d.voxels, matched)),
             instance_neighbours=instance_neighbours,
             class_neighbours=class_neighbours,
             instance_ids=self._instance_ids,

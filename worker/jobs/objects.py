@@ -96,7 +96,7 @@ def attach_segment(
         doc = store.classes.get(class_id) if merged_classes else class_docs[class_id]
         assert doc is not None
         store.classes.record_sighting(doc, seen)
-    store.segments.set_graph(segment_id, instance_id, class_id)
+    store.segments.set_graph(segment_id, instance_id, class_id, sighting["position"])
     return Attachment(
         instance_id, class_id, new_instance, new_class, merged_instances, merged_classes
     )

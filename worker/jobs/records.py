@@ -226,11 +226,15 @@ def descriptor_candidate(
     return c
 
 
-def sighting(frame: FrameDoc, d: SegmentDescriptor, seg_id: str) -> dict[str, Any]:
+def sighting(
+    frame: FrameDoc, d: SegmentDescriptor, seg_id: str, position: np.ndarray | None = None
+) -> dict[str, Any]:
+    """A sighting at ``position`` (the object's centre as far as known,
+    ``worker.association.fused_position``), or at the segment's centroid."""
     return {
         "stamp": frame.stamp.timestamp(),
         "map_id": frame.map_id,
-        "position": vec(d.centroid),
+        "position": vec(d.centroid if position is None else position),
         "plane_id": d.plane_id,
         "frame_id": frame.id,
         "segment_id": seg_id,
