@@ -46,6 +46,14 @@ INSTANCE_MAX_HISTOGRAM = 0.4
 #: fail with them and intra-instance recall goes 0.916 -> 0.908 (offline, stored edges).
 INSTANCE_MAX_HISTOGRAM_STRONG = 0.45
 STRONG_OVERLAP = 0.3
+#: Deviation from the paper: a pair that fails the instance appearance gate is compared once
+#: more with the first crop's brightness scaled to the second's (``exposure_gain``, at most
+#: this factor either way), so that the camera's auto exposure does not split an object.
+#: Kitchen sequence (100 frames): a white mug seen again after the camera turned away came
+#: back 30% darker (mean 237 -> 180 of 255); with 4 bins a channel its 25 pairs with the
+#: earlier views had distances of 0.61-0.86 and it became a second instance; with its
+#: brightness matched (gains 1.28-1.36) they were 0.006-0.16.
+MAX_EXPOSURE_GAIN = 1.5
 #: Deviation from the paper: an instance edge also needs the two segments to reach about
 #: the same height above their plane (ratio at least this, or within HEIGHT_SLACK_M). The
 #: top above the supporting plane does not depend on the viewpoint, not even when the base
@@ -399,6 +407,26 @@ class HistogramMatcher:
         shared = np.abs(pa[b.bins][:, None] - pb).sum(axis=0)
         rest = pa.sum() - pa[b.bins].sum()
         return float(0.5 * (shared + rest).min())
+
+
+def exposure_gain(crop_a: np.ndarray, crop_b: np.ndarray) -> float:
+    """The factor taking the mean brightness of RGBA crop ``a``'s segment pixels to that of
+    ``b``'s, clipped to [1 / MAX_EXPOSURE_GAIN, MAX_EXPOSURE_GAIN] (1 if either is empty or
+    black)."""
+    means = []
+    for crop in (crop_a, crop_b):
+        inside = crop[..., 3] > 127
+        means.append(float(crop[..., :3][inside].mean()) if inside.any() else 0.0)
+    if min(means) <= 0:
+        return 1.0
+    return float(np.clip(means[1] / means[0], 1 / MAX_EXPOSURE_GAIN, MAX_EXPOSURE_GAIN))
+
+
+def with_gain(crop: np.ndarray, gain: float) -> np.ndarray:
+    """An RGBA crop with its colours multiplied by ``gain`` (saturating at 255)."""
+    out = crop.copy()
+    out[..., :3] = np.clip(crop[..., :3].astype(np.float32) * gain, 0, 255).astype(np.uint8)
+    return out
 
 
 def histogram_distance(crop_a: np.ndarray, ppm_a: float, crop_b: np.ndarray, ppm_b: float) -> float:

@@ -3,6 +3,7 @@ frames, processed by the worker, and read back with every operator query."""
 
 from __future__ import annotations
 
+import dataclasses
 import tempfile
 
 import cv2
@@ -80,6 +81,25 @@ def test_sightings_put_the_object_where_its_fused_views_are(boxes):
     assert np.linalg.norm(positions[0] - centroids[0]) < 0.01  # the first: its own voxels
     last = get(api, f"/v1/instances/{near[0]['instance_id']}/last-seen")
     assert xy(last["position"]) == pytest.approx(positions[2])
+
+
+@pytest.mark.parametrize("max_gain", [1.5, 1.0])
+def test_a_view_taken_at_another_exposure_is_the_same_instance(api, monkeypatch, max_gain):
+    """The box seen again 40% darker (the camera's auto exposure): its histograms no longer
+    match (distance 0.52, 4 bins a channel) but do once its brightness is matched as far as
+    ``worker.association.MAX_EXPOSURE_GAIN`` allows; with no gain allowed it is a new
+    instance."""
+    monkeypatch.setattr("worker.association.MAX_EXPOSURE_GAIN", max_gain)
+    world = table_world({"box": BOX})
+    objects = {1: (0, 2.5, 2.0, 30.0)}
+    post(api, render(world, objects, eye=EYES[0], seed=0), "bright", seconds=0)
+    dark = render(world, objects, eye=EYES[1], seed=1)
+    color = (dark.rendered.color.astype(np.float32) * 0.6).astype(np.uint8)
+    dark = dataclasses.replace(dark, rendered=dataclasses.replace(dark.rendered, color=color))
+    post(api, dark, "dark", seconds=1)
+    assert process_all(api) == 2
+    instances = get(api, "/v1/instances", map_id="scene")["data"]
+    assert len(instances) == (1 if max_gain > 1 else 2), instances
 
 
 def test_a_lower_object_put_where_another_stood_is_a_new_instance(api):

@@ -10,10 +10,12 @@ from worker.association import (
     ClassThresholds,
     HistogramMatcher,
     dimension_ratio,
+    exposure_gain,
     fused_position,
     histogram_distance,
     similar_height,
     voxel_overlap,
+    with_gain,
 )
 from worker.descriptors import (
     decode_keys,
@@ -109,6 +111,23 @@ def test_fused_position_is_the_centre_of_the_views_it_matched():
     # a view matched twice counts once (a union, not a weighted mean)
     twice = fused_position(front, [(back_there, correction), (back, np.eye(4))])
     assert twice == pytest.approx([1.05, 2.05, 0.05], abs=1e-9)
+
+
+def test_exposure_gain_matches_mean_brightness_within_its_limit():
+    crop = np.zeros((4, 4, 4), np.uint8)
+    crop[..., 3] = 255
+    crop[:2, :, :3] = 200
+    crop[2:, :, :3] = 100  # mean 150
+    crop[3, 3, 3] = 0  # a pixel outside the mask does not count
+    darker = with_gain(crop, 0.8)
+    assert darker[0, 0, :3].tolist() == [160, 160, 160]
+    assert exposure_gain(darker, crop) == pytest.approx(1.25, abs=0.01)
+    assert exposure_gain(crop, darker) == pytest.approx(0.8, abs=0.01)
+    assert exposure_gain(with_gain(crop, 0.25), crop) == 1.5  # clipped at MAX_EXPOSURE_GAIN
+    assert with_gain(crop, 1.5)[0, 0, :3].tolist() == [255, 255, 255]  # saturates
+    empty = crop.copy()
+    empty[..., 3] = 0
+    assert exposure_gain(empty, crop) == 1.0
 
 
 def test_histogram_distance_identical_different_and_scaled():

@@ -29,9 +29,11 @@ from worker.association import (
     class_height,
     class_scores,
     dimension_ratio,
+    exposure_gain,
     fused_position,
     similar_height,
     voxel_overlap,
+    with_gain,
 )
 from worker.descriptors import transform_keys
 from worker.jobs.objects import IdPool, attach_segment
@@ -396,17 +398,20 @@ class Associator:
     ) -> tuple[int, int]:
         instance_neighbours: set[int] = set()
         for c, same, a_in_b, b_in_a, a_voxels in overlaps:
-            histogram = None
+            histogram = gain = None
             if same:  # ... and they must look alike (see INSTANCE_MAX_HISTOGRAM)
                 histogram = self.matcher.distance(
                     d.crop, d.pixels_per_metre, c.crop, c.pixels_per_metre, key_a=seg_id, key_b=c.id
                 )
                 shared = min(a_in_b / max(a_voxels, 1), b_in_a / max(len(c.voxels), 1))
                 strong = shared >= STRONG_OVERLAP
+                gate = INSTANCE_MAX_HISTOGRAM_STRONG if strong else INSTANCE_MAX_HISTOGRAM
+                if histogram > gate:  # ... allowing for a change of exposure (MAX_EXPOSURE_GAIN)
+                    gain = exposure_gain(d.crop, c.crop)
+                    if gain != 1.0:
+                        histogram = min(histogram, self._gained_distance(seg_id, d, c, gain))
                 lower_cut = d.top_hidden if d.dims.height < c.dims[0] else c.top_hidden
-                same = histogram <= (
-                    INSTANCE_MAX_HISTOGRAM_STRONG if strong else INSTANCE_MAX_HISTOGRAM
-                ) and (
+                same = histogram <= gate and (
                     lower_cut  # the shorter one's top is not seen: its height is a lower bound
                     or similar_height(d.dims.height, c.dims[0], float(d.aabb_max[2]), c.top_z)
                 )
@@ -424,6 +429,7 @@ class Associator:
                         "b_voxels": int(len(c.voxels)),
                         "tolerance": self.tolerance,
                         "histogram": histogram,
+                        "exposure_gain": gain,
                     },
                 }
             )
@@ -497,6 +503,17 @@ class Associator:
             descriptor_candidate(seg_id, self.frame, d, attached.instance_id, attached.class_id)
         )
         return attached.instance_id, attached.class_id
+
+    def _gained_distance(
+        self, seg_id: str, d: SegmentDescriptor, c: Candidate, gain: float
+    ) -> float:
+        """The histogram distance with the new segment's crop brightened by ``gain`` (the
+        gained crop is cached under its own key, rounded to 1%)."""
+        key = f"{seg_id}@{gain:.2f}"
+        crop = with_gain(d.crop, round(gain, 2))
+        return self.matcher.distance(
+            crop, d.pixels_per_metre, c.crop, c.pixels_per_metre, key_a=key, key_b=c.id
+        )
 
     def flush(self) -> None:
         """Write the frame's edges and index its segments in the grid (one bulk each); the
