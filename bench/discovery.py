@@ -258,7 +258,17 @@ def _changes(
     lenient = change_score(
         [("changed", (p[0], p[2])) for p in predicted], [("changed", (a[0], a[2])) for a in actual]
     )
+    truth = set(actual)
+    by_kind = {
+        kind: {
+            "found": sum(1 for p in predicted if p[1] == kind),
+            "right": sum(1 for p in predicted if p[1] == kind and p in truth),
+            "true": sum(1 for a in actual if a[1] == kind),
+        }
+        for kind in ("appeared", "disappeared", "moved")
+    }
     return {
+        "by_kind": by_kind,
         "predicted": strict.predicted,
         "actual": strict.actual,
         "precision": strict.precision,
@@ -305,6 +315,12 @@ def format_table(r: dict[str, Any]) -> str:
         (
             "changes precision / recall (object changed)",
             f"{ch['object_changed_precision']:.3f} / {ch['object_changed_recall']:.3f}",
+        ),
+        (
+            "  changes found / right / true, by kind",
+            ", ".join(
+                f"{k} {v['found']}/{v['right']}/{v['true']}" for k, v in ch["by_kind"].items()
+            ),
         ),
         (
             "ICP runs / cache hits (hit rate)",

@@ -2,15 +2,31 @@
 
 from __future__ import annotations
 
+import zlib
 from datetime import datetime
 from typing import Any
 
+import numpy as np
+from bson import Binary
 from pymongo.database import Database
 from pymongo.errors import DuplicateKeyError
 
 from models.frames import FrameDoc, FrameState, FrameSummary
 from service.errors import AlreadyExists
 from service.store.util import encode, ts, utcnow
+
+
+def encode_depth_grid(grid: np.ndarray) -> dict[str, Any]:
+    """A frame's depth grid (uint16 mm) as stored: its shape and zlib-compressed bytes."""
+    data = zlib.compress(np.ascontiguousarray(grid, dtype="<u2").tobytes(), 6)
+    return {"shape": list(grid.shape), "mm": Binary(data)}
+
+
+def decode_depth_grid(doc: dict[str, Any] | None) -> np.ndarray | None:
+    if not doc:
+        return None
+    grid = np.frombuffer(zlib.decompress(doc["mm"]), dtype="<u2")
+    return grid.reshape(doc["shape"])
 
 
 class FrameRepository:
@@ -44,19 +60,24 @@ class FrameRepository:
         return self._col.update_one(query, {"$set": {"state": state.value}}).modified_count == 1
 
     def mark_processed(
-        self, frame_id: str, summary: FrameSummary, *, processed_at: datetime | None = None
+        self,
+        frame_id: str,
+        summary: FrameSummary,
+        *,
+        processed_at: datetime | None = None,
+        depth_grid: np.ndarray | None = None,
     ) -> None:
-        self._col.update_one(
-            {"_id": frame_id},
-            {
-                "$set": {
-                    "state": FrameState.PROCESSED.value,
-                    "summary": summary.model_dump(),
-                    "processed_at": ts(processed_at or utcnow()),
-                    "error": None,
-                }
-            },
-        )
+        """Processed, with its summary and (for the changes query) its depth grid
+        (``worker.geometry.depth_grid``)."""
+        update: dict[str, Any] = {
+            "state": FrameState.PROCESSED.value,
+            "summary": summary.model_dump(),
+            "processed_at": ts(processed_at or utcnow()),
+            "error": None,
+        }
+        if depth_grid is not None:
+            update["depth_grid"] = encode_depth_grid(depth_grid)
+        self._col.update_one({"_id": frame_id}, {"$set": update})
 
     def set_icp_cloud(self, frame_id: str, blob_id: str) -> None:
         self._col.update_one({"_id": frame_id}, {"$set": {"icp_cloud_blob": blob_id}})
@@ -104,7 +125,7 @@ class FrameRepository:
         """Pose and intrinsics of the processed frames of a map in a time window (by the
         stamp index; the map is filtered here)."""
         query = {"stamp": {"$gte": start, "$lte": end}}
-        fields = {"pose": 1, "intrinsics": 1, "stamp": 1, "map_id": 1, "state": 1}
+        fields = {"pose": 1, "intrinsics": 1, "stamp": 1, "map_id": 1, "state": 1, "depth_grid": 1}
         return [
             d
             for d in self._col.find(query, fields)

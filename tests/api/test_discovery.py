@@ -290,6 +290,40 @@ def test_queries_on_instances_segments_and_maps(boxes):
     assert quiet["count"] == 0  # nothing moved
 
 
+@pytest.mark.parametrize("occlusion", [True, False])
+def test_a_removed_box_disappeared_and_a_hidden_one_did_not(api, monkeypatch, occlusion):
+    """An hour later the same eye sees box 1's place empty, and box 2's place behind a green
+    block put in front of it: box 1 disappeared, the block appeared, and box 2 is not said
+    to be gone, since the frame's depth there is the block's (``service.world._looks_at``);
+    judged by the camera's field of view alone it would be. Another hour on, box 1 does not
+    disappear again; and the boxes, first seen in the map's first frames, never appeared."""
+    if not occlusion:
+        monkeypatch.setattr("service.world.decode_depth_grid", lambda doc: None)
+    block = {"shape": "box", "size": [0.25, 0.25, 0.45],
+             "appearance": {"kind": "solid", "colors": [[40, 160, 60]]}}  # fmt: skip
+    world = table_world({"box": BOX, "block": block})
+    post_views(api, world, {1: (0, 2.2, 1.8, 10.0), 2: (0, 2.85, 2.25, 80.0)}, "before")
+    post(api, render(world, {3: (1, 3.0, 2.3, 0.0)}, eye=EYES[0], seed=5), "after", 3600)
+    post(api, render(world, {3: (1, 3.0, 2.3, 0.0)}, eye=EYES[0], seed=6), "later", 7200)
+    assert process_all(api) == 4
+    instances = get(api, "/v1/instances", map_id="scene")["data"]
+    at = {round(i["last_seen"]["position"]["x"], 1): i["instance_id"] for i in instances}
+    assert set(at) == {2.2, 2.9, 3.0}, at
+    window = {"from": "2026-12-14T09:30:00Z", "to": "2026-12-14T10:30:00Z"}
+    changes = get(api, "/v1/maps/scene/changes", **window)["data"]
+    found = sorted((c["kind"], c["instance_id"]) for c in changes)
+    expected = [("appeared", at[3.0]), ("disappeared", at[2.2])]
+    if not occlusion:
+        expected.append(("disappeared", at[2.9]))
+    assert found == sorted(expected)
+    # the map's first frames: both boxes are first seen, but no frame had seen their places
+    # empty before, so they did not appear
+    first = {"from": "2026-12-14T08:59:59Z", "to": "2026-12-14T09:00:02Z"}
+    assert get(api, "/v1/maps/scene/changes", **first)["count"] == 0
+    # an hour on, the block is still there and box 1 was gone already: nothing changed
+    assert get(api, "/v1/maps/scene/changes", **{"from": "2026-12-14T10:30:00Z"})["count"] == 0
+
+
 def test_unknown_ids_and_bad_parameters(api):
     for path in (
         "/v1/instances/999",

@@ -7,7 +7,9 @@ import pytest
 
 from worker.cloud import bounding_box, frame_cloud
 from worker.geometry import (
+    DEPTH_GRID_SHAPE,
     backproject,
+    depth_grid,
     matrix_to_quaternion,
     pose_matrix,
     quaternion_to_matrix,
@@ -59,3 +61,20 @@ def test_input_validation():
         quaternion_to_matrix((0, 0, 0, 0))
     with pytest.raises(ValueError, match="points"):
         transform_points(np.eye(4), np.ones((3, 2)))
+
+
+def test_depth_grid_is_the_median_reading_of_each_cell():
+    depth = np.full((480, 640), 2.0, np.float32)
+    depth[:, 320:] = 1.234
+    depth[0:16, 0:16] = 0.0  # cell (0, 0): no reading
+    depth[16:32, 0:8] = np.nan  # cell (1, 0): half unread, the rest 2.0
+    depth[32:36, 0:16] = 3.0  # cell (2, 0): a quarter of its readings far
+    depth[48:64, 0:10] = 0.0  # cell (3, 0): under half read
+    grid = depth_grid(depth)
+    assert grid.shape == DEPTH_GRID_SHAPE and grid.dtype == np.uint16
+    assert grid[0, 0] == 0
+    assert grid[1, 0] == 2000
+    assert grid[2, 0] == 2000
+    assert grid[3, 0] == 0
+    assert (grid[5, :20] == 2000).all() and (grid[5, 20:] == 1234).all()
+    assert (depth_grid(np.ones((20, 30), np.float32)) == 0).all()  # too small to say

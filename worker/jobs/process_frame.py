@@ -27,7 +27,7 @@ from service.store.locks import LockTimeout
 from service.store.util import utcnow
 from worker.association import ClassThresholds, HistogramMatcher
 from worker.cloud import bounding_box
-from worker.geometry import pose_matrix
+from worker.geometry import depth_grid, depth_to_metres, pose_matrix
 from worker.jobs.associate import Associator, DescriptorCache, FrameClouds, encode_cloud
 from worker.jobs.records import plane_doc, plane_from_doc, segment_doc, segment_id
 from worker.pipeline import (
@@ -143,6 +143,7 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
         geom = frame_geometry(
             color, depth, frame.depth_scale, (intr.fx, intr.fy, intr.cx, intr.cy), pose, config
         )
+        grid = depth_grid(depth_to_metres(depth, frame.depth_scale))  # for "in sight?" later
     ctx.progress(0.2, "planes")
     with timer.stage("planes"):
         observations = observe_planes(geom, config)
@@ -208,7 +209,7 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
         timings_ms=timer.ms,
     )
     processed_at = utcnow()
-    store.frames.mark_processed(frame.id, summary, processed_at=processed_at)
+    store.frames.mark_processed(frame.id, summary, processed_at=processed_at, depth_grid=grid)
     store.stats.record(
         {"frame_latency": max((processed_at - frame.received_at).total_seconds(), 0.0)},
         {"icp_runs": stats.icp_runs, "icp_cache_hits": stats.icp_cache_hits},
