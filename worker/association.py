@@ -187,14 +187,18 @@ def fused_position(
     own: np.ndarray, matched: list[tuple[np.ndarray, np.ndarray]], voxel_m: float = 0.01
 ) -> np.ndarray:
     """Centre of the object a sighting shows: the centroid of the union of its own 1 cm
-    voxels and those of the earlier segments it matched as the same instance, each moved
-    into this view's map frame by the inverse of its ICP correction (``matched`` holds
-    (keys, correction) pairs). Not in Mason 2014, whose sighting is the segment itself.
+    voxels and those of earlier segments of the instances it joins, in the same place
+    (``worker.jobs.associate``: its candidates and up to FUSION_VIEWS_PER_INSTANCE more),
+    each moved into this view's map frame by the inverse of its ICP correction
+    (``matched`` holds (keys, correction) pairs). Not in Mason 2014, whose sighting is
+    the segment itself.
 
     A view's centroid is that of the surface seen: a mug's front half, or the corner of a
     magazine stack the image border leaves. Kitchen sequence (100 frames): the views of a
     mug 9 cm wide had centroids 13 cm apart, the slivers at the image border at both ends;
-    the union of the views that overlap this one is the object as far as it is known."""
+    the union is the object as far as it is known. Instances with sightings more than
+    10 cm apart: 5 with centroids, 3 with the candidates alone (2 once the exposure gain
+    joined a mug's views), 0 with the further views."""
     if not matched:
         return voxel_centres(own, voxel_m).mean(axis=0)
     parts = [own]

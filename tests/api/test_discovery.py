@@ -102,6 +102,28 @@ def test_a_view_taken_at_another_exposure_is_the_same_instance(api, monkeypatch,
     assert len(instances) == (1 if max_gain > 1 else 2), instances
 
 
+def test_a_sighting_takes_in_views_older_than_its_candidates(api, monkeypatch):
+    """Two views of the box from behind, then four from the front: the last sighting's
+    candidates are the three newest views, all from the front, but its position also
+    takes in the views from behind (``FUSION_VIEWS_PER_INSTANCE``) and lies on the box's
+    centre line (y = 2.0); without them it is 2 cm to the front."""
+    world = table_world({"box": BOX})
+    eyes = [(1.9, 1.0, 1.45), (3.1, 1.0, 1.45), (3.4, 2.8, 1.45), (3.25, 2.95, 1.5),
+            (2.5, 3.0, 1.5), (1.7, 2.9, 1.45)]  # fmt: skip
+    last_y = {}
+    for map_id, views in (("with", 12), ("without", 0)):
+        monkeypatch.setattr("worker.jobs.associate.FUSION_VIEWS_PER_INSTANCE", views)
+        for i, eye in enumerate(eyes):
+            shot = render(world, {1: (0, 2.5, 2.0, 0.0)}, eye=eye, seed=i)
+            post(api, shot, f"{map_id}_{i}", seconds=i, map_id=map_id)
+        assert process_all(api) == len(eyes)
+        [instance] = get(api, "/v1/instances", map_id=map_id)["data"]
+        assert instance["sightings"] == len(eyes)
+        last_y[map_id] = instance["last_seen"]["position"]["y"]
+    assert last_y["with"] == pytest.approx(2.0, abs=0.006)
+    assert last_y["without"] > 2.015
+
+
 def test_a_lower_object_put_where_another_stood_is_a_new_instance(api):
     """Same place, same colours, 30 cm vs 12 cm tall: the voxels overlap and the histograms
     match, but the height above the table does not (``similar_height``)."""

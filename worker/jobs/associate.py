@@ -58,6 +58,22 @@ MAX_ICP_FRAMES = 6
 CLASS_CANDIDATES = 80
 #: ... and at most this many per other instance.
 CLASS_CANDIDATES_PER_INSTANCE = 2
+#: Besides its candidates, a sighting's position (``fused_position``) takes in up to this
+#: many more views of each instance it joins, from the same place, spread over time
+#: (moved with the ICP corrections already computed; none is run for them).
+FUSION_VIEWS_PER_INSTANCE = 12
+
+
+_IDENTITY = np.eye(4)
+
+
+def _spread(docs: list[dict[str, Any]], n: int) -> list[dict[str, Any]]:
+    """At most ``n`` of the documents, evenly spaced through the list."""
+    if len(docs) <= n:
+        return docs
+    if n <= 1:
+        return docs[:n]
+    return [docs[round(k * (len(docs) - 1) / (n - 1))] for k in range(n)]
 
 
 def encode_cloud(points: np.ndarray) -> bytes:
@@ -190,6 +206,7 @@ class Associator:
         self._cells: dict[str, list[int]] = {}
         self._shapes: dict[str, ShapeEntry] = {}
         self._attached: list[Candidate] = []  # this frame's segments, once attached
+        self._fusion: dict[str, list[dict[str, Any]]] = {}  # further views, for positions
 
     # -- ICP -------------------------------------------------------------------------------
     def correction(self, other_frame: str) -> np.ndarray:
@@ -265,18 +282,35 @@ class Associator:
             ]
             per: dict[int, int] = {}
             picked: list[dict[str, Any]] = []
+            rest: dict[int, list[dict[str, Any]]] = {}
             for c in sorted(near, key=lambda c: -c["stamp"]):
                 iid = int(c["instance_id"])
                 if per.get(iid, 0) < CANDIDATES_PER_INSTANCE:
                     per[iid] = per.get(iid, 0) + 1
                     picked.append(c)
+                else:
+                    rest.setdefault(iid, []).append(c)
             chosen[seg_id] = picked
+            self._fusion[seg_id] = [
+                c for cs in rest.values() for c in _spread(cs, FUSION_VIEWS_PER_INSTANCE)
+            ]
         # the crop too: it is needed for every pair that passes the voxel test, and the
         # embedded database's cost is per document, not per field
         loaded = self._candidates([c for cs in chosen.values() for c in cs], ("voxels", "crop"))
         return {
             sid: [loaded[c["_id"]] for c in cs if c["_id"] in loaded] for sid, cs in chosen.items()
         }
+
+    def _fusion_views(
+        self, seg_id: str, instances: set[int]
+    ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(voxels, correction) of the further views of ``instances`` kept for the new
+        segment's position; frames not aligned for this one are taken as they are."""
+        light = [c for c in self._fusion.get(seg_id, []) if int(c["instance_id"]) in instances]
+        if not light:
+            return []
+        loaded = self._candidates(light, ("voxels",))
+        return [(c.voxels, self._transforms.get(c.frame_id, _IDENTITY)) for c in loaded.values()]
 
     def _comparable(
         self,
@@ -441,7 +475,7 @@ class Associator:
             (c.voxels, self.correction(c.frame_id))
             for c, *_ in overlaps
             if c.instance_id in instance_neighbours
-        ]
+        ] + self._fusion_views(seg_id, instance_neighbours)
         here = [
             c for c in self._attached if self._comparable(c.dims, c.view_depth_m, d, c.flatness)
         ]
