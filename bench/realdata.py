@@ -156,11 +156,14 @@ def run_kitchen(directory: Path, *, url: str | None = None, api_key: str | None 
         for inst in instances:
             sightings = admin.instance_history(inst.instance_id)
             points = [(s.position.x, s.position.y, s.position.z) for s in sightings]
-            widths = [admin.get_segment(s.segment_id).dims.width for s in sightings]
+            segments = [admin.get_segment(s.segment_id) for s in sightings]
+            widths = [seg.dims.width for seg in segments]
+            centroids = [(seg.centroid.x, seg.centroid.y, seg.centroid.z) for seg in segments]
             rows.append({
                 "instance_id": inst.instance_id, "class_id": inst.class_id,
                 "sightings": len(sightings), "position": list(np.mean(points, axis=0).round(3)),
                 "spread_m": round(_spread(points), 3),
+                "centroid_spread_m": round(_spread(centroids), 3),
                 "width_m": round(max(widths, default=0.0), 3),
                 "exemplar": sightings[len(sightings) // 2].segment_id if sightings else None,
             })  # fmt: skip
@@ -193,6 +196,11 @@ def run_kitchen(directory: Path, *, url: str | None = None, api_key: str | None 
         "instances": rows,
         "classes": len({r["class_id"] for r in rows}),
         "instances_spread_over_limit": sum(r["spread_m"] > SPREAD_LIMIT_M for r in rows),
+        # a diagnostic: the same with each sighting at its segment's centroid (the surface
+        # one view saw) instead of the fused position (worker.association.fused_position)
+        "instances_centroids_over_limit": sum(
+            r["centroid_spread_m"] > SPREAD_LIMIT_M for r in rows
+        ),
         # a diagnostic, not the target: partial views of a large object (a 35 cm magazine
         # stack cut by the image border) move its sightings' centroids by up to its size
         "instances_spread_beyond_width": sum(
@@ -222,14 +230,16 @@ def format_kitchen(r: dict[str, Any]) -> str:
         f"once) in {r['classes']} classes; with sightings > {SPREAD_LIMIT_M * 100:.0f} cm "
         f"apart: {r['instances_spread_over_limit']}",
         f"  (diagnostic) farther apart than {SPREAD_LIMIT_M * 100:.0f} cm plus the instance's "
-        f"widest view: {r['instances_spread_beyond_width']}",
+        f"widest view: {r['instances_spread_beyond_width']}; with the segments' centroids "
+        f"instead of the sightings' fused positions: {r['instances_centroids_over_limit']}",
         f"ICP runs {r['icp_runs']}, cache hits {r['icp_cache_hits']}",
-        f"  {'instance':>8s} {'class':>5s} {'sightings':>9s} {'spread m':>8s} {'width m':>7s}"
-        "  position (m)",
+        f"  {'instance':>8s} {'class':>5s} {'sightings':>9s} {'spread m':>8s} {'centroids':>9s}"
+        f" {'width m':>7s}  position (m)",
     ]
     for row in sorted(r["instances"], key=lambda x: -x["sightings"]):
         x, y, z = row["position"]
         lines.append(f"  {row['instance_id']:8d} {row['class_id'] or 0:5d} {row['sightings']:9d} "
-                     f"{row['spread_m']:8.3f} {row['width_m']:7.3f}  "
+                     f"{row['spread_m']:8.3f} {row['centroid_spread_m']:9.3f} "
+                     f"{row['width_m']:7.3f}  "
                      f"({x:.2f}, {y:.2f}, {z:.2f})")  # fmt: skip
     return "\n".join(lines)

@@ -33,4 +33,6 @@ def test_kitchen_excerpt_table_is_one_plane_and_objects_stay_put():
     assert r["multi_sighting_instances"] >= 2
     assert r["instances_spread_over_limit"] == r["instances_spread_beyond_width"] == 0
     assert all(row["width_m"] > 0 for row in r["instances"])
+    assert all(row["centroid_spread_m"] >= 0 for row in r["instances"])
+    assert "with the segments' centroids" in format_kitchen(r)
     assert "sightings > 10 cm apart: 0" in format_kitchen(r)
