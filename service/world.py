@@ -22,7 +22,6 @@ from models.world import (
 )
 from service.errors import NotFound
 from service.store import Store
-from service.store.frames import decode_depth_grid
 from service.store.segments import sighting_position
 from service.store.util import from_ts, ts
 
@@ -238,9 +237,10 @@ class WorldQueries:
         """Instances that appeared (first seen in (start, end], where a frame saw the place
         empty in as long a time before start), disappeared (seen before start, not in
         (start, end], although a frame in (start, end] saw the place empty, and none did
-        between its last sighting and start: it was gone before), and moved (a disappeared
-        and a newly seen instance of one class: Mason 2014's instance is an object at a
-        place, so a moved object is a new instance). Office world (192 frames, one worker):
+        between its last sighting and start, looking as far back: it was gone before), and
+        moved (a disappeared and a newly seen instance of one class: Mason 2014's instance
+        is an object at a place, so a moved object is a new instance). Office world (192
+        frames, one worker):
         without the "gone before" test 102 instances disappeared, 12 rightly; without the
         "empty before" test 25 appeared, 1 rightly."""
         t0, t1 = ts(start), ts(end)
@@ -263,9 +263,12 @@ class WorldQueries:
             before = last if last["stamp"] <= t0 else self._stored_sighting(iid, t0)
             if before and any(_looks_at(v, before["position"]) for v in views):
                 disappeared.append((doc, before))
+        # the frames of as long a time before the window (for both tests below; a longer
+        # look back would read every frame since an instance's last sighting)
+        earlier = (
+            self.store.frames.views(map_id, t0 - (t1 - t0), t0) if disappeared or appeared else []
+        )
         if disappeared:  # ... unless its place was seen empty already before the window
-            since = min(before["stamp"] for _, before in disappeared)
-            earlier = self.store.frames.views(map_id, since + 1e-6, t0)
             disappeared = [
                 (doc, before)
                 for doc, before in disappeared
@@ -298,10 +301,10 @@ class WorldQueries:
         # ... and an instance first seen in the window appeared only if its place was seen
         # empty before it, within the window's length before the window (else it was there,
         # unseen: the robot had not looked, or the view was blocked)
-        new_ones = [(new, after) for new, after in appeared if new["_id"] not in used]
-        before_window = self.store.frames.views(map_id, t0 - (t1 - t0), t0) if new_ones else []
-        for new, after in new_ones:
-            if any(_looks_at(v, after["position"]) for v in before_window):
+        for new, after in appeared:
+            if new["_id"] in used:
+                continue
+            if any(_looks_at(v, after["position"]) for v in earlier):
                 changes.append(Change(kind="appeared", instance_id=int(new["_id"]),
                                       class_id=new.get("class_id") or None,
                                       after=self.sighting(after)))  # fmt: skip
@@ -357,7 +360,7 @@ def _looks_at(view: dict[str, Any], p: dict[str, float], *, max_range_m: float =
         margin * intr["width"] <= u <= (1 - margin) * intr["width"]
         and margin * intr["height"] <= v <= (1 - margin) * intr["height"]
     )
-    grid = decode_depth_grid(view.get("depth_grid"))
+    grid = view.get("depth_grid")
     if not inside or grid is None:
         return inside
     rows, cols = grid.shape

@@ -122,12 +122,13 @@ class FrameRepository:
         return [FrameDoc.model_validate(raw) for raw in cursor]
 
     def views(self, map_id: str, start: float, end: float) -> list[dict[str, Any]]:
-        """Pose and intrinsics of the processed frames of a map in a time window (by the
-        stamp index; the map is filtered here)."""
+        """Pose, intrinsics and depth grid (decoded; None for frames stored without one) of
+        the processed frames of a map in a time window (by the stamp index; the map is
+        filtered here)."""
         query = {"stamp": {"$gte": start, "$lte": end}}
         fields = {"pose": 1, "intrinsics": 1, "stamp": 1, "map_id": 1, "state": 1, "depth_grid": 1}
         return [
-            d
+            {**d, "depth_grid": decode_depth_grid(d.get("depth_grid"))}
             for d in self._col.find(query, fields)
             if d["map_id"] == map_id and d["state"] == FrameState.PROCESSED.value
         ]

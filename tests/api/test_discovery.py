@@ -320,7 +320,7 @@ def test_a_removed_box_disappeared_and_a_hidden_one_did_not(api, monkeypatch, oc
     judged by the camera's field of view alone it would be. Another hour on, box 1 does not
     disappear again; and the boxes, first seen in the map's first frames, never appeared."""
     if not occlusion:
-        monkeypatch.setattr("service.world.decode_depth_grid", lambda doc: None)
+        monkeypatch.setattr("service.store.frames.decode_depth_grid", lambda doc: None)
     block = {"shape": "box", "size": [0.25, 0.25, 0.45],
              "appearance": {"kind": "solid", "colors": [[40, 160, 60]]}}  # fmt: skip
     world = table_world({"box": BOX, "block": block})

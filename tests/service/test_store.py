@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from datetime import UTC, datetime, timedelta
 
+import numpy as np
 import pymongo
 import pytest
 
@@ -168,3 +169,14 @@ def test_shape_index_entries_keep_their_shape_and_old_bare_ids_still_read(store,
     for e in kept:
         want = entries[e.segment_id]
         assert e == want  # exactly: the entry's test must be the document's
+
+
+def test_depth_grid_round_trip():
+    from service.store.frames import decode_depth_grid, encode_depth_grid
+
+    grid = (np.arange(30 * 40, dtype=np.uint16) * 7).reshape(30, 40)
+    stored = encode_depth_grid(grid)
+    assert stored["shape"] == [30, 40] and len(stored["mm"]) < grid.nbytes
+    back = decode_depth_grid(stored)
+    assert back is not None and back.dtype == np.uint16 and (back == grid).all()
+    assert decode_depth_grid(None) is None
