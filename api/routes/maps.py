@@ -121,7 +121,11 @@ def changes(
     from_: FromQuery = None,
     to: ToQuery = None,
 ) -> ChangesPublic:
-    """Instances that appeared, disappeared or moved between ``from`` and ``to``."""
+    """Instances that appeared, disappeared or moved between ``from`` and ``to``. An
+    instance disappeared when a frame in the window saw its place empty (the depth there
+    lies beyond the object) and none had before the window; it appeared when first seen in
+    the window at a place a frame had seen empty before it. Each check looks back as long
+    a time before ``from`` as the window lasts."""
     _map(store, map_id)
     start = parse_time(from_, "from")
     if start is None:
