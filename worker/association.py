@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from worker.descriptors import HIST_BINS, VOXEL_BITS, transform_keys, voxel_centres, voxel_ijk
+from worker.polygons import convex_hull, hull_area, inside_convex
 from worker.sides import FLAT_SIDED_SPLIT
 from worker.vfh import chi_square
 
@@ -54,6 +55,26 @@ STRONG_OVERLAP = 0.3
 #: earlier views had distances of 0.61-0.86 and it became a second instance; with its
 #: brightness matched (gains 1.28-1.36) they were 0.006-0.16.
 MAX_EXPOSURE_GAIN = 1.5
+#: Deviation from the paper: a segment that would start an instance of its own but lies
+#: inside the footprint of the views of one nearby instance (at least INSIDE_FRACTION of its
+#: voxels inside the convex hull of their hulls), lower than its top by INSIDE_BELOW_TOP_M
+#: and covering at most INSIDE_MAX_AREA of that footprint, is a part of that instance
+#: whatever it looks like (``part_of``): the inside of a vessel, or the one patch of an
+#: object the sensor measured. Kitchen sequence (100 frames): in frames 75-79 the striped
+#: mug's white wall gave no depth, only the tea inside did (2-4 cm above the table, 14-25
+#: voxels, wholly inside the footprint of the mug's last three views); the appearance gate
+#: rejected it (histogram distances 0.73-0.78, brown against white) and it made two
+#: instances of its own.
+#: Only a segment with no depth around it counts (PART_MIN_UNMEASURED of the pixels within
+#: 8 px at 640x480, ``worker.segmentation.unmeasured_around``): the rest of the object is
+#: there but unmeasured. The tea had 0.75-0.89 (other kitchen segments 0.29-0.47); on the
+#: office world (192 frames, one worker) without it 12 segments joined an instance this
+#: way, 10 of them wrongly (objects put where larger ones stood, pieces of shelves), at
+#: 0.00-0.21 (classwise precision 1.000 -> 0.987, instances P 0.948 -> 0.929).
+INSIDE_FRACTION = 0.9
+PART_MIN_UNMEASURED = 0.6
+INSIDE_BELOW_TOP_M = 0.01
+INSIDE_MAX_AREA = 0.5
 #: Deviation from the paper: an instance edge also needs the two segments to reach about
 #: the same height above their plane (ratio at least this, or within HEIGHT_SLACK_M). The
 #: top above the supporting plane does not depend on the viewpoint, not even when the base
@@ -206,6 +227,47 @@ def fused_position(
         back = np.linalg.inv(correction)
         parts.append(keys if np.allclose(back, np.eye(4)) else transform_keys(keys, back, voxel_m))
     return voxel_centres(np.unique(np.concatenate(parts)), voxel_m).mean(axis=0)
+
+
+@dataclass(frozen=True)
+class FootprintView:
+    """An earlier view of an instance, for ``part_of``: its 2-D hull and top in its own
+    frame's map coordinates, and the ICP correction moving this frame's points onto it."""
+
+    hull: np.ndarray  # (K, 2)
+    top_z: float
+    correction: np.ndarray  # 4x4
+
+
+def part_of(
+    own: np.ndarray, own_top_z: float, views: dict[int, list[FootprintView]], voxel_m: float = 0.01
+) -> tuple[int, float] | None:
+    """(instance, fraction inside) of the one instance whose views' footprint holds the
+    segment with voxel keys ``own``: at least INSIDE_FRACTION of its voxels inside the
+    convex hull of the union of the views' hulls (each moved into this frame by the inverse
+    of its correction), its top at least INSIDE_BELOW_TOP_M below the highest view's top and
+    its own footprint at most INSIDE_MAX_AREA of that hull. None when no instance, or more
+    than one, holds it. See INSIDE_FRACTION for why."""
+    centres = voxel_centres(own, voxel_m)
+    if len(centres) < 3:
+        return None
+    own_area = hull_area(convex_hull(centres[:, :2]))
+    found = []
+    for instance, seen in views.items():
+        if not seen or own_top_z > max(v.top_z for v in seen) - INSIDE_BELOW_TOP_M:
+            continue
+        corners = []
+        for v in seen:
+            lifted = np.column_stack([v.hull, np.full(len(v.hull), v.top_z)])
+            back = np.linalg.inv(v.correction)
+            corners.append((lifted @ back[:3, :3].T + back[:3, 3])[:, :2])
+        hull = convex_hull(np.concatenate(corners))
+        if len(hull) < 3 or own_area > INSIDE_MAX_AREA * hull_area(hull):
+            continue
+        inside = float(inside_convex(centres[:, :2], hull).mean())
+        if inside >= INSIDE_FRACTION:
+            found.append((instance, inside))
+    return found[0] if len(found) == 1 else None
 
 
 def similar_height(

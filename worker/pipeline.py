@@ -35,11 +35,20 @@ from worker.planes import (
 )
 from worker.polygons import convex_hull
 from worker.registration import IcpParams, downsample, near
-from worker.segmentation import SegmentMask, segment_frame, top_hidden, vertical_structures
+from worker.segmentation import (
+    SegmentMask,
+    segment_frame,
+    top_hidden,
+    unmeasured_around,
+    vertical_structures,
+)
 from worker.sides import side_flatness
 from worker.vfh import vfh
 
 REFERENCE_PIXELS = 640 * 480
+#: ``unmeasured_around`` looks this far around a segment, in processing pixels (8 pixels of
+#: a 640x480 frame)
+UNMEASURED_RADIUS_PX = 4
 #: A frame keeps its cloud this far beyond the ICP crop radius around its segments (the
 #: segments of later frames that align with it are a little elsewhere).
 CLOUD_MARGIN_M = 0.25
@@ -320,6 +329,7 @@ class SegmentDescriptor:
     vfh: np.ndarray
     flatness: float | None  # side_flatness: flat-sided (box) or round (None: no sides seen)
     top_hidden: bool  # its top is cut off by the image or hidden: its height is a lower bound
+    unmeasured_around: float  # share of the pixels around it without depth (part_of)
     crop: np.ndarray  # RGBA, alpha = mask
     crop_scale: float
     pixels_per_metre: float  # of the crop, at the segment's depth (for histogram matching)
@@ -373,6 +383,9 @@ def describe_segment(
         vfh=vfh(pts, normals, geom.viewpoint),
         flatness=side_flatness(pts, normals, base),
         top_hidden=top_hidden(mask.pixels, geom.depth_m),
+        unmeasured_around=unmeasured_around(
+            mask.pixels, geom.depth_m, radius_px=UNMEASURED_RADIUS_PX
+        ),
         crop=crop,
         crop_scale=crop_scale,
         pixels_per_metre=geom.fx_full * crop_scale / max(view_depth, 1e-3),

@@ -471,6 +471,25 @@ def top_hidden(
     return _edge_hidden(pixels, depth_m, -1, occluder_m=occluder_m, rows=rows)
 
 
+def unmeasured_around(pixels: np.ndarray, depth_m: np.ndarray, *, radius_px: int = 4) -> float:
+    """Fraction of the pixels within ``radius_px`` of a component (flat indices into
+    ``depth_m``), outside it, that have no depth reading: near 1 when the component is the
+    one patch of a surface the sensor measured (``worker.association.part_of``)."""
+    h, w = depth_m.shape
+    v, u = np.divmod(np.asarray(pixels), w)
+    if len(v) == 0:
+        return 0.0
+    v0, v1 = max(int(v.min()) - radius_px, 0), min(int(v.max()) + radius_px + 1, h)
+    u0, u1 = max(int(u.min()) - radius_px, 0), min(int(u.max()) + radius_px + 1, w)
+    inside = np.zeros((v1 - v0, u1 - u0), np.uint8)
+    inside[v - v0, u - u0] = 1
+    size = 2 * radius_px + 1
+    ring = cv2.dilate(inside, np.ones((size, size), np.uint8)).astype(bool) & ~inside.astype(bool)
+    if not ring.any():
+        return 0.0
+    return float(np.isnan(depth_m[v0:v1, u0:u1][ring]).mean())
+
+
 def _edge_hidden(
     pixels: np.ndarray, depth_m: np.ndarray, step: int, *, occluder_m: float, rows: int
 ) -> bool:

@@ -12,7 +12,15 @@ import open3d as o3d
 import pytest
 
 from tests.helpers.app import process_all
-from tests.helpers.scenes import BLUE_MUG, BOX, RED_MUG, frame_parts, render, table_world
+from tests.helpers.scenes import (
+    BLUE_MUG,
+    BOX,
+    RED_MUG,
+    TABLE_HEIGHT,
+    frame_parts,
+    render,
+    table_world,
+)
 
 EYES = [(3.4, 2.8, 1.45), (3.25, 2.95, 1.5), (1.7, 2.9, 1.45)]
 
@@ -122,6 +130,63 @@ def test_a_sighting_takes_in_views_older_than_its_candidates(api, monkeypatch):
         last_y[map_id] = instance["last_seen"]["position"]["y"]
     assert last_y["with"] == pytest.approx(2.0, abs=0.006)
     assert last_y["without"] > 2.015
+
+
+def inside_only(shot, *, depth_in_m=0.05, heights=(0.03, 0.09)):
+    """The shot with the box's surface unmeasured but for a brown patch seen 5 cm inside
+    it, between ``heights`` above the table and in the middle of its image columns: the
+    kitchen's mug whose white wall gave no depth, only the tea inside."""
+    r = shot.rendered
+    cam = shot.camera
+    depth = r.true_depth_m.astype(np.float64)
+    v, u = np.nonzero(r.object_ids == 1)
+    z = depth[v, u]
+    rays = np.column_stack([(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, np.ones_like(z)])
+    height = (rays * z[:, None]) @ shot.pose[:3, :3].T[:, 2] + shot.pose[2, 3] - TABLE_HEIGHT
+    lo, hi = np.percentile(u, [30, 70])
+    keep = (height >= heights[0]) & (height <= heights[1]) & (u >= lo) & (u <= hi)
+    depth_mm = r.depth_mm.copy()
+    depth_mm[v, u] = 0
+    depth_mm[v[keep], u[keep]] = np.round((z[keep] + depth_in_m) * 1000).astype(np.uint16)
+    color = r.color.copy()
+    color[v[keep], u[keep]] = (110, 70, 35)
+    rendered = dataclasses.replace(r, color=color, depth_mm=depth_mm)
+    return dataclasses.replace(shot, rendered=rendered)
+
+
+@pytest.mark.parametrize("inside_fraction", [0.9, 1.1])
+def test_a_patch_seen_inside_an_object_is_part_of_it(api, monkeypatch, inside_fraction):
+    """The box seen whole; then only a brown patch 5 cm inside it has depth: far too small
+    to share a tenth of a whole view's voxels (Mason's overlap test), but it lies inside the
+    footprint of the box's views and below their top, so it is a part of the box
+    (``worker.association.part_of``),
+    and the next whole view still finds the box's own views as candidates (a part is not
+    one, not even with a single candidate per instance). With the test off the patch is an
+    instance of its own."""
+    monkeypatch.setattr("worker.association.INSIDE_FRACTION", inside_fraction)
+    monkeypatch.setattr("worker.jobs.associate.CANDIDATES_PER_INSTANCE", 1)
+    world = table_world({"box": BOX})
+    objects = {1: (0, 2.5, 2.0, 30.0)}
+    for i, eye in enumerate(EYES[:2]):
+        post(api, render(world, objects, eye=eye, seed=i), f"whole_{i}", seconds=i)
+    patch = inside_only(render(world, objects, eye=EYES[2], seed=2))
+    post(api, patch, "patch", seconds=2)
+    post(api, render(world, objects, eye=EYES[0], seed=3), "whole_3", seconds=3)
+    assert process_all(api) == 4
+    [segment] = get(api, "/v1/frames/patch/segments")["data"]
+    assert segment["dims"]["height"] < 0.12, segment["dims"]
+    instances = get(api, "/v1/instances", map_id="scene")["data"]
+    if inside_fraction <= 1:
+        assert len(instances) == 1 and instances[0]["sightings"] == 4, instances
+        edges = [
+            e
+            for e in api.ctx.store.edges.for_map("scene", "instance")
+            if e["a"] == segment["segment_id"] and e["passed"]
+        ]
+        [scores] = [e["scores"] for e in edges]
+        assert scores["inside"] >= 0.9 and scores["b_in_a"] < 0.1 * scores["b_voxels"], scores
+    else:
+        assert sorted(i["sightings"] for i in instances) == [1, 3], instances
 
 
 def test_a_lower_object_put_where_another_stood_is_a_new_instance(api):

@@ -8,11 +8,13 @@ import pytest
 from worker.association import (
     ClassScores,
     ClassThresholds,
+    FootprintView,
     HistogramMatcher,
     dimension_ratio,
     exposure_gain,
     fused_position,
     histogram_distance,
+    part_of,
     similar_height,
     voxel_overlap,
     with_gain,
@@ -111,6 +113,33 @@ def test_fused_position_is_the_centre_of_the_views_it_matched():
     # a view matched twice counts once (a union, not a weighted mean)
     twice = fused_position(front, [(back_there, correction), (back, np.eye(4))])
     assert twice == pytest.approx([1.05, 2.05, 0.05], abs=1e-9)
+
+
+def _square(x0: float, y0: float, side: float) -> np.ndarray:
+    return np.array([[x0, y0], [x0 + side, y0], [x0 + side, y0 + side], [x0, y0 + side]])
+
+
+def test_part_of_takes_a_low_patch_inside_one_instances_footprint():
+    """Two views of a 10 cm square object 12 cm tall, one stored by a frame whose
+    correction moved this frame's points 10 cm in x: a 2 x 2 cm patch 2-5 cm high in the
+    middle is inside their footprint once that view is moved back. Not when it reaches
+    the top, when it covers more than INSIDE_MAX_AREA of the footprint, when two
+    instances hold it, or with that view alone and its correction ignored."""
+    g = np.array([0.045, 0.055])
+    xx, yy, zz = (a.reshape(-1) for a in np.meshgrid(g, g, [0.025, 0.045], indexing="ij"))
+    patch = voxel_keys(np.stack([1.0 + xx, 2.0 + yy, zz], axis=1))
+    shift = np.eye(4)
+    shift[0, 3] = 0.1
+    there = FootprintView(_square(1.1, 2.0, 0.1), 0.12, shift)  # 10 cm off in its frame
+    views = {7: [FootprintView(_square(1.0, 2.0, 0.1), 0.12, np.eye(4)), there]}
+    assert part_of(patch, 0.05, views) == (7, 1.0)
+    assert part_of(patch, 0.05, {7: [there]}) == (7, 1.0)
+    assert part_of(patch, 0.115, views) is None  # within INSIDE_BELOW_TOP_M of the top
+    assert part_of(patch, 0.05, {**views, 8: views[7]}) is None  # which one?
+    small = {7: [FootprintView(_square(1.044, 2.044, 0.012), 0.12, np.eye(4))]}
+    assert part_of(patch, 0.05, small) is None  # the patch covers 69% of it
+    ignored = {7: [FootprintView(there.hull, 0.12, np.eye(4))]}
+    assert part_of(patch, 0.05, ignored) is None
 
 
 def test_exposure_gain_matches_mean_brightness_within_its_limit():

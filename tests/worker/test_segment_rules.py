@@ -33,6 +33,7 @@ from worker.segmentation import (
     segment_frame,
     thin_from_above,
     top_hidden,
+    unmeasured_around,
 )
 
 CONFIG = PipelineConfig()
@@ -318,3 +319,22 @@ def test_top_hidden_by_the_image_border_or_a_nearer_surface():
     half = depth.copy()
     half[35:38, 40:48] = 1.5  # over 8 of its 20 columns: most of the top is seen
     assert not top_hidden(pixels, half)
+
+
+def test_unmeasured_around_counts_the_ring_without_depth():
+    """A 10 x 10 px component and its 4 px ring (18 x 18 less 10 x 10: 224 px): all
+    measured; the ring's 4 rows above it without depth; nothing but the component
+    measured; and at the image corner only the part of the ring inside the image counts."""
+    depth = np.full((50, 50), 2.0)
+    pixels = np.flatnonzero(np.pad(np.ones((10, 10), bool), 20).reshape(-1))
+    assert unmeasured_around(pixels, depth, radius_px=4) == 0.0
+    holes = depth.copy()
+    holes[16:20, 16:34] = np.nan  # the 4 rows above it, across the ring's width
+    assert unmeasured_around(pixels, holes, radius_px=4) == pytest.approx(72 / 224)
+    only = np.full((50, 50), np.nan)
+    only[20:30, 20:30] = 2.0
+    assert unmeasured_around(pixels, only, radius_px=4) == 1.0
+    corner = np.flatnonzero(np.pad(np.ones((10, 10), bool), ((0, 40), (0, 40))).reshape(-1))
+    corner_holes = depth.copy()
+    corner_holes[10:14, 0:14] = np.nan  # the 4 rows below it: 56 of its 14 x 14 - 100 = 96
+    assert unmeasured_around(corner, corner_holes, radius_px=4) == pytest.approx(56 / 96)

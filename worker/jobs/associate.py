@@ -23,14 +23,17 @@ from worker.association import (
     INSTANCE_MAX_HISTOGRAM,
     INSTANCE_MAX_HISTOGRAM_STRONG,
     MAX_DEPTH_DIFFERENCE_M,
+    PART_MIN_UNMEASURED,
     STRONG_OVERLAP,
     ClassThresholds,
+    FootprintView,
     HistogramMatcher,
     class_height,
     class_scores,
     dimension_ratio,
     exposure_gain,
     fused_position,
+    part_of,
     similar_height,
     voxel_overlap,
     with_gain,
@@ -431,6 +434,7 @@ class Associator:
         class_candidates: list[Candidate],
     ) -> tuple[int, int]:
         instance_neighbours: set[int] = set()
+        own_edges: list[dict[str, Any]] = []  # this segment's instance edges, as ``overlaps``
         for c, same, a_in_b, b_in_a, a_voxels in overlaps:
             histogram = gain = None
             if same:  # ... and they must look alike (see INSTANCE_MAX_HISTOGRAM)
@@ -449,7 +453,7 @@ class Associator:
                     lower_cut  # the shorter one's top is not seen: its height is a lower bound
                     or similar_height(d.dims.height, c.dims[0], float(d.aabb_max[2]), c.top_z)
                 )
-            self._edges.append(
+            own_edges.append(
                 {
                     "kind": INSTANCE,
                     "a": seg_id,
@@ -470,6 +474,24 @@ class Associator:
             if same:
                 instance_neighbours.add(int(c.instance_id))  # type: ignore[arg-type]
                 self.stats.instance_edges += 1
+        # ... or is it a part of one of them (INSIDE_FRACTION)? A part is not a view of the
+        # whole object: it makes no class edges and is no candidate for later segments (it
+        # would push the instance's whole views out of its CANDIDATES_PER_INSTANCE)
+        found = None
+        if not instance_neighbours and d.unmeasured_around >= PART_MIN_UNMEASURED:
+            found = self._part_of(d, overlaps)
+        if found is not None:
+            # its edge with that instance's candidate sharing the most voxels passes
+            instance, fraction = found
+            k = max(
+                (k for k, row in enumerate(overlaps) if row[0].instance_id == instance),
+                key=lambda k: overlaps[k][2],
+            )
+            own_edges[k]["passed"] = True
+            own_edges[k]["scores"].update(inside=fraction, unmeasured_around=d.unmeasured_around)
+            instance_neighbours.add(instance)
+            self.stats.instance_edges += 1
+        self._edges.extend(own_edges)
         # the object's views here: every candidate of an instance this segment joins
         matched = [
             (c.voxels, self.correction(c.frame_id))
@@ -480,7 +502,7 @@ class Associator:
             c for c in self._attached if self._comparable(c.dims, c.view_depth_m, d, c.flatness)
         ]
         class_neighbours: set[int] = set()
-        for c in here + class_candidates:
+        for c in [] if found is not None else here + class_candidates:
             if c.instance_id in instance_neighbours:
                 continue
             scores = class_scores(
@@ -529,14 +551,28 @@ class Associator:
         self.stats.new_classes += int(attached.new_class)
         self.stats.merged_instances += attached.merged_instances
         self.stats.merged_classes += attached.merged_classes
-        self._cells[seg_id] = d.cells
-        self._shapes[seg_id] = ShapeEntry(
-            seg_id, d.dims_tuple, d.view_depth_m, self.frame.stamp.timestamp()
-        )
-        self._attached.append(
-            descriptor_candidate(seg_id, self.frame, d, attached.instance_id, attached.class_id)
-        )
+        if found is None:
+            self._cells[seg_id] = d.cells
+            self._shapes[seg_id] = ShapeEntry(
+                seg_id, d.dims_tuple, d.view_depth_m, self.frame.stamp.timestamp()
+            )
+            self._attached.append(
+                descriptor_candidate(seg_id, self.frame, d, attached.instance_id, attached.class_id)
+            )
         return attached.instance_id, attached.class_id
+
+    def _part_of(
+        self, d: SegmentDescriptor, overlaps: list[tuple[Candidate, bool, int, int, int]]
+    ) -> tuple[int, float] | None:
+        """(instance, fraction inside) of the instance whose candidates' footprint holds the
+        segment (``part_of``), with the candidates' ICP corrections."""
+        views: dict[int, list[FootprintView]] = {}
+        for c, *_ in overlaps:
+            if c.instance_id and c.top_z is not None:
+                views.setdefault(int(c.instance_id), []).append(
+                    FootprintView(c.hull, c.top_z, self.correction(c.frame_id))
+                )
+        return part_of(d.voxels, float(d.aabb_max[2]), views)
 
     def _gained_distance(
         self, seg_id: str, d: SegmentDescriptor, c: Candidate, gain: float
