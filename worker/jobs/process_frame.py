@@ -195,8 +195,7 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
                 ]  # else done by an earlier attempt
             )
     stats = associator.stats
-    valid = geom.points.reshape(-1, 3)
-    valid = valid[~(valid != valid).any(axis=1)]  # drop NaN rows
+    valid = geom.points.reshape(-1, 3)[np.isfinite(geom.depth_m).reshape(-1)]  # no NaN rows
     box = bounding_box(valid)
     summary = FrameSummary(
         point_count=int(len(valid)),
