@@ -10,6 +10,7 @@ from collections import Counter, defaultdict
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from typing import Any
 
 from tqdm import tqdm
@@ -114,6 +115,7 @@ def run(
                     job_ids.append(accepted.job_id)
                     bar.update(1)
             bar.close()
+            patrol_done = datetime.now(UTC)
             jobs = _wait(admin, job_ids, show_progress)
             elapsed = time.monotonic() - start
             memory = _memory(service) if service else {}
@@ -146,6 +148,13 @@ def run(
         (j.finished_at - j.started_at).total_seconds()
         for j in jobs
         if j.finished_at and j.started_at
+    ]
+    # jobs begun once the patrol had ended: the worker no longer shares the cores with the
+    # simulator's rendering and the API's uploads, only with the database serving it
+    alone = [
+        (j.finished_at - j.started_at).total_seconds()
+        for j in jobs
+        if j.finished_at and j.started_at and j.started_at >= patrol_done
     ]
     stages: dict[str, list[float]] = defaultdict(list)
     for s in summaries:
@@ -193,6 +202,8 @@ def run(
         "throughput": {
             "frames_per_s_end_to_end": len(truths) / elapsed if elapsed else 0.0,
             "worker_s_per_frame_median": statistics.median(durations) if durations else 0.0,
+            "worker_s_per_frame_median_after_patrol": statistics.median(alone) if alone else 0.0,
+            "jobs_after_patrol": len(alone),
             "stage_ms_median": {k: statistics.median(v) for k, v in sorted(stages.items())},
         },
         "peak_memory_mb": memory,
@@ -328,6 +339,10 @@ def format_table(r: dict[str, Any]) -> str:
         ),
         ("frames/s end to end", f"{th['frames_per_s_end_to_end']:.2f}"),
         ("worker s/frame (median)", f"{th['worker_s_per_frame_median']:.3f}"),
+        (
+            "  of the jobs begun after the patrol",
+            f"{th['worker_s_per_frame_median_after_patrol']:.3f} ({th['jobs_after_patrol']} jobs)",
+        ),
     ]
     if r["peak_memory_mb"]:
         m = r["peak_memory_mb"]
