@@ -61,10 +61,10 @@ MAX_EXPOSURE_GAIN = 1.5
 #: and covering at most INSIDE_MAX_AREA of that footprint, is a part of that instance
 #: whatever it looks like (``part_of``): the inside of a vessel, or the one patch of an
 #: object the sensor measured. Kitchen sequence (100 frames): in frames 75-79 the striped
-#: mug's white wall gave no depth, only the tea inside did (2-4 cm above the table, 14-25
-#: voxels, wholly inside the footprint of the mug's last three views); the appearance gate
-#: rejected it (histogram distances 0.73-0.78, brown against white) and it made two
-#: instances of its own.
+#: mug's white wall gave no depth, only the tea inside did (1-4 cm above the table, 14-25
+#: voxels, wholly inside the footprint of the mug's last three views); against most views
+#: it shared too few voxels for the overlap test, the appearance gate rejected the rest
+#: (histogram distances 0.73-0.78, brown against white), and it made two instances.
 #: Only a segment with no depth around it counts (PART_MIN_UNMEASURED of the pixels within
 #: 8 px at 640x480, ``worker.segmentation.unmeasured_around``): the rest of the object is
 #: there but unmeasured. The tea had 0.75-0.89 (other kitchen segments 0.29-0.47); on the
