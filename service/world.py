@@ -241,8 +241,9 @@ class WorldQueries:
         moved (a disappeared and a newly seen instance of one class: Mason 2014's instance
         is an object at a place, so a moved object is a new instance). Office world (192
         frames, one worker):
-        without the "gone before" test 102 instances disappeared, 12 rightly; without the
-        "empty before" test 25 appeared, 1 rightly."""
+        without the "gone before" test 102 instances disappeared, 12 rightly; with the
+        "empty before" test on the place alone 25 appeared, 1 rightly, and on the place and
+        its surroundings (APPEARED_AROUND_CELLS) 7."""
         t0, t1 = ts(start), ts(end)
         appeared, disappeared = [], []
         views = self.store.frames.views(map_id, t0 + 1e-6, t1)
@@ -304,7 +305,9 @@ class WorldQueries:
         for new, after in appeared:
             if new["_id"] in used:
                 continue
-            if any(_looks_at(v, after["position"]) for v in earlier):
+            if any(
+                _looks_at(v, after["position"], around_cells=APPEARED_AROUND_CELLS) for v in earlier
+            ):
                 changes.append(Change(kind="appeared", instance_id=int(new["_id"]),
                                       class_id=new.get("class_id") or None,
                                       after=self.sighting(after)))  # fmt: skip
@@ -325,9 +328,24 @@ def _dist(a: dict[str, float], b: dict[str, float]) -> float:
 
 #: a place is seen empty when the frame's depth there is at least this much beyond it
 EMPTY_BEYOND_M = 0.02
+#: "Appeared" needs the place seen empty before with every depth reading within this many
+#: grid cells of it beyond it too (16 px cells at 640x480: 2 cells are 13 cm at 2 m). With
+#: 3 cm / 1.5 deg localization error an earlier frame's projection of a small object's
+#: place often lands beside it, on the table behind, though the object stood there unseen
+#: (not segmented in that view). Office world (192 frames, one worker): appeared found /
+#: right / true 25 / 1 / 3 with the place's cell alone, 17 / 1 / 3 with 1 cell around,
+#: 7 / 1 / 3 with 2, 2 / 0 / 3 with 3; changes precision 0.419 -> 0.591 at 2, recall 0.634
+#: either way. (The same for the disappearance tests lowered recall: 0.561 at 1 cell.)
+APPEARED_AROUND_CELLS = 2
 
 
-def _looks_at(view: dict[str, Any], p: dict[str, float], *, max_range_m: float = 3.5) -> bool:
+def _looks_at(
+    view: dict[str, Any],
+    p: dict[str, float],
+    *,
+    max_range_m: float = 3.5,
+    around_cells: int = 0,
+) -> bool:
     """Did a frame (pose + intrinsics) see the place ``p`` empty: inside its image, within
     sensor range, and (frames with a depth grid, ``worker.geometry.depth_grid``) with the
     depth there at least EMPTY_BEYOND_M beyond ``p``, the object's centre? Where the object
@@ -335,7 +353,9 @@ def _looks_at(view: dict[str, Any], p: dict[str, float], *, max_range_m: float =
     segmentation); behind something nearer or with no reading the place was not seen.
     (Mason 2012 Sec. III: an object that should be seen but is not.) Office world (192
     frames, one worker), by the image and range alone: 106 instances "disappeared", 12 of
-    them rightly; with a reading no nearer than the centre less 10 cm: 105."""
+    them rightly; with a reading no nearer than the centre less 10 cm: 105. With
+    ``around_cells`` every reading within that many grid cells must lie beyond it too
+    (APPEARED_AROUND_CELLS)."""
     pose, intr = view["pose"], view["intrinsics"]
     q = pose["orientation"]
     x, y, z, w = q["x"], q["y"], q["z"], q["w"]
@@ -367,4 +387,8 @@ def _looks_at(view: dict[str, Any], p: dict[str, float], *, max_range_m: float =
     row = min(int(v / intr["height"] * rows), rows - 1)
     col = min(int(u / intr["width"] * cols), cols - 1)
     reading = float(grid[row, col]) / 1000.0
-    return reading > 0 and reading >= cam[2] + EMPTY_BEYOND_M
+    if not (reading > 0 and reading >= cam[2] + EMPTY_BEYOND_M):
+        return False
+    k = around_cells  # ... and so is every reading around it (cells with none do not count)
+    window = grid[max(row - k, 0) : row + k + 1, max(col - k, 0) : col + k + 1] / 1000.0
+    return bool((window[window > 0] >= cam[2] + EMPTY_BEYOND_M).all())

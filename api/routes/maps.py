@@ -124,8 +124,9 @@ def changes(
     """Instances that appeared, disappeared or moved between ``from`` and ``to``. An
     instance disappeared when a frame in the window saw its place empty (the depth there
     lies beyond the object) and none had before the window; it appeared when first seen in
-    the window at a place a frame had seen empty before it. Each check looks back as long
-    a time before ``from`` as the window lasts."""
+    the window at a place a frame had seen empty before it, with the depth beyond it all
+    around (within 2 cells of 16 px: allowing for the localization error). Each check
+    looks back as long a time before ``from`` as the window lasts."""
     _map(store, map_id)
     start = parse_time(from_, "from")
     if start is None:
