@@ -234,9 +234,9 @@ class WorldQueries:
         return out
 
     def changes(self, map_id: str, start: datetime, end: datetime) -> list[Change]:
-        """Instances that appeared (first seen in (start, end], where a frame saw the place
+        """Instances that appeared (first seen in [start, end), where a frame saw the place
         empty in as long a time before start), disappeared (seen before start, not in
-        (start, end], although a frame in (start, end] saw the place empty, and none did
+        [start, end), although a frame in [start, end) saw the place empty, and none did
         between its last sighting and start, looking as far back: it was gone before), and
         moved (a disappeared and a newly seen instance of one class: Mason 2014's instance
         is an object at a place, so a moved object is a new instance). Office world (192
@@ -246,28 +246,33 @@ class WorldQueries:
         its surroundings (APPEARED_AROUND_CELLS) 7."""
         t0, t1 = ts(start), ts(end)
         appeared, disappeared = [], []
-        views = self.store.frames.views(map_id, t0 + 1e-6, t1)
+        # the window is [start, end): windows laid end to end share no frame, and a frame
+        # stamped at ``start`` is in the window (a session's first frame at its start)
+        before_t0, before_t1 = t0 - 1e-6, t1 - 1e-6
+        views = self.store.frames.views(map_id, t0, before_t1)
         for doc in self.store.instances.live_in_map(map_id):
             first, last = doc.get("first_seen"), doc.get("last_seen")
             if not first or not last:
                 continue
             iid = int(doc["_id"])
-            if t0 < first["stamp"] <= t1:
+            if t0 <= first["stamp"] < t1:
                 appeared.append((doc, first))
                 continue
-            if first["stamp"] > t1:
+            if first["stamp"] >= t1:
                 continue
-            if t0 < last["stamp"] <= t1:
+            if t0 <= last["stamp"] < t1:
                 continue  # seen again in the window
-            if last["stamp"] > t1 and self.store.segments.first_between(iid, t0, t1):
+            if last["stamp"] >= t1 and self.store.segments.first_between(iid, t0, t1):
                 continue
-            before = last if last["stamp"] <= t0 else self._stored_sighting(iid, t0)
+            before = last if last["stamp"] < t0 else self._stored_sighting(iid, before_t0)
             if before and any(_looks_at(v, before["position"]) for v in views):
                 disappeared.append((doc, before))
         # the frames of as long a time before the window (for both tests below; a longer
         # look back would read every frame since an instance's last sighting)
         earlier = (
-            self.store.frames.views(map_id, t0 - (t1 - t0), t0) if disappeared or appeared else []
+            self.store.frames.views(map_id, t0 - (t1 - t0), before_t0)
+            if disappeared or appeared
+            else []
         )
         if disappeared:  # ... unless its place was seen empty already before the window
             disappeared = [

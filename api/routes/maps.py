@@ -121,7 +121,8 @@ def changes(
     from_: FromQuery = None,
     to: ToQuery = None,
 ) -> ChangesPublic:
-    """Instances that appeared, disappeared or moved between ``from`` and ``to``. An
+    """Instances that appeared, disappeared or moved in ``[from, to)`` (a frame stamped at
+    ``from`` is in the window, one at ``to`` is not). An
     instance disappeared when a frame in the window saw its place empty (the depth there
     lies beyond the object) and none had before the window; it appeared when first seen in
     the window at a place a frame had seen empty before it, with the depth beyond it all

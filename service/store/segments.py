@@ -261,8 +261,8 @@ class SegmentRepository:
         return self._out(next(iter(cursor), None))  # type: ignore[no-any-return]
 
     def first_between(self, instance_id: int, start: float, end: float) -> dict[str, Any] | None:
-        """An instance's first segment in (start, end]."""
-        query = {self.slot.instance_field: instance_id, "stamp": {"$gt": start, "$lte": end}}
+        """An instance's first segment in [start, end)."""
+        query = {self.slot.instance_field: instance_id, "stamp": {"$gte": start, "$lt": end}}
         cursor = self._col.find(query, self._proj(SIGHTING_FIELDS)).sort("stamp", 1).limit(1)
         return self._out(next(iter(cursor), None))  # type: ignore[no-any-return]
 

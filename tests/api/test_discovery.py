@@ -383,7 +383,8 @@ def test_a_removed_box_disappeared_and_a_hidden_one_did_not(api, monkeypatch, oc
     block put in front of it: box 1 disappeared, the block appeared, and box 2 is not said
     to be gone, since the frame's depth there is the block's (``service.world._looks_at``);
     judged by the camera's field of view alone it would be. Another hour on, box 1 does not
-    disappear again; and the boxes, first seen in the map's first frames, never appeared."""
+    disappear again; the boxes, first seen in the map's first frames, never appeared; and
+    a frame stamped at a window's start is in it, one at its end is not."""
     if not occlusion:
         monkeypatch.setattr("service.store.frames.decode_depth_grid", lambda doc: None)
     block = {"shape": "box", "size": [0.25, 0.25, 0.45],
@@ -403,6 +404,13 @@ def test_a_removed_box_disappeared_and_a_hidden_one_did_not(api, monkeypatch, oc
     if not occlusion:
         expected.append(("disappeared", at[2.9]))
     assert found == sorted(expected)
+    # the window is [from, to): the frame stamped 10:00:00 is in the window that starts
+    # then, not in the one that ends then
+    starting = {"from": "2026-12-14T10:00:00Z", "to": "2026-12-14T11:00:00Z"}
+    changes = get(api, "/v1/maps/scene/changes", **starting)["data"]
+    assert sorted((c["kind"], c["instance_id"]) for c in changes) == sorted(expected)
+    ending = {"from": "2026-12-14T09:30:00Z", "to": "2026-12-14T10:00:00Z"}
+    assert get(api, "/v1/maps/scene/changes", **ending)["count"] == 0
     # the map's first frames: both boxes are first seen, but no frame had seen their places
     # empty before, so they did not appear
     first = {"from": "2026-12-14T08:59:59Z", "to": "2026-12-14T09:00:02Z"}
