@@ -27,6 +27,8 @@ from service.store.util import from_ts, ts
 
 #: A disappeared and an appeared instance of one class closer than this are one move.
 MOVE_MATCH_M = 10.0
+#: a newly seen instance's segments looked at for class pairs with a disappeared one (_alike)
+MOVE_LOOKS = 5
 
 
 def _position(p: dict[str, Any]) -> Position:
@@ -238,8 +240,9 @@ class WorldQueries:
         empty in as long a time before start), disappeared (seen before start, not in
         [start, end), although a frame in [start, end) saw the place empty, and none did
         between its last sighting and start, looking as far back: it was gone before), and
-        moved (a disappeared and a newly seen instance of one class: Mason 2014's instance
-        is an object at a place, so a moved object is a new instance). Office world (192
+        moved (a disappeared and a newly seen instance of one class, or of two classes
+        whose views looked alike, ``_alike``; nearest pairs first: Mason 2014's instance is
+        an object at a place, so a moved object is a new instance). Office world (192
         frames, one worker):
         without the "gone before" test 102 instances disappeared, 12 rightly; with the
         "empty before" test on the place alone 25 appeared, 1 rightly, and on the place and
@@ -284,22 +287,34 @@ class WorldQueries:
                 )
             ]
         changes: list[Change] = []
-        used: set[int] = set()
-        for gone, before in disappeared:
+        # moves: the nearest (disappeared, newly seen) pairs first, of one class, then of
+        # two classes whose segments were compared and looked alike (``_alike``)
+        alike = self._alike(map_id, appeared, t0, t1) if disappeared and appeared else {}
+        pairs = []
+        for gi, (gone, before) in enumerate(disappeared):
             cid = gone.get("class_id") or None
-            best, best_d = None, MOVE_MATCH_M
-            for new, after in appeared:
-                if new["_id"] in used or (new.get("class_id") or None) != cid:
+            for ni, (new, after) in enumerate(appeared):
+                same = (new.get("class_id") or None) == cid
+                if not same and int(gone["_id"]) not in alike.get(int(new["_id"]), set()):
                     continue
                 d = _dist(before["position"], after["position"])
-                if d < best_d:
-                    best, best_d = (new, after), d
-            if best is not None:
-                used.add(best[0]["_id"])
+                if d < MOVE_MATCH_M:
+                    pairs.append((not same, d, gi, ni))
+        match: dict[int, int] = {}
+        used: set[int] = set()
+        for _, _, gi, ni in sorted(pairs):
+            if gi not in match and ni not in used:
+                match[gi] = ni
+                used.add(ni)
+        used = {int(appeared[ni][0]["_id"]) for ni in used}
+        for gi, (gone, before) in enumerate(disappeared):
+            cid = gone.get("class_id") or None
+            if gi in match:
+                new, after = appeared[match[gi]]
                 changes.append(Change(
                     kind="moved", instance_id=int(gone["_id"]), class_id=cid,
-                    before=self.sighting(before), after=self.sighting(best[1]),
-                    new_instance_id=int(best[0]["_id"]),
+                    before=self.sighting(before), after=self.sighting(after),
+                    new_instance_id=int(new["_id"]),
                 ))  # fmt: skip
             else:
                 changes.append(Change(kind="disappeared", instance_id=int(gone["_id"]),
@@ -317,6 +332,47 @@ class WorldQueries:
                                       class_id=new.get("class_id") or None,
                                       after=self.sighting(after)))  # fmt: skip
         return changes
+
+    def _alike(
+        self, map_id: str, appeared: list[tuple[dict[str, Any], dict[str, Any]]], t0: float,
+        t1: float,
+    ) -> dict[int, set[int]]:  # fmt: skip
+        """{newly seen instance: the instances whose segments its first MOVE_LOOKS segments
+        in the window were scored against as a class pair and passed the map's histogram
+        and dimension thresholds}, VFH aside (a shape descriptor of the view, and a moved
+        object is seen from elsewhere). Office world (192 frames, one worker): of the 5
+        moved objects left unpaired, 4 had a new instance of another class; each had such a
+        pair with its old instance (histogram 0.06-0.25, ratio 0.85-0.94, VFH 115-356 against
+        F = 121), while none of the other new instances nearest to a disappeared one of the
+        same height had any."""
+        settings = self.store.maps.settings(map_id)
+        found: dict[int, set[str]] = {}
+        for new, _ in appeared:
+            iid = int(new["_id"])
+            mine = self.store.segments.history(
+                field="instance_id", value=iid, start=t0, end=t1, limit=MOVE_LOOKS
+            )
+            ids = {d["_id"] for d in mine}
+            for frame_id in sorted({d["frame_id"] for d in mine}):
+                for e in self.store.edges.for_frame(frame_id):
+                    sc = e.get("scores") or {}
+                    h, v = sc.get("histogram"), sc.get("dimension_ratio")
+                    if (
+                        e["kind"] == "class"
+                        and e["a"] in ids
+                        and h is not None
+                        and v is not None
+                        and h <= settings.histogram_threshold
+                        and v >= settings.dimension_ratio_threshold
+                    ):
+                        found.setdefault(iid, set()).add(e["b"])
+        others = {b for bs in found.values() for b in bs}
+        owner: dict[str, int] = {
+            d["_id"]: int(d["instance_id"])
+            for d in self.store.segments.many(sorted(others), ("instance_id",))
+            if d.get("instance_id")
+        }
+        return {iid: {owner[b] for b in bs if b in owner} for iid, bs in found.items()}
 
     def _stored_sighting(self, instance_id: int, before: float) -> dict[str, Any] | None:
         seg = self.store.segments.last_before(instance_id, before)

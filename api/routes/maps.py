@@ -127,7 +127,9 @@ def changes(
     lies beyond the object) and none had before the window; it appeared when first seen in
     the window at a place a frame had seen empty before it, with the depth beyond it all
     around (within 2 cells of 16 px: allowing for the localization error). Each check
-    looks back as long a time before ``from`` as the window lasts."""
+    looks back as long a time before ``from`` as the window lasts. A disappeared instance
+    and a newly seen one of its class (or of a class whose views looked alike to it by
+    colour and dimensions) are one move, the nearest pairs first."""
     _map(store, map_id)
     start = parse_time(from_, "from")
     if start is None:

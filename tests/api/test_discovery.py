@@ -419,6 +419,35 @@ def test_a_removed_box_disappeared_and_a_hidden_one_did_not(api, monkeypatch, oc
     assert get(api, "/v1/maps/scene/changes", **{"from": "2026-12-14T10:30:00Z"})["count"] == 0
 
 
+@pytest.mark.parametrize("looks", [5, 0])
+def test_a_moved_box_of_a_new_class_is_still_a_move(api, monkeypatch, looks):
+    """The box moved 80 cm between two visits. With VFH's F set so strict that no two views
+    pass it, its new instance is a new class; but the new views were scored against the
+    old ones as a class pair and passed the histogram and dimension tests, so the old
+    instance moved (``WorldQueries._alike``). Without that look it just disappeared."""
+    monkeypatch.setattr("service.world.MOVE_LOOKS", looks)
+    r = api.http.put(
+        "/v1/maps/scene/settings", headers=api.headers("admin"), json={"vfh_threshold": 1.0}
+    )
+    assert r.status_code == 200, r.text
+    world = table_world({"box": BOX})
+    post_views(api, world, {1: (0, 2.2, 1.8, 10.0)}, "old")
+    post_views(api, world, {1: (0, 2.9, 2.2, 10.0)}, "new", seed=4, seconds=3600)
+    assert process_all(api) == 4
+    instances = get(api, "/v1/instances", map_id="scene")["data"]
+    assert len(instances) == 2 and len({i["class_id"] for i in instances}) == 2, instances
+    at = {round(i["last_seen"]["position"]["x"], 1): i["instance_id"] for i in instances}
+    window = {"from": "2026-12-14T09:30:00Z", "to": "2026-12-14T10:30:00Z"}
+    changes = get(api, "/v1/maps/scene/changes", **window)["data"]
+    kinds = {c["kind"]: c for c in changes}
+    if looks:
+        assert [c["kind"] for c in changes] == ["moved"], changes
+        assert kinds["moved"]["instance_id"] == at[2.2]
+        assert kinds["moved"]["new_instance_id"] == at[2.9]
+    else:
+        assert "moved" not in kinds and kinds["disappeared"]["instance_id"] == at[2.2], changes
+
+
 def test_unknown_ids_and_bad_parameters(api):
     for path in (
         "/v1/instances/999",
