@@ -289,24 +289,33 @@ class WorldQueries:
         changes: list[Change] = []
         # moves: the nearest (disappeared, newly seen) pairs first, of one class, then of
         # two classes whose segments were compared and looked alike (``_alike``)
-        alike = self._alike(map_id, appeared, t0, t1) if disappeared and appeared else {}
-        pairs = []
-        for gi, (gone, before) in enumerate(disappeared):
-            cid = gone.get("class_id") or None
-            for ni, (new, after) in enumerate(appeared):
-                same = (new.get("class_id") or None) == cid
-                if not same and int(gone["_id"]) not in alike.get(int(new["_id"]), set()):
-                    continue
-                d = _dist(before["position"], after["position"])
-                if d < MOVE_MATCH_M:
-                    pairs.append((not same, d, gi, ni))
+        near = [
+            (gi, ni, _dist(before["position"], after["position"]))
+            for gi, (_, before) in enumerate(disappeared)
+            for ni, (_, after) in enumerate(appeared)
+        ]
+        near = [(gi, ni, d) for gi, ni, d in near if d < MOVE_MATCH_M]
+
+        def same_class(gi: int, ni: int) -> bool:
+            a, b = disappeared[gi][0].get("class_id"), appeared[ni][0].get("class_id")
+            return (a or None) == (b or None)
+
+        # only newly seen instances that could pair with another class are looked at
+        other = sorted({ni for gi, ni, _ in near if not same_class(gi, ni)})
+        alike = self._alike(map_id, [appeared[ni] for ni in other], t0, before_t1)
+        pairs = [
+            (not same_class(gi, ni), d, gi, ni)
+            for gi, ni, d in near
+            if same_class(gi, ni)
+            or int(disappeared[gi][0]["_id"]) in alike.get(int(appeared[ni][0]["_id"]), set())
+        ]
         match: dict[int, int] = {}
-        used: set[int] = set()
+        taken: set[int] = set()
         for _, _, gi, ni in sorted(pairs):
-            if gi not in match and ni not in used:
+            if gi not in match and ni not in taken:
                 match[gi] = ni
-                used.add(ni)
-        used = {int(appeared[ni][0]["_id"]) for ni in used}
+                taken.add(ni)
+        used = {int(appeared[ni][0]["_id"]) for ni in taken}
         for gi, (gone, before) in enumerate(disappeared):
             cid = gone.get("class_id") or None
             if gi in match:
@@ -338,13 +347,15 @@ class WorldQueries:
         t1: float,
     ) -> dict[int, set[int]]:  # fmt: skip
         """{newly seen instance: the instances whose segments its first MOVE_LOOKS segments
-        in the window were scored against as a class pair and passed the map's histogram
+        in [t0, t1] were scored against as a class pair and passed the map's histogram
         and dimension thresholds}, VFH aside (a shape descriptor of the view, and a moved
         object is seen from elsewhere). Office world (192 frames, one worker): of the 5
         moved objects left unpaired, 4 had a new instance of another class; each had such a
         pair with its old instance (histogram 0.06-0.25, ratio 0.85-0.94, VFH 115-356 against
         F = 121), while none of the other new instances nearest to a disappeared one of the
         same height had any."""
+        if not appeared:
+            return {}
         settings = self.store.maps.settings(map_id)
         found: dict[int, set[str]] = {}
         for new, _ in appeared:
