@@ -159,10 +159,9 @@ def test_a_patch_seen_inside_an_object_is_part_of_it(api, monkeypatch, inside_fr
     """The box seen whole; then only a brown patch 5 cm inside it has depth: far too small
     to share a tenth of a whole view's voxels (Mason's overlap test), but it lies inside the
     footprint of the box's views and below their top, so it is a part of the box
-    (``worker.association.part_of``),
-    and the next whole view still finds the box's own views as candidates (a part is not
-    one, not even with a single candidate per instance). With the test off the patch is an
-    instance of its own."""
+    (``worker.association.part_of``). The next whole view still finds the box's own views
+    as candidates (a part is not one, not even with a single candidate per instance). With
+    the test off the patch is an instance of its own."""
     monkeypatch.setattr("worker.association.INSIDE_FRACTION", inside_fraction)
     monkeypatch.setattr("worker.jobs.associate.CANDIDATES_PER_INSTANCE", 1)
     world = table_world({"box": BOX})
