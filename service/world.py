@@ -290,11 +290,11 @@ class WorldQueries:
         # moves: the nearest (disappeared, newly seen) pairs first, of one class, then of
         # two classes whose segments were compared and looked alike (``_alike``)
         near = [
-            (gi, ni, _dist(before["position"], after["position"]))
+            (gi, ni, d)
             for gi, (_, before) in enumerate(disappeared)
             for ni, (_, after) in enumerate(appeared)
+            if (d := _dist(before["position"], after["position"])) < MOVE_MATCH_M
         ]
-        near = [(gi, ni, d) for gi, ni, d in near if d < MOVE_MATCH_M]
 
         def same_class(gi: int, ni: int) -> bool:
             a, b = disappeared[gi][0].get("class_id"), appeared[ni][0].get("class_id")

@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from worker.descriptors import HIST_BINS, VOXEL_BITS, transform_keys, voxel_centres, voxel_ijk
+from worker.geometry import transform_points
 from worker.polygons import convex_hull, hull_area, inside_convex
 from worker.sides import FLAT_SIDED_SPLIT
 from worker.vfh import chi_square
@@ -259,8 +260,7 @@ def part_of(
         corners = []
         for v in seen:
             lifted = np.column_stack([v.hull, np.full(len(v.hull), v.top_z)])
-            back = np.linalg.inv(v.correction)
-            corners.append((lifted @ back[:3, :3].T + back[:3, 3])[:, :2])
+            corners.append(transform_points(np.linalg.inv(v.correction), lifted)[:, :2])
         hull = convex_hull(np.concatenate(corners))
         if len(hull) < 3 or own_area > INSIDE_MAX_AREA * hull_area(hull):
             continue
