@@ -32,6 +32,7 @@ from service.client import Client
 from service.embedded import discover
 from service.images import encode_color_png, encode_depth_png
 from service.store.cells import SEGMENTS_PER_CELL
+from service.store.segments import pack_hull, unpack_hull
 from service.store.shapes import SEGMENTS_PER_BUCKET, ShapeEntry, bucket, encode_entry
 from sim.patrol import render_patrol
 from sim.robot import frame_meta
@@ -93,7 +94,7 @@ class Filler:
                        "cells": _shift_cells(t.get("cells") or [], dx, dy)}  # fmt: skip
                 shift = {"x": dx * CELL_M, "y": dy * CELL_M, "z": 0.0}
                 doc["centroid"] = {k: t["centroid"][k] + shift[k] for k in "xyz"}
-                doc["hull"] = [[x + shift["x"], y + shift["y"]] for x, y in t["hull"]]
+                doc["hull"] = pack_hull(unpack_hull(t["hull"]) + [shift["x"], shift["y"]])
                 segs.append(doc)
                 if with_descriptors and t["_id"] in self.descriptors:
                     descs.append({**self.descriptors[t["_id"]], "_id": sid})

@@ -22,7 +22,7 @@ from models.world import (
 )
 from service.errors import NotFound
 from service.store import Store
-from service.store.segments import sighting_position
+from service.store.segments import sighting_position, unpack_mask
 from service.store.util import from_ts, ts
 
 #: A disappeared and an appeared instance of one class closer than this are one move.
@@ -87,7 +87,7 @@ class WorldQueries:
             plane_id=doc["plane_id"],
             pixel_box=doc["pixel_box"],
             pixel_count=doc["pixel_count"],
-            mask=MaskRle(**doc["mask"]),
+            mask=MaskRle(**unpack_mask(doc["mask"])),
             centroid=v("centroid"),
             position=Vec3(**sighting_position(doc)),
             aabb_min=v("aabb_min"),

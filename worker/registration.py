@@ -17,7 +17,11 @@ pairs (p90 12 cm, median 8.6 mm, 57 ms a pair): it cannot reach errors beyond it
 correspondence distance. Now a coarse stage (6 cm grid, 25 cm correspondences, Tukey
 k 10 cm) then a fine one (3 cm, 6 cm, k 3 cm) on a 0.8 m region, corrections up to 40 cm:
 17 of 200 above 5 cm, p90 3.9 cm, median 6.0 mm, 28 ms a pair; stopping each stage at a
-relative change of 1e-4: 18, 3.8 cm, 6.2 mm, 22 ms.
+relative change of 1e-4: 18, 3.8 cm, 6.2 mm, 22 ms. The fine stage takes at most about
+3,000 points of the new frame's region, every n-th (the target keeps all of its points):
+on the same 200 pairs, 15.7 -> 10.8 ms a pair alone, 20 pairs above 5 cm (18 before),
+median 6.4 mm, p90 4.6 cm (2,000 points: 9.6 ms, 17 pairs, 6.8 mm; 1,600: 9.0 ms, 19,
+7.3 mm; every point of both at a 4 cm grid was worse). A small region keeps every point.
 """
 
 from __future__ import annotations
@@ -50,6 +54,10 @@ class IcpParams:
     #: 200 office pairs 1e-4 against 1e-6: 22 against 28 ms a pair, 18 against 17 pairs
     #: left more than 5 cm off, median error 6.2 against 6.0 mm
     relative_change: float = 1e-4
+    #: each stage uses at most about this many points of the source's region, every n-th
+    #: (0: all); the target keeps all its points, so the correspondences stay as dense; see
+    #: the module docstring
+    source_points: tuple[int, ...] = (0, 3000)
     #: clouds kept per frame for ICP are downsampled to this voxel
     voxel_m: float = 0.03
     version: int = 3
@@ -100,7 +108,7 @@ class PreparedCloud:
 
     def __init__(self, points: np.ndarray, params: IcpParams) -> None:
         self.stages: list[tuple[o3d.geometry.PointCloud, np.ndarray]] = []
-        self._regions: dict[tuple[int, float, bytes], o3d.geometry.PointCloud] = {}
+        self._regions: dict[tuple[int, float, int, bytes], o3d.geometry.PointCloud] = {}
         base = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
         for voxel, *_ in params.stages:
             cloud = base.voxel_down_sample(voxel)
@@ -110,18 +118,28 @@ class PreparedCloud:
             self.stages.append((cloud, np.asarray(cloud.points)))
 
     def around(
-        self, stage: int, centres: np.ndarray | None, radius_m: float, *, remember: bool = True
+        self,
+        stage: int,
+        centres: np.ndarray | None,
+        radius_m: float,
+        *,
+        remember: bool = True,
+        max_points: int = 0,
     ) -> o3d.geometry.PointCloud:
-        """This stage's cloud, only within ``radius_m`` of the centres; with ``remember``
-        the region is kept (a new frame is aligned with several others around the same
-        centres; a target's region, around another frame's centres, is used once)."""
+        """This stage's cloud, only within ``radius_m`` of the centres, and every n-th point
+        of that where it has more than ``max_points`` (0: all); with ``remember`` the region
+        is kept (a new frame is aligned with several others around the same centres; a
+        target's region, around another frame's centres, is used once)."""
         cloud, pts = self.stages[stage]
-        if centres is None:
+        if centres is None and max_points <= 0:
             return cloud
-        key = (stage, radius_m, np.asarray(centres).round(3).tobytes())
+        where = b"" if centres is None else np.asarray(centres).round(3).tobytes()
+        key = (stage, radius_m, max_points, where)
         found = self._regions.get(key)
         if found is None:
-            found = cloud.select_by_index(near(pts, centres, radius_m).tolist())
+            index = np.arange(len(pts)) if centres is None else near(pts, centres, radius_m)
+            stride = -(-len(index) // max_points) if max_points > 0 else 1
+            found = cloud.select_by_index(index[::stride].tolist())
             if remember:
                 self._regions[key] = found
         return found
@@ -137,7 +155,8 @@ def register(source: np.ndarray | PreparedCloud, target: np.ndarray | PreparedCl
     result = None
     for stage, (_, distance, iterations, *own_k) in enumerate(params.stages):
         loss = _REG.TukeyLoss(k=own_k[0] if own_k else params.tukey_k_m)
-        src = src_prep.around(stage, centres, params.crop_radius_m)
+        most = params.source_points[stage] if stage < len(params.source_points) else 0
+        src = src_prep.around(stage, centres, params.crop_radius_m, max_points=most)
         tgt = tgt_prep.around(stage, centres, params.crop_radius_m, remember=False)
         if len(src.points) < 30 or len(tgt.points) < 30:
             return IcpResult(np.eye(4), 0.0, 0.0, False)

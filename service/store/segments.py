@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+from bson import Binary
 from pymongo import UpdateOne
 from pymongo.database import Database
 
@@ -63,6 +65,37 @@ SIGHTING_FIELDS = {
 #: Fields stored in ``segment_descriptors``.
 DESCRIPTOR_FIELDS = ("voxels", "vfh", "crop", "crop_png", "orb", "orb_xy", "color_hist", "ply")
 PUBLIC_EXCLUDE = {"cells": 0}
+
+
+def pack_mask(rle: dict[str, Any]) -> dict[str, Any]:
+    """The stored form of a mask RLE: the run lengths as one binary of little-endian uint32
+    instead of a list. nx-27017 decodes, copies and re-encodes every list element of every
+    document it reads, whatever the projection; the runs were two thirds of a segment's
+    elements (office world: 100 light documents by id in 31 ms with the lists, 18 with the
+    runs and the hull as binary, read without projection)."""
+    return {"box": list(rle["box"]), "counts": Binary(np.asarray(rle["counts"], "<u4").tobytes())}
+
+
+def unpack_mask(stored: dict[str, Any]) -> dict[str, Any]:
+    """``pack_mask`` undone; a list of runs (documents written before it) is taken as is."""
+    counts = stored["counts"]
+    if isinstance(counts, bytes | bytearray):
+        counts = np.frombuffer(counts, dtype="<u4").tolist()
+    return {"box": [int(x) for x in stored["box"]], "counts": [int(x) for x in counts]}
+
+
+def pack_hull(hull: np.ndarray) -> Binary:
+    """The stored form of a segment's 2-D hull: (N, 2) little-endian float64 (see
+    ``pack_mask`` for why not a list)."""
+    return Binary(np.ascontiguousarray(hull, dtype="<f8").tobytes())
+
+
+def unpack_hull(stored: Any) -> np.ndarray:
+    """``pack_hull`` undone, as an (N, 2) float64 array; a list of points (documents written
+    before it) is taken as is."""
+    if isinstance(stored, bytes | bytearray):
+        return np.frombuffer(stored, dtype="<f8").reshape(-1, 2).astype(np.float64)
+    return np.asarray(stored, dtype=np.float64).reshape(-1, 2)
 
 
 def sighting_position(doc: dict[str, Any]) -> dict[str, float]:
@@ -168,11 +201,9 @@ class SegmentRepository:
         """Segments by id with ``fields`` (descriptor fields joined in when asked for)."""
         if not ids:
             return []
-        light = [f for f in fields if f not in DESCRIPTOR_FIELDS]
-        docs = [
-            self._out(d)
-            for d in self._col.find({"_id": {"$in": ids}}, self._proj(dict.fromkeys(light, 1)))
-        ]
+        # the light documents whole: nx-27017 projects by copying each whole document, so
+        # a projection made these reads slower there (100 documents: 24 against 18 ms)
+        docs = [self._out(d) for d in self._col.find({"_id": {"$in": ids}})]
         heavy = tuple(f for f in fields if f in DESCRIPTOR_FIELDS)
         if heavy and docs:
             extra = self.descriptors([d["_id"] for d in docs], heavy)

@@ -180,3 +180,22 @@ def test_depth_grid_round_trip():
     back = decode_depth_grid(stored)
     assert back is not None and back.dtype == np.uint16 and (back == grid).all()
     assert decode_depth_grid(None) is None
+
+
+def test_segment_masks_and_hulls_are_stored_as_binary_and_old_lists_still_read(store, db):
+    from service.store.segments import pack_hull, pack_mask, unpack_hull, unpack_mask
+
+    rle = {"box": [3, 4, 9, 7], "counts": [0, 5, 2, 11]}
+    hull = np.array([[1.25, 2.0], [1.5, 2.0], [1.5, 2.375]])
+    db["segments"].insert_many(
+        [
+            {"_id": "new:0", "mask": pack_mask(rle), "hull": pack_hull(hull)},
+            {"_id": "old:0", "mask": rle, "hull": hull.tolist()},  # written before binary
+        ]
+    )
+    stored = db["segments"].find_one({"_id": "new:0"})
+    assert isinstance(stored["mask"]["counts"], bytes) and isinstance(stored["hull"], bytes)
+    for doc in store.segments.many(["new:0", "old:0"], ("hull",)):
+        assert unpack_mask(doc["mask"]) == rle
+        got = unpack_hull(doc["hull"])
+        assert got.dtype == np.float64 and np.array_equal(got, hull)

@@ -57,3 +57,20 @@ def test_prepared_clouds_give_the_same_answer_and_bad_input_is_rejected():
     far = register(cloud, cloud + [5.0, 0.0, 0.0], params, centres=centres)
     assert not far.accepted and np.array_equal(far.transform, np.eye(4))
     assert params.key() == IcpParams().key() != IcpParams(max_rotation_deg=5.0).key()
+
+
+def test_the_fine_stage_takes_every_nth_point_of_a_large_source_region():
+    rng = np.random.default_rng(0)
+    points = np.column_stack([rng.uniform(0, 2, 40000), rng.uniform(0, 2, 40000), np.zeros(40000)])
+    params = IcpParams()
+    prepared = PreparedCloud(points, params)
+    centres = np.array([[1.0, 1.0, 0.0]])
+    whole = prepared.around(1, centres, params.crop_radius_m)
+    cut = prepared.around(1, centres, params.crop_radius_m, max_points=1000)
+    n, m = len(whole.points), len(cut.points)
+    stride = -(-n // 1000)
+    assert n > 2000 and m == len(range(0, n, stride)) and m <= 1000
+    assert np.array_equal(np.asarray(cut.points), np.asarray(whole.points)[::stride])
+    small = prepared.around(1, centres, 0.1, max_points=1000)
+    assert len(small.points) == len(prepared.around(1, centres, 0.1).points)  # all kept
+    assert IcpParams(source_points=(0, 0)).key() != params.key()  # another cache entry

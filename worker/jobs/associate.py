@@ -16,7 +16,7 @@ import numpy as np
 from models.frames import FrameDoc
 from service.store import Store
 from service.store.edges import CLASS, INSTANCE
-from service.store.segments import SELECTION_FIELDS
+from service.store.segments import SELECTION_FIELDS, unpack_hull
 from service.store.shapes import ShapeEntry
 from worker.association import (
     DEFAULT_TOLERANCE_VOXELS,
@@ -281,7 +281,7 @@ class Associator:
                 light[i]
                 for i in ids
                 if light[i].get("instance_id")
-                and hulls_overlap(grown, np.asarray(light[i]["hull"], dtype=float))
+                and hulls_overlap(grown, unpack_hull(light[i]["hull"]))
             ]
             per: dict[int, int] = {}
             picked: list[dict[str, Any]] = []

@@ -13,6 +13,7 @@ from bson import Binary
 
 from models.frames import FrameDoc
 from service.store import Store
+from service.store.segments import pack_hull, pack_mask, unpack_hull
 from worker.descriptors import decode_keys, encode_keys
 from worker.pipeline import SegmentDescriptor
 from worker.planes import PlaneState
@@ -113,7 +114,7 @@ def segment_doc(frame: FrameDoc, d: SegmentDescriptor) -> dict[str, Any]:
         "plane_id": d.plane_id,
         "pixel_box": list(d.pixel_box),
         "pixel_count": d.pixel_count,
-        "mask": d.rle,
+        "mask": pack_mask(d.rle),
         "centroid": vec(d.centroid),
         "aabb_min": vec(d.aabb_min),
         "aabb_max": vec(d.aabb_max),
@@ -128,7 +129,7 @@ def segment_doc(frame: FrameDoc, d: SegmentDescriptor) -> dict[str, Any]:
         "viewpoint": vec(np.asarray(frame.pose.position.as_tuple())),
         "voxels": Binary(encode_keys(d.voxels)),
         "voxel_count": int(len(d.voxels)),
-        "hull": d.hull.tolist(),
+        "hull": pack_hull(d.hull),
         "cells": d.cells,
         "color_hist": [float(x) for x in d.color_hist],
         "vfh": Binary(d.vfh.astype("<f4").tobytes()),
@@ -191,7 +192,7 @@ def candidate(doc: dict[str, Any], store: Store | None = None) -> Candidate:
         stamp=float(doc["stamp"]),
         instance_id=doc.get("instance_id") or None,
         class_id=doc.get("class_id") or None,
-        hull=np.asarray(doc["hull"], dtype=np.float64),
+        hull=unpack_hull(doc["hull"]),
         dims=(float(dims["height"]), float(dims["width"]), float(dims["depth"])),
         top_z=float(doc["aabb_max"]["z"]) if "aabb_max" in doc else None,
         view_depth_m=float(doc["view_depth_m"]),
