@@ -62,7 +62,9 @@ def transform_points(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise ValueError("points must be (N, 3)")
-    return pts @ transform[:3, :3].T + transform[:3, 3]
+    out = pts @ transform[:3, :3].T
+    out += transform[:3, 3]  # in place: one (N, 3) temporary fewer
+    return out
 
 
 def depth_to_metres(depth: np.ndarray, depth_scale: float) -> np.ndarray:

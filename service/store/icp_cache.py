@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from pymongo import UpdateOne
 from pymongo.database import Database
 
 from service.store.util import ts, utcnow
@@ -16,6 +17,31 @@ def cache_key(frame_a: str, frame_b: str, params_key: str) -> str:
     return f"{first}|{second}|{params_key}"
 
 
+def entry(
+    source: str,
+    target: str,
+    params_key: str,
+    *,
+    transform: list[float],
+    fitness: float,
+    rmse: float,
+    accepted: bool,
+    seconds: float,
+) -> dict[str, Any]:
+    """The cached document of the alignment of ``source`` onto ``target`` (without _id)."""
+    return {
+        "source": source,
+        "target": target,
+        "params": params_key,
+        "transform": transform,
+        "fitness": fitness,
+        "rmse": rmse,
+        "accepted": 1 if accepted else 0,
+        "seconds": seconds,
+        "computed_at": ts(utcnow()),
+    }
+
+
 class IcpCacheRepository:
     def __init__(self, db: Database[dict[str, Any]]) -> None:
         self._col = db["icp_cache"]
@@ -25,6 +51,13 @@ class IcpCacheRepository:
         source -> target), fitness, rmse, accepted}``; the caller inverts it when it asked
         for the other direction."""
         return self._col.find_one({"_id": cache_key(frame_a, frame_b, params_key)})
+
+    def get_many(self, frame: str, others: list[str], params_key: str) -> dict[str, dict[str, Any]]:
+        """``get`` for the pairs (frame, other) of several others in one query, by other."""
+        keys = {cache_key(frame, o, params_key): o for o in others}
+        if not keys:
+            return {}
+        return {keys[d["_id"]]: d for d in self._col.find({"_id": {"$in": list(keys)}})}
 
     def put(
         self,
@@ -39,23 +72,26 @@ class IcpCacheRepository:
         seconds: float,
     ) -> None:
         """Store the alignment of ``source`` onto ``target`` (first writer wins)."""
+        doc = entry(source, target, params_key, transform=transform, fitness=fitness,
+                    rmse=rmse, accepted=accepted, seconds=seconds)  # fmt: skip
         self._col.update_one(
-            {"_id": cache_key(source, target, params_key)},
-            {
-                "$setOnInsert": {
-                    "source": source,
-                    "target": target,
-                    "params": params_key,
-                    "transform": transform,
-                    "fitness": fitness,
-                    "rmse": rmse,
-                    "accepted": 1 if accepted else 0,
-                    "seconds": seconds,
-                    "computed_at": ts(utcnow()),
-                }
-            },
-            upsert=True,
+            {"_id": cache_key(source, target, params_key)}, {"$setOnInsert": doc}, upsert=True
         )
+
+    def put_many(self, entries: list[dict[str, Any]]) -> None:
+        """Store several alignments made by ``entry`` in one write (first writer wins)."""
+        if entries:
+            self._col.bulk_write(
+                [
+                    UpdateOne(
+                        {"_id": cache_key(e["source"], e["target"], e["params"])},
+                        {"$setOnInsert": e},
+                        upsert=True,
+                    )
+                    for e in entries
+                ],
+                ordered=False,
+            )
 
     def count(self) -> int:
         return self._col.count_documents({})

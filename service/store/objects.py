@@ -9,12 +9,13 @@ z}, plane_id, frame_id, segment_id, instance_id}`` (stamps as float seconds)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from pymongo.database import Database
 
 from service.store.graph import SLOTS, Slot
-from service.store.util import ts, update_matching, utcnow
+from service.store.util import Write, apply_all, ts, update_matching, utcnow
 
 MAX_ALIAS_DEPTH = 64
 #: ``alias_of`` of a live id. Not null: nx-27017 0.8.1 answers null queries inconsistently
@@ -29,29 +30,42 @@ class _Aggregate:
         self._col = db[name]
 
     def create(self, obj_id: int, sighting: dict[str, Any], **fields: Any) -> None:
-        self._col.update_one(
-            {"_id": obj_id},
-            {
-                "$setOnInsert": {
-                    **fields,
-                    "seq": obj_id,
-                    "alias_of": LIVE,
-                    "created_at": ts(utcnow()),
-                    "sightings": 1,
-                    "first_seen": sighting,
-                    "last_seen": sighting,
-                }
-            },
-            upsert=True,
-        )
+        self.create_op(obj_id, sighting, **fields)[0].apply(self._col)
+
+    def create_op(
+        self, obj_id: int, sighting: dict[str, Any], **fields: Any
+    ) -> tuple[Write, dict[str, Any]]:
+        """The write creating the object (a no-op if it exists), and its document."""
+        doc = {
+            **fields,
+            "seq": obj_id,
+            "alias_of": LIVE,
+            "created_at": ts(utcnow()),
+            "sightings": 1,
+            "first_seen": sighting,
+            "last_seen": sighting,
+        }
+        return Write({"_id": obj_id}, {"$setOnInsert": doc}, upsert=True), {"_id": obj_id, **doc}
+
+    def bulk(self, writes: list[Write]) -> None:
+        """Writes made by ``create_op`` and ``sighting_op``, in order, in one command."""
+        apply_all(self._col, writes)
 
     def get(self, obj_id: int) -> dict[str, Any] | None:
         return self._col.find_one({"_id": obj_id})
 
-    def resolve(self, obj_id: int) -> tuple[int, dict[str, Any]] | None:
-        """(live id, its document) for an id or one of its aliases; None if unknown."""
+    def many(self, obj_ids: list[int]) -> list[dict[str, Any]]:
+        """The documents of these ids (aliases as they are), in one query."""
+        return list(self._col.find({"_id": {"$in": obj_ids}})) if obj_ids else []
+
+    def resolve(
+        self, obj_id: int, get: Callable[[int], dict[str, Any] | None] | None = None
+    ) -> tuple[int, dict[str, Any]] | None:
+        """(live id, its document) for an id or one of its aliases; None if unknown.
+        ``get`` reads one document (default: from the database)."""
+        get = get or self.get
         for _ in range(MAX_ALIAS_DEPTH):
-            doc = self.get(obj_id)
+            doc = get(obj_id)
             if doc is None:
                 return None
             if not doc.get("alias_of"):
@@ -65,6 +79,12 @@ class _Aggregate:
     def record_sighting(self, doc: dict[str, Any], sighting: dict[str, Any], **fields: Any) -> None:
         """One more sighting of the object ``doc`` (as just read), in one write: the caller
         holds the map's lock, so read-modify-write is safe and saves two round trips."""
+        self.sighting_op(doc, sighting, **fields)[0].apply(self._col)
+
+    def sighting_op(
+        self, doc: dict[str, Any], sighting: dict[str, Any], **fields: Any
+    ) -> tuple[Write, dict[str, Any]]:
+        """The write of ``record_sighting``, and ``doc`` as it will be after it."""
         update: dict[str, Any] = dict(fields)
         if sighting["stamp"] > doc["last_seen"]["stamp"]:
             update["last_seen"] = sighting
@@ -73,7 +93,8 @@ class _Aggregate:
         ops: dict[str, Any] = {"$inc": {"sightings": 1}}
         if update:
             ops["$set"] = update
-        self._col.update_one({"_id": doc["_id"]}, ops)
+        after = {**doc, **update, "sightings": int(doc.get("sightings", 0)) + 1}
+        return Write({"_id": doc["_id"]}, ops), after
 
     def add_sighting(self, obj_id: int, sighting: dict[str, Any], *, count: int = 1) -> None:
         """One more sighting; first/last seen move only when the stamp is earlier/later."""

@@ -17,7 +17,7 @@ from pymongo import UpdateOne
 from pymongo.database import Database
 
 from service.store.graph import SLOTS, Slot
-from service.store.util import update_matching
+from service.store.util import Write, apply_all, update_matching
 
 #: Light fields that choose candidates, before their descriptors are fetched.
 SELECTION_FIELDS = (
@@ -219,13 +219,27 @@ class SegmentRepository:
     ) -> None:
         """The segment's instance and class in this slot, and (live association) the
         position its sighting gives the object."""
+        self.graph_op(segment_id, instance_id, class_id, position).apply(self._col)
+
+    def graph_op(
+        self,
+        segment_id: str,
+        instance_id: int,
+        class_id: int,
+        position: dict[str, float] | None = None,
+    ) -> Write:
+        """The write of ``set_graph``."""
         update: dict[str, Any] = {
             self.slot.instance_field: instance_id,
             self.slot.class_field: class_id,
         }
         if position is not None:
             update["position"] = position
-        self._col.update_one({"_id": segment_id}, {"$set": update})
+        return Write({"_id": segment_id}, {"$set": update})
+
+    def bulk(self, writes: list[Write]) -> None:
+        """Writes made by ``graph_op``, in order, in one command."""
+        apply_all(self._col, writes)
 
     # Lookups go value by value (an equality on an indexed field is fast on every backend, a
     # ``$in`` on it scans on nx-27017), updates by id (see ``update_matching``).

@@ -11,7 +11,10 @@ from __future__ import annotations
 import secrets
 from datetime import UTC, datetime
 from enum import Enum
-from typing import Any
+from typing import Any, NamedTuple
+
+from pymongo import UpdateOne
+from pymongo.collection import Collection
 
 
 def utcnow() -> datetime:
@@ -66,3 +69,23 @@ def update_matching(col: Any, field: str, values: list[Any], update: dict[str, A
     if not ids:
         return 0
     return int(col.update_many({"_id": {"$in": ids}}, update).modified_count)
+
+
+class Write(NamedTuple):
+    """One update by filter, made now (``apply``) or later in a bulk (``apply_all``)."""
+
+    filter: dict[str, Any]
+    update: dict[str, Any]
+    upsert: bool = False
+
+    def apply(self, col: Collection[dict[str, Any]]) -> None:
+        col.update_one(self.filter, self.update, upsert=self.upsert)
+
+
+def apply_all(col: Collection[dict[str, Any]], writes: list[Write]) -> None:
+    """The writes in order, in one command (one alone as a plain update: mongomock's
+    bulk_write does not take pymongo's UpdateOne)."""
+    if len(writes) == 1:
+        writes[0].apply(col)
+    elif writes:
+        col.bulk_write([UpdateOne(w.filter, w.update, upsert=w.upsert) for w in writes])

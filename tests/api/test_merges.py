@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from worker.jobs.objects import IdPool, attach_segment
+from worker.jobs.objects import GraphWrites, IdPool, attach_segment
 
 
 def _segment(api, sid, stamp):
@@ -31,7 +31,7 @@ def _segment(api, sid, stamp):
     )
 
 
-def _attach(api, sid, stamp, instances=(), classes=()):
+def _attach(api, sid, stamp, instances=(), classes=(), writes=None):
     _segment(api, sid, stamp)
     store = api.ctx.store
     sighting = {
@@ -51,6 +51,7 @@ def _attach(api, sid, stamp, instances=(), classes=()):
         class_neighbours=set(classes),
         instance_ids=IdPool(store, "instance", 1),
         class_ids=IdPool(store, "class", 1),
+        writes=writes,
     )
 
 
@@ -91,3 +92,31 @@ def test_instance_merge_keeps_the_older_id_and_merges_their_classes(api):
     _attach(api, "f5:0", 500.0, instances=[3, 2])  # 2 resolves to 1
     assert api.http.get("/v1/instances/3", headers=op).json()["instance_id"] == 1
     assert api.ctx.store.instances.aliases(1) == [2, 3]
+
+
+def test_a_frames_graph_writes_wait_for_the_flush_and_its_reads_see_them(api):
+    store = api.ctx.store
+    writes = GraphWrites(store)
+    a = _attach(api, "f1:0", 100.0, writes=writes)
+    assert store.instances.get(a.instance_id) is None  # not written yet ...
+    # ... but the frame's next segment joins it as if it were
+    b = _attach(api, "f1:1", 150.0, instances=[a.instance_id], writes=writes)
+    assert (b.instance_id, b.class_id, b.new_instance) == (a.instance_id, a.class_id, False)
+    assert store.segments.get("f1:0")["instance_id"] == 0
+    writes.flush()
+    inst = store.instances.get(a.instance_id)
+    assert inst["sightings"] == 2 and inst["last_seen"]["segment_id"] == "f1:1"
+    assert store.classes.get(a.class_id)["sightings"] == 2
+    assert store.segments.get("f1:0")["instance_id"] == a.instance_id
+    assert store.segments.get("f1:1")["class_id"] == a.class_id
+    # a merge goes to the database at once, after what was pending
+    c = _attach(api, "f2:0", 200.0, writes=writes)  # a new instance and class, pending
+    d = _attach(api, "f2:1", 50.0, instances=[c.instance_id, a.instance_id], writes=writes)
+    assert d.instance_id == a.instance_id and d.merged_instances == [c.instance_id]
+    assert store.segments.get("f2:0")["instance_id"] == a.instance_id  # reassigned
+    writes.flush()
+    inst = store.instances.get(a.instance_id)
+    assert inst["sightings"] == 4
+    assert inst["first_seen"]["segment_id"] == "f2:1"
+    assert inst["last_seen"]["segment_id"] == "f2:0"
+    assert store.instances.resolve(c.instance_id)[0] == a.instance_id

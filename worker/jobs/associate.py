@@ -16,6 +16,7 @@ import numpy as np
 from models.frames import FrameDoc
 from service.store import Store
 from service.store.edges import CLASS, INSTANCE
+from service.store.icp_cache import entry as icp_entry
 from service.store.segments import SELECTION_FIELDS, unpack_hull
 from service.store.shapes import ShapeEntry
 from worker.association import (
@@ -39,7 +40,7 @@ from worker.association import (
     with_gain,
 )
 from worker.descriptors import transform_keys
-from worker.jobs.objects import IdPool, attach_segment
+from worker.jobs.objects import GraphWrites, IdPool, attach_segment
 from worker.jobs.records import Candidate, candidate, descriptor_candidate, sighting
 from worker.pipeline import SegmentDescriptor
 from worker.polygons import expand_hull, hulls_overlap
@@ -203,6 +204,9 @@ class Associator:
         self.matcher = matcher or HistogramMatcher()
         self.tolerance = tolerance
         self._transforms: dict[str, np.ndarray] = {}
+        self._icp_cached: dict[str, dict[str, Any]] = {}  # read ahead by plan_icp ...
+        self._icp_looked: set[str] = set()  # ... for these frames
+        self._icp_new: list[dict[str, Any]] = []  # results to cache, written by plan_icp
         self._aligned = 0
         self._registered: set[str] = set()  # frames with an accepted ICP correction
         self._edges: list[dict[str, Any]] = []
@@ -210,6 +214,7 @@ class Associator:
         self._shapes: dict[str, ShapeEntry] = {}
         self._attached: list[Candidate] = []  # this frame's segments, once attached
         self._fusion: dict[str, list[dict[str, Any]]] = {}  # further views, for positions
+        self._graph = GraphWrites(store)  # the frame's graph writes, sent by flush
 
     # -- ICP -------------------------------------------------------------------------------
     def correction(self, other_frame: str) -> np.ndarray:
@@ -217,7 +222,10 @@ class Associator:
         if other_frame in self._transforms:
             return self._transforms[other_frame]
         key = self.icp.key()
-        cached = self.store.icp_cache.get(self.frame.id, other_frame, key)
+        if other_frame in self._icp_looked:  # plan_icp read the cache for it
+            cached = self._icp_cached.get(other_frame)
+        else:
+            cached = self.store.icp_cache.get(self.frame.id, other_frame, key)
         if cached is not None:
             self.stats.icp_cache_hits += 1
             transform: np.ndarray = np.asarray(cached["transform"], np.float64).reshape(4, 4)
@@ -236,15 +244,17 @@ class Associator:
             seconds = time.perf_counter() - start
             self.stats.icp_seconds += seconds
             self.stats.icp_runs += 1
-            self.store.icp_cache.put(
-                self.frame.id,
-                other_frame,
-                key,
-                transform=result.transform.reshape(-1).tolist(),
-                fitness=result.fitness,
-                rmse=result.rmse,
-                accepted=result.accepted,
-                seconds=seconds,
+            self._icp_new.append(
+                icp_entry(
+                    self.frame.id,
+                    other_frame,
+                    key,
+                    transform=result.transform.reshape(-1).tolist(),
+                    fitness=result.fitness,
+                    rmse=result.rmse,
+                    accepted=result.accepted,
+                    seconds=seconds,
+                )
             )
             transform = result.transform
             if result.accepted:
@@ -389,6 +399,11 @@ class Associator:
             n, stamp = counts.get(c.frame_id, (0, 0.0))
             counts[c.frame_id] = (n + 1, max(stamp, c.stamp))
         ranked = sorted(counts, key=lambda f: (-counts[f][0], -counts[f][1]))
+        wanted = [f for f in ranked if f not in self._transforms]
+        wanted = wanted[: max(MAX_ICP_FRAMES - self._aligned, 0)]
+        # the cache is read for all the pairs in one query and written in one bulk
+        self._icp_cached = self.store.icp_cache.get_many(self.frame.id, wanted, self.icp.key())
+        self._icp_looked = set(wanted)
         for frame_id in ranked:
             if frame_id in self._transforms:
                 continue
@@ -397,6 +412,13 @@ class Associator:
             else:
                 self.correction(frame_id)
                 self._aligned += 1
+        self._icp_cached, self._icp_looked = {}, set()
+        self.flush_icp()
+
+    def flush_icp(self) -> None:
+        """Cache the ICP results made since the last flush (one bulk write)."""
+        self.store.icp_cache.put_many(self._icp_new)
+        self._icp_new = []
 
     # -- the frame -------------------------------------------------------------------------
     def associate_all(self, items: list[tuple[str, SegmentDescriptor]]) -> None:
@@ -422,6 +444,11 @@ class Associator:
                 rows.append((c, same, a_in_b, b_in_a, len(moved)))
             overlaps[seg_id] = rows
         class_candidates = self._class_candidates(items)
+        # the graph documents the segments may join, in two queries rather than two a segment
+        known = everything + [c for cs in class_candidates.values() for c in cs]
+        instances = self._graph.preload("instances", {int(c.instance_id or 0) for c in known})
+        classes = {int(c.class_id or 0) for c in known}
+        self._graph.preload("classes", classes | {int(d.get("class_id") or 0) for d in instances})
         for seg_id, d in items:
             self._associate(seg_id, d, overlaps[seg_id], class_candidates[seg_id])
         self.flush()
@@ -546,6 +573,7 @@ class Associator:
             class_neighbours=class_neighbours,
             instance_ids=self._instance_ids,
             class_ids=self._class_ids,
+            writes=self._graph,
         )
         self.stats.new_instances += int(attached.new_instance)
         self.stats.new_classes += int(attached.new_class)
@@ -588,6 +616,8 @@ class Associator:
     def flush(self) -> None:
         """Write the frame's edges and index its segments in the grid (one bulk each); the
         grid is written last, so a segment becomes a candidate only once it is attached."""
+        self.flush_icp()
+        self._graph.flush()
         self.store.edges.put_frame(self.frame.id, self.frame.map_id, self._edges)
         self.store.cells.add(self.frame.map_id, self._cells)
         self.store.shapes.add(self.frame.map_id, self._shapes)

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from service.store import Store
+from service.store.util import Write
 from worker.graph import survivor
 
 
@@ -25,6 +26,75 @@ class IdPool:
             first = self.store.counters.next(self.name, self.size)
             self._free = list(range(first, first + self.size))
         return self._free.pop(0)
+
+
+class GraphWrites:
+    """The graph writes of a frame's segments, kept and sent at ``flush`` as one bulk per
+    collection: on the embedded database a command costs ~0.7 ms whatever it holds (100
+    single updates 61-76 ms, one bulk of 100 8-10 ms), and attaching a segment made ~5.
+    Documents read or written here are served from memory, as they stand with the pending
+    writes: under the map's lock this worker is the graph's only writer. ``direct`` flushes
+    and forgets before a write that goes straight to the database (merges)."""
+
+    def __init__(self, store: Store) -> None:
+        self.store = store
+        self._docs: dict[str, dict[int, dict[str, Any]]] = {"instances": {}, "classes": {}}
+        self._writes: dict[str, list[Write]] = {"instances": [], "classes": [], "segments": []}
+
+    def _repo(self, kind: str) -> Any:
+        return self.store.instances if kind == "instances" else self.store.classes
+
+    def preload(self, kind: str, obj_ids: set[int]) -> list[dict[str, Any]]:
+        """Read these documents in one query (those not in memory yet); returns them."""
+        docs = self._docs[kind]
+        read = self._repo(kind).many(sorted(i for i in obj_ids if i and i not in docs))
+        for doc in read:
+            docs[int(doc["_id"])] = doc
+        return read  # type: ignore[no-any-return]
+
+    def resolve(self, kind: str, obj_id: int) -> tuple[int, dict[str, Any]] | None:
+        docs = self._docs[kind]
+
+        def get(i: int) -> dict[str, Any] | None:
+            if i not in docs:
+                doc = self._repo(kind).get(i)
+                if doc is None:
+                    return None
+                docs[i] = doc
+            return docs[i]
+
+        return self._repo(kind).resolve(obj_id, get)  # type: ignore[no-any-return]
+
+    def create(self, kind: str, obj_id: int, sighting: dict[str, Any], **fields: Any) -> None:
+        write, doc = self._repo(kind).create_op(obj_id, sighting, **fields)
+        self._writes[kind].append(write)
+        self._docs[kind][obj_id] = doc
+
+    def record_sighting(
+        self, kind: str, doc: dict[str, Any], sighting: dict[str, Any], **fields: Any
+    ) -> None:
+        write, after = self._repo(kind).sighting_op(doc, sighting, **fields)
+        self._writes[kind].append(write)
+        self._docs[kind][int(doc["_id"])] = after
+
+    def set_graph(self, segment_id: str, instance_id: int, class_id: int, position: Any) -> None:
+        self._writes["segments"].append(
+            self.store.segments.graph_op(segment_id, instance_id, class_id, position)
+        )
+
+    def direct(self) -> None:
+        """Before writing to the database directly: send what is pending, forget what
+        was read."""
+        self.flush()
+        for docs in self._docs.values():
+            docs.clear()
+
+    def flush(self) -> None:
+        self.store.instances.bulk(self._writes["instances"])
+        self.store.classes.bulk(self._writes["classes"])
+        self.store.segments.bulk(self._writes["segments"])
+        for writes in self._writes.values():
+            writes.clear()
 
 
 @dataclass
@@ -47,18 +117,22 @@ def attach_segment(
     class_neighbours: set[int],
     instance_ids: IdPool,
     class_ids: IdPool,
+    writes: GraphWrites | None = None,
 ) -> Attachment:
     """Give a segment its instance and class (Mason 2014 Sec. VI: components of the graph of
-    instance edges, and of instance + class edges)."""
+    instance edges, and of instance + class edges). With ``writes`` the graph writes wait
+    in it for the caller's flush; without, they are made before this returns."""
+    own = writes is None
+    w = writes or GraphWrites(store)
     instances: dict[int, dict[str, Any]] = {}
     for iid in instance_neighbours:
-        found = store.instances.resolve(iid)
+        found = w.resolve("instances", iid)
         if found is not None:
             instances[found[0]] = found[1]
     class_docs: dict[int, dict[str, Any]] = {}
     wanted = {d["class_id"] for d in instances.values() if d.get("class_id")} | class_neighbours
     for cid in wanted:
-        found = store.classes.resolve(cid)
+        found = w.resolve("classes", cid)
         if found is not None:
             class_docs[found[0]] = found[1]
 
@@ -73,6 +147,8 @@ def attach_segment(
     else:
         class_id, merged_classes = survivor(class_docs)
 
+    if merged_instances or merged_classes:
+        w.direct()
     if merged_instances:
         store.instances.merge(instance_id, merged_instances)
         store.segments.reassign_instances(merged_instances, instance_id)
@@ -83,20 +159,23 @@ def attach_segment(
 
     seen = {**sighting, "instance_id": instance_id}
     if new_instance:
-        store.instances.create(instance_id, seen, map_id=map_id, class_id=class_id)
+        w.create("instances", instance_id, seen, map_id=map_id, class_id=class_id)
     else:
         doc = store.instances.get(instance_id) if merged_instances else instances[instance_id]
         assert doc is not None
         if doc.get("class_id") != class_id and not merged_classes:
+            w.direct()
             store.segments.set_class_of_instances([instance_id], class_id)
-        store.instances.record_sighting(doc, seen, class_id=class_id)
+        w.record_sighting("instances", doc, seen, class_id=class_id)
     if new_class:
-        store.classes.create(class_id, seen)
+        w.create("classes", class_id, seen)
     else:
         doc = store.classes.get(class_id) if merged_classes else class_docs[class_id]
         assert doc is not None
-        store.classes.record_sighting(doc, seen)
-    store.segments.set_graph(segment_id, instance_id, class_id, sighting["position"])
+        w.record_sighting("classes", doc, seen)
+    w.set_graph(segment_id, instance_id, class_id, sighting["position"])
+    if own:
+        w.flush()
     return Attachment(
         instance_id, class_id, new_instance, new_class, merged_instances, merged_classes
     )

@@ -1,0 +1,40 @@
+"""A worker's native libraries are capped at the configured thread count."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from worker.threads import limit_native_threads
+
+PROBE = """
+import json, cv2, threadpoolctl
+from worker.threads import limit_native_threads
+limit_native_threads({n})
+import worker.jobs  # as the worker does: the perception code (and OpenMP) loads after
+info = threadpoolctl.threadpool_info()
+print(json.dumps({{"libs": [[i["user_api"], i["num_threads"]] for i in info],
+                   "cv2": cv2.getNumThreads()}}))
+"""
+
+
+def test_blas_openmp_and_opencv_take_one_thread_each() -> None:
+    # unlimited, each takes one thread per core; a fresh interpreter because the limits
+    # are process-wide and would leak into other tests
+    out = subprocess.run(
+        [sys.executable, "-c", PROBE.format(n=1)],
+        capture_output=True, text=True, check=True, timeout=120,
+    )  # fmt: skip
+    seen = json.loads(out.stdout.strip().splitlines()[-1])
+    apis = {api for api, _ in seen["libs"]}
+    assert {"blas", "openmp"} <= apis
+    assert all(n == 1 for _, n in seen["libs"]), seen
+    assert seen["cv2"] == 1
+
+
+def test_zero_threads_is_refused() -> None:
+    with pytest.raises(ValueError, match="at least 1"):
+        limit_native_threads(0)

@@ -1,0 +1,36 @@
+"""How many cores one worker process uses for its native code.
+
+A worker runs one job at a time and is meant to take one core: scale out with more
+workers, not more threads. Left alone, OpenBLAS, OpenMP (Open3D) and OpenCV each start a
+thread per core, and on a small machine shared with the API and the database those threads
+wait on each other: a (76,800 x 3) @ (3 x 3) product took 3.0 ms with two BLAS threads and
+1.5 ms with one while another process kept the second core busy (this 2-core machine,
+docs/benchmarks.md, fifth stop)."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import cv2
+from threadpoolctl import threadpool_limits
+
+#: The limiter, kept alive for the life of the process (threadpoolctl restores on release).
+_held: list[Any] = []
+
+
+#: read by OpenMP and BLAS runtimes when they load (Open3D links its own OpenMP, which
+#: threadpoolctl cannot reach once loaded)
+_THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def limit_native_threads(threads: int) -> None:
+    """Cap BLAS, OpenMP and OpenCV at ``threads`` threads in this process: the libraries
+    loaded already through threadpoolctl, those loaded later through the environment (so
+    call it before importing the perception modules)."""
+    if threads < 1:
+        raise ValueError("threads must be at least 1")
+    for name in _THREAD_ENV:
+        os.environ[name] = str(threads)
+    _held[:] = [threadpool_limits(limits=threads)]
+    cv2.setNumThreads(threads)
