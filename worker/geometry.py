@@ -67,6 +67,27 @@ def transform_points(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
     return out
 
 
+# Reductions over a last axis of length 3 are several times slower in numpy than the same
+# sums written out over the three components, which give the same values (the same order
+# of additions). These are used on whole (H, W, 3) images.
+def finite3(a: np.ndarray) -> np.ndarray:
+    """Where all three components of ``a[..., 3]`` are finite (``isfinite(a).all(-1)``)."""
+    return np.isfinite(a[..., 0]) & np.isfinite(a[..., 1]) & np.isfinite(a[..., 2])
+
+
+def dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Dot products along the last axis of length 3 (``np.sum(a * b, axis=-1)``)."""
+    out = a[..., 0] * b[..., 0]
+    out += a[..., 1] * b[..., 1]
+    out += a[..., 2] * b[..., 2]
+    return out
+
+
+def norm3(a: np.ndarray) -> np.ndarray:
+    """Lengths along the last axis of length 3 (``np.linalg.norm(a, axis=-1)``)."""
+    return np.sqrt(dot3(a, a))
+
+
 def depth_to_metres(depth: np.ndarray, depth_scale: float) -> np.ndarray:
     """Sensor units -> metres (float32); 0 (no reading) stays 0."""
     if depth_scale <= 0:

@@ -7,6 +7,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from worker.geometry import finite3
+
 
 def finite_with_normals(points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The (N, 3) points and their normals as float64, without the rows where either is
@@ -15,7 +17,7 @@ def finite_with_normals(points: np.ndarray, normals: np.ndarray) -> tuple[np.nda
     normals = np.asarray(normals, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3 or normals.shape != points.shape:
         raise ValueError("points and normals must both be (N, 3)")
-    keep = np.isfinite(points).all(axis=1) & np.isfinite(normals).all(axis=1)
+    keep = finite3(points) & finite3(normals)
     return points[keep], normals[keep]
 
 
@@ -58,7 +60,7 @@ def organized_normals(
     """
     if points.ndim != 3 or points.shape[2] != 3:
         raise ValueError("points must be (H, W, 3)")
-    valid = np.isfinite(points).all(axis=2)
+    valid = finite3(points)
     smooth = _box_mean(points.astype(np.float32), valid, smoothing_px)
     s = step_px
     dx = np.full_like(smooth, np.nan)

@@ -22,7 +22,7 @@ from worker.descriptors import (
     pixel_box,
     voxel_keys,
 )
-from worker.geometry import backproject, depth_to_metres, transform_points
+from worker.geometry import backproject, depth_to_metres, finite3, transform_points
 from worker.normals import organized_normals
 from worker.planes import (
     PlaneObservation,
@@ -403,5 +403,5 @@ def icp_cloud(geom: FrameGeometry, config: PipelineConfig, centres: np.ndarray) 
     if len(centres) == 0:
         return np.zeros((0, 3), np.float32)
     flat = geom.points.reshape(-1, 3)
-    cloud = downsample(flat[np.isfinite(flat).all(axis=1)], config.icp.voxel_m)
+    cloud = downsample(flat[finite3(flat)], config.icp.voxel_m)
     return cloud[near(cloud, centres, config.icp.crop_radius_m + CLOUD_MARGIN_M)]

@@ -33,6 +33,7 @@ import numpy as np
 
 from worker.clustering.graph import components
 from worker.descriptors import pixel_box
+from worker.geometry import dot3, finite3, norm3
 from worker.planes import PlaneState, depth_sigma_m, plane_z, supporting_plane_index
 from worker.polygons import boundary_distance, inside_convex
 
@@ -113,9 +114,7 @@ def vertical_structures(
     ``plane_tol_m`` of its fitted plane are structure too."""
     h, w, _ = points.shape
     with np.errstate(invalid="ignore"):
-        vertical = np.isfinite(normals).all(axis=2) & (
-            np.abs(normals[..., 2]) < np.sin(np.radians(max_tilt_deg))
-        )
+        vertical = finite3(normals) & (np.abs(normals[..., 2]) < np.sin(np.radians(max_tilt_deg)))
     cos_turn = np.cos(np.radians(max_normal_change_deg))
     broken = np.zeros((h, w), dtype=bool)
     for dv, du in ((0, 1), (1, 0)):
@@ -123,8 +122,8 @@ def vertical_structures(
         b = (slice(dv, h), slice(du, w))
         both = vertical[a] & vertical[b]
         with np.errstate(invalid="ignore"):
-            turn = np.sum(normals[a] * normals[b], axis=2) < cos_turn
-            step = np.linalg.norm(points[a] - points[b], axis=2) > max_step_m
+            turn = dot3(normals[a], normals[b]) < cos_turn
+            step = norm3(points[a] - points[b]) > max_step_m
         split = both & (turn | step)
         broken[a] |= split
         broken[b] |= split
@@ -629,7 +628,7 @@ def segment_frame(
         return []
     h, w, _ = points.shape
     flat = points.reshape(-1, 3)
-    valid = np.isfinite(flat).all(axis=1)
+    valid = finite3(flat)
     idx = np.flatnonzero(valid)
     plane_idx, above = supporting_plane_index(
         flat[idx], planes, margin_m=plane_margin_m, max_height_m=max_extent_m

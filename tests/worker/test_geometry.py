@@ -10,7 +10,10 @@ from worker.geometry import (
     DEPTH_GRID_SHAPE,
     backproject,
     depth_grid,
+    dot3,
+    finite3,
     matrix_to_quaternion,
+    norm3,
     pose_matrix,
     quaternion_to_matrix,
     transform_points,
@@ -78,3 +81,16 @@ def test_depth_grid_is_the_median_reading_of_each_cell():
     assert grid[3, 0] == 0
     assert (grid[5, :20] == 2000).all() and (grid[5, 20:] == 1234).all()
     assert (depth_grid(np.ones((20, 30), np.float32)) == 0).all()  # too small to say
+
+
+def test_three_component_reductions_equal_numpys_exactly():
+    rng = np.random.default_rng(5)
+    a = rng.normal(size=(40, 30, 3))
+    b = rng.normal(size=(40, 30, 3))
+    a[3, 4, 1] = np.nan
+    a[7, 2, 2] = np.inf
+    assert np.array_equal(finite3(a), np.isfinite(a).all(axis=2))
+    assert finite3(a).sum() == 40 * 30 - 2
+    assert np.array_equal(dot3(a, b), np.sum(a * b, axis=2), equal_nan=True)
+    assert np.array_equal(norm3(a), np.linalg.norm(a, axis=2), equal_nan=True)
+    assert norm3(np.array([[3.0, 4.0, 12.0]]))[0] == 13.0
