@@ -44,7 +44,10 @@ class CellRepository:
         prefix = len(map_id) + 1
         return {
             int(doc["_id"][prefix:]): list(doc.get("segs") or [])
-            for doc in self._col.find({"_id": {"$in": [_cell_id(map_id, c) for c in cells]}})
+            for doc in self._col.find(
+                {"_id": {"$in": [_cell_id(map_id, c) for c in cells]}},
+                batch_size=max(len(cells), 1),
+            )
         }
 
     def lookup(self, map_id: str, cells: list[int]) -> set[str]:

@@ -57,7 +57,8 @@ class IcpCacheRepository:
         keys = {cache_key(frame, o, params_key): o for o in others}
         if not keys:
             return {}
-        return {keys[d["_id"]]: d for d in self._col.find({"_id": {"$in": list(keys)}})}
+        found = self._col.find({"_id": {"$in": list(keys)}}, batch_size=len(keys))
+        return {keys[d["_id"]]: d for d in found}
 
     def put(
         self,

@@ -56,7 +56,9 @@ class _Aggregate:
 
     def many(self, obj_ids: list[int]) -> list[dict[str, Any]]:
         """The documents of these ids (aliases as they are), in one query."""
-        return list(self._col.find({"_id": {"$in": obj_ids}})) if obj_ids else []
+        if not obj_ids:
+            return []
+        return list(self._col.find({"_id": {"$in": obj_ids}}, batch_size=len(obj_ids)))
 
     def resolve(
         self, obj_id: int, get: Callable[[int], dict[str, Any] | None] | None = None

@@ -185,7 +185,9 @@ class SegmentRepository:
             return {}
         return {
             d["_id"]: d
-            for d in self._descriptors.find({"_id": {"$in": ids}}, dict.fromkeys(fields, 1))
+            for d in self._descriptors.find(
+                {"_id": {"$in": ids}}, dict.fromkeys(fields, 1), batch_size=len(ids)
+            )
         }
 
     def by_frame(self, frame_id: str, *, public: bool = True) -> list[dict[str, Any]]:
@@ -203,7 +205,8 @@ class SegmentRepository:
             return []
         # the light documents whole: nx-27017 projects by copying each whole document, so
         # a projection made these reads slower there (100 documents: 24 against 18 ms)
-        docs = [self._out(d) for d in self._col.find({"_id": {"$in": ids}})]
+        # all in the first reply (by default it holds 101 and a getMore brings the rest)
+        docs = [self._out(d) for d in self._col.find({"_id": {"$in": ids}}, batch_size=len(ids))]
         heavy = tuple(f for f in fields if f in DESCRIPTOR_FIELDS)
         if heavy and docs:
             extra = self.descriptors([d["_id"] for d in docs], heavy)

@@ -102,6 +102,6 @@ class ShapeIndexRepository:
             return [[] for _ in dims]
         found = {
             doc["_id"]: [_decode(str(item)) for item in doc.get("segs") or []]
-            for doc in self._col.find({"_id": {"$in": every}}, {"segs": 1})
+            for doc in self._col.find({"_id": {"$in": every}}, {"segs": 1}, batch_size=len(every))
         }
         return [[e for i in ids for e in found.get(i, ())] for ids in wanted]
