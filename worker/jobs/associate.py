@@ -214,6 +214,7 @@ class Associator:
         self._shapes: dict[str, ShapeEntry] = {}
         self._attached: list[Candidate] = []  # this frame's segments, once attached
         self._fusion: dict[str, list[dict[str, Any]]] = {}  # further views, for positions
+        self._light: dict[str, dict[str, Any]] = {}  # light documents read for the frame
         self._graph = GraphWrites(store)  # the frame's graph writes, sent by flush
 
     # -- ICP -------------------------------------------------------------------------------
@@ -283,6 +284,7 @@ class Associator:
         mine = self.frame.id + ":"
         all_ids = {i for ids in by_cell.values() for i in ids if not i.startswith(mine)}
         light = {d["_id"]: d for d in self.store.segments.many(sorted(all_ids), SELECTION_FIELDS)}
+        self._light = light
         chosen: dict[str, list[dict[str, Any]]] = {}
         for seg_id, d in items:
             ids = {i for c in d.cells for i in by_cell.get(c, ()) if i in light}
@@ -365,7 +367,11 @@ class Associator:
         }
         mine = self.frame.id + ":"
         all_ids = {i for found in ids.values() for i in found if not i.startswith(mine)}
-        light = {d["_id"]: d for d in self.store.segments.many(sorted(all_ids), SELECTION_FIELDS)}
+        # those the instance candidates read are read again only if not yet (no segment is
+        # attached between the two, so they are as they would be read now)
+        light = dict(self._light)
+        unread = sorted(all_ids - light.keys())
+        light.update((d["_id"], d) for d in self.store.segments.many(unread, SELECTION_FIELDS))
         chosen: dict[str, list[dict[str, Any]]] = {}
         for seg_id, d in items:
             per: dict[int, int] = {}
