@@ -71,7 +71,7 @@ def transform_points(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
 # sums written out over the three components, which give the same values (the same order
 # of additions). These are used on whole (H, W, 3) images.
 def finite3(a: np.ndarray) -> np.ndarray:
-    """Where all three components of ``a[..., 3]`` are finite (``isfinite(a).all(-1)``)."""
+    """Where all three components along the last axis are finite (``isfinite(a).all(-1)``)."""
     return np.isfinite(a[..., 0]) & np.isfinite(a[..., 1]) & np.isfinite(a[..., 2])
 
 
