@@ -5,10 +5,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from pymongo import UpdateOne
 from pymongo.database import Database
 
-from service.store.util import ts, utcnow
+from service.store.util import Write, apply_all, ts, utcnow
 
 
 def cache_key(frame_a: str, frame_b: str, params_key: str) -> str:
@@ -60,39 +59,19 @@ class IcpCacheRepository:
         found = self._col.find({"_id": {"$in": list(keys)}}, batch_size=len(keys))
         return {keys[d["_id"]]: d for d in found}
 
-    def put(
-        self,
-        source: str,
-        target: str,
-        params_key: str,
-        *,
-        transform: list[float],
-        fitness: float,
-        rmse: float,
-        accepted: bool,
-        seconds: float,
-    ) -> None:
-        """Store the alignment of ``source`` onto ``target`` (first writer wins)."""
-        doc = entry(source, target, params_key, transform=transform, fitness=fitness,
-                    rmse=rmse, accepted=accepted, seconds=seconds)  # fmt: skip
-        self._col.update_one(
-            {"_id": cache_key(source, target, params_key)}, {"$setOnInsert": doc}, upsert=True
-        )
-
     def put_many(self, entries: list[dict[str, Any]]) -> None:
-        """Store several alignments made by ``entry`` in one write (first writer wins)."""
-        if entries:
-            self._col.bulk_write(
-                [
-                    UpdateOne(
-                        {"_id": cache_key(e["source"], e["target"], e["params"])},
-                        {"$setOnInsert": e},
-                        upsert=True,
-                    )
-                    for e in entries
-                ],
-                ordered=False,
-            )
+        """Store alignments made by ``entry`` in one write (first writer wins)."""
+        apply_all(
+            self._col,
+            [
+                Write(
+                    {"_id": cache_key(e["source"], e["target"], e["params"])},
+                    {"$setOnInsert": e},
+                    upsert=True,
+                )
+                for e in entries
+            ],
+        )
 
     def count(self) -> int:
         return self._col.count_documents({})
