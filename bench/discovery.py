@@ -4,9 +4,10 @@ score it against the ground truth with the papers' metrics."""
 
 from __future__ import annotations
 
+import math
 import statistics
 import time
-from collections import Counter, defaultdict
+from collections import Counter, defaultdict, deque
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -25,7 +26,7 @@ from bench.runner import RunningService, peak_rss_mb, running_service
 from models.world import SegmentPublic
 from service.client import Client
 from sim.patrol import plan_views, session_start
-from sim.robot import FrameTruth, frame_truth, patrol
+from sim.robot import FrameTruth, frame_truth, patrol, post_upload, render_uploads
 from sim.scenario import build_scenario
 from sim.world import CameraSpec, World, load_world
 from worker.descriptors import rle_to_mask
@@ -89,10 +90,16 @@ def run(
     resolution: tuple[int, int] | None = None,
     limit: int | None = None,
     show_progress: bool = True,
+    render_first: bool = True,
     then: Callable[[Client, str, list[LabelledSegment]], dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
     """Patrol, process, score. ``then(admin client, map id, labelled segments)`` runs while
-    the service is still up (e.g. batch reclustering); its answer is under ``"then"``."""
+    the service is still up (e.g. batch reclustering); its answer is under ``"then"``.
+
+    With ``render_first`` every frame is rendered before the first POST, as a robot's frames
+    come from its own computer: rendering while posting took about one of this machine's two
+    cores away from the service for the whole patrol. Otherwise the frames are rendered and
+    posted one by one, the simulator sharing the cores with the service."""
     world: World = load_world(world_name)
     camera: CameraSpec = world.camera.scaled(*resolution) if resolution else world.camera
     scenario = build_scenario(world)
@@ -105,15 +112,32 @@ def run(
             map_id = f"{world.name}-{int(time.time())}" if url else world.name
             robot_key = admin.create_key("robot", name="bench-discovery").api_key
             job_ids: list[str] = []
-            start = time.monotonic()
-            bar = tqdm(total=total, desc="patrol", unit="frame", disable=not show_progress)
             with Client(base, robot_key) as robot:
-                for frame, accepted in patrol(
-                    world, robot, map_id=map_id, camera=camera, limit=limit, scenario=scenario
-                ):
-                    truths[accepted.frame_id] = frame_truth(frame)
-                    job_ids.append(accepted.job_id)
-                    bar.update(1)
+                if render_first:
+                    uploads = deque(
+                        tqdm(
+                            render_uploads(world, map_id=map_id, camera=camera, limit=limit,
+                                           scenario=scenario),
+                            total=total, desc="render", unit="frame", disable=not show_progress,
+                        )
+                    )  # fmt: skip
+                    start = time.monotonic()
+                    bar = tqdm(total=total, desc="post", unit="frame", disable=not show_progress)
+                    while uploads:  # each frame's images are let go once posted
+                        item = uploads.popleft()
+                        accepted = post_upload(robot, item)
+                        truths[accepted.frame_id] = item.truth
+                        job_ids.append(accepted.job_id)
+                        bar.update(1)
+                else:
+                    start = time.monotonic()
+                    bar = tqdm(total=total, desc="patrol", unit="frame", disable=not show_progress)
+                    for frame, accepted in patrol(
+                        world, robot, map_id=map_id, camera=camera, limit=limit, scenario=scenario
+                    ):
+                        truths[accepted.frame_id] = frame_truth(frame)
+                        job_ids.append(accepted.job_id)
+                        bar.update(1)
             bar.close()
             patrol_done = datetime.now(UTC)
             jobs = _wait(admin, job_ids, show_progress)
@@ -149,13 +173,14 @@ def run(
         for j in jobs
         if j.finished_at and j.started_at
     ]
-    # jobs begun once the patrol had ended: the worker no longer shares the cores with the
-    # simulator's rendering and the API's uploads, only with the database serving it
+    # jobs begun after the last POST: the worker no longer shares the cores with the API's
+    # uploads (nor, rendering live, with the simulator), only with the database serving it
     alone = [
         (j.finished_at - j.started_at).total_seconds()
         for j in jobs
         if j.finished_at and j.started_at and j.started_at >= patrol_done
     ]
+    cpu = [s.cpu_ms / 1000 for s in summaries if s and s.cpu_ms is not None]
     stages: dict[str, list[float]] = defaultdict(list)
     for s in summaries:
         for k, v in (s.timings_ms if s else {}).items():
@@ -164,6 +189,7 @@ def run(
         "world": world.name,
         "resolution": f"{camera.width}x{camera.height}",
         "frames": len(truths),
+        "rendered_first": render_first,
         "jobs_failed": sum(j.state.value != "done" for j in jobs),
         "segments": len(labelled),
         "bad_segments": len(labelled) - len(good),
@@ -205,6 +231,7 @@ def run(
             "worker_s_per_frame_median_after_patrol": statistics.median(alone) if alone else 0.0,
             "jobs_after_patrol": len(alone),
             "stage_ms_median": {k: statistics.median(v) for k, v in sorted(stages.items())},
+            "worker_cpu_s_per_frame_median": statistics.median(cpu) if cpu else 0.0,
         },
         "peak_memory_mb": memory,
         **({"then": after} if then else {}),
@@ -213,19 +240,11 @@ def run(
 
 def _wait(admin: Client, job_ids: list[str], show_progress: bool) -> list[Any]:
     bar = tqdm(total=len(job_ids), desc="processing", unit="frame", disable=not show_progress)
-    done: dict[str, Any] = {}
-    while len(done) < len(job_ids):
-        for job_id in job_ids:
-            if job_id in done:
-                continue
-            job = admin.get_job(job_id)
-            if job.state.value in ("done", "dead", "cancelled"):
-                done[job_id] = job
-                bar.update(1)
-        if len(done) < len(job_ids):
-            time.sleep(0.5)
+    jobs = admin.wait_for_jobs(
+        job_ids, timeout_s=math.inf, poll_s=0.5, on_finished=lambda _: bar.update(1)
+    )
     bar.close()
-    return [done[j] for j in job_ids]
+    return jobs
 
 
 def _memory(service: RunningService) -> dict[str, float]:
@@ -337,10 +356,18 @@ def format_table(r: dict[str, Any]) -> str:
             "ICP runs / cache hits (hit rate)",
             f"{r['icp']['runs']} / {r['icp']['cache_hits']} ({r['icp']['hit_rate']:.2f})",
         ),
-        ("frames/s end to end", f"{th['frames_per_s_end_to_end']:.2f}"),
+        (
+            "frames/s end to end, from the first POST",
+            f"{th['frames_per_s_end_to_end']:.2f}"
+            + (" (all rendered first)" if r.get("rendered_first") else " (rendered while posting)"),
+        ),
         ("worker s/frame (median)", f"{th['worker_s_per_frame_median']:.3f}"),
         (
-            "  of the jobs begun after the patrol",
+            "  CPU s/frame of the job's thread (median)",
+            f"{th['worker_cpu_s_per_frame_median']:.3f}",
+        ),
+        (
+            "  of the jobs begun after the last POST",
             f"{th['worker_s_per_frame_median_after_patrol']:.3f} ({th['jobs_after_patrol']} jobs)",
         ),
     ]

@@ -98,6 +98,9 @@ class FrameSummary(BaseModel):
     icp_runs: int = 0
     icp_cache_hits: int = 0
     timings_ms: dict[str, float] = Field(default_factory=dict)
+    #: CPU time of the job's thread, start to summary; the rest of its wall time it waited
+    #: (for the database, the map lock). None: processed before this was recorded.
+    cpu_ms: float | None = None
 
 
 class FramePublic(BaseModel):

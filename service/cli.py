@@ -173,6 +173,7 @@ def cmd_bench_discovery(args: argparse.Namespace, settings: Settings) -> int:
         resolution=resolution,
         limit=args.limit,
         show_progress=not args.json,
+        render_first=not args.live,
     )
     print(json.dumps(result, indent=1) if args.json else format_table(result))
     return 0
@@ -225,6 +226,12 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--workers", type=int, help="workers of the service started (default 2)")
     b.add_argument("--resolution", help="WIDTHxHEIGHT, e.g. 320x240 (default: the world's)")
     b.add_argument("--limit", type=int, help="post only the first N frames")
+    b.add_argument(
+        "--live",
+        action="store_true",
+        help="render each frame just before posting it, on the cores the service runs on "
+        "(default: render them all first, as a robot renders on its own computer)",
+    )
     b.add_argument("--json", action="store_true", help="print the figures as JSON")
     add_bench_commands(bench_sub)
     add_commands(sub, add)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any, TypeVar
 
 import httpx
@@ -157,26 +157,34 @@ class Client:
         ]
 
     def wait_for_jobs(
-        self, job_ids: Iterable[str], *, timeout_s: float = 300.0, poll_s: float = 0.25
+        self,
+        job_ids: Iterable[str],
+        *,
+        timeout_s: float = 300.0,
+        poll_s: float = 0.25,
+        on_finished: Callable[[JobPublic], None] | None = None,
     ) -> list[JobPublic]:
-        """Poll until every job is finished (done, dead or cancelled); TimeoutError otherwise."""
-        pending = list(dict.fromkeys(job_ids))
-        done: dict[str, JobPublic] = {}
+        """Poll until every job is finished (done, dead or cancelled); TimeoutError otherwise.
+
+        Jobs are asked after in the order given, and each round stops at the first one not
+        finished: jobs finish about in the order they were queued, and asking after every
+        pending job each round (192 after an office patrol) kept the API and the database
+        busy on the cores the workers need. ``on_finished`` is called with each finished
+        job, in that order (a progress bar)."""
+        order = list(dict.fromkeys(job_ids))
+        done: list[JobPublic] = []
         deadline = time.monotonic() + timeout_s
-        while pending:
-            still = []
-            for job_id in pending:
-                job = self.get_job(job_id)
-                if job.state in FINISHED:
-                    done[job_id] = job
-                else:
-                    still.append(job_id)
-            pending = still
-            if pending:
-                if time.monotonic() > deadline:
-                    raise TimeoutError(f"{len(pending)} jobs unfinished after {timeout_s} s")
-                time.sleep(poll_s)
-        return [done[j] for j in dict.fromkeys(job_ids)]
+        while len(done) < len(order):
+            job = self.get_job(order[len(done)])
+            if job.state in FINISHED:
+                done.append(job)
+                if on_finished:
+                    on_finished(job)
+                continue
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"{len(order) - len(done)} jobs unfinished after {timeout_s} s")
+            time.sleep(poll_s)
+        return done
 
     def wait_idle(self, *, timeout_s: float = 600.0, poll_s: float = 0.5) -> None:
         """Wait until no job is queued or running (the queue has drained)."""

@@ -69,6 +69,47 @@ def frame_meta(frame: SimFrame, map_id: str, robot_id: str = "sim") -> dict[str,
     }
 
 
+@dataclass(frozen=True)
+class Upload:
+    """One rendered frame as the robot POSTs it, with its ground truth."""
+
+    meta: dict[str, object]
+    color_png: bytes
+    depth_png: bytes
+    truth: FrameTruth
+
+
+def upload(frame: SimFrame, map_id: str) -> Upload:
+    return Upload(
+        frame_meta(frame, map_id),
+        encode_color_png(frame.rendered.color),
+        encode_depth_png(frame.rendered.depth_mm),
+        frame_truth(frame),
+    )
+
+
+def render_uploads(
+    world: World,
+    *,
+    map_id: str | None = None,
+    camera: CameraSpec | None = None,
+    limit: int | None = None,
+    scenario: Scenario | None = None,
+) -> Iterator[Upload]:
+    """The patrol's frames rendered and encoded, not yet posted: a benchmark renders them
+    all first, so that the simulator does not take the cores the service runs on."""
+    map_id = map_id or world.name
+    scenario = scenario or build_scenario(world)
+    for n, frame in enumerate(render_patrol(world, camera=camera, scenario=scenario)):
+        if limit is not None and n >= limit:
+            return
+        yield upload(frame, map_id)
+
+
+def post_upload(client: Client, item: Upload) -> FrameAccepted:
+    return client.post_frame(item.meta, item.color_png, item.depth_png)
+
+
 def patrol(
     world: World,
     client: Client,

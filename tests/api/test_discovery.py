@@ -295,6 +295,7 @@ def test_rerunning_frames_hits_the_icp_cache(boxes):
     store = api.ctx.store
     first = [store.frames.get(f"box_{i}").summary for i in range(len(EYES))]
     assert sum(s.icp_runs for s in first) >= 1
+    assert all(s.cpu_ms is not None and s.cpu_ms > 0 for s in first)  # the job's own CPU
     cached = store.icp_cache.count()
     # a second pass over the same frames (their segments lost, as after a crash)
     for i in range(len(EYES)):

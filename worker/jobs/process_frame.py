@@ -128,6 +128,7 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
     frame = load_frame(store, str(params["frame_id"]))
     if frame.state == FrameState.PROCESSED and frame.summary is not None:
         return {"frame_id": frame.id, "skipped": "already processed"}
+    cpu_start = time.thread_time()
     store.frames.set_state(frame.id, FrameState.PROCESSING)
     timer = Timer()
     config, thresholds = pipeline_config(store.maps.settings(frame.map_id))
@@ -206,6 +207,7 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
         icp_runs=stats.icp_runs,
         icp_cache_hits=stats.icp_cache_hits,
         timings_ms=timer.ms,
+        cpu_ms=round(1000 * (time.thread_time() - cpu_start), 2),
     )
     processed_at = utcnow()
     store.frames.mark_processed(frame.id, summary, processed_at=processed_at, depth_grid=grid)
