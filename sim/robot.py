@@ -97,7 +97,8 @@ def render_uploads(
     scenario: Scenario | None = None,
 ) -> Iterator[Upload]:
     """The patrol's frames rendered and encoded, not yet posted: a benchmark renders them
-    all first, so that the simulator does not take the cores the service runs on."""
+    all first, so that the simulator does not take the cores the service runs on (an
+    office frame at 640x480 holds about 1.4 MB: its two PNGs and its object-id image)."""
     map_id = map_id or world.name
     scenario = scenario or build_scenario(world)
     for n, frame in enumerate(render_patrol(world, camera=camera, scenario=scenario)):
