@@ -79,13 +79,17 @@ class Upload:
     truth: FrameTruth
 
 
-def upload(frame: SimFrame, map_id: str) -> Upload:
-    return Upload(
+def encoded(frame: SimFrame, map_id: str) -> tuple[dict[str, object], bytes, bytes]:
+    """The frame as POSTed: meta, colour PNG, depth PNG."""
+    return (
         frame_meta(frame, map_id),
         encode_color_png(frame.rendered.color),
         encode_depth_png(frame.rendered.depth_mm),
-        frame_truth(frame),
     )
+
+
+def upload(frame: SimFrame, map_id: str) -> Upload:
+    return Upload(*encoded(frame, map_id), frame_truth(frame))
 
 
 def render_uploads(
@@ -133,11 +137,7 @@ def patrol(
         if interval:
             time.sleep(max(0.0, next_at - time.monotonic()))
             next_at += interval
-        accepted = client.post_frame(
-            frame_meta(frame, map_id),
-            encode_color_png(frame.rendered.color),
-            encode_depth_png(frame.rendered.depth_mm),
-        )
+        accepted = client.post_frame(*encoded(frame, map_id))
         if on_frame:
             on_frame(frame, accepted)
         yield frame, accepted
