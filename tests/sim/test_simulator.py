@@ -154,3 +154,21 @@ def test_world_errors_name_their_key(change, key):
 def test_unknown_world_name():
     with pytest.raises(WorldError, match="known world"):
         load_world("atlantis")
+
+
+def test_rendered_uploads_are_the_frames_a_live_patrol_posts(tiny):
+    """The benchmark renders first: the same meta, images and truth as rendering live."""
+    from service.images import decode_color, decode_depth
+    from sim.robot import encoded, frame_truth, render_uploads
+
+    uploads = list(render_uploads(tiny, map_id="m", limit=2))
+    live = [f for _, f in zip(range(2), render_patrol(tiny), strict=False)]
+    assert len(uploads) == 2
+    for item, frame in zip(uploads, live, strict=True):
+        meta, color, depth = encoded(frame, "m")
+        assert item.meta == meta and item.meta["frame_id"] == f"m-{frame.view.frame_id}"
+        assert item.color_png == color and item.depth_png == depth
+        assert np.array_equal(decode_color(item.color_png)[0], frame.rendered.color)
+        assert np.array_equal(decode_depth(item.depth_png), frame.rendered.depth_mm)
+        assert item.truth.frame_id == frame_truth(frame).frame_id
+        assert np.array_equal(item.truth.object_ids, frame.rendered.object_ids)
