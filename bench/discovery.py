@@ -23,10 +23,11 @@ from bench.metrics import (
     segmentation_score,
 )
 from bench.runner import RunningService, peak_rss_mb, running_service
+from models.frames import FrameAccepted
 from models.world import SegmentPublic
 from service.client import Client
 from sim.patrol import plan_views, session_start
-from sim.robot import FrameTruth, frame_truth, patrol, post_upload, render_uploads
+from sim.robot import FrameTruth, Upload, frame_truth, patrol, post_upload, render_uploads
 from sim.scenario import build_scenario
 from sim.world import CameraSpec, World, load_world
 from worker.descriptors import rle_to_mask
@@ -113,6 +114,7 @@ def run(
             robot_key = admin.create_key("robot", name="bench-discovery").api_key
             job_ids: list[str] = []
             with Client(base, robot_key) as robot:
+                posted: Iterator[tuple[FrameTruth, FrameAccepted]]
                 if render_first:
                     uploads = deque(
                         tqdm(
@@ -121,23 +123,20 @@ def run(
                             total=total, desc="render", unit="frame", disable=not show_progress,
                         )
                     )  # fmt: skip
-                    start = time.monotonic()
-                    bar = tqdm(total=total, desc="post", unit="frame", disable=not show_progress)
-                    while uploads:  # each frame's images are let go once posted
-                        item = uploads.popleft()
-                        accepted = post_upload(robot, item)
-                        truths[accepted.frame_id] = item.truth
-                        job_ids.append(accepted.job_id)
-                        bar.update(1)
+                    posted = ((u.truth, post_upload(robot, u)) for u in _drain(uploads))
                 else:
-                    start = time.monotonic()
-                    bar = tqdm(total=total, desc="patrol", unit="frame", disable=not show_progress)
-                    for frame, accepted in patrol(
-                        world, robot, map_id=map_id, camera=camera, limit=limit, scenario=scenario
-                    ):
-                        truths[accepted.frame_id] = frame_truth(frame)
-                        job_ids.append(accepted.job_id)
-                        bar.update(1)
+                    posted = (
+                        (frame_truth(frame), accepted)
+                        for frame, accepted in patrol(world, robot, map_id=map_id, camera=camera,
+                                                      limit=limit, scenario=scenario)
+                    )  # fmt: skip
+                start = time.monotonic()  # the generators post nothing before they are read
+                desc = "post" if render_first else "patrol"
+                bar = tqdm(total=total, desc=desc, unit="frame", disable=not show_progress)
+                for truth, accepted in posted:
+                    truths[accepted.frame_id] = truth
+                    job_ids.append(accepted.job_id)
+                    bar.update(1)
             bar.close()
             patrol_done = datetime.now(UTC)
             jobs = _wait(admin, job_ids, show_progress)
@@ -236,6 +235,12 @@ def run(
         "peak_memory_mb": memory,
         **({"then": after} if then else {}),
     }
+
+
+def _drain(items: deque[Upload]) -> Iterator[Upload]:
+    """The uploads in order, each let go (its images) once taken."""
+    while items:
+        yield items.popleft()
 
 
 def _wait(admin: Client, job_ids: list[str], show_progress: bool) -> list[Any]:
