@@ -78,15 +78,12 @@ class _Aggregate:
     def aliases(self, obj_id: int) -> list[int]:
         return sorted(int(d["_id"]) for d in self._col.find({"alias_of": obj_id}, {"_id": 1}))
 
-    def record_sighting(self, doc: dict[str, Any], sighting: dict[str, Any], **fields: Any) -> None:
-        """One more sighting of the object ``doc`` (as just read), in one write: the caller
-        holds the map's lock, so read-modify-write is safe and saves two round trips."""
-        self.sighting_op(doc, sighting, **fields)[0].apply(self._col)
-
     def sighting_op(
         self, doc: dict[str, Any], sighting: dict[str, Any], **fields: Any
     ) -> tuple[Write, dict[str, Any]]:
-        """The write of ``record_sighting``, and ``doc`` as it will be after it."""
+        """The write of one more sighting of the object ``doc`` (as just read), and ``doc``
+        as it will be after it: the caller holds the map's lock, so read-modify-write is
+        safe and saves two round trips."""
         update: dict[str, Any] = dict(fields)
         if sighting["stamp"] > doc["last_seen"]["stamp"]:
             update["last_seen"] = sighting

@@ -213,17 +213,6 @@ class SegmentRepository:
             docs = [{**extra.get(d["_id"], {}), **d} for d in docs]
         return docs
 
-    def set_graph(
-        self,
-        segment_id: str,
-        instance_id: int,
-        class_id: int,
-        position: dict[str, float] | None = None,
-    ) -> None:
-        """The segment's instance and class in this slot, and (live association) the
-        position its sighting gives the object."""
-        self.graph_op(segment_id, instance_id, class_id, position).apply(self._col)
-
     def graph_op(
         self,
         segment_id: str,
@@ -231,7 +220,8 @@ class SegmentRepository:
         class_id: int,
         position: dict[str, float] | None = None,
     ) -> Write:
-        """The write of ``set_graph``."""
+        """The write setting the segment's instance and class in this slot, and (live
+        association) the position its sighting gives the object."""
         update: dict[str, Any] = {
             self.slot.instance_field: instance_id,
             self.slot.class_field: class_id,
