@@ -71,14 +71,22 @@ def label_segments(
 
 @contextmanager
 def _service(
-    url: str | None, api_key: str | None, workers: int
-) -> Iterator[tuple[str, str, RunningService | None]]:  # noqa: E501
+    url: str | None,
+    api_key: str | None,
+    workers: int,
+    worker_jobs: int | None = None,
+    worker_cores: set[int] | None = None,
+) -> Iterator[tuple[str, str, RunningService | None]]:
     if url:
         if not api_key:
             raise SystemExit("--url needs --api-key (an admin key)")
+        if worker_cores:
+            raise SystemExit("--worker-cores pins the workers of a service the benchmark starts")
         yield url, api_key, None
         return
-    with running_service(workers=workers) as service:
+    with running_service(workers=workers, worker_jobs=worker_jobs) as service:
+        if worker_cores:
+            service.pin_workers(worker_cores)
         yield service.url, service.admin_key, service
 
 
@@ -88,6 +96,8 @@ def run(
     url: str | None = None,
     api_key: str | None = None,
     workers: int = 2,
+    worker_jobs: int | None = None,
+    worker_cores: set[int] | None = None,
     resolution: tuple[int, int] | None = None,
     limit: int | None = None,
     show_progress: bool = True,
@@ -108,7 +118,7 @@ def run(
     total = min(len(plan_views(world)), limit or 10**9)
     min_px = MIN_VISIBLE_PX * camera.width * camera.height / (640 * 480)
     truths: dict[str, FrameTruth] = {}
-    with _service(url, api_key, workers) as (base, admin_key, service):
+    with _service(url, api_key, workers, worker_jobs, worker_cores) as (base, admin_key, service):
         with Client(base, admin_key) as admin:
             map_id = f"{world.name}-{int(time.time())}" if url else world.name
             robot_key = admin.create_key("robot", name="bench-discovery").api_key
@@ -180,6 +190,10 @@ def run(
         if j.finished_at and j.started_at and j.started_at >= patrol_done
     ]
     cpu = [s.cpu_ms / 1000 for s in summaries if s and s.cpu_ms is not None]
+    # the workers' throughput while they had frames: from the first job begun to the last
+    # done (with several job slots a job's own time is its latency, not the throughput)
+    spans = [(j.started_at, j.finished_at) for j in jobs if j.finished_at and j.started_at]
+    busy = (max(f for _, f in spans) - min(b for b, _ in spans)).total_seconds() if spans else 0
     stages: dict[str, list[float]] = defaultdict(list)
     for s in summaries:
         for k, v in (s.timings_ms if s else {}).items():
@@ -226,6 +240,9 @@ def run(
         },
         "throughput": {
             "frames_per_s_end_to_end": len(truths) / elapsed if elapsed else 0.0,
+            "worker_frames_per_s": len(spans) / busy if busy else 0.0,
+            "worker_jobs": worker_jobs,
+            "worker_cores": sorted(worker_cores) if worker_cores else None,
             "worker_s_per_frame_median": statistics.median(durations) if durations else 0.0,
             "worker_s_per_frame_median_after_patrol": statistics.median(alone) if alone else 0.0,
             "jobs_after_patrol": len(alone),
@@ -366,7 +383,17 @@ def format_table(r: dict[str, Any]) -> str:
             f"{th['frames_per_s_end_to_end']:.2f}"
             + (" (all rendered first)" if r.get("rendered_first") else " (rendered while posting)"),
         ),
-        ("worker s/frame (median)", f"{th['worker_s_per_frame_median']:.3f}"),
+        (
+            "workers' frames/s, first job to last",
+            f"{th.get('worker_frames_per_s', 0.0):.2f} ("
+            + (f"{th['worker_jobs']} jobs at a time, " if th.get("worker_jobs") else "")
+            + (
+                f"on cores {','.join(map(str, th['worker_cores']))})"
+                if th.get("worker_cores")
+                else "not pinned)"
+            ),
+        ),
+        ("job s/frame, begun to done (median)", f"{th['worker_s_per_frame_median']:.3f}"),
         (
             "  CPU s/frame of the job's thread (median)",
             f"{th['worker_cpu_s_per_frame_median']:.3f}",

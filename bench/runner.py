@@ -42,6 +42,24 @@ class RunningService:
                 found.append(int(entry.name))
         return sorted(found)
 
+    def pin_workers(self, cores: set[int]) -> None:
+        """Every thread of the workers on ``cores``, and the rest of the service (supervisor,
+        API, database, scheduler) and this process on the other cores, so that the workers'
+        figures are those of these cores alone (Linux)."""
+        allowed = os.sched_getaffinity(0)
+        if not cores or not cores <= allowed:
+            raise SystemExit(f"--worker-cores must be among this machine's cores {sorted(allowed)}")
+        rest = allowed - cores or allowed
+        workers = set(self.child_pids("service worker"))
+        others = set(self.child_pids("")) - workers | {self.process.pid, os.getpid()}
+        for pids, where in ((workers, cores), (others, rest)):
+            for pid in pids:
+                for task in Path(f"/proc/{pid}/task").iterdir():
+                    try:
+                        os.sched_setaffinity(int(task.name), where)
+                    except OSError:  # the thread ended meanwhile
+                        pass
+
 
 def rss_mb(pid: int) -> float:
     """Resident memory of a process in MiB (0 if it is gone)."""
@@ -67,7 +85,11 @@ def peak_rss_mb(pid: int) -> float:
 
 @contextmanager
 def running_service(
-    *, workers: int = 2, extra_env: dict[str, str] | None = None, keep: bool = False
+    *,
+    workers: int = 2,
+    worker_jobs: int | None = None,
+    extra_env: dict[str, str] | None = None,
+    keep: bool = False,
 ) -> Iterator[RunningService]:
     """``objectworld up`` in a temporary data dir; stopped (SIGTERM) and removed at the end."""
     data_dir = Path(tempfile.mkdtemp(prefix="objectworld-bench-"))
@@ -86,6 +108,7 @@ def running_service(
         str(port),
         "--workers",
         str(workers),
+        *(["--worker-jobs", str(worker_jobs)] if worker_jobs else []),
     ]
     log = open(data_dir / "service.log", "wb")  # noqa: SIM115 - closed below
     proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)

@@ -20,7 +20,7 @@ Command = Callable[[argparse.Namespace, Settings], int]
 
 def _settings(args: argparse.Namespace) -> Settings:
     overrides = {}
-    for name in ("host", "port", "workers", "data_dir"):
+    for name in ("host", "port", "workers", "worker_jobs", "data_dir"):
         value = getattr(args, name, None)
         if value is not None:
             overrides[name] = value
@@ -79,6 +79,7 @@ def cmd_worker(args: argparse.Namespace, settings: Settings) -> int:
             ),
             poll_interval_s=settings.poll_interval_s,
             heartbeat_interval_s=settings.heartbeat_interval_s,
+            slots=settings.worker_jobs,
         )
         install_signal_handlers(worker)
         worker.run(max_jobs=args.max_jobs, idle_exit=args.idle_exit)
@@ -170,6 +171,8 @@ def cmd_bench_discovery(args: argparse.Namespace, settings: Settings) -> int:
         url=args.url,
         api_key=args.api_key,
         workers=args.workers or 2,
+        worker_jobs=args.worker_jobs,
+        worker_cores=_cores(args.worker_cores),
         resolution=resolution,
         limit=args.limit,
         show_progress=not args.json,
@@ -177,6 +180,16 @@ def cmd_bench_discovery(args: argparse.Namespace, settings: Settings) -> int:
     )
     print(json.dumps(result, indent=1) if args.json else format_table(result))
     return 0
+
+
+def _cores(text: str | None) -> set[int] | None:
+    """``--worker-cores 1`` or ``2,3`` as a set of core numbers."""
+    if not text:
+        return None
+    try:
+        return {int(c) for c in text.split(",")}
+    except ValueError:
+        raise SystemExit(f"--worker-cores takes core numbers and commas: {text!r}") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -197,12 +210,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--host")
     p.add_argument("--port", type=int)
     p.add_argument("--workers", type=int)
+    p.add_argument("--worker-jobs", type=int, help="jobs each worker runs at a time")
     p = add("api", cmd_api, "run the HTTP API only")
     p.add_argument("--host")
     p.add_argument("--port", type=int)
     p = add("worker", cmd_worker, "run one worker process")
     p.add_argument("--max-jobs", type=int, help="exit after this many jobs")
     p.add_argument("--idle-exit", action="store_true", help="exit when the queue is empty")
+    p.add_argument(
+        "--jobs", dest="worker_jobs", type=int, help="jobs run at a time, one thread each"
+    )
     p = add("migrate", cmd_migrate, "apply pending migrations")
     p.add_argument("--status", action="store_true", help="list migrations and their state")
     p = add("db", cmd_db, "run only the embedded database in the foreground")
@@ -224,6 +241,11 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--url", help="use this running service instead of starting one")
     b.add_argument("--api-key", help="admin key of the service given by --url")
     b.add_argument("--workers", type=int, help="workers of the service started (default 2)")
+    b.add_argument("--worker-jobs", type=int, help="jobs each worker runs at a time")
+    b.add_argument(
+        "--worker-cores",
+        help="pin the workers to these cores (e.g. 1), the rest of the service to the others",
+    )
     b.add_argument("--resolution", help="WIDTHxHEIGHT, e.g. 320x240 (default: the world's)")
     b.add_argument("--limit", type=int, help="post only the first N frames")
     b.add_argument(

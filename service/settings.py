@@ -41,6 +41,9 @@ class Settings(BaseSettings):
     workers: int = Field(default=2, ge=0, le=64)
     #: native threads (BLAS, OpenMP, OpenCV) of each worker: one core per worker
     worker_threads: int = Field(default=1, ge=1, le=256)
+    #: jobs each worker runs at a time, one thread each (worker/main.py): one computes
+    #: while another waits for the database
+    worker_jobs: int = Field(default=1, ge=1, le=16)
     max_body_bytes: int = Field(default=16 * 1024 * 1024, ge=1024)
     max_queue_length: int = Field(default=1000, ge=1)
     queue_retry_after_s: int = Field(default=2, ge=1)

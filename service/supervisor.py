@@ -102,7 +102,8 @@ class Supervisor:
         base = [sys.executable, "-m", "service"]
         s = self.settings
         self.children = [Child("api", [*base, "api", "--host", s.host, "--port", str(s.port)])]
-        self.children += [Child(f"worker-{i}", [*base, "worker"]) for i in range(s.workers)]
+        worker = [*base, "worker", "--jobs", str(s.worker_jobs)]
+        self.children += [Child(f"worker-{i}", worker) for i in range(s.workers)]
         self.children.append(Child("scheduler", [*base, "scheduler"]))
         for child in self.children:
             self._start(child)

@@ -13,6 +13,7 @@ class pairs.
 
 from __future__ import annotations
 
+import threading
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -377,7 +378,8 @@ class HistogramMatcher:
     """The sliding-window histogram distance with the prepared crops remembered by key (a
     segment id, whose crop never changes): a new segment is compared with many candidates
     at few scales, and a worker meets the same candidates frame after frame. With
-    ``max_bytes`` the least recently used preparations are dropped beyond that size."""
+    ``max_bytes`` the least recently used preparations are dropped beyond that size.
+    Thread-safe (a worker's job slots share one); crops are prepared outside its lock."""
 
     def __init__(
         self,
@@ -391,12 +393,14 @@ class HistogramMatcher:
         self.max_bytes = max_bytes
         self._prepared: OrderedDict[tuple[str, int], PreparedCrop] = OrderedDict()
         self._bytes = 0
+        self._lock = threading.RLock()
 
     def clear(self) -> None:
-        for prepared in self._prepared.values():
-            prepared.cached = False
-        self._prepared.clear()
-        self._bytes = 0
+        with self._lock:
+            for prepared in self._prepared.values():
+                prepared.cached = False
+            self._prepared.clear()
+            self._bytes = 0
 
     def _get(self, key: str | None, crop: np.ndarray, scale: float) -> PreparedCrop:
         level = round(-SCALE_STEPS_PER_OCTAVE * np.log2(scale)) if scale < 1.0 else 0
@@ -404,17 +408,24 @@ class HistogramMatcher:
         if key is None:
             return _prepare(crop, scale, self.max_side_px)
         slot = (key, level)
-        found = self._prepared.get(slot)
-        if found is not None:
-            self._prepared.move_to_end(slot)
-            return found
-        prepared = self._prepared[slot] = _prepare(crop, scale, self.max_side_px)
-        prepared.cached = True
-        self._bytes += prepared.nbytes
-        self._trim()
+        with self._lock:
+            found = self._prepared.get(slot)
+            if found is not None:
+                self._prepared.move_to_end(slot)
+                return found
+        prepared = _prepare(crop, scale, self.max_side_px)
+        with self._lock:
+            found = self._prepared.get(slot)  # prepared meanwhile by another thread
+            if found is not None:
+                return found
+            self._prepared[slot] = prepared
+            prepared.cached = True
+            self._bytes += prepared.nbytes
+            self._trim()
         return prepared
 
     def _trim(self) -> None:
+        """Drop the least recently used beyond ``max_bytes`` (the caller holds the lock)."""
         while self.max_bytes is not None and self._bytes > self.max_bytes and self._prepared:
             _, dropped = self._prepared.popitem(last=False)
             dropped.cached = False
@@ -422,11 +433,12 @@ class HistogramMatcher:
 
     def _integral(self, prepared: PreparedCrop) -> np.ndarray:
         """``prepared.integral``, counting its memory when it is built for a cached crop."""
-        before = prepared.nbytes
-        integral = prepared.integral
-        if prepared.cached:
-            self._bytes += prepared.nbytes - before
-            self._trim()
+        with self._lock:  # built once, and counted once
+            before = prepared.nbytes
+            integral = prepared.integral
+            if prepared.cached:
+                self._bytes += prepared.nbytes - before
+                self._trim()
         return integral
 
     def distance(

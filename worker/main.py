@@ -1,5 +1,10 @@
 """The worker main loop: claim a job, run its handler, record the outcome; heartbeat the
-lease from a side thread; recover stalled jobs; stop cleanly on SIGTERM/SIGINT."""
+lease from a side thread; recover stalled jobs; stop cleanly on SIGTERM/SIGINT.
+
+A worker runs ``slots`` jobs at a time (``OBJECTWORLD_WORKER_JOBS``), each slot a thread of
+the one process, sharing its caches: while one job waits for the database (a frame's
+association sends about fifty commands), another computes. With one slot the jobs run in
+the main thread."""
 
 from __future__ import annotations
 
@@ -22,6 +27,7 @@ from service.queue.registry import JobRegistry
 from service.queue.retry import RetryPolicy
 from service.store import Store
 from service.store.util import new_id, utcnow
+from worker import priority
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +81,10 @@ class Worker:
         poll_interval_s: float = POLL_INTERVAL_S,
         heartbeat_interval_s: float = HEARTBEAT_INTERVAL_S,
         maintenance_interval_s: float = MAINTENANCE_INTERVAL_S,
+        slots: int = 1,
     ) -> None:
+        if slots < 1:
+            raise ValueError("a worker needs at least one job slot")
         self.store = store
         self.jobs = jobs
         self.registry = registry
@@ -84,10 +93,19 @@ class Worker:
         self.poll_interval_s = poll_interval_s
         self.heartbeat_interval_s = heartbeat_interval_s
         self.maintenance_interval_s = maintenance_interval_s
+        self.slots = slots
         self.stop = threading.Event()
-        self._current: RunContext | None = None
+        self._running: dict[int, RunContext] = {}  # by the thread running the job
         self._last_maintenance = 0.0
+        self._count = threading.Lock()
+        self._started = 0  # jobs claimed, against ``max_jobs``
+        self._crash: BaseException | None = None  # what ended a slot thread
         self.processed = 0
+
+    @property
+    def busy(self) -> bool:
+        """Whether a job is running."""
+        return bool(self._running)
 
     # -- loop ------------------------------------------------------------------------------
     def run(self, *, max_jobs: int | None = None, idle_exit: bool = False) -> int:
@@ -100,15 +118,10 @@ class Worker:
         beat.start()
         log.info("worker started", extra={"action": "worker_start", "worker_id": self.worker_id})
         try:
-            while not self.stop.is_set():
-                self._maintenance()
-                if self.run_one():
-                    if max_jobs is not None and self.processed >= max_jobs:
-                        break
-                    continue
-                if idle_exit:
-                    break
-                self.stop.wait(self.poll_interval_s)
+            if self.slots == 1:
+                self._serial(max_jobs, idle_exit)
+            else:
+                self._parallel(max_jobs, idle_exit)
         finally:
             self.stop.set()
             beat.join(timeout=self.heartbeat_interval_s + 1)
@@ -116,20 +129,77 @@ class Worker:
             log.info("worker stopped", extra={"action": "worker_stop", "worker_id": self.worker_id})
         return self.processed
 
+    def _serial(self, max_jobs: int | None, idle_exit: bool) -> None:
+        while not self.stop.is_set():
+            self._maintenance()
+            if self.run_one():
+                if max_jobs is not None and self.processed >= max_jobs:
+                    break
+                continue
+            if idle_exit:
+                break
+            self.stop.wait(self.poll_interval_s)
+
+    def _parallel(self, max_jobs: int | None, idle_exit: bool) -> None:
+        """``slots`` threads claim and run jobs; this one does the maintenance and, on a
+        second stop signal (ShutdownNow), releases the running jobs before leaving."""
+        threads = [
+            threading.Thread(
+                target=self._slot, args=(max_jobs, idle_exit), name=f"job-{i}", daemon=True
+            )
+            for i in range(self.slots)
+        ]
+        for t in threads:
+            t.start()
+        try:
+            while any(t.is_alive() for t in threads):
+                self._maintenance()
+                self.stop.wait(self.poll_interval_s)
+                if self.stop.is_set():  # let the running jobs finish
+                    for t in threads:
+                        t.join(timeout=self.poll_interval_s)
+        except ShutdownNow:
+            for ctx in list(self._running.values()):
+                self.jobs.release(ctx.job.id, self.worker_id)
+                log.warning("job released on shutdown", extra={"job_id": ctx.job.id})
+            raise
+        if self._crash is not None:
+            raise self._crash
+
+    def _slot(self, max_jobs: int | None, idle_exit: bool) -> None:
+        priority.enable_for_this_thread()
+        try:
+            while not self.stop.is_set():
+                with self._count:
+                    if max_jobs is not None and self._started >= max_jobs:
+                        return
+                    self._started += 1
+                if self.run_one():
+                    continue
+                with self._count:
+                    self._started -= 1
+                if idle_exit:
+                    return
+                self.stop.wait(self.poll_interval_s)
+        except BaseException as exc:  # e.g. the database gone: the worker stops, as in serial
+            self._crash = exc
+            self.stop.set()
+
     def run_one(self) -> bool:
         """Claim and run one job; False when none was due."""
         job = self.jobs.claim(self.worker_id, self.registry.names())
         if job is None:
             return False
         self._execute(job)
-        self.processed += 1
+        with self._count:
+            self.processed += 1
         return True
 
     def _execute(self, job: Job) -> None:
         spec = self.registry.get(job.kind)
         assert spec is not None  # only registered kinds are claimed
         ctx = RunContext(self.store, job, self.jobs, self.worker_id)
-        self._current = ctx
+        self._running[threading.get_ident()] = ctx
         extra = {"action": "run", "job_id": job.id, "kind": job.kind, "attempt": job.attempts}
         log.debug("job started", extra=extra)
         start = time.perf_counter()
@@ -147,7 +217,7 @@ class Worker:
             else:
                 log.debug("job done", extra=extra)
         finally:
-            self._current = None
+            self._running.pop(threading.get_ident(), None)
             self.store.stats.observe("job_run", time.perf_counter() - start)
 
     def _record_failure(self, job: Job, exc: Exception, extra: dict[str, Any]) -> None:
@@ -182,11 +252,12 @@ class Worker:
 
     def _heartbeat_loop(self) -> None:
         while not self.stop.wait(self.heartbeat_interval_s):
-            ctx = self._current
+            running = list(self._running.values())
             try:
-                if ctx is not None and not self.jobs.heartbeat(ctx.job.id, self.worker_id):
-                    ctx._lost.set()
-                self.jobs.worker_heartbeat(self.worker_id, ctx.job.id if ctx else None)
+                for ctx in running:
+                    if not self.jobs.heartbeat(ctx.job.id, self.worker_id):
+                        ctx._lost.set()
+                self.jobs.worker_heartbeat(self.worker_id, running[0].job.id if running else None)
             except Exception:  # the database may blink; the next beat retries
                 log.exception("heartbeat failed", extra={"action": "heartbeat"})
 
@@ -195,7 +266,7 @@ def install_signal_handlers(worker: Worker) -> None:
     """First SIGTERM/SIGINT: finish the current job, then exit. Second: release it and exit."""
 
     def handler(signum: int, _frame: FrameType | None) -> None:
-        if worker.stop.is_set() and worker._current is not None:
+        if worker.stop.is_set() and worker.busy:
             raise ShutdownNow
         log.info("stop requested (signal %d)", signum, extra={"action": "signal"})
         worker.stop.set()

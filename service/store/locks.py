@@ -1,8 +1,13 @@
-"""Named leases in MongoDB: one holder at a time, expiring if the holder dies."""
+"""Named leases in MongoDB: one holder at a time, expiring if the holder dies.
+
+Threads of one process (a worker's job slots) first queue on a lock of the process for
+the same name, so only one of them polls the database for the lease and the others wait
+without sending a command (two slots polling every 20 ms sent ~100 commands a second)."""
 
 from __future__ import annotations
 
 import contextlib
+import threading
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -14,6 +19,16 @@ from service.errors import ServiceError
 from service.store.util import ts, utcnow
 
 POLL_S = 0.02
+
+_local_guard = threading.Lock()
+_local: dict[str, threading.RLock] = {}
+
+
+def _process_lock(name: str) -> threading.RLock:
+    """The lock of this process for ``name`` (re-entrant: a thread holding the lease may
+    ask again, as ``try_acquire`` allows its owner)."""
+    with _local_guard:
+        return _local.setdefault(name, threading.RLock())
 
 
 class LockTimeout(ServiceError):
@@ -49,11 +64,17 @@ class LockRepository:
     ) -> Iterator[None]:
         """Hold ``name`` for the block; raises LockTimeout after ``wait_s``."""
         deadline = time.monotonic() + wait_s
-        while not self.try_acquire(name, owner, ttl_s):
-            if time.monotonic() > deadline:
-                raise LockTimeout(f"lock {name} held by another worker for over {wait_s} s")
-            time.sleep(POLL_S)
+        local = _process_lock(name)
+        if not local.acquire(timeout=wait_s):
+            raise LockTimeout(f"lock {name} held by another job for over {wait_s} s")
         try:
-            yield
+            while not self.try_acquire(name, owner, ttl_s):
+                if time.monotonic() > deadline:
+                    raise LockTimeout(f"lock {name} held by another worker for over {wait_s} s")
+                time.sleep(POLL_S)
+            try:
+                yield
+            finally:
+                self.release(name, owner)
         finally:
-            self.release(name, owner)
+            local.release()

@@ -18,8 +18,10 @@ from worker.main import Worker, install_signal_handlers
 
 
 def record(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
-    ctx.store.db["runs"].insert_one({"job": ctx.job.id, "pid": os.getpid()})
+    runs = ctx.store.db["runs"]
+    runs.insert_one({"job": ctx.job.id, "pid": os.getpid(), "began": time.time()})
     time.sleep(float(params.get("sleep_s", 0.0)))
+    runs.update_one({"job": ctx.job.id}, {"$set": {"ended": time.time()}})
     return {"pid": os.getpid()}
 
 
@@ -43,6 +45,7 @@ def main() -> None:
     parser.add_argument("db")
     parser.add_argument("--lease-s", type=float, default=2.0)
     parser.add_argument("--idle-exit", action="store_true")
+    parser.add_argument("--jobs", type=int, default=1, help="job slots")
     args = parser.parse_args()
     client: pymongo.MongoClient[dict[str, Any]] = pymongo.MongoClient(args.uri, tz_aware=True)
     db = client[args.db]
@@ -58,6 +61,7 @@ def main() -> None:
         poll_interval_s=0.05,
         heartbeat_interval_s=args.lease_s / 4,
         maintenance_interval_s=0.5,
+        slots=args.jobs,
     )
     install_signal_handlers(worker)
     worker.run(idle_exit=args.idle_exit)

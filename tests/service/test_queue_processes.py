@@ -1,5 +1,6 @@
 """The queue with real worker processes on the embedded server: exactly-once under
-contention, recovery of a SIGKILLed worker's job, dead-lettering, graceful stop."""
+contention, recovery of a SIGKILLed worker's job, dead-lettering, graceful stop; the same
+with several job slots in one worker."""
 
 from __future__ import annotations
 
@@ -91,3 +92,49 @@ def test_sigterm_lets_the_running_job_finish(wire_uri, wire_db, queue):
     assert proc.wait(20) == 0
     assert queue.get(job.id).state == JobState.DONE
     assert wire_db["workers"].count_documents({}) == 0  # unregistered on the way out
+
+
+def test_a_worker_with_two_slots_runs_two_jobs_at_once(wire_uri, wire_db, queue):
+    ids = [queue.enqueue("record", {"sleep_s": 1.0}).id for _ in range(2)]
+    proc = spawn(wire_uri, wire_db.name, "--idle-exit", "--jobs", "2")
+    assert proc.wait(60) == 0
+    a, b = (wire_db["runs"].find_one({"job": i}) for i in ids)
+    assert a["pid"] == b["pid"]  # one process ...
+    assert a["began"] < b["ended"] and b["began"] < a["ended"]  # ... both jobs at once
+    assert queue.count_by_state()["done"] == 2
+
+
+def test_slots_share_100_jobs_exactly_once(wire_uri, wire_db, queue):
+    ids = [queue.enqueue("record", {"n": i}).id for i in range(100)]
+    procs = [spawn(wire_uri, wire_db.name, "--idle-exit", "--jobs", "3") for _ in range(2)]
+    for proc in procs:
+        assert proc.wait(120) == 0
+    assert sorted(r["job"] for r in wire_db["runs"].find({}, {"job": 1})) == sorted(ids)
+    assert queue.count_by_state()["done"] == 100
+
+
+def test_sigterm_lets_every_running_slot_finish(wire_uri, wire_db, queue):
+    ids = [queue.enqueue("record", {"sleep_s": 1.5}).id for _ in range(2)]
+    proc = spawn(wire_uri, wire_db.name, "--jobs", "2")
+    wait_until(lambda: wire_db["runs"].count_documents({}) == 2)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(20) == 0
+    assert [queue.get(i).state for i in ids] == [JobState.DONE, JobState.DONE]
+    assert wire_db["workers"].count_documents({}) == 0
+
+
+def test_second_sigterm_releases_the_running_slots(wire_uri, wire_db, queue):
+    ids = [queue.enqueue("hang_once").id for _ in range(2)]
+    proc = spawn(wire_uri, wire_db.name, "--jobs", "2")
+    try:
+        wait_until(lambda: wire_db["runs"].count_documents({}) == 2)
+        proc.send_signal(signal.SIGTERM)
+        time.sleep(0.3)
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    for i in ids:  # given back at once, without waiting for the lease, and no attempt spent
+        job = queue.get(i)
+        assert job.state == JobState.QUEUED and job.attempts == 0

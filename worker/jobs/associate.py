@@ -5,6 +5,7 @@ class edges; then the graph update. Runs under the map's lock."""
 
 from __future__ import annotations
 
+import threading
 import time
 import zlib
 from collections import OrderedDict
@@ -93,28 +94,33 @@ class FrameClouds:
     a worker aligns new frames with the same neighbouring frames again and again. A frame
     holds about 4,000 points over its two stages (~0.2 MB); with 48 frames, reloading
     evicted ones was 4% of an office worker's time (a session there is 38 frames, and a
-    new frame is aligned with frames of earlier sessions)."""
+    new frame is aligned with frames of earlier sessions). Shared by a worker's job slots."""
 
     def __init__(self, params: IcpParams, capacity: int = 128) -> None:
         self.params = params
         self.capacity = capacity
         self._items: OrderedDict[str, PreparedCloud] = OrderedDict()
+        self._lock = threading.Lock()
 
     def put(self, frame_id: str, cloud: np.ndarray) -> PreparedCloud:
         prepared = PreparedCloud(cloud, self.params)
-        self._items[frame_id] = prepared
-        self._items.move_to_end(frame_id)
-        while len(self._items) > self.capacity:
-            self._items.popitem(last=False)
+        with self._lock:
+            self._items[frame_id] = prepared
+            self._items.move_to_end(frame_id)
+            while len(self._items) > self.capacity:
+                self._items.popitem(last=False)
         return prepared
 
     def clear(self) -> None:
-        self._items.clear()
+        with self._lock:
+            self._items.clear()
 
     def get(self, store: Store, frame_id: str) -> PreparedCloud | None:
-        if frame_id in self._items:
-            self._items.move_to_end(frame_id)
-            return self._items[frame_id]
+        with self._lock:
+            held = self._items.get(frame_id)
+            if held is not None:
+                self._items.move_to_end(frame_id)
+                return held
         frame = store.frames.get(frame_id)
         blob = frame.icp_cloud_blob if frame else None
         if not blob:
@@ -126,37 +132,42 @@ class DescriptorCache:
     """Descriptor fields (stored bytes) of earlier segments, least recently used dropped
     beyond ``max_bytes``. They never change once written, and a worker reads the same
     candidates frame after frame: on the office world each was read about ten times, at
-    about 0.35 ms a document on the embedded database."""
+    about 0.35 ms a document on the embedded database. Shared by a worker's job slots."""
 
     def __init__(self, max_bytes: int = 64 << 20) -> None:
         self.max_bytes = max_bytes
         self._items: OrderedDict[str, dict[str, bytes]] = OrderedDict()
         self._bytes = 0
+        self._lock = threading.Lock()
 
     def clear(self) -> None:
-        self._items.clear()
-        self._bytes = 0
+        with self._lock:
+            self._items.clear()
+            self._bytes = 0
 
     def fetch(self, store: Store, ids: list[str], fields: tuple[str, ...]) -> dict[str, Any]:
         """{segment id: {field: bytes}} for ``ids``, reading only what is not held."""
         out: dict[str, dict[str, bytes]] = {}
         missing = []
-        for i in ids:
-            held = self._items.get(i)
-            if held is not None and all(f in held for f in fields):
-                self._items.move_to_end(i)
-                out[i] = held
-            else:
-                missing.append(i)
-        for i, doc in store.segments.descriptors(missing, fields).items():
-            entry = self._items.pop(i, {})
-            self._bytes -= sum(len(v) for v in entry.values())
-            entry.update({f: bytes(doc[f]) for f in fields if f in doc})
-            self._items[i] = out[i] = entry
-            self._bytes += sum(len(v) for v in entry.values())
-        while self._bytes > self.max_bytes and self._items:
-            _, dropped = self._items.popitem(last=False)
-            self._bytes -= sum(len(v) for v in dropped.values())
+        with self._lock:
+            for i in ids:
+                held = self._items.get(i)
+                if held is not None and all(f in held for f in fields):
+                    self._items.move_to_end(i)
+                    out[i] = held
+                else:
+                    missing.append(i)
+        read = store.segments.descriptors(missing, fields).items()  # outside the lock
+        with self._lock:
+            for i, doc in read:
+                entry = dict(self._items.pop(i, {}))
+                self._bytes -= sum(len(v) for v in entry.values())
+                entry.update({f: bytes(doc[f]) for f in fields if f in doc})
+                self._items[i] = out[i] = entry
+                self._bytes += sum(len(v) for v in entry.values())
+            while self._bytes > self.max_bytes and self._items:
+                _, dropped = self._items.popitem(last=False)
+                self._bytes -= sum(len(v) for v in dropped.values())
         return out
 
 

@@ -1,9 +1,11 @@
 """``process_frame``: the discovery pipeline of Mason 2014 for one stored frame.
 
-decode -> map-frame geometry -> plane observations -> global plane state (under the map
-lock) -> segments -> descriptors -> stored segments -> association + graph (under the map
-lock) -> frame summary. Idempotent: a processed frame is skipped; a re-run after a crash
-rewrites the same segment documents and does not attach a segment twice.
+decode -> map-frame geometry -> plane observations -> global plane state (under the map's
+plane lock) -> segments -> descriptors -> stored segments -> association + graph (under the
+map lock) -> frame summary. Two locks, because nothing in the graph reads the plane state:
+one job's planes need not wait for another's association. Idempotent: a processed frame is
+skipped; a re-run after a crash rewrites the same segment documents and does not attach a
+segment twice.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from service.queue.registry import JobContext
 from service.store import Store
 from service.store.locks import LockTimeout
 from service.store.util import utcnow
+from worker import priority
 from worker.association import ClassThresholds, HistogramMatcher
 from worker.cloud import bounding_box
 from worker.geometry import depth_grid, depth_to_metres, pose_matrix
@@ -148,7 +151,7 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
     ctx.progress(0.2, "planes")
     with timer.stage("planes"):
         observations = observe_planes(geom, config)
-        with store.locks.hold(lock, owner, ttl_s=MAP_LOCK_TTL_S):
+        with store.locks.hold(f"planes:{frame.map_id}", owner, ttl_s=MAP_LOCK_TTL_S):
             planes = [plane_from_doc(d) for d in store.planes.for_map(frame.map_id)]
             update = update_plane_state(
                 planes, observations, lambda: store.counters.next("plane"), config
@@ -175,7 +178,7 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
         store.segments.upsert_many(docs)
     ctx.progress(0.6, "association")
     with timer.stage("association"):
-        with graph_lock(store, lock, owner) as graph:
+        with graph_lock(store, lock, owner) as graph, priority.urgent():  # others wait on it
             associator = Associator(
                 graph,
                 frame,
