@@ -5,7 +5,14 @@ workers, not more threads. Left alone, OpenBLAS, OpenMP (Open3D) and OpenCV each
 thread per core, and on a small machine shared with the API and the database those threads
 wait on each other: a (76,800 x 3) @ (3 x 3) product took 3.0 ms with two BLAS threads and
 1.5 ms with one while another process kept the second core busy (this 2-core machine,
-docs/benchmarks.md, fifth stop)."""
+docs/benchmarks.md, fifth stop).
+
+Open3D 0.20 runs its parallel loops (normals, among others) on oneTBB, which reads no
+environment variable: it sizes its pool from the cores the process may use when it
+starts. So the pool is started while the process is allowed ``threads`` cores, and the
+process gets all of them back at once. Before, a worker's normals took a second core
+(200 estimations of 4,400 normals: 3.9 s wall, 6.9 s CPU over two threads; one thread:
+6.6 s CPU), which the database and the API were to have."""
 
 from __future__ import annotations
 
@@ -25,12 +32,31 @@ _THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def limit_native_threads(threads: int) -> None:
-    """Cap BLAS, OpenMP and OpenCV at ``threads`` threads in this process: the libraries
-    loaded already through threadpoolctl, those loaded later through the environment (so
-    call it before importing the perception modules)."""
+    """Cap BLAS, OpenMP, OpenCV and Open3D's TBB at ``threads`` threads in this process:
+    the libraries loaded already through threadpoolctl, those loaded later through the
+    environment (so call it before importing the perception modules), TBB by starting it
+    here (see the module docstring)."""
     if threads < 1:
         raise ValueError("threads must be at least 1")
     for name in _THREAD_ENV:
         os.environ[name] = str(threads)
     _held[:] = [threadpool_limits(limits=threads)]
     cv2.setNumThreads(threads)
+    _start_tbb(threads)
+
+
+def _start_tbb(threads: int) -> None:
+    """Start Open3D's TBB pool with ``threads`` cores allowed (Linux), then allow all."""
+    cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    narrowed = len(cores) > threads
+    if narrowed:
+        os.sched_setaffinity(0, set(cores[:threads]))
+    try:
+        import numpy as np
+        import open3d as o3d
+
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.eye(3)))
+        cloud.estimate_normals()  # a parallel loop: the pool starts now
+    finally:
+        if narrowed:
+            os.sched_setaffinity(0, set(cores))
