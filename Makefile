@@ -52,9 +52,13 @@ DATA    ?= ../shared/data
 MOSD    ?= $(DATA)/mosd-learn
 KITCHEN ?= $(DATA)/kitchen
 
+# the core the one-core office runs pin their worker to (the rest of the service: the others)
+WORKER_CORE ?= $(shell $(PYTHON) -c "import os; print(max(os.sched_getaffinity(0)))")
+
 bench-discovery: install
 	$(BIN)/objectworld bench discovery tiny
-	$(BIN)/objectworld bench discovery office --workers 1
+	$(BIN)/objectworld bench discovery office --workers 1 --worker-jobs 1 --worker-cores $(WORKER_CORE)
+	$(BIN)/objectworld bench discovery office --workers 1 --worker-jobs 3 --worker-cores $(WORKER_CORE)
 
 bench-real: install
 	$(BIN)/objectworld bench segmentation mosd $(MOSD)
