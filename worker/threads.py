@@ -1,11 +1,11 @@
 """How many cores one worker process uses for its native code.
 
-A worker runs one job at a time and is meant to take one core: scale out with more
-workers, not more threads. Left alone, OpenBLAS, OpenMP (Open3D) and OpenCV each start a
-thread per core, and on a small machine shared with the API and the database those threads
-wait on each other: a (76,800 x 3) @ (3 x 3) product took 3.0 ms with two BLAS threads and
-1.5 ms with one while another process kept the second core busy (this 2-core machine,
-docs/benchmarks.md, fifth stop).
+A worker is meant to take one core (its job slots, worker/main.py, take turns on it):
+scale out with more workers, not more native threads. Left alone, OpenBLAS, OpenMP and
+OpenCV each start a thread per core, and on a small machine shared with the API and the
+database those threads wait on each other: a (76,800 x 3) @ (3 x 3) product took 3.0 ms
+with two BLAS threads and 1.5 ms with one while another process kept the second core busy
+(this 2-core machine, docs/benchmarks.md, fifth stop).
 
 Open3D 0.20 runs its parallel loops (normals, among others) on oneTBB, which reads no
 environment variable: it sizes its pool from the cores the process may use when it
