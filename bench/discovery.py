@@ -177,22 +177,14 @@ def run(
     inst_only = association_score(pred_inst, gt_inst, gt_cls)
     runs = sum(s.icp_runs for s in summaries if s)
     hits = sum(s.icp_cache_hits for s in summaries if s)
-    durations = [
-        (j.finished_at - j.started_at).total_seconds()
-        for j in jobs
-        if j.finished_at and j.started_at
-    ]
+    spans = [(j.started_at, j.finished_at) for j in jobs if j.finished_at and j.started_at]
+    durations = [(f - b).total_seconds() for b, f in spans]
     # jobs begun after the last POST: the worker no longer shares the cores with the API's
     # uploads (nor, rendering live, with the simulator), only with the database serving it
-    alone = [
-        (j.finished_at - j.started_at).total_seconds()
-        for j in jobs
-        if j.finished_at and j.started_at and j.started_at >= patrol_done
-    ]
+    alone = [(f - b).total_seconds() for b, f in spans if b >= patrol_done]
     cpu = [s.cpu_ms / 1000 for s in summaries if s and s.cpu_ms is not None]
     # the workers' throughput while they had frames: from the first job begun to the last
     # done (with several job slots a job's own time is its latency, not the throughput)
-    spans = [(j.started_at, j.finished_at) for j in jobs if j.finished_at and j.started_at]
     busy = (max(f for _, f in spans) - min(b for b, _ in spans)).total_seconds() if spans else 0
     stages: dict[str, list[float]] = defaultdict(list)
     for s in summaries:

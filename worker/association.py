@@ -393,7 +393,7 @@ class HistogramMatcher:
         self.max_bytes = max_bytes
         self._prepared: OrderedDict[tuple[str, int], PreparedCrop] = OrderedDict()
         self._bytes = 0
-        self._lock = threading.RLock()
+        self._lock = threading.Lock()
 
     def clear(self) -> None:
         with self._lock:

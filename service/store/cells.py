@@ -9,6 +9,8 @@ from typing import Any
 from pymongo import UpdateOne
 from pymongo.database import Database
 
+from service.store.util import find_ids
+
 #: Segments remembered per cell (the most recent). A static object seen a thousand times
 #: is still found: its latest sightings are in its cells.
 SEGMENTS_PER_CELL = 24
@@ -44,10 +46,7 @@ class CellRepository:
         prefix = len(map_id) + 1
         return {
             int(doc["_id"][prefix:]): list(doc.get("segs") or [])
-            for doc in self._col.find(
-                {"_id": {"$in": [_cell_id(map_id, c) for c in cells]}},
-                batch_size=max(len(cells), 1),
-            )
+            for doc in find_ids(self._col, [_cell_id(map_id, c) for c in cells])
         }
 
     def lookup(self, map_id: str, cells: list[int]) -> set[str]:

@@ -7,7 +7,7 @@ from typing import Any
 
 from pymongo.database import Database
 
-from service.store.util import Write, apply_all, ts, utcnow
+from service.store.util import Write, apply_all, find_ids, ts, utcnow
 
 
 def cache_key(frame_a: str, frame_b: str, params_key: str) -> str:
@@ -56,8 +56,7 @@ class IcpCacheRepository:
         keys = {cache_key(frame, o, params_key): o for o in others}
         if not keys:
             return {}
-        found = self._col.find({"_id": {"$in": list(keys)}}, batch_size=len(keys))
-        return {keys[d["_id"]]: d for d in found}
+        return {keys[d["_id"]]: d for d in find_ids(self._col, list(keys))}
 
     def put_many(self, entries: list[dict[str, Any]]) -> None:
         """Store alignments made by ``entry`` in one write (first writer wins)."""

@@ -15,7 +15,7 @@ from typing import Any
 from pymongo.database import Database
 
 from service.store.graph import SLOTS, Slot
-from service.store.util import Write, apply_all, ts, update_matching, utcnow
+from service.store.util import Write, apply_all, find_ids, ts, update_matching, utcnow
 
 MAX_ALIAS_DEPTH = 64
 #: ``alias_of`` of a live id. Not null: nx-27017 0.8.1 answers null queries inconsistently
@@ -56,9 +56,7 @@ class _Aggregate:
 
     def many(self, obj_ids: list[int]) -> list[dict[str, Any]]:
         """The documents of these ids (aliases as they are), in one query."""
-        if not obj_ids:
-            return []
-        return list(self._col.find({"_id": {"$in": obj_ids}}, batch_size=len(obj_ids)))
+        return find_ids(self._col, obj_ids)
 
     def resolve(
         self, obj_id: int, get: Callable[[int], dict[str, Any] | None] | None = None

@@ -17,7 +17,7 @@ from pymongo import UpdateOne
 from pymongo.database import Database
 
 from service.store.graph import SLOTS, Slot
-from service.store.util import Write, apply_all, update_matching
+from service.store.util import Write, apply_all, find_ids, update_matching
 
 #: Light fields that choose candidates, before their descriptors are fetched.
 SELECTION_FIELDS = (
@@ -183,12 +183,7 @@ class SegmentRepository:
         light fields were already read (the embedded database's cost is per document)."""
         if not ids or not fields:
             return {}
-        return {
-            d["_id"]: d
-            for d in self._descriptors.find(
-                {"_id": {"$in": ids}}, dict.fromkeys(fields, 1), batch_size=len(ids)
-            )
-        }
+        return {d["_id"]: d for d in find_ids(self._descriptors, ids, dict.fromkeys(fields, 1))}
 
     def by_frame(self, frame_id: str, *, public: bool = True) -> list[dict[str, Any]]:
         projection = PUBLIC_EXCLUDE if public else None
@@ -205,8 +200,7 @@ class SegmentRepository:
             return []
         # the light documents whole: nx-27017 projects by copying each whole document, so
         # a projection made these reads slower there (100 documents: 24 against 18 ms)
-        # all in the first reply (by default it holds 101 and a getMore brings the rest)
-        docs = [self._out(d) for d in self._col.find({"_id": {"$in": ids}}, batch_size=len(ids))]
+        docs = [self._out(d) for d in find_ids(self._col, ids)]
         heavy = tuple(f for f in fields if f in DESCRIPTOR_FIELDS)
         if heavy and docs:
             extra = self.descriptors([d["_id"] for d in docs], heavy)

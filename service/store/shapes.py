@@ -21,6 +21,8 @@ from typing import Any
 from pymongo import UpdateOne
 from pymongo.database import Database
 
+from service.store.util import find_ids
+
 #: Bucket width in log-size: one bucket per factor 1/0.84 (the paper's default V).
 BUCKET = -math.log(0.84)
 SEGMENTS_PER_BUCKET = 16
@@ -102,6 +104,6 @@ class ShapeIndexRepository:
             return [[] for _ in dims]
         found = {
             doc["_id"]: [_decode(str(item)) for item in doc.get("segs") or []]
-            for doc in self._col.find({"_id": {"$in": every}}, {"segs": 1}, batch_size=len(every))
+            for doc in find_ids(self._col, every, {"segs": 1})
         }
         return [[e for i in ids for e in found.get(i, ())] for ids in wanted]

@@ -58,6 +58,16 @@ def as_utc(value: datetime) -> datetime:
     return value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
 
 
+def find_ids(
+    col: Collection[dict[str, Any]], ids: list[Any], projection: Any = None
+) -> list[dict[str, Any]]:
+    """The documents with these ids, in one reply: a cursor's first batch holds 101 by
+    default and a getMore brings the rest, one more round trip for larger reads."""
+    if not ids:
+        return []
+    return list(col.find({"_id": {"$in": ids}}, projection, batch_size=len(ids)))
+
+
 def update_matching(col: Any, field: str, values: list[Any], update: dict[str, Any]) -> int:
     """``update_many`` on documents whose ``field`` equals one of ``values``, via their ids.
 
