@@ -49,9 +49,11 @@ def cmd_api(args: argparse.Namespace, settings: Settings) -> int:
 
 
 def cmd_worker(args: argparse.Namespace, settings: Settings) -> int:
+    from worker.memory import keep_freed_memory
     from worker.threads import limit_native_threads
 
     limit_native_threads(settings.worker_threads)  # before the perception code loads
+    keep_freed_memory()
     from migrations.runner import pending
     from service.db import open_database
     from service.queue.manager import JobManager

@@ -1,0 +1,44 @@
+"""Keep a worker's freed memory for its next frame instead of handing it back to the kernel.
+
+A frame's arrays are large and short-lived (a point image, its normals, masks, the
+temporaries of every step), and a job slot's thread allocates from an arena of its own.
+With glibc's defaults those blocks went back to the kernel when freed, and each frame
+faulted in and zeroed the same pages again: making one frame's geometry in a thread
+took about 3,700 page faults, 15 with the thresholds below (tests/worker/test_memory.py).
+On the office world with three slots the worker's system time went from 2.7 to 1.9 s
+(two runs each); its peak resident size from 599-605 to 611-620 MiB
+(docs/benchmarks.md, eighth stop).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import logging
+
+log = logging.getLogger(__name__)
+
+#: mallopt parameters (glibc malloc.h)
+_M_TRIM_THRESHOLD = -1
+_M_MMAP_THRESHOLD = -3
+#: blocks below this come from the heap (glibc's ceiling for it on 64-bit systems) ...
+MMAP_THRESHOLD_BYTES = 32 << 20
+#: ... and up to this much free memory at its top stays with the process
+TRIM_THRESHOLD_BYTES = 256 << 20
+
+
+def keep_freed_memory() -> bool:
+    """Raise glibc's mmap and trim thresholds for this process; False (and nothing done)
+    where the C library is not glibc."""
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        log.debug("no mallopt in the C library: malloc thresholds left as they are")
+        return False
+    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+    mallopt.restype = ctypes.c_int
+    ok = mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES) == 1
+    ok = mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES) == 1 and ok
+    return ok
