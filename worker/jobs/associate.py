@@ -81,12 +81,19 @@ def _spread(docs: list[dict[str, Any]], n: int) -> list[dict[str, Any]]:
     return [docs[round(k * (len(docs) - 1) / (n - 1))] for k in range(n)]
 
 
+#: An ICP cloud blob: this tag, then float32 x, y, z per point. zlib (level 1), used before,
+#: made it 11% smaller (80 against 90 KiB a frame on the office world) for 2.5 ms a frame.
+CLOUD_TAG = b"OWC1"
+
+
 def encode_cloud(points: np.ndarray) -> bytes:
-    return zlib.compress(np.asarray(points, dtype="<f4").tobytes(), 1)
+    return CLOUD_TAG + np.asarray(points, dtype="<f4").tobytes()
 
 
 def decode_cloud(blob: bytes) -> np.ndarray:
-    return np.frombuffer(zlib.decompress(blob), dtype="<f4").reshape(-1, 3)
+    """Points of a blob from ``encode_cloud``, or of an older zlib-compressed one."""
+    raw = blob[len(CLOUD_TAG) :] if blob.startswith(CLOUD_TAG) else zlib.decompress(blob)
+    return np.frombuffer(raw, dtype="<f4").reshape(-1, 3)
 
 
 class FrameClouds:
@@ -483,8 +490,9 @@ class Associator:
             histogram = gain = None
             if same:  # ... and they must look alike (see INSTANCE_MAX_HISTOGRAM)
                 histogram = self.matcher.distance(
-                    d.crop, d.pixels_per_metre, c.crop, c.pixels_per_metre, key_a=seg_id, key_b=c.id
-                )
+                    d.crop, d.pixels_per_metre, c.load_crop, c.pixels_per_metre,
+                    key_a=seg_id, key_b=c.id,
+                )  # fmt: skip
                 shared = min(a_in_b / max(a_voxels, 1), b_in_a / max(len(c.voxels), 1))
                 strong = shared >= STRONG_OVERLAP
                 gate = INSTANCE_MAX_HISTOGRAM_STRONG if strong else INSTANCE_MAX_HISTOGRAM
@@ -557,7 +565,7 @@ class Associator:
                 d.pixels_per_metre,
                 d.dims_tuple,
                 d.vfh,
-                c.crop,
+                c.load_crop,
                 c.pixels_per_metre,
                 c.dims,
                 c.vfh,
@@ -627,7 +635,7 @@ class Associator:
         key = f"{seg_id}@{gain:.2f}"
         crop = with_gain(d.crop, round(gain, 2))
         return self.matcher.distance(
-            crop, d.pixels_per_metre, c.crop, c.pixels_per_metre, key_a=key, key_b=c.id
+            crop, d.pixels_per_metre, c.load_crop, c.pixels_per_metre, key_a=key, key_b=c.id
         )
 
     def flush(self) -> None:
