@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import threading
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -310,24 +311,25 @@ class PreparedCrop:
 
     @property
     def integral(self) -> np.ndarray:
-        """(K, H + 1, W + 1) summed-area tables of the soft-binned pixels, bin by bin."""
+        """(H + 1, W + 1, K) summed-area tables of the soft-binned pixels, a channel a bin."""
         if self._integral is None:
             yy, xx = np.nonzero(self.mask)
             index, weight = soft_bins(self.crop[yy, xx, :3])
+            k = len(self.bins)
             slot = np.full(HIST_BINS**3, -1)
-            slot[self.bins] = np.arange(len(self.bins))
-            hw = self.mask.size
-            flat = slot[index] * hw + (yy * self.mask.shape[1] + xx)[:, None]
-            used = slot[index] >= 0  # bins of (near) zero total weight are left out
-            counts = np.bincount(flat[used], weight[used], minlength=len(self.bins) * hw)
-            layers = counts.astype(np.float32).reshape(len(self.bins), *self.mask.shape)
+            slot[self.bins] = np.arange(k)
             h, w = self.mask.shape
-            integral = np.zeros((len(self.bins), h + 1, w + 1), dtype=np.float32)
-            # in place: the same sums without two (K, H, W) temporaries (0.64 against 1.09 ms
-            # for 30 bins of 64 x 60)
-            np.cumsum(layers, axis=1, out=layers)
-            np.cumsum(layers, axis=2, out=integral[:, 1:, 1:])
-            self._integral = integral
+            flat = (yy * w + xx)[:, None] * k + slot[index]
+            used = slot[index] >= 0  # bins of (near) zero total weight are left out
+            counts = np.bincount(flat[used], weight[used], minlength=h * w * k)
+            layers = counts.astype(np.float32).reshape(h, w, k)
+            if k == 0:
+                self._integral = np.zeros((h + 1, w + 1, 0), dtype=np.float32)
+            else:
+                # OpenCV's summed-area table over K channels at once: 94 us against 648 us
+                # for numpy's two cumulative sums, 30 bins of 64 x 60 (float32 either way)
+                table = cv2.integral(layers, sdepth=cv2.CV_32F)
+                self._integral = table.reshape(h + 1, w + 1, k)
         return self._integral
 
     @property
@@ -368,10 +370,19 @@ def _prepare(crop: np.ndarray, scale: float, max_side: int) -> PreparedCrop:
     return PreparedCrop(crop, histogram.astype(np.float32))
 
 
+#: An RGBA crop, or a function returning it (see ``HistogramMatcher.distance``).
+CropSource = np.ndarray | Callable[[], np.ndarray]
+
+
+def _pixels(crop: CropSource) -> np.ndarray:
+    return crop() if callable(crop) else crop
+
+
 def _box_hist(
     integral: np.ndarray, y0: np.ndarray, x0: np.ndarray, y1: np.ndarray, x1: np.ndarray
 ) -> np.ndarray:
-    return integral[:, y1, x1] - integral[:, y0, x1] - integral[:, y1, x0] + integral[:, y0, x0]
+    """(K, windows) histograms of the windows [y0, y1) x [x0, x1) from (H+1, W+1, K) tables."""
+    return (integral[y1, x1] - integral[y0, x1] - integral[y1, x0] + integral[y0, x0]).T
 
 
 class HistogramMatcher:
@@ -402,18 +413,18 @@ class HistogramMatcher:
             self._prepared.clear()
             self._bytes = 0
 
-    def _get(self, key: str | None, crop: np.ndarray, scale: float) -> PreparedCrop:
+    def _get(self, key: str | None, crop: CropSource, scale: float) -> PreparedCrop:
         level = round(-SCALE_STEPS_PER_OCTAVE * np.log2(scale)) if scale < 1.0 else 0
         scale = 2.0 ** (-level / SCALE_STEPS_PER_OCTAVE)
         if key is None:
-            return _prepare(crop, scale, self.max_side_px)
+            return _prepare(_pixels(crop), scale, self.max_side_px)
         slot = (key, level)
         with self._lock:
             found = self._prepared.get(slot)
             if found is not None:
                 self._prepared.move_to_end(slot)
                 return found
-        prepared = _prepare(crop, scale, self.max_side_px)
+        prepared = _prepare(_pixels(crop), scale, self.max_side_px)
         with self._lock:
             found = self._prepared.get(slot)  # prepared meanwhile by another thread
             if found is not None:
@@ -443,15 +454,17 @@ class HistogramMatcher:
 
     def distance(
         self,
-        crop_a: np.ndarray,
+        crop_a: CropSource,
         ppm_a: float,
-        crop_b: np.ndarray,
+        crop_b: CropSource,
         ppm_b: float,
         *,
         key_a: str | None = None,
         key_b: str | None = None,
     ) -> float:
-        """Sliding-window colour-histogram distance between two RGBA segment crops.
+        """Sliding-window colour-histogram distance between two RGBA segment crops (each
+        the pixels, or a function giving them, called only where that crop is not held
+        prepared at the scale needed: a stored candidate's crop need not be decoded).
 
         ``ppm_*`` is each crop's pixels per metre at the segment (focal length x crop scale
         / viewing depth). The nearer, finer crop is first scaled down to the other's
@@ -519,11 +532,11 @@ def class_scores(
     matcher: HistogramMatcher | None,
     key_a: str | None,
     key_b: str | None,
-    crop_a: np.ndarray,
+    crop_a: CropSource,
     ppm_a: float,
     dims_a: tuple[float, float, float],
     vfh_a: np.ndarray,
-    crop_b: np.ndarray,
+    crop_b: CropSource,
     ppm_b: float,
     dims_b: tuple[float, float, float],
     vfh_b: np.ndarray,

@@ -223,6 +223,31 @@ def test_the_matcher_builds_integrals_only_for_the_swept_crop_and_bounds_its_mem
     assert tight._bytes == sum(p.nbytes for p in tight._prepared.values())
 
 
+def test_the_matcher_decodes_a_stored_crop_only_when_it_holds_no_preparation_of_it():
+    big = _crop((30, 120, 30), w=60, h=40, pattern=True)
+    small = _crop((30, 120, 30), w=20, h=15)
+    loads: list[int] = []
+
+    def load_big() -> np.ndarray:
+        loads.append(1)
+        return big
+
+    expected = histogram_distance(small, 500.0, big, 500.0)
+    matcher = HistogramMatcher()
+    assert matcher.distance(small, 500.0, load_big, 500.0, key_a="s", key_b="b") == expected
+    assert len(loads) == 1  # prepared once ...
+    assert matcher.distance(small, 500.0, load_big, 500.0, key_a="s", key_b="b") == expected
+    assert len(loads) == 1  # ... and then held: not decoded again
+    # at another scale it is prepared (and so loaded) again
+    matcher.distance(small, 1000.0, load_big, 500.0, key_a="s2", key_b="b")
+    assert len(loads) == 1  # the smaller one is scaled, the larger one kept at its level
+    matcher.distance(small, 250.0, load_big, 500.0, key_a="s3", key_b="b")
+    assert len(loads) == 2
+    # without a key nothing is held: every call loads
+    HistogramMatcher().distance(small, 500.0, load_big, 500.0)
+    assert len(loads) == 3
+
+
 def test_descriptor_cache_reads_each_document_once_and_keeps_within_its_bound():
     from worker.jobs.associate import DescriptorCache
 

@@ -183,6 +183,12 @@ class Candidate:
     def crop(self) -> np.ndarray:
         return decode_crop(self._field("crop"))
 
+    def load_crop(self) -> np.ndarray:
+        """``crop``, as a function to hand the histogram matcher, which decodes a crop only
+        where it holds no preparation of it: on the office world 13 crops a frame (0.09 ms
+        each), where decoding every candidate's took about 3 ms a frame in a profile."""
+        return self.crop
+
 
 def candidate(doc: dict[str, Any], store: Store | None = None) -> Candidate:
     dims = doc["dims"]
