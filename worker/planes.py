@@ -244,6 +244,26 @@ def merge_planes(survivor: PlaneState, other: PlaneState) -> PlaneState:
     )
 
 
+def xy_bounds(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(min, max) of the points' x and y; None when there are none or some are not finite.
+
+    A map holds every plane the robot has seen (12 on the office world, and it grows with
+    the building) and a frame sees one to three of them: a plane whose box misses these
+    bounds holds none of the points and is skipped before the passes over every point,
+    so a frame's cost does not grow with the map (the same segments on the office frames;
+    the time saved there, about a millisecond a frame, is within the noise)."""
+    if not len(xyz):
+        return None
+    xy = xyz[:, :2]
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    return (lo, hi) if np.isfinite(lo).all() and np.isfinite(hi).all() else None
+
+
+def boxes_meet(lo_a: np.ndarray, hi_a: np.ndarray, lo_b: np.ndarray, hi_b: np.ndarray) -> bool:
+    """Whether two closed axis-aligned boxes share a point."""
+    return bool(np.all(lo_a <= hi_b) and np.all(lo_b <= hi_a))
+
+
 def supporting_plane_index(
     xyz: np.ndarray,
     planes: list[PlaneState],
@@ -259,9 +279,12 @@ def supporting_plane_index(
     above = np.full(len(xyz), np.nan)
     x, y, z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
     order = sorted(range(len(planes)), key=lambda i: planes[i].height)
+    bounds = xy_bounds(xyz)
     for i in order:  # ascending: a higher plane overrides a lower one
         plane = planes[i]
         lo, hi = plane.hull.min(axis=0) + margin_m, plane.hull.max(axis=0) - margin_m
+        if bounds is not None and not boxes_meet(lo, hi, *bounds):
+            continue  # no point in its box: skipped before the passes over every point
         idx = np.flatnonzero((x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1]))
         if not len(idx):
             continue

@@ -34,7 +34,14 @@ import numpy as np
 from worker.clustering.graph import components
 from worker.descriptors import pixel_box
 from worker.geometry import dot3, finite3, norm3
-from worker.planes import PlaneState, depth_sigma_m, plane_z, supporting_plane_index
+from worker.planes import (
+    PlaneState,
+    boxes_meet,
+    depth_sigma_m,
+    plane_z,
+    supporting_plane_index,
+    xy_bounds,
+)
 from worker.polygons import boundary_distance, inside_convex
 
 #: How far a tilted plane's surface may lie from its height at the anchor over its hull
@@ -548,8 +555,11 @@ def reach_from_camera_side(
         )
     near = np.zeros(len(todo), dtype=bool)
     q = xyz[todo]
+    bounds = xy_bounds(q)
     for p in planes:  # within reach of the plane's box, above it
         lo, hi = p.hull.min(axis=0) - reach_m, p.hull.max(axis=0) + reach_m
+        if bounds is not None and not boxes_meet(lo, hi, *bounds):
+            continue
         box = np.flatnonzero(
             (q[:, 0] >= lo[0]) & (q[:, 0] <= hi[0]) & (q[:, 1] >= lo[1]) & (q[:, 1] <= hi[1])
         )
