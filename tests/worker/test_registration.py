@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from tests.helpers.scenes import BOX, RED_MUG, render, table_world
 from worker.geometry import pose_matrix
@@ -21,7 +22,12 @@ def _cloud(shot, pose):
     return pts[np.isfinite(pts).all(axis=1)]
 
 
-def test_icp_recovers_a_known_pose_error():
+@pytest.mark.parametrize(
+    "params",
+    [IcpParams(), IcpParams(relative_change=(1e-4,)), IcpParams(relative_change=(1e-6, 1e-6))],
+    ids=["default", "one-for-all-stages", "tight"],
+)
+def test_icp_recovers_a_known_pose_error(params):
     world = table_world({"box": BOX, "mug": RED_MUG})
     objects = {1: (0, 2.4, 1.9, 20.0), 2: (1, 2.75, 2.2, 0.0)}
     # two visits from nearby viewpoints, different sensor noise
@@ -33,7 +39,7 @@ def test_icp_recovers_a_known_pose_error():
     source = _cloud(b, error @ b.pose)
     target = _cloud(a, a.pose)
     centres = np.array([[2.4, 1.9, 0.9], [2.75, 2.2, 0.8]])
-    result = register(source, target, IcpParams(), centres=centres)
+    result = register(source, target, params, centres=centres)
     assert result.accepted
     residual = result.transform @ error  # should be the identity
     angle = np.degrees(np.arccos(np.clip((np.trace(residual[:3, :3]) - 1) / 2, -1, 1)))
@@ -74,3 +80,18 @@ def test_the_fine_stage_takes_every_nth_point_of_a_large_source_region():
     small = prepared.around(1, centres, 0.1, max_points=1000)
     assert len(small.points) == len(prepared.around(1, centres, 0.1).points)  # all kept
     assert IcpParams(source_points=(0, 0)).key() != params.key()  # another cache entry
+    assert IcpParams(relative_change=(1e-4, 1e-4)).key() != params.key()
+
+
+def test_cloud_blobs_round_trip_and_older_compressed_blobs_still_read():
+    import zlib
+
+    from worker.jobs.associate import CLOUD_TAG, decode_cloud, encode_cloud
+
+    points = np.random.default_rng(3).uniform(-2, 2, (500, 3)).astype(np.float32)
+    blob = encode_cloud(points)
+    assert blob.startswith(CLOUD_TAG) and len(blob) == len(CLOUD_TAG) + 500 * 12
+    assert np.array_equal(decode_cloud(blob), points)
+    older = zlib.compress(points.astype("<f4").tobytes(), 1)  # as stored before the tag
+    assert np.array_equal(decode_cloud(older), points)
+    assert decode_cloud(encode_cloud(np.zeros((0, 3)))).shape == (0, 3)
