@@ -50,16 +50,12 @@ class IcpParams:
     max_translation_m: float = 0.4
     max_rotation_deg: float = 10.0
     min_fitness: float = 0.2
-    #: a stage stops when fitness and inlier RMSE change by less than this (relative), per
-    #: stage; on 200 office pairs 1e-4 against 1e-6 for both: 22 against 28 ms a pair, 18
-    #: against 17 pairs left more than 5 cm off, median error 6.2 against 6.0 mm. Eighth
-    #: stop, the 146 pairs of the first 48 office frames whose segments are within 30 cm,
-    #: the largest error at the new frame's segments against the true poses (coarse,
-    #: fine): 1e-4, 1e-4 11.0 ms a pair, median 9.2 mm, 15 pairs above 5 cm, 68 above 1 cm;
-    #: 5e-4, 1e-4 9.5 ms, 8.6 mm, 15, 66; 5e-4, 5e-4 7.8 ms, 10.2 mm, 14, 75 (and on the
-    #: office benchmark 92 instances found against 89); 1e-4, 5e-4 9.1 ms, 10.7 mm, 16, 76.
-    #: The coarse stage only has to bring the fine one within its reach.
-    relative_change: tuple[float, ...] = (5e-4, 1e-4)
+    #: a stage stops when fitness and inlier RMSE change by less than this (relative); on
+    #: 200 office pairs 1e-4 against 1e-6: 22 against 28 ms a pair, 18 against 17 pairs
+    #: left more than 5 cm off, median error 6.2 against 6.0 mm. Eighth stop: 5e-4 for the
+    #: coarse stage alone took 9.5 against 11.0 ms a pair with the same error against the
+    #: true poses (146 office pairs), but split an instance on the tiny world (8 for 7)
+    relative_change: float = 1e-4
     #: each stage uses at most about this many points of the source's region, every n-th
     #: (0: all); the target keeps all its points, so the correspondences stay as dense; see
     #: the module docstring
@@ -166,12 +162,12 @@ def register(source: np.ndarray | PreparedCloud, target: np.ndarray | PreparedCl
         tgt = tgt_prep.around(stage, centres, params.crop_radius_m, remember=False)
         if len(src.points) < 30 or len(tgt.points) < 30:
             return IcpResult(np.eye(4), 0.0, 0.0, False)
-        change = params.relative_change[min(stage, len(params.relative_change) - 1)]
         result = _REG.registration_icp(
             src, tgt, distance, transform,
             _REG.TransformationEstimationPointToPlane(loss),
             _REG.ICPConvergenceCriteria(max_iteration=int(iterations),
-                                        relative_fitness=change, relative_rmse=change),
+                                        relative_fitness=params.relative_change,
+                                        relative_rmse=params.relative_change),
         )  # fmt: skip
         transform = np.asarray(result.transformation)
     assert result is not None

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from tests.helpers.scenes import BOX, RED_MUG, render, table_world
 from worker.geometry import pose_matrix
@@ -22,12 +21,7 @@ def _cloud(shot, pose):
     return pts[np.isfinite(pts).all(axis=1)]
 
 
-@pytest.mark.parametrize(
-    "params",
-    [IcpParams(), IcpParams(relative_change=(1e-4,)), IcpParams(relative_change=(1e-6, 1e-6))],
-    ids=["default", "one-for-all-stages", "tight"],
-)
-def test_icp_recovers_a_known_pose_error(params):
+def test_icp_recovers_a_known_pose_error():
     world = table_world({"box": BOX, "mug": RED_MUG})
     objects = {1: (0, 2.4, 1.9, 20.0), 2: (1, 2.75, 2.2, 0.0)}
     # two visits from nearby viewpoints, different sensor noise
@@ -39,7 +33,7 @@ def test_icp_recovers_a_known_pose_error(params):
     source = _cloud(b, error @ b.pose)
     target = _cloud(a, a.pose)
     centres = np.array([[2.4, 1.9, 0.9], [2.75, 2.2, 0.8]])
-    result = register(source, target, params, centres=centres)
+    result = register(source, target, IcpParams(), centres=centres)
     assert result.accepted
     residual = result.transform @ error  # should be the identity
     angle = np.degrees(np.arccos(np.clip((np.trace(residual[:3, :3]) - 1) / 2, -1, 1)))
@@ -80,7 +74,6 @@ def test_the_fine_stage_takes_every_nth_point_of_a_large_source_region():
     small = prepared.around(1, centres, 0.1, max_points=1000)
     assert len(small.points) == len(prepared.around(1, centres, 0.1).points)  # all kept
     assert IcpParams(source_points=(0, 0)).key() != params.key()  # another cache entry
-    assert IcpParams(relative_change=(1e-4, 1e-4)).key() != params.key()
 
 
 def test_cloud_blobs_round_trip_and_older_compressed_blobs_still_read():
