@@ -21,7 +21,13 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from worker.descriptors import HIST_BINS, VOXEL_BITS, transform_keys, voxel_centres, voxel_ijk
+from worker.descriptors import (
+    HIST_BINS,
+    VOXEL_BITS,
+    point_keys,
+    voxel_centres,
+    voxel_ijk,
+)
 from worker.geometry import transform_points
 from worker.polygons import convex_hull, hull_area, inside_convex
 from worker.sides import FLAT_SIDED_SPLIT
@@ -225,10 +231,15 @@ def fused_position(
     joined a mug's views), 0 with the further views."""
     if not matched:
         return voxel_centres(own, voxel_m).mean(axis=0)
-    parts = [own]
+    parts, moved = [own], []
     for keys, correction in matched:
         back = np.linalg.inv(correction)
-        parts.append(keys if np.allclose(back, np.eye(4)) else transform_keys(keys, back, voxel_m))
+        if np.allclose(back, np.eye(4)):
+            parts.append(keys)
+        else:  # as transform_keys, with one sort for the union rather than one a view
+            moved.append(voxel_centres(keys, voxel_m) @ back[:3, :3].T + back[:3, 3])
+    if moved:
+        parts.append(point_keys(np.concatenate(moved), voxel_m))
     return voxel_centres(np.unique(np.concatenate(parts)), voxel_m).mean(axis=0)
 
 

@@ -22,13 +22,17 @@ CELL_OFFSET = 50_000
 def voxel_keys(points: np.ndarray, voxel_m: float = 0.01) -> np.ndarray:
     """Sorted unique int64 keys of the voxels containing ``points`` (Mason 2014 Sec. VI-A:
     multiply by 100 and truncate to integers; only occupied voxels are kept)."""
+    return np.unique(point_keys(points, voxel_m))
+
+
+def point_keys(points: np.ndarray, voxel_m: float = 0.01) -> np.ndarray:
+    """The voxel key of each point, in the points' order (repeats kept)."""
     if voxel_m <= 0:
         raise ValueError("voxel_m must be positive")
     ijk = np.floor(np.asarray(points, dtype=np.float64) / voxel_m).astype(np.int64) + VOXEL_OFFSET
     if (ijk < 0).any() or (ijk > VOXEL_MASK).any():
         raise ValueError("points outside the voxel key range (+-10 km at 1 cm)")
-    keys = (ijk[:, 0] << (2 * VOXEL_BITS)) | (ijk[:, 1] << VOXEL_BITS) | ijk[:, 2]
-    return np.unique(keys)
+    return (ijk[:, 0] << (2 * VOXEL_BITS)) | (ijk[:, 1] << VOXEL_BITS) | ijk[:, 2]
 
 
 def voxel_ijk(keys: np.ndarray) -> np.ndarray:

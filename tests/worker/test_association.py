@@ -119,6 +119,28 @@ def _square(x0: float, y0: float, side: float) -> np.ndarray:
     return np.array([[x0, y0], [x0 + side, y0], [x0 + side, y0 + side], [x0, y0 + side]])
 
 
+def test_fused_position_moves_the_views_as_transform_keys_does_one_by_one():
+    rng = np.random.default_rng(7)
+    own = _cube((1.0, 2.0, 0.7), size=0.08)
+    views = []
+    for k in range(4):
+        yaw = np.radians(rng.uniform(-3, 3))
+        correction = np.eye(4)
+        correction[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+        correction[:3, 3] = rng.uniform(-0.03, 0.03, 3)
+        views.append((_cube((1.0 + 0.02 * k, 2.0, 0.7), size=0.08), correction))
+    views.append((_cube((1.05, 2.02, 0.7), size=0.05), np.eye(4)))  # no correction
+    union = np.unique(
+        np.concatenate(
+            [own]
+            + [transform_keys(keys, np.linalg.inv(c)) if not np.allclose(c, np.eye(4)) else keys
+               for keys, c in views]
+        )
+    )  # fmt: skip
+    expected = voxel_centres(union).mean(axis=0)
+    assert np.array_equal(fused_position(own, views), expected)
+
+
 def test_part_of_takes_a_low_patch_inside_one_instances_footprint():
     """Two views of a 10 cm square object 12 cm tall, one stored by a frame whose
     correction moved this frame's points 10 cm in x: a 2 x 2 cm patch 2-5 cm high in the
