@@ -6,7 +6,7 @@ With glibc's defaults those blocks went back to the kernel when freed, and each 
 faulted in and zeroed the same pages again: making one frame's geometry in a thread
 took about 3,700 page faults, 15 with the thresholds below (tests/worker/test_memory.py).
 On the office world with three slots the worker's system time went from 2.7 to 1.9 s
-(two runs each); its peak resident size from 599-605 to 611-620 MiB
+(two runs each); its peak resident size from 599-605 to 611-634 MiB
 (docs/benchmarks.md, eighth stop).
 """
 
