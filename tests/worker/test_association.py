@@ -270,6 +270,31 @@ def test_the_matcher_decodes_a_stored_crop_only_when_it_holds_no_preparation_of_
     assert len(loads) == 3
 
 
+def test_summed_area_tables_hold_each_bins_weight_above_and_left_of_each_pixel():
+    from worker.association import _prepare, soft_bins
+
+    rng = np.random.default_rng(11)
+    crop = np.zeros((7, 5, 4), np.uint8)
+    crop[..., :3] = rng.integers(0, 256, (7, 5, 3))
+    crop[..., 3] = np.where(rng.random((7, 5)) > 0.3, 255, 0)
+    prepared = _prepare(crop, 1.0, 64)
+    table = prepared.integral
+    assert table.shape == (8, 6, len(prepared.bins))
+    index, weight = soft_bins(crop[..., :3].reshape(-1, 3))
+    inside = (crop[..., 3] > 127).reshape(-1)
+    for k, b in enumerate(prepared.bins):
+        per_pixel = np.where(inside, (weight * (index == b)).sum(axis=1), 0.0).reshape(7, 5)
+        brute = np.zeros((8, 6))
+        brute[1:, 1:] = per_pixel.cumsum(axis=0).cumsum(axis=1)
+        assert np.allclose(table[..., k], brute, atol=1e-5)
+    # a single-colour crop uses few bins; a table of one bin keeps its channel axis
+    flat = np.zeros((4, 3, 4), np.uint8)
+    flat[..., :3], flat[..., 3] = 32, 255  # the centre of bin 0 in every channel
+    one = _prepare(flat, 1.0, 64)
+    assert len(one.bins) == 1 and one.integral.shape == (5, 4, 1)
+    assert one.integral[-1, -1, 0] == pytest.approx(12.0)
+
+
 def test_descriptor_cache_reads_each_document_once_and_keeps_within_its_bound():
     from worker.jobs.associate import DescriptorCache
 
