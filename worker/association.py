@@ -24,6 +24,7 @@ import numpy as np
 from worker.descriptors import (
     HIST_BINS,
     VOXEL_BITS,
+    moved_centres,
     point_keys,
     voxel_centres,
     voxel_ijk,
@@ -237,7 +238,7 @@ def fused_position(
         if np.allclose(back, np.eye(4)):
             parts.append(keys)
         else:  # as transform_keys, with one sort for the union rather than one a view
-            moved.append(voxel_centres(keys, voxel_m) @ back[:3, :3].T + back[:3, 3])
+            moved.append(moved_centres(keys, back, voxel_m))
     if moved:
         parts.append(point_keys(np.concatenate(moved), voxel_m))
     return voxel_centres(np.unique(np.concatenate(parts)), voxel_m).mean(axis=0)

@@ -65,9 +65,12 @@ def decode_keys(blob: bytes) -> np.ndarray:
 
 def transform_keys(keys: np.ndarray, transform: np.ndarray, voxel_m: float = 0.01) -> np.ndarray:
     """Voxel set moved by a rigid transform (voxel centres moved, then re-voxelised)."""
-    centres = voxel_centres(keys, voxel_m)
-    moved = centres @ transform[:3, :3].T + transform[:3, 3]
-    return voxel_keys(moved, voxel_m)
+    return voxel_keys(moved_centres(keys, transform, voxel_m), voxel_m)
+
+
+def moved_centres(keys: np.ndarray, transform: np.ndarray, voxel_m: float = 0.01) -> np.ndarray:
+    """The voxels' centres moved by a rigid transform."""
+    return voxel_centres(keys, voxel_m) @ transform[:3, :3].T + transform[:3, 3]
 
 
 # -- geometry --------------------------------------------------------------------------------

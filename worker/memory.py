@@ -13,7 +13,6 @@ On the office world with three slots the worker's system time went from 2.7 to 1
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import logging
 
 log = logging.getLogger(__name__)
@@ -30,10 +29,8 @@ TRIM_THRESHOLD_BYTES = 256 << 20
 def keep_freed_memory() -> bool:
     """Raise glibc's mmap and trim thresholds for this process; False (and nothing done)
     where the C library is not glibc."""
-    name = ctypes.util.find_library("c")
     try:
-        libc = ctypes.CDLL(name or "libc.so.6")
-        mallopt = libc.mallopt
+        mallopt = ctypes.CDLL(None).mallopt  # the C library this process runs on
     except (OSError, AttributeError):
         log.debug("no mallopt in the C library: malloc thresholds left as they are")
         return False

@@ -28,6 +28,7 @@ BACKGROUND_NICE = 10
 
 _state = {"enabled": False}
 _BASE = os.getpriority(os.PRIO_PROCESS, 0) if sys.platform == "linux" else 0
+_BACKGROUND = min(_BASE + BACKGROUND_NICE, 19)  # 19: the nicest Linux allows
 
 
 def _set(nice: int) -> bool:
@@ -43,7 +44,7 @@ def enable_for_this_thread() -> None:
     """Run the calling slot thread in the background and turn priorities on."""
     if sys.platform != "linux":
         return
-    if _set(min(_BASE + BACKGROUND_NICE, 19)):
+    if _set(_BACKGROUND):
         _state["enabled"] = True
 
 
@@ -65,4 +66,4 @@ def urgent() -> Iterator[None]:
     try:
         yield
     finally:
-        _set(min(_BASE + BACKGROUND_NICE, 19))
+        _set(_BACKGROUND)
