@@ -22,7 +22,13 @@ from worker.descriptors import (
     pixel_box,
     voxel_keys,
 )
-from worker.geometry import backproject, depth_to_metres, finite3, transform_points
+from worker.geometry import (
+    backproject,
+    column_bounds,
+    depth_to_metres,
+    finite3,
+    transform_points,
+)
 from worker.normals import organized_normals
 from worker.planes import (
     PlaneObservation,
@@ -364,6 +370,7 @@ def describe_segment(
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
     cloud.colors = o3d.utility.Vector3dVector(rgb.astype(np.float64) / 255.0)
     sample = cloud.voxel_down_sample(config.ply_voxel_m)
+    aabb_min, aabb_max = column_bounds(pts)
     return SegmentDescriptor(
         index=index,
         plane_id=plane.id,
@@ -372,8 +379,8 @@ def describe_segment(
         rle=mask_rle(full, full_w),
         pixel_count=int(len(full)),
         centroid=pts.mean(axis=0),
-        aabb_min=pts.min(axis=0),
-        aabb_max=pts.max(axis=0),
+        aabb_min=aabb_min,
+        aabb_max=aabb_max,
         dims=dimensions(pts, base, len(voxels), config.voxel_m),
         view_depth_m=view_depth,
         voxels=voxels,

@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
+from worker.geometry import column_bounds
 from worker.polygons import convex_hull, hull_area, hulls_overlap, inside_convex
 
 #: The height of a merged plane follows new observations with at most this weight cap.
@@ -254,8 +255,7 @@ def xy_bounds(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     the time saved there, about a millisecond a frame, is within the noise)."""
     if not len(xyz):
         return None
-    xy = xyz[:, :2]
-    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    lo, hi = column_bounds(xyz[:, :2])
     return (lo, hi) if np.isfinite(lo).all() and np.isfinite(hi).all() else None
 
 

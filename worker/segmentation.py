@@ -33,7 +33,7 @@ import numpy as np
 
 from worker.clustering.graph import components
 from worker.descriptors import pixel_box
-from worker.geometry import dot3, finite3, norm3
+from worker.geometry import column_bounds, dot3, finite3, norm3
 from worker.planes import (
     PlaneState,
     boxes_meet,
@@ -684,11 +684,13 @@ def segment_frame(
         for p, seen in zip(planes, seen_hulls or [[] for _ in planes], strict=True)
     ]
     segments = []
+    base_limit: float | None = None
     for pix in pieces:
         if len(pix) < min_points:
             continue
         pts = flat[pix]
-        extent = pts.max(axis=0) - pts.min(axis=0)
+        lo, hi = column_bounds(pts)
+        extent = hi - lo
         plane = int(np.bincount(plane_of[pix][plane_of[pix] >= 0]).argmax())
         top = float(np.nanmax(pts[:, 2]) - plane_z(planes[plane], pts[:, :2].mean(axis=0))[0])
         if max(extent[0], extent[1], top) > max_extent_m or top < min_height_m:
@@ -707,8 +709,10 @@ def segment_frame(
         ):
             continue
         base = float(np.percentile(height_of[pix], 5))
+        if base_limit is None:  # one median for the frame, once a piece gets this far
+            base_limit = max_base_m + float(np.median(threshold))
         if (
-            base > max_base_m + float(np.median(threshold))
+            base > base_limit
             and base > max_base_fraction * top
             and not base_hidden(pix, depth_m, occluder_m=occluder_m)
         ):

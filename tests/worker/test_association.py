@@ -270,6 +270,29 @@ def test_the_matcher_decodes_a_stored_crop_only_when_it_holds_no_preparation_of_
     assert len(loads) == 3
 
 
+def test_soft_bins_share_each_pixel_between_the_two_nearest_bins_of_each_channel():
+    from worker.association import HIST_BINS, soft_bins
+
+    rng = np.random.default_rng(12)
+    rgb = np.vstack([rng.integers(0, 256, (50, 3)), [[0, 255, 128], [16, 47, 48]]]).astype(np.uint8)
+    index, weight = soft_bins(rgb)
+    assert index.shape == weight.shape == (52, 8) and weight.dtype == np.float32
+    for n, pixel in enumerate(rgb):  # one pixel at a time, channel by channel
+        pos = pixel.astype(np.float64) * HIST_BINS / 256 - 0.5
+        lower = np.floor(pos)
+        for p in range(8):
+            upper = [(p >> c) & 1 for c in range(3)]
+            bins = [int(np.clip(lower[c] + upper[c], 0, HIST_BINS - 1)) for c in range(3)]
+            share = [pos[c] - lower[c] if upper[c] else 1 - (pos[c] - lower[c]) for c in range(3)]
+            assert index[n, p] == (bins[0] * HIST_BINS + bins[1]) * HIST_BINS + bins[2]
+            assert weight[n, p] == pytest.approx(np.prod(share), abs=1e-6)
+    assert np.allclose(weight.sum(axis=1), 1.0, atol=1e-6)
+    # a pixel at a bin centre in every channel has all its weight in that one bin
+    centre = soft_bins(np.array([[32, 96, 160]], np.uint8))
+    assert centre[1][0, 0] == 1.0 and centre[0][0, 0] == (0 * HIST_BINS + 1) * HIST_BINS + 2
+    assert soft_bins(np.zeros((0, 3), np.uint8))[0].shape == (0, 8)
+
+
 def test_summed_area_tables_hold_each_bins_weight_above_and_left_of_each_pixel():
     from worker.association import _prepare, soft_bins
 

@@ -9,6 +9,7 @@ from worker.cloud import bounding_box, frame_cloud
 from worker.geometry import (
     DEPTH_GRID_SHAPE,
     backproject,
+    column_bounds,
     depth_grid,
     dot3,
     finite3,
@@ -94,3 +95,17 @@ def test_three_component_reductions_equal_numpys_exactly():
     assert np.array_equal(dot3(a, b), np.sum(a * b, axis=2), equal_nan=True)
     assert np.array_equal(norm3(a), np.linalg.norm(a, axis=2), equal_nan=True)
     assert norm3(np.array([[3.0, 4.0, 12.0]]))[0] == 13.0
+
+
+def test_column_bounds_equal_numpys_reductions_along_the_first_axis():
+    rng = np.random.default_rng(6)
+    for a in (
+        rng.normal(size=(500, 3)).astype(np.float32),
+        rng.normal(size=(40, 3))[:, :2],  # a strided view
+        rng.integers(-50, 50, size=(300, 3)),
+        np.array([[2.0, -1.0]]),
+    ):
+        lo, hi = column_bounds(a)
+        assert lo.dtype == a.dtype and hi.dtype == a.dtype
+        assert np.array_equal(lo, a.min(axis=0)) and np.array_equal(hi, a.max(axis=0))
+    assert [v.tolist() for v in column_bounds(np.array([[1, 5], [3, -2]]))] == [[1, -2], [3, 5]]
