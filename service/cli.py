@@ -49,7 +49,7 @@ def cmd_api(args: argparse.Namespace, settings: Settings) -> int:
 
 
 def cmd_worker(args: argparse.Namespace, settings: Settings) -> int:
-    from worker.memory import keep_freed_memory
+    from worker.memory import freeze_startup_objects, keep_freed_memory
     from worker.threads import limit_native_threads
 
     limit_native_threads(settings.worker_threads)  # before the perception code loads
@@ -84,6 +84,7 @@ def cmd_worker(args: argparse.Namespace, settings: Settings) -> int:
             slots=settings.worker_jobs,
         )
         install_signal_handlers(worker)
+        freeze_startup_objects()
         worker.run(max_jobs=args.max_jobs, idle_exit=args.idle_exit)
     return 0
 

@@ -13,6 +13,7 @@ On the office world with three slots the worker's system time went from 2.7 to 1
 from __future__ import annotations
 
 import ctypes
+import gc
 import logging
 
 log = logging.getLogger(__name__)
@@ -39,3 +40,13 @@ def keep_freed_memory() -> bool:
     ok = mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES) == 1
     ok = mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES) == 1 and ok
     return ok
+
+
+def freeze_startup_objects() -> int:
+    """Collect once, then move every object alive now (the imported libraries' modules,
+    classes and functions) to the collector's permanent generation (``gc.freeze``): a
+    full collection no longer walks them again. Call it once the worker has loaded its
+    code. Returns how many objects were frozen."""
+    gc.collect()
+    gc.freeze()
+    return gc.get_freeze_count()

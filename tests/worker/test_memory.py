@@ -59,3 +59,27 @@ def test_a_c_library_without_mallopt_leaves_malloc_alone(monkeypatch) -> None:
 
     monkeypatch.setattr(memory.ctypes, "CDLL", no_library)
     assert memory.keep_freed_memory() is False
+
+
+FREEZE_PROBE = """
+import gc, json
+import worker.pipeline  # the perception code and the libraries it loads
+from worker.memory import freeze_startup_objects
+before = len(gc.get_objects())
+frozen = freeze_startup_objects()
+junk = [[i] for i in range(1000)]  # made afterwards: still the collector's
+print(json.dumps({"before": before, "frozen": frozen, "after": len(gc.get_objects())}))
+gc.unfreeze()
+"""
+
+
+def test_objects_alive_at_start_up_are_left_out_of_later_collections() -> None:
+    out = subprocess.run(
+        [sys.executable, "-c", FREEZE_PROBE],
+        capture_output=True, text=True, check=True, timeout=120,
+    )  # fmt: skip
+    counts = json.loads(out.stdout.strip().splitlines()[-1])
+    assert counts["frozen"] > 20000  # numpy, OpenCV and Open3D's modules, classes, functions
+    assert counts["frozen"] >= 0.9 * counts["before"]
+    # what the collector still walks: the objects made since, and little else
+    assert 1000 <= counts["after"] < 1000 + 0.1 * counts["before"]
