@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -109,6 +110,13 @@ class FrameGeometry:
     @property
     def shape(self) -> tuple[int, int]:
         return self.depth_m.shape  # type: ignore[return-value]
+
+    @cached_property
+    def valid_points(self) -> np.ndarray:
+        """(N, 3) map-frame points of the pixels with a reading, in pixel order (made once:
+        the ICP cloud and the frame's summary both need them)."""
+        flat = self.points.reshape(-1, 3)
+        return flat[finite3(flat)]
 
     def full_pixels(self, pixels: np.ndarray) -> np.ndarray:
         """Flat indices in the original image of the pixels covered by processing pixels."""
@@ -409,6 +417,5 @@ def icp_cloud(geom: FrameGeometry, config: PipelineConfig, centres: np.ndarray) 
     without segments is never a candidate's frame, so it keeps nothing)."""
     if len(centres) == 0:
         return np.zeros((0, 3), np.float32)
-    flat = geom.points.reshape(-1, 3)
-    cloud = downsample(flat[finite3(flat)], config.icp.voxel_m)
+    cloud = downsample(geom.valid_points, config.icp.voxel_m)
     return cloud[near(cloud, centres, config.icp.crop_radius_m + CLOUD_MARGIN_M)]

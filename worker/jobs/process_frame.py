@@ -48,8 +48,10 @@ from worker.pipeline import (
 _CLOUDS = FrameClouds(PipelineConfig().icp)
 #: ... the colour crops of segments prepared for histogram matching (the same candidates are
 #: met frame after frame; office world: 62% of the requests hit with 48 MiB, 70% with 128,
-#: 76% with no bound, which held 637 MiB) ...
-_MATCHER = HistogramMatcher(max_bytes=128 << 20)
+#: 76% with no bound, which held 637 MiB). Ninth stop, one slot, the office run's CPU in the
+#: distances and the worker's peak: 4.0 s and 549 MiB with 128 MiB, 3.4 s and 676 with 256,
+#: 3.3 s and 799 with 384, 3.1 s and 982 with no bound (each crop prepared once) ...
+_MATCHER = HistogramMatcher(max_bytes=256 << 20)
 #: ... and the stored descriptors (voxels, crops, VFH) of candidate segments. All three are
 #: keyed by frame or segment id, which the API never reuses for other content in a database.
 _DESCRIPTORS = DescriptorCache(max_bytes=64 << 20)
@@ -199,7 +201,7 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
                 ]  # else done by an earlier attempt
             )
     stats = associator.stats
-    valid = geom.points.reshape(-1, 3)[np.isfinite(geom.depth_m).reshape(-1)]  # no NaN rows
+    valid = geom.valid_points
     box = bounding_box(valid)
     summary = FrameSummary(
         point_count=int(len(valid)),
