@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from worker.geometry import backproject, depth_to_metres, transform_points
+from worker.geometry import backproject, column_bounds, depth_to_metres, transform_points
 
 
 @dataclass(frozen=True)
@@ -57,6 +57,4 @@ def bounding_box(points: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """Axis-aligned (min, max) of (N, 3) points, None when there are none."""
     if points.shape[0] == 0:
         return None
-    # column by column: numpy's reduction over axis 0 of an (N, 3) array is ~20x slower
-    cols = np.asarray(points).T
-    return np.array([c.min() for c in cols]), np.array([c.max() for c in cols])
+    return column_bounds(np.asarray(points))
