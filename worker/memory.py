@@ -8,6 +8,9 @@ took about 3,700 page faults, 15 with the thresholds below (tests/worker/test_me
 On the office world with three slots the worker's system time went from 2.7 to 1.9 s
 (two runs each); its peak resident size from 599-605 to 611-634 MiB
 (docs/benchmarks.md, eighth stop).
+
+Also here: the objects alive once the worker's code is loaded are frozen out of the
+garbage collector's full collections (``freeze_startup_objects``; ninth stop).
 """
 
 from __future__ import annotations
