@@ -1,6 +1,5 @@
-"""Benchmarks on the real Kinect data: ``objectworld bench segmentation mosd DIR`` (labelled
-tabletop scenes, 50-50 rule) and ``objectworld bench kitchen DIR`` (a static scene: every
-object must be one instance)."""
+"""``objectworld bench kitchen DIR``: the real static kitchen sequence, where every object
+must come out as one instance (the labelled mOSD scenes are in ``bench.mosd``)."""
 
 from __future__ import annotations
 
@@ -15,11 +14,10 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from bench.metrics import segmentation_score
 from bench.runner import running_service
 from models.world import MapSettings
 from service.client import Client
-from sim.importer import import_tum, read_mosd
+from sim.importer import import_tum
 from sim.registration import SEVEN_SCENES_KINECT
 from sim.tum import read_camera, read_sequence
 
@@ -38,85 +36,6 @@ def service(url: str | None, api_key: str | None, workers: int) -> Iterator[tupl
         return
     with running_service(workers=workers) as running:
         yield running.url, running.admin_key
-
-
-def _boxes(mask_by_label: dict[int, np.ndarray]) -> list[tuple[int, int, int, int]]:
-    out = []
-    for mask in mask_by_label.values():
-        v, u = np.nonzero(mask)
-        out.append((int(u.min()), int(v.min()), int(u.max()) + 1, int(v.max()) + 1))
-    return out
-
-
-# What a true object is (``LabelledScene.object_masks``): the headline counts each visible
-# object once; "parts" scores against every label, "whole" joins the pieces of an object on
-# both sides of an occluder.
-TRUTHS = {
-    "objects": "visible objects (touching parts of one object joined)",
-    "parts": "labelled parts (each label its own object)",
-    "whole": "whole objects (also pieces apart behind an occluder joined)",
-}
-
-
-def run_mosd(directory: Path, *, url: str | None = None, api_key: str | None = None,
-             workers: int = 2, show_progress: bool = True) -> dict[str, Any]:  # fmt: skip
-    """POST each labelled scene (its own map: scenes share no frame), read the segments
-    back and score them with the 50-50 rule against the objects of the label image."""
-    scenes = list(read_mosd(directory))
-    rows: list[dict[str, Any]] = []
-    with service(url, api_key, workers) as (base, admin_key), Client(base, admin_key) as admin:
-        robot = Client(base, admin.create_key("robot", name="bench-mosd").api_key)
-        run_id = int(time.time())
-        accepted = []
-        for scene in tqdm(scenes, desc="post", unit="scene", disable=not show_progress):
-            meta = {"robot_id": "mosd", "map_id": f"mosd-{run_id}-{scene.name}",
-                    "frame_id": f"mosd-{run_id}-{scene.name}", "stamp": 1_700_000_000.0,
-                    **scene.meta}  # fmt: skip
-            accepted.append(robot.post_frame(meta, scene.color, scene.depth))
-        robot.close()
-        admin.wait_for_jobs([a.job_id for a in accepted], timeout_s=1800)
-        truths: dict[str, list[list[tuple[int, int, int, int]]]] = {k: [] for k in TRUTHS}
-        for scene, a in zip(scenes, accepted, strict=True):
-            segments = admin.get_frame_segments(a.frame_id)
-            predicted = [tuple(s.pixel_box) for s in segments]
-            truth = _boxes(scene.object_masks())
-            score = segmentation_score([(predicted, truth)])
-            rows.append({"scene": scene.name, "objects": len(truth), "segments": len(predicted),
-                         "correct": score.correct, "found": score.found,
-                         "predicted": predicted})  # fmt: skip
-            truths["objects"].append(truth)
-            truths["parts"].append(_boxes(scene.part_masks()))
-            truths["whole"].append(_boxes(scene.object_masks(join_hidden=True)))
-    out: dict[str, Any] = {"scenes": len(rows), "segments": sum(r["segments"] for r in rows)}
-    out["against"] = {}
-    for key, boxes in truths.items():
-        s = segmentation_score((r["predicted"], t) for r, t in zip(rows, boxes, strict=True))
-        out["against"][key] = {"objects": s.objects, "precision": s.precision, "recall": s.recall}
-    out.update(out["against"]["objects"])  # the headline: visible objects
-    for r in rows:
-        del r["predicted"]
-    out["per_scene"] = rows
-    return out
-
-
-def format_mosd(r: dict[str, Any], verbose: bool = False) -> str:
-    lines = [
-        f"segmentation benchmark (mOSD, 50-50 rule): {r['scenes']} scenes, {r['objects']} "
-        f"objects, {r['segments']} segments",
-        f"  precision {r['precision']:.3f}   recall {r['recall']:.3f}",
-    ]
-    for key, what in TRUTHS.items():
-        t = r["against"][key]
-        lines.append(f"  against {what}: {t['objects']} objects, precision "
-                     f"{t['precision']:.3f}, recall {t['recall']:.3f}")  # fmt: skip
-    if verbose:
-        lines.append(
-            f"  {'scene':10s} {'objects':>7s} {'segments':>8s} {'correct':>7s} {'found':>5s}"
-        )
-        for row in r["per_scene"]:
-            lines.append(f"  {row['scene']:10s} {row['objects']:7d} {row['segments']:8d} "
-                         f"{row['correct']:7d} {row['found']:5d}")  # fmt: skip
-    return "\n".join(lines)
 
 
 def _spread(points: list[tuple[float, float, float]]) -> float:

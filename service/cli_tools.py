@@ -103,12 +103,18 @@ def cmd_import_tum(args: argparse.Namespace, settings: Settings) -> int:
 
 
 def cmd_bench_segmentation(args: argparse.Namespace, settings: Settings) -> int:
-    from bench.realdata import format_mosd, run_mosd
+    from bench.mosd import format_mosd, run_mosd
 
     if args.dataset != "mosd":
         raise SystemExit("the segmentation benchmark knows the 'mosd' layout")
-    result = run_mosd(Path(args.directory), url=args.url, api_key=args.api_key,
-                      workers=args.workers or 2, show_progress=not args.json)  # fmt: skip
+    for directory in args.directories:
+        if not Path(directory).is_dir():
+            raise SystemExit(f"objectworld bench segmentation: {directory} is not a directory")
+    result = run_mosd([Path(d) for d in args.directories], url=args.url, api_key=args.api_key,
+                      workers=args.workers or 2, baseline=args.baseline,
+                      explain=args.explain or bool(args.crops),
+                      crops=Path(args.crops) if args.crops else None,
+                      show_progress=not args.json)  # fmt: skip
     print(json.dumps(result, indent=1) if args.json else format_mosd(result, args.verbose))
     return 0
 
@@ -342,8 +348,13 @@ def add_bench_commands(bench_sub: Any) -> None:
     b = bench_sub.add_parser("segmentation", help="segmentation P/R on labelled real scenes")
     b.set_defaults(func=cmd_bench_segmentation)
     b.add_argument("dataset", choices=["mosd"])
-    b.add_argument("directory")
-    b.add_argument("--verbose", action="store_true", help="a row per scene")
+    b.add_argument("directories", nargs="+", metavar="DIR", help="labelled sets, each scored")
+    b.add_argument("--verbose", action="store_true", help="a row per scene (and per miss)")
+    b.add_argument("--baseline", action="store_true",
+                   help="also score the naive Open3D segmenter (plane + DBSCAN)")  # fmt: skip
+    b.add_argument("--explain", action="store_true",
+                   help="say where each missed object was lost")  # fmt: skip
+    b.add_argument("--crops", metavar="DIR", help="write a crop of each missed object here")
     b = bench_sub.add_parser("kitchen", help="discovery on the static kitchen sequence")
     b.set_defaults(func=cmd_bench_kitchen)
     b.add_argument("directory")

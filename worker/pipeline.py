@@ -6,12 +6,13 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from functools import cached_property
+from functools import cached_property, partial
 
 import cv2
 import numpy as np
 import open3d as o3d
 
+from worker.convexity import split_concave
 from worker.descriptors import (
     Dimensions,
     color_crop,
@@ -44,6 +45,7 @@ from worker.polygons import convex_hull
 from worker.registration import IcpParams, downsample, near
 from worker.segmentation import (
     SegmentMask,
+    SegmentTrace,
     segment_frame,
     top_hidden,
     unmeasured_around,
@@ -77,6 +79,7 @@ class PipelineConfig:
     min_height_m: float = 0.02
     edge_reach_m: float = 0.1  # objects in front of a plane's hull (segment_frame)
     frame_plane_heights: bool = True  # segments measured against this frame's planes
+    concave_split: bool = True  # cut pieces at concave creases (worker.convexity, LCCP)
     voxel_m: float = 0.01  # Mason 2014 Sec. VI-A
     cell_m: float = 0.2
     ply_voxel_m: float = 0.005
@@ -292,9 +295,12 @@ def find_segments(
     planes: list[PlaneState],
     config: PipelineConfig,
     seen: Sequence[tuple[int, np.ndarray]] = (),
+    *,
+    trace: SegmentTrace | None = None,
 ) -> list[SegmentMask]:
     """Step 3: segments over the non-floor supporting planes; ``seen`` are (plane id,
-    hull) of the planes as observed in this frame (``PlaneUpdate.observed``)."""
+    hull) of the planes as observed in this frame (``PlaneUpdate.observed``); ``trace``
+    records every stage (``SegmentTrace``)."""
     h, w = geom.shape
     support = [p for p in planes if not p.is_floor]
     seen_hulls: list[list[np.ndarray]] = [[] for _ in support]
@@ -316,6 +322,17 @@ def find_segments(
         viewpoint=geom.viewpoint,
         edge_reach_m=config.edge_reach_m,
         seen_hulls=seen_hulls,
+        split=partial(
+            split_concave,
+            points=geom.points,
+            normals=geom.normals,
+            depth_m=geom.depth_m,
+            fx=geom.fx,
+            min_part_pixels=config.scaled_count(2 * config.min_segment_points, h * w),
+        )
+        if config.concave_split
+        else None,
+        trace=trace,
     )
     position = {p.id: i for i, p in enumerate(planes)}
     return [replace(m, plane=position[support[m.plane].id]) for m in masks]

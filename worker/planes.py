@@ -15,7 +15,7 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
-from worker.geometry import column_bounds
+from worker.geometry import column_bounds, finite3
 from worker.polygons import convex_hull, hull_area, hulls_overlap, inside_convex
 
 #: The height of a merged plane follows new observations with at most this weight cap.
@@ -130,15 +130,78 @@ def detect_horizontal_planes(
         n, labels, stats, _ = cv2.connectedComponentsWithStats(
             mask.astype(np.uint8), connectivity=8
         )
-        for label in range(1, n):
-            if stats[label, cv2.CC_STAT_AREA] < min_points:
-                continue
-            pix = np.flatnonzero(labels.reshape(-1) == label)
+        flat_labels = labels.reshape(-1)
+        parts = [
+            np.flatnonzero(flat_labels == label)
+            for label in range(1, n)
+            if stats[label, cv2.CC_STAT_AREA] >= min_points
+        ]
+        for pix in join_bridged(parts, points, height0, tolerance_m=tolerance_m):
             obs = _fit(points.reshape(-1, 3)[pix], pix, min_extent_m, min_length_m)
             if obs is not None:
                 found.append(obs)
                 taken.reshape(-1)[pix] = True
     return found
+
+
+def join_bridged(
+    parts: list[np.ndarray],
+    points: np.ndarray,
+    height: float,
+    *,
+    tolerance_m: float = 0.015,
+    below_m: float = 0.03,
+    max_below: float = 0.02,
+) -> list[np.ndarray]:
+    """Join patches of one height band (flat pixel indices) that are one surface seen
+    around the things standing on it: objects cut a table's image into pieces, and each
+    piece alone is narrower than a supporting plane. Two patches are joined when, of the
+    frame's points over the hull of their union but on neither, at most ``max_below`` lie
+    more than ``below_m`` under the plane: a surface goes on under what stands on it,
+    while the gap between two tables or shelf boards shows the floor or a board below."""
+    if len(parts) < 2:
+        return parts
+    flat = points.reshape(-1, 3)
+    valid = np.flatnonzero(finite3(flat))
+    xyz = flat[valid]
+    on_any = np.zeros(len(flat), dtype=bool)
+    for p in parts:
+        on_any[p] = True
+    rest = xyz[~on_any[valid]]
+    rest = rest[:: max(1, len(rest) // 20000)]  # a share: a sample does
+    hulls = [convex_hull(flat[p, :2]) for p in parts]
+    pairs = []
+    for i in range(len(parts)):
+        for j in range(i + 1, len(parts)):
+            union = convex_hull(np.vstack([hulls[i], hulls[j]]))
+            lo, hi = union.min(axis=0), union.max(axis=0)
+            box = rest[(rest[:, 0] >= lo[0]) & (rest[:, 0] <= hi[0])
+                       & (rest[:, 1] >= lo[1]) & (rest[:, 1] <= hi[1])]  # fmt: skip
+            between = box[inside_convex(box[:, :2], union)]
+            if len(between) and np.mean(between[:, 2] < height - below_m) <= max_below:
+                pairs.append((i, j))
+    if not pairs:
+        return parts
+    group = _components(len(parts), pairs)
+    return [np.sort(np.concatenate([p for p, g in zip(parts, group, strict=True) if g == k]))
+            for k in sorted(set(group))]  # fmt: skip
+
+
+def _components(n: int, pairs: list[tuple[int, int]]) -> list[int]:
+    """Connected components of a small graph (union-find), labelled by their first node."""
+    parent = list(range(n))
+
+    def root(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for a, b in pairs:
+        ra, rb = root(a), root(b)
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+    return [root(a) for a in range(n)]
 
 
 def _refit_inliers(

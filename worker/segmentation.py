@@ -1,31 +1,18 @@
-"""Segments (Mason 2014 Sec. V): points above a supporting plane and inside its hull,
-masked by depth discontinuities and by large planes of other orientations, as connected
-components in the image; components with too few points or larger than the size limit
-(0.7 m, Mason 2012) are dropped, and so are components that do not rest on their plane
-(floating noise, the underside of a shelf board seen from below).
+"""Segments (Mason 2014 Sec. V): points above a supporting plane and inside its hull, not on
+a depth edge or a large plane of another orientation, as connected components in the
+image, cut further at concave creases (``worker.convexity``, LCCP) so that touching and
+stacked objects come apart; components with too few points, larger than 0.7 m (Mason
+2012), that are furniture (shelf panels, strips, plates, pieces along a hull's edge) or
+that rest on nothing (floating noise, a board's underside) are dropped.
 
-Departures from the paper, each measured on the office world (192 frames, 50-50 rule, run
-in-process, 2026-12-14) and on the real mOSD scenes:
-- only the far side of a depth jump is masked, two pixels deep (``depth_edges``), and an
-  inside seen over a rim is joined to its outside (``merge_nested``, also when it lies
-  behind the outside across the line of sight): mugs and bowls were cut in two, which
-  the 50-50 rule counts as wrong (Mason 2014 counts such partial segments as good);
-- the floating test accepts a base hidden by a nearer occluder or by the object itself;
-- shelf panels (filling the gap to the board above), strips, tall thin plates and
-  components along the edge of their plane's hull are furniture;
-- a structure's plane is masked a little beyond the structure (the wall just above a
-  table, where smoothed normals are not vertical);
-- points up to 10 cm in front of a hull, on the camera side, belong to its plane
-  (``reach_from_camera_side``): objects at the near edge of the view. mOSD recall 0.892 ->
-  0.908 (visible objects), office precision 0.897 -> 0.899, recall 0.946 -> 0.948.
-Together: office precision 0.686 -> 0.924, recall 0.838 -> 0.948; mOSD, scored per label
-as first measured, 0.989 / 0.639 -> 0.991 / 0.776, and against the visible objects now
-0.991 / 0.908 (docs/benchmarks.md). The office association got
-worse with them (more shelf objects found, more places reused between sessions); see the
-height test on instance edges in ``worker/association.py``."""
+Departures from the paper (each measured: docs/benchmarks.md) are named where they are
+made: far-side depth edges and vessels joined to their insides (``merge_nested``), bases
+hidden by occluders or resting on other objects, the furniture rules, and objects in front
+of a hull's near edge (``reach_from_camera_side``)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -42,7 +29,7 @@ from worker.planes import (
     supporting_plane_index,
     xy_bounds,
 )
-from worker.polygons import boundary_distance, inside_convex
+from worker.polygons import boundary_distance, convex_hull, inside_convex
 
 #: How far a tilted plane's surface may lie from its height at the anchor over its hull
 #: (``plane_z``), for the coarse height filters.
@@ -347,7 +334,7 @@ def is_plate(
     return bool(short < max_thin_m and long >= min_long_m and tall >= min_tall_m)
 
 
-def merge_nested(
+def nested_pairs(
     pieces: list[np.ndarray],
     flat_points: np.ndarray,
     flat_depth: np.ndarray,
@@ -383,7 +370,7 @@ def merge_nested(
     recall 0.948 either way. Without the framing it also joined two boxes in learn0 and a
     can or bottle standing just behind a bowl or mug (4 of 1,249 office objects)."""
     if len(pieces) < 2:
-        return pieces
+        return []
     lo = np.array([np.nanmin(flat_points[p], axis=0) for p in pieces])
     hi = np.array([np.nanmax(flat_points[p], axis=0) for p in pieces])
     box = np.array([pixel_box(p, width) for p in pieces])  # exclusive upper ends
@@ -420,6 +407,24 @@ def merge_nested(
                 )  # fmt: skip
             if inside:
                 joins.append((int(a), b))
+    return joins
+
+
+def is_panel_part(
+    sides: tuple[float, float], *, max_thin_m: float = 0.03, min_long_m: float = 0.10
+) -> bool:
+    """A part cut at a concave crease (``worker.convexity``) that is thin one way and long
+    the other in its footprint (``footprint_sides``): a panel or the top edge of one, freed
+    from the panels it met at a shelf compartment's inside corners. The caller widens
+    ``max_thin_m`` by the spread of the depth noise (+-2 sigma). An object cut from a pile
+    shows its top to a camera above the table, so its footprint has depth."""
+    short, long = sides
+    return bool(short < max_thin_m and long >= min_long_m)
+
+
+def merge_nested(pieces: list[np.ndarray], *args, **kwargs) -> list[np.ndarray]:
+    """The pieces with every vessel's inside joined to its outside (``nested_pairs``)."""
+    joins = nested_pairs(pieces, *args, **kwargs)
     groups: dict[int, list[np.ndarray]] = {}
     for label, p in zip(components(len(pieces), np.array(joins)), pieces, strict=True):
         groups.setdefault(int(label), []).append(p)
@@ -465,6 +470,40 @@ def base_hidden(
     sees farther things instead. "Below in the image" is "below in the map" for the upright
     cameras of mobile bases (roll of a few degrees)."""
     return _edge_hidden(pixels, depth_m, +1, occluder_m=occluder_m, rows=rows)
+
+
+def rests_on_other(
+    pixels: np.ndarray,
+    flat_points: np.ndarray,
+    others: list[np.ndarray],
+    *,
+    reach_m: float = 0.03,
+    slack_m: float = 0.03,
+    min_points: int = 10,
+) -> bool:
+    """Whether a component stands on another one: some other component's points under
+    its footprint (its x-y hull grown by ``reach_m``) rise to within ``slack_m`` of its
+    lowest points, and no higher. A box on a box, a cup on a tin: the lower object's top
+    is a supporting surface too small for a plane (``detect_horizontal_planes``), and the
+    upper one hides most of it. The side of a taller neighbour rises above the base, so
+    it does not count."""
+    pts = flat_points[pixels]
+    pts = pts[finite3(pts)]
+    if len(pts) < 3 or not others:
+        return False
+    z0 = float(np.percentile(pts[:, 2], 2))
+    hull = convex_hull(pts[:, :2])
+    lo, hi = pts[:, :2].min(axis=0) - reach_m, pts[:, :2].max(axis=0) + reach_m
+    for other in others:
+        q = flat_points[other]
+        box = (q[:, 0] >= lo[0]) & (q[:, 0] <= hi[0]) & (q[:, 1] >= lo[1]) & (q[:, 1] <= hi[1])
+        q = q[box]
+        if len(q) < min_points:
+            continue
+        q = q[inside_convex(q[:, :2], hull, margin=-reach_m)]
+        if len(q) >= min_points and abs(float(np.percentile(q[:, 2], 98)) - z0) <= slack_m:
+            return True
+    return False
 
 
 def top_hidden(
@@ -582,6 +621,113 @@ def reach_from_camera_side(
     return best, above
 
 
+#: Why ``segment_frame`` dropped a piece (``SegmentTrace.verdicts``); None: kept.
+REASONS = {
+    "min_points": "fewer points than the minimum",
+    "too_large": "wider, deeper or taller than the size limit",
+    "too_low": "lower than the minimum height above its plane",
+    "strip": "a strip (is_strip)",
+    "plate": "a vertical plate (is_plate)",
+    "thin_from_above": "thin, seen from above near the hull's edge (thin_from_above)",
+    "reaches_plane_above": "fills the gap up to a higher plane (reaches_plane_above)",
+    "along_edge": "along the edge of its plane's hull (along_edge)",
+    "along_seen_edge": "along the edge of the plane as seen in this frame (along_edge)",
+    "floating": "its base does not rest on a surface (floating)",
+    "panel_part": "a thin part of a piece too large for an object (is_panel_part)",
+}
+
+
+@dataclass
+class SegmentTrace:
+    """What ``segment_frame`` did at each stage, for explaining a missed object (the
+    benchmark's ``--explain``): flat (H * W,) masks and lists of pieces (flat pixels)."""
+
+    plane_of: np.ndarray | None = None  # plane index of each pixel, -1 over none
+    height: np.ndarray | None = None  # height above that plane (NaN over none)
+    above: np.ndarray | None = None  # above its plane by more than the noise threshold
+    masked: np.ndarray | None = None  # removed as a depth edge or a structure
+    connected: list[np.ndarray] | None = None  # connected components of the candidates
+    split: list[np.ndarray] | None = None  # after the cut at concave creases
+    merged: list[np.ndarray] | None = None  # after merge_nested
+    verdicts: list[str | None] | None = None  # per merged piece: REASONS key, None kept
+
+
+@dataclass(frozen=True)
+class _Candidates:
+    """The pixels above a supporting plane, per pixel over the whole image (flat)."""
+
+    mask: np.ndarray  # bool: above a plane and not masked
+    plane_of: np.ndarray  # int: plane index, -1 where none
+    height_of: np.ndarray  # float: height above that plane
+    threshold: np.ndarray  # per valid pixel: the noise-aware "above" threshold
+
+
+def _candidates(
+    points: np.ndarray,
+    depth_m: np.ndarray,
+    planes: list[PlaneState],
+    exclude: np.ndarray | None,
+    trace: SegmentTrace | None,
+    *,
+    max_extent_m: float,
+    min_above_m: float,
+    noise_sigmas: float,
+    plane_margin_m: float,
+    far_side_edges: bool,
+    viewpoint: np.ndarray | None,
+    edge_reach_m: float,
+) -> _Candidates:
+    """Mason 2014 Sec. V: points above a supporting plane and inside its hull, not on a
+    depth edge or a structure."""
+    h, w, _ = points.shape
+    flat = points.reshape(-1, 3)
+    idx = np.flatnonzero(finite3(flat))
+    plane_idx, above = supporting_plane_index(
+        flat[idx], planes, margin_m=plane_margin_m, max_height_m=max_extent_m
+    )
+    if viewpoint is not None and edge_reach_m > 0:
+        out = np.flatnonzero(plane_idx < 0)
+        got, got_above = reach_from_camera_side(
+            flat[idx[out]], planes, viewpoint, reach_m=edge_reach_m,
+            margin_m=plane_margin_m, max_height_m=max_extent_m,
+        )  # fmt: skip
+        plane_idx[out], above[out] = got, got_above
+    threshold = np.maximum(min_above_m, noise_sigmas * depth_sigma_m(depth_m.reshape(-1)[idx]))
+    with np.errstate(invalid="ignore"):
+        keep = (plane_idx >= 0) & (above > threshold)
+    candidate = np.zeros(h * w, dtype=bool)
+    candidate[idx[keep]] = True
+    plane_of = np.full(h * w, -1, dtype=np.int64)
+    plane_of[idx] = plane_idx
+    height_of = np.full(h * w, np.nan)
+    height_of[idx] = above
+    masked = depth_edges(depth_m, far_side_only=far_side_edges).reshape(-1)
+    if exclude is not None:
+        masked = masked | exclude.reshape(-1)
+    if trace is not None:
+        trace.plane_of, trace.height = plane_of, height_of
+        trace.above, trace.masked = candidate.copy(), masked & candidate
+    return _Candidates(candidate & ~masked, plane_of, height_of, threshold)
+
+
+def _connected_pieces(candidate: np.ndarray, shape: tuple[int, int], *, connectivity: int,
+                      min_pixels: int) -> list[np.ndarray]:  # fmt: skip
+    """Connected components of the candidate pixels (flat indices, in pixel order) with at
+    least ``min_pixels`` pixels."""
+    n, labels = cv2.connectedComponents(
+        candidate.reshape(shape).astype(np.uint8), connectivity=connectivity
+    )
+    flat_labels = labels.reshape(-1)
+    order = np.argsort(flat_labels, kind="stable")
+    counts = np.bincount(flat_labels, minlength=n)
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    return [
+        order[starts[label] : starts[label + 1]]
+        for label in range(1, n)
+        if counts[label] >= max(1, min_pixels)
+    ]
+
+
 def segment_frame(
     points: np.ndarray,
     depth_m: np.ndarray,
@@ -602,6 +748,8 @@ def segment_frame(
     viewpoint: np.ndarray | None = None,
     edge_reach_m: float = 0.1,
     seen_hulls: list[list[np.ndarray]] | None = None,
+    split: Callable[[list[np.ndarray]], list[np.ndarray]] | None = None,
+    trace: SegmentTrace | None = None,
 ) -> list[SegmentMask]:
     """Segments of one frame over the map's supporting planes (floors excluded by the caller).
 
@@ -633,89 +781,172 @@ def segment_frame(
         edge test (``along_edge`` with 3 cm, 95%, on the view's edges within 10 cm of the
         map hull's edge): in one frame the board and the panel at its end share one pose
         error, so the panel stands right at the board's end
+    split : cuts the connected pieces further (``worker.convexity``: at concave creases)
+        before vessels are joined to their insides
+    trace : filled with every stage's result (``SegmentTrace``)
     """
     if not planes:
         return []
     h, w, _ = points.shape
     flat = points.reshape(-1, 3)
-    valid = finite3(flat)
-    idx = np.flatnonzero(valid)
-    plane_idx, above = supporting_plane_index(
-        flat[idx], planes, margin_m=plane_margin_m, max_height_m=max_extent_m
+    cand = _candidates(
+        points, depth_m, planes, exclude, trace, max_extent_m=max_extent_m,
+        min_above_m=min_above_m, noise_sigmas=noise_sigmas, plane_margin_m=plane_margin_m,
+        far_side_edges=far_side_edges, viewpoint=viewpoint, edge_reach_m=edge_reach_m,
+    )  # fmt: skip
+    pieces = _connected_pieces(
+        cand.mask, (h, w), connectivity=4 if far_side_edges else 8, min_pixels=min_points // 4
     )
-    if viewpoint is not None and edge_reach_m > 0:
-        out = np.flatnonzero(plane_idx < 0)
-        got, got_above = reach_from_camera_side(
-            flat[idx[out]], planes, viewpoint, reach_m=edge_reach_m,
-            margin_m=plane_margin_m, max_height_m=max_extent_m,
-        )  # fmt: skip
-        plane_idx[out], above[out] = got, got_above
-    threshold = np.maximum(min_above_m, noise_sigmas * depth_sigma_m(depth_m.reshape(-1)[idx]))
-    with np.errstate(invalid="ignore"):
-        keep = (plane_idx >= 0) & (above > threshold)
-    candidate = np.zeros(h * w, dtype=bool)
-    candidate[idx[keep]] = True
-    plane_of = np.full(h * w, -1, dtype=np.int64)
-    plane_of[idx] = plane_idx
-    height_of = np.full(h * w, np.nan)
-    height_of[idx] = above
-    candidate &= ~depth_edges(depth_m, far_side_only=far_side_edges).reshape(-1)
-    if exclude is not None:
-        candidate &= ~exclude.reshape(-1)
-
-    n, labels = cv2.connectedComponents(
-        candidate.reshape(h, w).astype(np.uint8), connectivity=4 if far_side_edges else 8
-    )
-    flat_labels = labels.reshape(-1)
-    order = np.argsort(flat_labels, kind="stable")
-    counts = np.bincount(flat_labels, minlength=n)
-    starts = np.concatenate([[0], np.cumsum(counts)])
-    pieces = [
-        order[starts[label] : starts[label + 1]]
-        for label in range(1, n)
-        if counts[label] >= max(1, min_points // 4)
-    ]
-    if far_side_edges:
-        pieces = merge_nested(pieces, flat, depth_m.reshape(-1), w, viewpoint=viewpoint)
+    if trace is not None:
+        trace.connected = pieces
     # the hull edges the edge tests count depend on the hull and the camera, not on a piece
     map_edges = [counted_edges(p.hull, viewpoint) for p in planes]
     seen_edges = [
         [(hull, counted_edges(hull, viewpoint, confirm=(p.hull, 0.1))) for hull in seen]
         for p, seen in zip(planes, seen_hulls or [[] for _ in planes], strict=True)
     ]
+
+    def is_furniture(pix: np.ndarray) -> bool:
+        if not furniture_rules or len(pix) < min_points:
+            return False
+        lo, hi = column_bounds(flat[pix])
+        reason = _furniture(flat[pix], hi - lo, _plane_of(pix, cand), planes, map_edges,
+                            seen_edges, viewpoint)  # fmt: skip
+        return reason is not None
+
+    cut = np.zeros(h * w, dtype=bool)  # pixels of the pieces the split divided
+    if split is not None:
+        pieces = _split_unless_furniture(pieces, split, cut, is_furniture)
+    if trace is not None:
+        trace.split = pieces
+    if far_side_edges:
+        pieces = merge_nested(pieces, flat, depth_m.reshape(-1), w, viewpoint=viewpoint)
     segments = []
+    verdicts: list[str | None] = []
     base_limit: float | None = None
     for pix in pieces:
-        if len(pix) < min_points:
-            continue
-        pts = flat[pix]
-        lo, hi = column_bounds(pts)
-        extent = hi - lo
-        plane = int(np.bincount(plane_of[pix][plane_of[pix] >= 0]).argmax())
-        top = float(np.nanmax(pts[:, 2]) - plane_z(planes[plane], pts[:, :2].mean(axis=0))[0])
-        if max(extent[0], extent[1], top) > max_extent_m or top < min_height_m:
-            continue
-        sides = footprint_sides(pts) if furniture_rules else (0.0, 0.0)
-        if furniture_rules and (
-            is_strip(extent)
-            or is_plate(sides, float(extent[2]))
-            or thin_from_above(pts, sides, planes[plane].hull, viewpoint)
-            or reaches_plane_above(pts, plane, planes)
-            or along_edge(pts, planes[plane].hull, map_edges[plane])
-            or any(
-                along_edge(pts, hull, counted, band_m=0.03, min_fraction=0.95)
-                for hull, counted in seen_edges[plane]
-            )
-        ):
-            continue
-        base = float(np.percentile(height_of[pix], 5))
-        if base_limit is None:  # one median for the frame, once a piece gets this far
-            base_limit = max_base_m + float(np.median(threshold))
-        if (
-            base > base_limit
-            and base > max_base_fraction * top
-            and not base_hidden(pix, depth_m, occluder_m=occluder_m)
-        ):
-            continue  # floating: noise, or a surface seen from below
-        segments.append(SegmentMask(np.sort(pix), plane, top))
+        verdict, plane, top = _judge(
+            pix, flat, planes, cand, map_edges, seen_edges, min_points=min_points,
+            max_extent_m=max_extent_m, min_height_m=min_height_m,
+            furniture_rules=furniture_rules, viewpoint=viewpoint,
+        )  # fmt: skip
+        if verdict is None and furniture_rules and cut[pix].mean() > 0.5:
+            noise = float(np.median(depth_sigma_m(depth_m.reshape(-1)[pix])))
+            if is_panel_part(footprint_sides(flat[pix]), max_thin_m=0.03 + 4 * noise):
+                verdict = "panel_part"
+        if verdict is None:
+            if base_limit is None:  # one median for the frame, once a piece gets this far
+                base_limit = max_base_m + float(np.median(cand.threshold))
+            base = float(np.percentile(cand.height_of[pix], 5))
+            if (
+                base > base_limit
+                and base > max_base_fraction * top
+                and not base_hidden(pix, depth_m, occluder_m=occluder_m)
+                and not rests_on_other(pix, flat, [p for p in pieces if p is not pix])
+            ):
+                verdict = "floating"  # noise, or a surface seen from below
+        verdicts.append(verdict)
+        if verdict is None:
+            segments.append(SegmentMask(np.sort(pix), plane, top))
+    if trace is not None:
+        trace.merged, trace.verdicts = pieces, verdicts
     return segments
+
+
+def _split_unless_furniture(
+    pieces: list[np.ndarray],
+    split: Callable[[list[np.ndarray]], list[np.ndarray]],
+    cut: np.ndarray,
+    is_furniture: Callable[[np.ndarray], bool],
+) -> list[np.ndarray]:
+    """The pieces cut by ``split``, except those that are furniture as a whole (a shelf's
+    panels, whatever their size), which stay whole for the rules to drop: cut at the
+    compartment's inside corners, each panel would pass as an object. Marks the pixels
+    of the pieces divided in ``cut``."""
+    parts = split(pieces)
+    parent = np.full(len(cut), -1, dtype=np.int64)
+    for k, pix in enumerate(pieces):
+        parent[pix] = k
+    of: dict[int, list[np.ndarray]] = {}
+    for part in parts:
+        of.setdefault(int(parent[part[0]]), []).append(part)
+    out: list[np.ndarray] = []
+    for k, pix in enumerate(pieces):
+        subs = of.get(k, [pix])
+        if len(subs) > 1 and not is_furniture(pix):
+            cut[pix] = True
+            out += subs
+        else:
+            out.append(pix)
+    return out
+
+
+def _judge(
+    pix: np.ndarray,
+    flat: np.ndarray,
+    planes: list[PlaneState],
+    cand: _Candidates,
+    map_edges: list[np.ndarray],
+    seen_edges: list[list[tuple[np.ndarray, np.ndarray]]],
+    *,
+    min_points: int,
+    max_extent_m: float,
+    min_height_m: float,
+    furniture_rules: bool,
+    viewpoint: np.ndarray | None,
+) -> tuple[str | None, int, float]:
+    """(the REASONS key that drops a piece or None, its plane, its top above the plane)
+    by the size and furniture rules."""
+    if len(pix) < min_points:
+        return "min_points", -1, 0.0
+    pts = flat[pix]
+    lo, hi = column_bounds(pts)
+    extent = hi - lo
+    plane = _plane_of(pix, cand)
+    top = _top(pts, planes[plane])
+    if max(extent[0], extent[1], top) > max_extent_m:
+        return "too_large", plane, top
+    if top < min_height_m:
+        return "too_low", plane, top
+    if not furniture_rules:
+        return None, plane, top
+    reason = _furniture(pts, extent, plane, planes, map_edges, seen_edges, viewpoint)
+    return reason, plane, top
+
+
+def _plane_of(pix: np.ndarray, cand: _Candidates) -> int:
+    """The plane most of a piece's pixels stand on."""
+    return int(np.bincount(cand.plane_of[pix][cand.plane_of[pix] >= 0]).argmax())
+
+
+def _top(pts: np.ndarray, plane: PlaneState) -> float:
+    return float(np.nanmax(pts[:, 2]) - plane_z(plane, pts[:, :2].mean(axis=0))[0])
+
+
+def _furniture(
+    pts: np.ndarray,
+    extent: np.ndarray,
+    plane: int,
+    planes: list[PlaneState],
+    map_edges: list[np.ndarray],
+    seen_edges: list[list[tuple[np.ndarray, np.ndarray]]],
+    viewpoint: np.ndarray | None,
+) -> str | None:
+    """The furniture rule a piece meets (a REASONS key), or None."""
+    sides = footprint_sides(pts)
+    if is_strip(extent):
+        return "strip"
+    if is_plate(sides, float(extent[2])):
+        return "plate"
+    if thin_from_above(pts, sides, planes[plane].hull, viewpoint):
+        return "thin_from_above"
+    if reaches_plane_above(pts, plane, planes):
+        return "reaches_plane_above"
+    if along_edge(pts, planes[plane].hull, map_edges[plane]):
+        return "along_edge"
+    if any(
+        along_edge(pts, hull, counted, band_m=0.03, min_fraction=0.95)
+        for hull, counted in seen_edges[plane]
+    ):
+        return "along_seen_edge"
+    return None

@@ -8,6 +8,7 @@ from bench.metrics import (
     association_score,
     change_score,
     fifty_fifty,
+    match_one_to_one,
     pairwise_score,
     segmentation_score,
 )
@@ -66,6 +67,27 @@ def test_fifty_fifty_rule():
     assert not fifty_fifty((0, 0, 20, 20), truth)  # an undersegmentation: truth is 25% of it
     s = segmentation_score([([(0, 0, 10, 6), (50, 50, 60, 60)], [truth, (100, 100, 110, 110)])])
     assert (s.precision, s.recall) == (0.5, 0.5)
+
+
+def test_one_segment_finds_one_object_however_many_it_passes_with():
+    a, b = (0, 0, 10, 10), (2, 0, 12, 10)  # two objects whose boxes overlap by 80%
+    s = segmentation_score([([(1, 0, 11, 10)], [a, b])])
+    assert (s.correct, s.found, s.precision, s.recall) == (1, 1, 1.0, 0.5)
+    loose = segmentation_score([([(1, 0, 11, 10)], [a, b])], one_to_one=False)
+    assert (loose.correct, loose.found) == (1, 2)
+    # two segments on one object: one is correct, the other counts against precision
+    s = segmentation_score([([(0, 0, 10, 10), (0, 0, 10, 9)], [a])])
+    assert (s.correct, s.found, s.precision) == (1, 1, 0.5)
+
+
+def test_matching_is_maximal_not_greedy():
+    # prediction 0 passes with both objects, prediction 1 only with object 0: a greedy
+    # match of 0 -> 0 would leave object 1 unfound
+    t0, t1 = (0, 0, 10, 10), (1, 0, 11, 10)
+    p0, p1 = (1, 0, 11, 10), (0, 0, 5, 10)
+    assert fifty_fifty(p0, t0) and fifty_fifty(p0, t1) and fifty_fifty(p1, t0)
+    assert not fifty_fifty(p1, t1)
+    assert sorted(match_one_to_one([p0, p1], [t0, t1])) == [(0, 1), (1, 0)]
 
 
 def test_change_detection_score():

@@ -7,19 +7,28 @@ from pathlib import Path
 
 import pytest
 
-from bench.realdata import format_kitchen, format_mosd, run_kitchen, run_mosd
+from bench.mosd import format_mosd, run_mosd
+from bench.realdata import format_kitchen, run_kitchen
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 
 
 @pytest.mark.slow
-def test_mosd_excerpt_each_object_is_one_segment():
-    r = run_mosd(DATA / "mosd", workers=1, show_progress=False)
-    assert (r["scenes"], r["objects"], r["segments"]) == (4, 8, 8)
-    assert r["precision"] == r["recall"] == 1.0
-    assert set(r["against"]) == {"objects", "parts", "whole"}
-    assert [row["found"] for row in r["per_scene"]] == [2, 2, 2, 2]
-    assert "precision 1.000" in format_mosd(r, verbose=True)
+def test_mosd_excerpt_each_object_is_one_segment(tmp_path):
+    r = run_mosd([DATA / "mosd"], workers=1, baseline=True, explain=True, crops=tmp_path,
+                 show_progress=False)  # fmt: skip
+    (s,) = r["sets"]
+    ours = s["ours"]["all"]
+    assert (s["scenes"], ours["objects"], ours["segments"]) == (4, 8, 8)
+    assert ours["precision"] == ours["recall"] == 1.0
+    assert s["ours"]["le4"] == ours and s["ours"]["gt4"]["objects"] == 0
+    assert set(s["against"]) == {"objects", "parts", "whole"}
+    assert [row["found"] for row in s["per_scene"]] == [2, 2, 2, 2]
+    assert s["baseline"]["all"]["objects"] == 8  # scored on the same objects
+    assert sum(s["causes"].values()) == 0 and s["explained_differently"] == []
+    assert not list(tmp_path.iterdir())  # nothing missed, no crop
+    text = format_mosd(r, verbose=True)
+    assert "1.000 / 1.000" in text and "naive Open3D" in text
 
 
 @pytest.mark.slow
