@@ -107,8 +107,35 @@ class _Placer:
         return None
 
 
+def arranged(world: World, objects: list[SimObject], placer: _Placer) -> dict[int, Placement]:
+    """The placements of the world's arrangements (``sim.world.Arrangement``): each item takes
+    the next object of its class; an item ``on`` another stands on its top."""
+    by_class: dict[str, list[SimObject]] = {}
+    for obj in objects:
+        by_class.setdefault(obj.class_name, []).append(obj)
+    surfaces = {s.id: s for s in placer.surfaces}
+    sizes = {c.name: c.size for c in world.classes}
+    out: dict[int, Placement] = {}
+    for arrangement in world.arrangements:
+        surface = surfaces[arrangement.surface]
+        turn = math.radians(surface.yaw_deg + arrangement.yaw_deg)
+        c, s = math.cos(turn), math.sin(turn)
+        tops: list[float] = []
+        for item in arrangement.items:
+            obj = by_class[item.class_name].pop(0)
+            z = surface.height if item.on is None else tops[item.on]
+            tops.append(z + sizes[item.class_name][2])
+            out[obj.object_id] = Placement(
+                placer.next_instance, surface.id, surface.x + c * item.dx - s * item.dy,
+                surface.y + s * item.dx + c * item.dy, z,
+                (surface.yaw_deg + arrangement.yaw_deg + item.yaw_deg) % 360.0,
+            )  # fmt: skip
+            placer.next_instance += 1
+    return out
+
+
 def build_scenario(world: World) -> Scenario:
-    """Deterministic for the world's seed."""
+    """Deterministic for the world's seed. Arranged objects (``arranged``) never change."""
     rng = np.random.default_rng(world.seed)
     objects: list[SimObject] = []
     for ci, cls in enumerate(world.classes):
@@ -117,9 +144,15 @@ def build_scenario(world: World) -> Scenario:
     placer = _Placer(world, rng)
     dyn = world.dynamics
     occupied: dict[str, list[tuple[float, float, float]]] = {}
-    first: dict[int, Placement] = {}
+    fixed = arranged(world, objects, placer)
+    for oid, p in fixed.items():
+        radius = footprint_radius(world.classes[objects[oid - 1].class_index])
+        occupied.setdefault(p.surface, []).append((p.x, p.y, radius))
+    first: dict[int, Placement] = dict(fixed)
     for obj in objects:
         cls = world.classes[obj.class_index]
+        if obj.object_id in fixed:
+            continue
         if cls.movable and rng.random() < dyn.appear:
             continue  # starts absent, may appear later
         p = placer.place(cls, occupied)
@@ -141,7 +174,7 @@ def build_scenario(world: World) -> Scenario:
             cls = world.classes[obj.class_index]
             roll = rng.random()
             if obj.object_id in prev:
-                if not cls.movable:
+                if not cls.movable or obj.object_id in fixed:
                     decisions[obj.object_id] = "stay"
                 elif roll < dyn.disappear:
                     decisions[obj.object_id] = "disappear"

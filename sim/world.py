@@ -8,7 +8,7 @@ Mason 2014 Sec. III). Furniture kinds: ``table``, ``coffee_table``, ``counter``,
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -90,6 +90,28 @@ class Surface:
 
 
 @dataclass(frozen=True)
+class ArrangedItem:
+    """One object of an arrangement: its class, its offset in the arrangement's frame, and
+    the earlier item it stands on (None: on the surface)."""
+
+    class_name: str
+    dx: float
+    dy: float
+    yaw_deg: float = 0.0
+    on: int | None = None
+
+
+@dataclass(frozen=True)
+class Arrangement:
+    """Objects put down together and never moved: a stack, a row of touching cans, a pile.
+    Offsets are metres from the surface's centre along its own axes, turned by ``yaw_deg``."""
+
+    surface: str
+    items: tuple[ArrangedItem, ...]
+    yaw_deg: float = 0.0
+
+
+@dataclass(frozen=True)
 class Dynamics:
     """Per session and object: probabilities of each change (Mason 2012 change types)."""
 
@@ -149,6 +171,7 @@ class World:
     robot: RobotSpec = field(default_factory=RobotSpec)
     start: str = "2026-11-02T09:00:00Z"
     session_spacing_h: float = 24.0
+    arrangements: tuple[Arrangement, ...] = ()
 
     def room(self, name: str) -> Room:
         return next(r for r in self.rooms if r.name == name)
@@ -329,7 +352,7 @@ def parse_world(raw: dict[str, Any]) -> World:
     dyn = raw.get("dynamics", {})
     cam = raw.get("camera", {})
     rob = raw.get("robot", {})
-    return World(
+    world = World(
         name=name,
         seed=_get(raw, "seed", "world", int, 0),
         sessions=_get(raw, "sessions", "world", int, 2),
@@ -349,3 +372,42 @@ def parse_world(raw: dict[str, Any]) -> World:
         start=str(raw.get("start", "2026-11-02T09:00:00Z")),
         session_spacing_h=float(raw.get("session_spacing_h", 24.0)),
     )
+    arrangements = parse_arrangements(raw.get("arrangements", []), world)
+    return replace(world, arrangements=arrangements) if arrangements else world
+
+
+def parse_arrangements(raw: Any, world: World) -> tuple[Arrangement, ...]:
+    """``[[arrangements]]``: surface (a surface id: a furniture name, ``shelf/1`` for a
+    board), optional ``yaw_deg``, and ``items``: each ``class``, ``dx``, ``dy``, optional
+    ``yaw_deg`` and ``on`` (the index of an earlier item it stands on). A class gives at most
+    its ``instances`` objects to arrangements."""
+    if not isinstance(raw, list):
+        raise WorldError("arrangements", "expected a list of tables")
+    surfaces = {s.id for s in world.surfaces()}
+    counts = {c.name: c.instances for c in world.classes}
+    used: dict[str, int] = {}
+    out = []
+    for i, a in enumerate(raw):
+        w = f"arrangements[{i}]"
+        surface = _get(a, "surface", w, str)
+        if surface not in surfaces:
+            raise WorldError(f"{w}.surface", f"unknown surface {surface!r} ({sorted(surfaces)})")
+        items = []
+        for j, item in enumerate(_get(a, "items", w, list)):
+            wi = f"{w}.items[{j}]"
+            name = _get(item, "class", wi, str)
+            if name not in counts:
+                raise WorldError(f"{wi}.class", f"unknown class {name!r}")
+            used[name] = used.get(name, 0) + 1
+            if used[name] > counts[name]:
+                raise WorldError(f"{wi}.class", f"{name!r} has only {counts[name]} instances")
+            on = _get(item, "on", wi, int, None)
+            if on is not None and not 0 <= on < j:
+                raise WorldError(f"{wi}.on", "must name an earlier item of the arrangement")
+            items.append(ArrangedItem(name, _get(item, "dx", wi, float),
+                                      _get(item, "dy", wi, float),
+                                      _get(item, "yaw_deg", wi, float, 0.0), on))  # fmt: skip
+        if not items:
+            raise WorldError(f"{w}.items", "at least one item")
+        out.append(Arrangement(surface, tuple(items), _get(a, "yaw_deg", w, float, 0.0)))
+    return tuple(out)

@@ -14,8 +14,8 @@ Departures from the paper (measured in docs/benchmarks.md):
   crease (``convex_edges``);
 - the extended convexity criterion (Sec. 3.1) is left out: on the labelled mOSD scenes it
   cut 27% of the adjacencies inside objects against 17% without it;
-- a piece narrower than ``min_patches_across`` patches is not cut (a concavity needs
-  patches on both sides of it to be measured)."""
+- a piece narrower than ``min_patches_across`` patches is not cut: a crease is measured
+  by two patches on either side of the one it crosses."""
 
 from __future__ import annotations
 
@@ -369,7 +369,7 @@ def split_concave(
     concavity_tolerance_deg: float = 10.0,
     noise_sigmas: float = 2.0,
     min_part_pixels: int = 0,
-    min_patches_across: int = 6,
+    min_patches_across: int = 5,
 ) -> list[np.ndarray]:
     """Cut connected pieces of an organized cloud (flat pixel indices) at concave creases.
 
@@ -381,7 +381,7 @@ def split_concave(
     fx : focal length in pixels of these images
     min_part_pixels : parts smaller than this join a neighbour (``convex_groups``)
     min_patches_across : pieces narrower or shorter in the image than this many patches
-        are kept whole
+        are kept whole (two patches each side of the one a crease crosses)
     """
     h, w, _ = points.shape
     depth = depth_m.reshape(-1)

@@ -66,19 +66,20 @@ class Shot:
 
 def render(
     world: World,
-    objects: dict[int, tuple[int, float, float, float]],
+    objects: dict[int, tuple[int, float, float, float] | tuple[int, float, float, float, float]],
     eye: tuple[float, float, float],
     target: tuple[float, float, float] | None = None,
     *,
     seed: int = 0,
     camera: CameraSpec | None = None,
 ) -> Shot:
-    """Objects as {object_id: (class index, x, y, yaw_deg)} on the table, seen from ``eye``."""
+    """Objects as {object_id: (class index, x, y, yaw_deg[, z])} seen from ``eye``: on the
+    table, or with their base at height ``z`` (standing on another object)."""
     placements = {
-        oid: Placement(oid, "table", x, y, TABLE_HEIGHT, yaw)
-        for oid, (_, x, y, yaw) in objects.items()
+        oid: Placement(oid, "table", o[1], o[2], o[4] if len(o) > 4 else TABLE_HEIGHT, o[3])
+        for oid, o in objects.items()
     }
-    class_of = {oid: ci for oid, (ci, _, _, _) in objects.items()}
+    class_of = {oid: o[0] for oid, o in objects.items()}
     scene = SessionScene(world, placements, class_of, 0)
     camera = camera or world.camera
     pose = look_at(

@@ -172,3 +172,57 @@ def test_rendered_uploads_are_the_frames_a_live_patrol_posts(tiny):
         assert np.array_equal(decode_depth(item.depth_png), frame.rendered.depth_mm)
         assert item.truth.frame_id == frame_truth(frame).frame_id
         assert np.array_equal(item.truth.object_ids, frame.rendered.object_ids)
+
+
+def _arranged_raw(items, **extra):
+    raw = _tiny_raw()
+    raw["arrangements"] = [{"surface": "table", "items": items, **extra}]
+    return raw
+
+
+def test_arranged_objects_stand_where_they_are_put_and_on_each_other():
+    world = parse_world(_arranged_raw([
+        {"class": "cereal box", "dx": 0.1, "dy": 0.0, "yaw_deg": 90.0},
+        {"class": "green can", "dx": 0.1, "dy": 0.0, "on": 0},
+        {"class": "green can", "dx": -0.2, "dy": 0.1},
+    ]))  # fmt: skip
+    scenario = build_scenario(world)
+    table = next(s for s in world.surfaces() if s.id == "table")
+    box_height = next(c.size[2] for c in world.classes if c.name == "cereal box")
+    first = scenario.sessions[0]
+    by_class = {o.object_id: o.class_name for o in scenario.objects}
+    box = next(p for oid, p in first.items() if by_class[oid] == "cereal box")
+    cans = sorted((p for oid, p in first.items() if by_class[oid] == "green can"),
+                  key=lambda p: p.z)  # fmt: skip
+    assert (box.x, box.y, box.z) == pytest.approx((table.x + 0.1, table.y, table.height))
+    assert cans[1].z == pytest.approx(table.height + box_height)  # on the box
+    assert (cans[1].x, cans[1].y) == pytest.approx((box.x, box.y))
+    # nothing arranged moves, whatever the dynamics
+    for session in scenario.sessions[1:]:
+        for oid in (o for o, p in first.items() if p in (box, *cans)):
+            assert session[oid] == first[oid]
+
+
+@pytest.mark.parametrize(("items", "key"), [
+    ([{"class": "green can", "dx": 0, "dy": 0, "on": 0}], "arrangements[0].items[0].on"),
+    ([{"class": "nosuch", "dx": 0, "dy": 0}], "arrangements[0].items[0].class"),
+    ([{"class": "green can", "dx": 0, "dy": 0}] * 3, "arrangements[0].items[2].class"),
+])  # fmt: skip
+def test_bad_arrangements_name_their_key(items, key):
+    with pytest.raises(WorldError) as err:
+        parse_world(_arranged_raw(items))
+    assert err.value.key == key
+    with pytest.raises(WorldError, match="unknown surface"):
+        parse_world({**_arranged_raw(items[:1]), "arrangements": [
+            {"surface": "nosuch", "items": [{"class": "green can", "dx": 0, "dy": 0}]}]})
+
+
+def test_the_clutter_world_stacks_boxes_and_lines_up_cans():
+    world = load_world("clutter")
+    scenario = build_scenario(world)
+    first = scenario.sessions[0]
+    assert len(first) == len(scenario.objects)  # everything placed
+    heights = sorted({round(p.z, 3) for p in first.values()})
+    assert len(heights) >= 5  # on tables of two heights and up to three boxes high
+    frame = next(iter(render_patrol(world, scenario=scenario)))
+    assert len(np.unique(frame.rendered.object_ids)) >= 4  # a stack and its neighbours

@@ -24,6 +24,7 @@ from worker.pipeline import (
 from worker.planes import (
     PlaneObservation,
     PlaneState,
+    join_bridged,
     matching_planes,
     merge_observation,
     plane_z,
@@ -219,3 +220,22 @@ def test_segments_are_measured_against_the_frame_own_view_of_a_plane():
     )
     back = plane_from_doc(plane_doc(mapped))
     assert back.anchor.tolist() == [1.0, 0.5] and plane_from_doc(plane_doc(unseen)).anchor is None
+
+
+def _flat_grid(z: np.ndarray, step: float = 0.01) -> np.ndarray:
+    h, w = z.shape
+    v, u = np.mgrid[0:h, 0:w]
+    return np.dstack([u * step, v * step, z]).astype(np.float64)
+
+
+def test_a_table_seen_in_two_pieces_around_an_object_is_one_plane():
+    z = np.full((40, 60), 0.75)
+    z[:, 25:35] = 0.85  # an object standing on the table between the two pieces
+    points = _flat_grid(z)
+    parts = [np.flatnonzero((np.arange(40 * 60) % 60) < 25),
+             np.flatnonzero((np.arange(40 * 60) % 60) >= 35)]  # fmt: skip
+    (joined,) = join_bridged(parts, points, 0.75)
+    assert len(joined) == len(parts[0]) + len(parts[1])
+    # the same two pieces with the floor showing between them: two tables
+    z[:, 25:35] = 0.0
+    assert len(join_bridged(parts, _flat_grid(z), 0.75)) == 2

@@ -25,11 +25,13 @@ from worker.segmentation import (
     counted_edges,
     depth_edges,
     footprint_sides,
+    is_panel_part,
     is_plate,
     is_strip,
     merge_nested,
     reach_from_camera_side,
     reaches_plane_above,
+    rests_on_other,
     segment_frame,
     thin_from_above,
     top_hidden,
@@ -338,3 +340,32 @@ def test_unmeasured_around_counts_the_ring_without_depth():
     corner_holes = depth.copy()
     corner_holes[10:14, 0:14] = np.nan  # the 4 rows below it: 56 of its 14 x 14 - 100 = 96
     assert unmeasured_around(corner, corner_holes, radius_px=4) == pytest.approx(56 / 96)
+
+
+def _slab(x0, x1, y0, y1, z0, z1, n=12):
+    """Points on the faces of an axis-aligned box, as a flat (N, 3) array."""
+    xs, ys, zs = np.linspace(x0, x1, n), np.linspace(y0, y1, n), np.linspace(z0, z1, n)
+    top = np.array([(x, y, z1) for x in xs for y in ys])
+    front = np.array([(x, y0, z) for x in xs for z in zs])
+    return np.vstack([top, front])
+
+
+def test_a_box_on_a_box_rests_on_it_and_a_blob_over_nothing_does_not():
+    lower = _slab(0.0, 0.3, 0.0, 0.2, 0.75, 0.85)  # its top at 0.85
+    upper = _slab(0.05, 0.15, 0.05, 0.15, 0.86, 0.95)
+    taller = _slab(0.16, 0.3, 0.0, 0.2, 0.75, 1.1)  # a neighbour rising past the base
+    points = np.vstack([lower, upper, taller])
+    a, b = len(lower), len(lower) + len(upper)
+    lo, up, tall = np.arange(a), np.arange(a, b), np.arange(b, len(points))
+    assert rests_on_other(up, points, [lo])
+    assert not rests_on_other(up, points, [tall])  # a side, not a top, under its base
+    floating = _slab(0.05, 0.15, 0.05, 0.15, 1.0, 1.05)
+    points = np.vstack([lower, floating])
+    assert not rests_on_other(np.arange(a, len(points)), points, [lo])
+
+
+def test_thin_long_parts_of_a_cut_piece_are_panels():
+    assert is_panel_part((0.02, 0.3))  # the top edge of a back panel
+    assert not is_panel_part((0.02, 0.08))  # short: a handle, a lid's rim
+    assert not is_panel_part((0.06, 0.3))  # a box lying on its side
+    assert is_panel_part((0.04, 0.3), max_thin_m=0.05)  # widened by the noise at range
