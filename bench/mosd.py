@@ -10,7 +10,7 @@ from __future__ import annotations
 import time
 from collections import Counter
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from tqdm import tqdm
 
@@ -44,7 +44,7 @@ GROUPS = {"all": "all scenes", "le4": f"<= {CLUTTER_OBJECTS} objects",
 
 
 def _boxes(masks: dict[int, Any]) -> list[Box]:
-    out = []
+    out: list[Box] = []
     for mask in masks.values():
         v, u = mask.nonzero()
         out.append((int(u.min()), int(v.min()), int(u.max()) + 1, int(v.max()) + 1))
@@ -104,8 +104,9 @@ def run_set(
     rows = []
     for scene in scenes:
         a = accepted.get(scene.name)
-        predicted = [tuple(s.pixel_box) for s in admin.get_frame_segments(a.frame_id)] if (
-            a and scene.name not in failed) else []  # fmt: skip
+        predicted: list[Box] = []
+        if a and scene.name not in failed:
+            predicted = [tuple(s.pixel_box) for s in admin.get_frame_segments(a.frame_id)]
         objects = _boxes(scene.object_masks())
         truths["objects"].append(objects)
         truths["parts"].append(_boxes(scene.part_masks()))
@@ -127,7 +128,9 @@ def run_set(
         "per_scene": rows,
     }
     if baseline:
-        naive = [naive_segments(s.depth, s.meta["intrinsics"], float(s.meta["depth_scale"]))
+        naive = [
+                 cast(list[Box], naive_segments(s.depth, s.meta["intrinsics"],
+                                                float(s.meta["depth_scale"])))
                  for s in tqdm(scenes, desc=f"baseline {name}", unit="scene",
                                disable=not show_progress)]  # fmt: skip
         result["baseline"] = _grouped(list(zip(naive, truths["objects"], strict=True)), counts)

@@ -145,9 +145,9 @@ def build_scenario(world: World) -> Scenario:
     dyn = world.dynamics
     occupied: dict[str, list[tuple[float, float, float]]] = {}
     fixed = arranged(world, objects, placer)
-    for oid, p in fixed.items():
+    for oid, spot in fixed.items():
         radius = footprint_radius(world.classes[objects[oid - 1].class_index])
-        occupied.setdefault(p.surface, []).append((p.x, p.y, radius))
+        occupied.setdefault(spot.surface, []).append((spot.x, spot.y, radius))
     first: dict[int, Placement] = dict(fixed)
     for obj in objects:
         cls = world.classes[obj.class_index]

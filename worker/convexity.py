@@ -166,9 +166,9 @@ def surface_patches(
         shape=(len(flat_idx), len(flat_idx)),
     )
     n_patches, part = connected_components(graph, directed=False)
-    size = np.bincount(part, minlength=n_patches)
-    centroid = np.column_stack([np.bincount(part, pts[:, k], n_patches) for k in range(3)])
-    centroid /= size[:, None]
+    pixels = np.bincount(part, minlength=n_patches)
+    sums = [np.bincount(part, pts[:, k], n_patches) for k in range(3)]
+    centroid = np.column_stack(sums) / pixels[:, None]
     mean_normal = np.column_stack([np.bincount(part, nrm[:, k], n_patches) for k in range(3)])
     normal, sigma = _fitted_normals(pts, part, n_patches, centroid, mean_normal)
     # adjacency, with the pixels without a normal given to their nearest patch
@@ -192,7 +192,7 @@ def surface_patches(
     filled_whole = np.full(full_h * full_w, -1, dtype=np.int64)
     fv, fu = np.divmod(np.arange(h * w), w)
     filled_whole[(fv + r0) * full_w + (fu + c0)] = filled
-    return Patches(whole, part, centroid, normal, sigma, size, edges, contact, filled_whole)
+    return Patches(whole, part, centroid, normal, sigma, pixels, edges, contact, filled_whole)
 
 
 def _fitted_normals(
@@ -283,8 +283,8 @@ def _continues_bend(
         neighbours[a].append((int(b), k))
         neighbours[b].append((int(a), k))
     c = patches.centroid
-    for k in todo:
-        i, j = e[k]
+    for k in todo.tolist():
+        i, j = int(e[k, 0]), int(e[k, 1])
         bends = []
         for near, far in ((j, i), (i, j)):
             ahead = c[near] - c[far]
