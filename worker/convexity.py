@@ -135,25 +135,25 @@ def surface_patches(
     gh, gw = (h + seed_px - 1) // seed_px, (w + seed_px - 1) // seed_px
     seed_of, label, candidates = _lattice_candidates(v // seed_px, u // seed_px, reg, gh, gw)
     n_seeds = len(seed_of)
-    centre, direction = pts[seed_of].copy(), nrm[seed_of].copy()
-    valid = candidates >= 0
+    # one feature a pixel: |f_p - f_c|^2 = |p - c|^2 / seed_m^2 + w (1 - n_p . n_c) for unit n
+    weight = np.sqrt(normal_weight / 2.0)
+    feature = np.hstack([pts / seed_m, nrm * weight]).astype(np.float32)
+    centre = feature[seed_of].copy()
+    invalid = candidates < 0
     safe = np.maximum(candidates, 0)
     rows = np.arange(len(safe))
-    pts32, nrm32 = pts.astype(np.float32), nrm.astype(np.float32)
     for _ in range(iterations):
-        diff = pts32[:, None, :] - centre.astype(np.float32)[safe]
-        dist = np.einsum("nkc,nkc->nk", diff, diff) / np.float32(seed_m * seed_m)
-        dist += np.float32(normal_weight) * (
-            1.0 - np.einsum("nc,nkc->nk", nrm32, direction.astype(np.float32)[safe])
-        )
-        dist[~valid] = np.inf
+        diff = feature[:, None, :] - centre[safe]
+        dist = np.einsum("nkc,nkc->nk", diff, diff)
+        dist[invalid] = np.inf
         label = safe[rows, np.argmin(dist, axis=1)]
         size = np.bincount(label, minlength=n_seeds).astype(np.float64)
         live = size > 0
-        for k in range(3):
-            centre[live, k] = np.bincount(label, pts[:, k], n_seeds)[live] / size[live]
-            direction[live, k] = np.bincount(label, nrm[:, k], n_seeds)[live]
-        direction[live] /= np.linalg.norm(direction[live], axis=1, keepdims=True)
+        for k in range(6):
+            sums = np.bincount(label, feature[:, k], n_seeds)[live]
+            centre[live, k] = sums / size[live] if k < 3 else sums
+        norm = np.linalg.norm(centre[live, 3:], axis=1, keepdims=True)
+        centre[live, 3:] *= weight / np.maximum(norm, 1e-12)
     # split each patch into its 4-connected parts
     label_img = np.full(h * w, -1, dtype=np.int64)
     label_img[flat_idx] = label
@@ -388,7 +388,7 @@ def split_concave(
     batches: dict[int, tuple[float, list[int]]] = {}
     out: list[np.ndarray] = []
     for k, p in enumerate(pieces):
-        d = float(np.nanmedian(depth[p]))
+        d = float(np.median(depth[p]))  # candidates all have depth
         size_m = patch_size_m(d, fx, min_m=min_patch_m, max_normal_error_deg=max_normal_error_deg)
         seed_px = max(2, int(round(size_m * fx / d)))
         v, u = np.divmod(p, w)

@@ -162,13 +162,14 @@ def join_bridged(
     if len(parts) < 2:
         return parts
     flat = points.reshape(-1, 3)
-    valid = np.flatnonzero(finite3(flat))
-    xyz = flat[valid]
     on_any = np.zeros(len(flat), dtype=bool)
     for p in parts:
         on_any[p] = True
-    rest = xyz[~on_any[valid]]
-    rest = rest[:: max(1, len(rest) // 20000)]  # a share: a sample does
+    step = max(1, len(flat) // 40000)  # a share: every step-th pixel does
+    sample = np.arange(0, len(flat), step)
+    sample = sample[~on_any[sample]]
+    rest = flat[sample]
+    rest = rest[finite3(rest)]
     hulls = [convex_hull(flat[p, :2]) for p in parts]
     pairs = []
     for i in range(len(parts)):
