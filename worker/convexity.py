@@ -167,8 +167,8 @@ def surface_patches(
     )
     n_patches, part = connected_components(graph, directed=False)
     pixels = np.bincount(part, minlength=n_patches)
-    sums = [np.bincount(part, pts[:, k], n_patches) for k in range(3)]
-    centroid = np.column_stack(sums) / pixels[:, None]
+    per_axis = [np.bincount(part, pts[:, k], n_patches) for k in range(3)]
+    centroid = np.column_stack(per_axis) / pixels[:, None]
     mean_normal = np.column_stack([np.bincount(part, nrm[:, k], n_patches) for k in range(3)])
     normal, sigma = _fitted_normals(pts, part, n_patches, centroid, mean_normal)
     # adjacency, with the pixels without a normal given to their nearest patch
