@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed
 SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
 .PHONY: all install sysdeps demo test test-fast lint fuzz bench bench-ingest bench-discovery \
-	bench-real bench-scale bench-recluster up clean
+	bench-generated bench-real bench-scale bench-recluster up clean
 
 all: install
 
@@ -49,7 +49,7 @@ bench-ingest: install
 
 # DATA points at the shared real data (a user's clone has only tests/data excerpts)
 DATA    ?= ../shared/data
-MOSD    ?= $(DATA)/mosd-learn
+MOSD    ?= $(DATA)/mosd-learn $(DATA)/mosd-test-even
 KITCHEN ?= $(DATA)/kitchen
 
 # the core the one-core office runs pin their worker to (the rest of the service: the others)
@@ -59,9 +59,15 @@ bench-discovery: install
 	$(BIN)/objectworld bench discovery tiny
 	$(BIN)/objectworld bench discovery office --workers 1 --worker-jobs 1 --worker-cores $(WORKER_CORE)
 	$(BIN)/objectworld bench discovery office --workers 1 --worker-jobs 3 --worker-cores $(WORKER_CORE)
+	$(BIN)/objectworld bench discovery clutter
+
+# five worlds drawn at random (sim generate), seeds not used for tuning
+SEED ?= 200
+bench-generated: install
+	$(BIN)/objectworld bench discovery --generated 5 --seed $(SEED)
 
 bench-real: install
-	$(BIN)/objectworld bench segmentation mosd $(MOSD)
+	$(BIN)/objectworld bench segmentation mosd $(MOSD) --baseline
 	$(BIN)/objectworld bench kitchen $(KITCHEN)
 
 bench-scale: install
@@ -71,7 +77,7 @@ bench-recluster: install
 	$(BIN)/python -m bench.dp_speed
 	$(BIN)/objectworld bench recluster office
 
-bench: bench-ingest bench-discovery bench-real bench-scale bench-recluster
+bench: bench-ingest bench-discovery bench-generated bench-real bench-scale bench-recluster
 
 up: install
 	$(BIN)/objectworld up

@@ -174,6 +174,7 @@ def run(
     gt_inst = [s.gt_instance for s in good]
     gt_cls = [s.gt_class for s in good]
     full = association_score(pred_class, gt_inst, gt_cls)
+    names = [c.name for c in world.classes]
     inst_only = association_score(pred_inst, gt_inst, gt_cls)
     runs = sum(s.icp_runs for s in summaries if s)
     hits = sum(s.icp_cache_hits for s in summaries if s)
@@ -224,6 +225,8 @@ def run(
             "true_classes": len(set(gt_cls)),
             "found_classes": len(set(pred_class)),
         },
+        "class_mixes": class_mixes(pred_class, gt_cls, names),
+        "class_splits": class_splits(pred_class, gt_cls, names),
         "changes": changes,
         "icp": {
             "runs": runs,
@@ -244,6 +247,44 @@ def run(
         "peak_memory_mb": memory,
         **({"then": after} if then else {}),
     }
+
+
+def class_mixes(
+    found: list[int | None], true: list[int | None], names: list[str], min_share: float = 0.05
+) -> list[dict[str, int]]:
+    """The found classes holding segments of more than one true class (each true class
+    with at least ``min_share`` of the found class's segments): true class name ->
+    segments, largest mix first. What classwise precision counts, by name."""
+    per: dict[int, Counter[int]] = defaultdict(Counter)
+    for f, t in zip(found, true, strict=True):
+        if f is not None and t is not None:
+            per[f][t] += 1
+    mixes = []
+    for counts in per.values():
+        total = sum(counts.values())
+        kept = {names[t]: n for t, n in counts.most_common() if n >= min_share * total}
+        if len(kept) > 1:
+            mixes.append(kept)
+    return sorted(mixes, key=lambda m: -sum(m.values()))
+
+
+def class_splits(
+    found: list[int | None], true: list[int | None], names: list[str], min_share: float = 0.05
+) -> dict[str, list[int]]:
+    """The true classes found as several classes (each with at least ``min_share`` of the
+    true class's segments): name -> segments per found class, largest first. What
+    inter-instance recall counts."""
+    per: dict[int, Counter[int]] = defaultdict(Counter)
+    for f, t in zip(found, true, strict=True):
+        if f is not None and t is not None:
+            per[t][f] += 1
+    out = {}
+    for t, counts in sorted(per.items(), key=lambda kv: -sum(kv[1].values())):
+        total = sum(counts.values())
+        kept = [n for _, n in counts.most_common() if n >= min_share * total]
+        if len(kept) > 1:
+            out[names[t]] = kept
+    return out
 
 
 def _drain(items: deque[Upload]) -> Iterator[Upload]:
@@ -395,6 +436,8 @@ def format_table(r: dict[str, Any]) -> str:
             f"{th['worker_s_per_frame_median_after_patrol']:.3f} ({th['jobs_after_patrol']} jobs)",
         ),
     ]
+    for mix in r.get("class_mixes", [])[:8]:
+        rows.append(("  one class found held", " + ".join(f"{k} {n}" for k, n in mix.items())))
     if r["peak_memory_mb"]:
         m = r["peak_memory_mb"]
         rows.append(

@@ -169,6 +169,21 @@ def cmd_bench_discovery(args: argparse.Namespace, settings: Settings) -> int:
     if args.resolution:
         width, height = (int(v) for v in args.resolution.split("x"))
         resolution = (width, height)
+    if args.generated:
+        from bench.generated import format_generated, run_generated
+
+        if args.world:
+            raise SystemExit("give a world or --generated N, not both")
+        many = run_generated(
+            args.generated, args.seed, url=args.url, api_key=args.api_key,
+            workers=args.workers or 2, worker_jobs=args.worker_jobs,
+            worker_cores=_cores(args.worker_cores), resolution=resolution, limit=args.limit,
+            show_progress=not args.json, render_first=not args.live,
+        )  # fmt: skip
+        print(json.dumps(many, indent=1) if args.json else format_generated(many))
+        return 0
+    if not args.world:
+        raise SystemExit("give a world (tiny, office, clutter, a TOML file) or --generated N")
     result = run(
         args.world,
         url=args.url,
@@ -240,7 +255,14 @@ def build_parser() -> argparse.ArgumentParser:
     bench_sub = p.add_subparsers(dest="bench_command", required=True)
     b = bench_sub.add_parser("discovery", help="patrol a simulated world, score discovery")
     b.set_defaults(func=cmd_bench_discovery)
-    b.add_argument("world", help="tiny, office, warehouse-shelves or a world TOML file")
+    b.add_argument(
+        "world", nargs="?", help="tiny, office, clutter, warehouse-shelves or a world TOML file"
+    )
+    b.add_argument(
+        "--generated", type=int, metavar="N",
+        help="instead, N worlds drawn at random (sim generate), seeds --seed ...",
+    )  # fmt: skip
+    b.add_argument("--seed", type=int, default=100, help="first seed of --generated (100)")
     b.add_argument("--url", help="use this running service instead of starting one")
     b.add_argument("--api-key", help="admin key of the service given by --url")
     b.add_argument("--workers", type=int, help="workers of the service started (default 2)")

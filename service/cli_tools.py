@@ -52,6 +52,28 @@ def cmd_sim_render(args: argparse.Namespace, settings: Settings) -> int:
     return 0
 
 
+def cmd_sim_generate(args: argparse.Namespace, settings: Settings) -> int:
+    from sim.generate import generate_world, to_toml
+    from sim.world import WorldError, parse_world
+
+    try:
+        raw = generate_world(args.seed, classes=args.classes, objects=args.objects,
+                             sessions=args.sessions, rooms=args.rooms)  # fmt: skip
+        parse_world(raw)  # what is written loads
+    except (ValueError, WorldError) as exc:
+        raise SystemExit(f"objectworld sim generate: {exc}") from exc
+    text = to_toml(raw)
+    if args.out == "-":
+        sys.stdout.write(text)
+    else:
+        Path(args.out).write_text(text)
+        confusers = sum(1 for c in raw["classes"] if "confuses" in c)
+        print(f"{raw['name']}: {len(raw['rooms'])} rooms, {len(raw['furniture'])} pieces of "
+              f"furniture, {len(raw['classes'])} classes ({confusers} confusers), "
+              f"{sum(c['instances'] for c in raw['classes'])} objects -> {args.out}")  # fmt: skip
+    return 0
+
+
 def cmd_sim_patrol(args: argparse.Namespace, settings: Settings) -> int:
     from sim.patrol import plan_views
     from sim.robot import patrol
@@ -202,6 +224,14 @@ def add_commands(sub: Any, add: Any) -> None:
     s.add_argument("world")
     s.add_argument("--out", required=True)
     s.add_argument("--resolution", help="WIDTHxHEIGHT (default: the world's, 640x480)")
+    s = sim.add_parser("generate", help="write a world drawn at random (with confusers)")
+    s.set_defaults(func=cmd_sim_generate)
+    s.add_argument("--seed", type=int, required=True, help="the same seed, the same world")
+    s.add_argument("--classes", type=int, default=16, help="object classes, confusers among them")
+    s.add_argument("--objects", type=int, default=50, help="objects placed")
+    s.add_argument("--sessions", type=int, default=6, help="patrols, with moves between them")
+    s.add_argument("--rooms", type=int, default=3)
+    s.add_argument("--out", default="-", help="TOML file to write (default: standard output)")
     s = sim.add_parser("patrol", help="drive a running service: render and POST the patrol")
     s.set_defaults(func=cmd_sim_patrol)
     s.add_argument("world")

@@ -95,3 +95,21 @@ def test_change_detection_score():
     s = change_score([("moved", 1), ("appeared", 2), ("appeared", 3), ("moved", 9)], truth)
     assert s.precision == pytest.approx(2 / 4) and s.recall == pytest.approx(2 / 3)
     assert change_score([], truth).recall == 0.0
+
+
+def test_class_mixes_name_the_true_classes_a_found_class_holds():
+    from bench.discovery import class_mixes
+
+    found = [1, 1, 1, 1, 2, 2, 3, None] + [4] * 20 + [4]
+    true = [0, 0, 1, 1, 2, 2, 0, 1] + [2] * 20 + [0]
+    names = ["box", "bottle", "can"]
+    # class 4's single "box" segment is under 5 % of it: not a mix; unsegmented skipped
+    assert class_mixes(found, true, names) == [{"box": 2, "bottle": 2}]
+
+
+def test_class_splits_count_the_found_classes_of_each_true_class():
+    from bench.discovery import class_splits
+
+    found = [1, 1, 2, 3, 3, 3, None]
+    true = [0, 0, 0, 1, 1, 1, 0]
+    assert class_splits(found, true, ["box", "can"]) == {"box": [2, 1]}

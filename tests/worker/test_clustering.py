@@ -86,6 +86,19 @@ def test_graph_rebuild_under_thresholds():
     assert len(set(cls)) == 4  # V too strict: only the instance edge joins
 
 
+def test_graph_rebuild_by_average_linkage_does_not_chain_classes():
+    """Instances A = {0, 1}, B = {2}, C = {3, 4}: one passing pair A-B and one B-C, but the
+    two pairs scored between A and C fail. Average linkage joins B to one of them and
+    then compares the joined class with the other on all three pairs (one passes): apart.
+    Connected components (the paper's) join all three."""
+    e = edges(5, [(0, 1), (3, 4)], [(1, 2), (2, 3), (0, 4), (1, 3)],
+              [0.1, 0.15, 0.5, 0.5], [0.9] * 4, [50] * 4)  # fmt: skip
+    _, cls = rebuild(e, histogram=0.21, dimension_ratio=0.84, vfh=121, min_support=0.5)
+    assert cls[0] == cls[1] == cls[2] and cls[3] == cls[4] and cls[0] != cls[3]
+    _, single = rebuild(e, histogram=0.21, dimension_ratio=0.84, vfh=121)
+    assert len(set(single)) == 1
+
+
 # -- sweep -------------------------------------------------------------------------------
 def constructed_sweep_data(seed=0):
     """3 classes x 3 objects x 4 segments; instance edges join each object's segments.

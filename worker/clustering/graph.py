@@ -3,8 +3,10 @@
 
 Instances are the connected components of the instance edges that passed (voxel overlap
 after the cached ICP correction, plus the appearance gate); classes are the components of
-those edges together with the class edges whose stored scores pass the thresholds:
-histogram distance <= H, dimension ratio >= V, VFH chi-squared <= F.
+the instances joined by the class pairs whose stored scores pass the thresholds
+(histogram distance <= H, dimension ratio >= V, VFH chi-squared <= F): their connected
+components, or, asked for, by average linkage (``worker.decisions``), by the same rule
+as the worker.
 
 Limit (measured nowhere, inherent): the incremental pipeline only scored class pairs that
 its candidate search reached (shape index at the map's V, three per instance), so a
@@ -19,6 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
+
+from worker.decisions import ClassRules, average_linkage
 
 
 @dataclass(frozen=True)
@@ -69,10 +73,22 @@ def passing(edges: EdgeSet, histogram: float, dimension_ratio: float, vfh: float
 
 
 def rebuild(
-    edges: EdgeSet, *, histogram: float, dimension_ratio: float, vfh: float
+    edges: EdgeSet,
+    *,
+    histogram: float,
+    dimension_ratio: float,
+    vfh: float,
+    min_support: float | None = ClassRules.min_support,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(instance labels, class labels) of the segments."""
+    """(instance labels, class labels) of the segments, by the worker's class rule
+    (``worker.decisions.ClassRules.min_support``): ``None``, the paper's connected
+    components of the passing edges (single linkage); a share, average linkage
+    (``worker.decisions.average_linkage``): two groups become one class when at least
+    that share of the class pairs scored between them pass."""
     instances = components(edges.n, edges.instance)
     keep = passing(edges, histogram, dimension_ratio, vfh)
+    if min_support is not None:
+        classes = average_linkage(instances, edges.class_pairs, keep, min_support)
+        return instances, np.unique(classes, return_inverse=True)[1].astype(np.int64)
     both = np.concatenate([edges.instance.reshape(-1, 2), edges.class_pairs[keep].reshape(-1, 2)])
     return instances, components(edges.n, both)

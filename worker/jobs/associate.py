@@ -20,23 +20,17 @@ from service.store.edges import CLASS, INSTANCE
 from service.store.icp_cache import entry as icp_entry
 from service.store.segments import SELECTION_FIELDS, unpack_hull
 from service.store.shapes import ShapeEntry
+from worker import decisions
 from worker.association import (
     DEFAULT_TOLERANCE_VOXELS,
-    INSTANCE_MAX_HISTOGRAM,
-    INSTANCE_MAX_HISTOGRAM_STRONG,
-    MAX_DEPTH_DIFFERENCE_M,
     PART_MIN_UNMEASURED,
-    STRONG_OVERLAP,
     ClassThresholds,
     FootprintView,
     HistogramMatcher,
-    class_height,
     class_scores,
-    dimension_ratio,
     exposure_gain,
     fused_position,
     part_of,
-    similar_height,
     voxel_overlap,
     with_gain,
 )
@@ -46,7 +40,6 @@ from worker.jobs.records import Candidate, candidate, descriptor_candidate, sigh
 from worker.pipeline import SegmentDescriptor
 from worker.polygons import expand_hull, hulls_overlap
 from worker.registration import IcpParams, PreparedCloud, register
-from worker.sides import same_side_shape
 
 #: The most recent segments of each nearby instance that are tested for overlap.
 CANDIDATES_PER_INSTANCE = 3
@@ -209,12 +202,16 @@ class Associator:
         descriptors: DescriptorCache | None = None,
         matcher: HistogramMatcher | None = None,
         tolerance: int = DEFAULT_TOLERANCE_VOXELS,
+        rules: decisions.AssociationRules | None = None,
+        fx: float | None = None,
     ) -> None:
         self.store = store
         self.frame = frame
         self.cloud = cloud
         self.centres = centres  # the new frame's segment centroids: ICP looks around them
         self.thresholds = thresholds
+        self.rules = rules or decisions.rules_for(thresholds)
+        self.fx = fx  # focal length (px) the segments' points were measured at
         self.icp = icp
         self.clouds = clouds
         self.descriptors = descriptors or DescriptorCache(max_bytes=0)
@@ -353,15 +350,12 @@ class Associator:
         flatness: float | None = None,
     ) -> bool:
         """Whether a segment of these dimensions, seen at this depth, is scored as a class
-        pair with ``d``: each dimension within the ratio V, viewing depths within 1 m,
-        heights within ``class_height``, and not one flat-sided and one round
-        (``same_side_shape``; None: not known yet, as in the dimension index)."""
-        return (
-            dimension_ratio(dims, d.dims_tuple) >= self.thresholds.dimension_ratio
-            and abs(view_depth_m - d.view_depth_m) <= MAX_DEPTH_DIFFERENCE_M
-            and class_height(dims[0], d.dims.height)
-            and same_side_shape(flatness, d.flatness, self.thresholds.flatness_split)
-        )
+        pair with ``d`` (``worker.decisions.comparable``; flatness None: not known yet, as
+        in the dimension index)."""
+        return decisions.comparable(
+            dims, view_depth_m, flatness, d.dims_tuple, d.view_depth_m, d.flatness,
+            self.rules.classes, fx=self.fx,
+        )  # fmt: skip
 
     def _class_candidates(
         self, items: list[tuple[str, SegmentDescriptor]]
@@ -494,17 +488,19 @@ class Associator:
                     key_a=seg_id, key_b=c.id,
                 )  # fmt: skip
                 shared = min(a_in_b / max(a_voxels, 1), b_in_a / max(len(c.voxels), 1))
-                strong = shared >= STRONG_OVERLAP
-                gate = INSTANCE_MAX_HISTOGRAM_STRONG if strong else INSTANCE_MAX_HISTOGRAM
+                gate = decisions.histogram_gate(shared, self.rules.instance)
                 if histogram > gate:  # ... allowing for a change of exposure (MAX_EXPOSURE_GAIN)
                     gain = exposure_gain(d.crop, c.crop)
                     if gain != 1.0:
                         histogram = min(histogram, self._gained_distance(seg_id, d, c, gain))
-                lower_cut = d.top_hidden if d.dims.height < c.dims[0] else c.top_hidden
-                same = histogram <= gate and (
-                    lower_cut  # the shorter one's top is not seen: its height is a lower bound
-                    or similar_height(d.dims.height, c.dims[0], float(d.aabb_max[2]), c.top_z)
-                )
+                same = decisions.same_instance(
+                    True, histogram, shared,
+                    heights=(d.dims.height, c.dims[0]),
+                    tops=(float(d.aabb_max[2]), c.top_z),
+                    # the shorter one's top is not seen: its height is a lower bound
+                    lower_top_hidden=d.top_hidden if d.dims.height < c.dims[0] else c.top_hidden,
+                    rules=self.rules.instance,
+                )  # fmt: skip
             own_edges.append(
                 {
                     "kind": INSTANCE,
@@ -553,7 +549,8 @@ class Associator:
         here = [
             c for c in self._attached if self._comparable(c.dims, c.view_depth_m, d, c.flatness)
         ]
-        class_neighbours: set[int] = set()
+        votes: dict[int, list[bool]] = {}  # live class id -> passed, per pair compared
+        members: dict[int, list[Candidate]] = {}
         for c in [] if found is not None else here + class_candidates:
             if c.instance_id in instance_neighbours:
                 continue
@@ -587,8 +584,13 @@ class Associator:
                 }
             )
             if passed:
-                class_neighbours.add(int(c.class_id))  # type: ignore[arg-type]
                 self.stats.class_edges += 1
+            live = self._live_class(c.class_id)
+            if live is not None:
+                votes.setdefault(live, []).append(passed)
+                members.setdefault(live, []).append(c)
+        own = [c for c, *_ in overlaps if c.instance_id in instance_neighbours]
+        class_neighbours = self._classes_joined(votes, members, own)
         attached = attach_segment(
             self.store,
             map_id=self.frame.map_id,
@@ -613,6 +615,63 @@ class Associator:
                 descriptor_candidate(seg_id, self.frame, d, attached.instance_id, attached.class_id)
             )
         return attached.instance_id, attached.class_id
+
+    def _live_class(self, class_id: int | None) -> int | None:
+        """The class id a (possibly merged) class id now goes by."""
+        if not class_id:
+            return None
+        found = self._graph.resolve("classes", int(class_id))
+        return found[0] if found is not None else None
+
+    def _class_votes(self, a: list[Candidate], b: list[Candidate]) -> list[bool]:
+        """Passed, per class pair between two groups of members that is compared at all
+        (``_comparable``): the evidence for average linkage (``worker.decisions``)."""
+        out = []
+        for x in a:
+            for y in b:
+                if x.id == y.id or not self._comparable_pair(x, y):
+                    continue
+                scores = class_scores(
+                    self.matcher, x.id, y.id, x.load_crop, x.pixels_per_metre, x.dims, x.vfh,
+                    y.load_crop, y.pixels_per_metre, y.dims, y.vfh,
+                )  # fmt: skip
+                out.append(self.thresholds.accepts(scores))
+        return out
+
+    def _comparable_pair(self, x: Candidate, y: Candidate) -> bool:
+        return decisions.comparable(
+            x.dims, x.view_depth_m, x.flatness, y.dims, y.view_depth_m, y.flatness,
+            self.rules.classes, fx=self.fx,
+        )  # fmt: skip
+
+    def _classes_joined(
+        self, votes: dict[int, list[bool]], members: dict[int, list[Candidate]],
+        own: list[Candidate],
+    ) -> set[int]:  # fmt: skip
+        """The classes the new segment joins besides its instance's (``own``: the
+        candidates of the instances it joins): those that support it, when the rest of
+        the class's members do too (average linkage, ``worker.decisions.choose_classes``);
+        a class to be merged with its instance's must be linked to that class as well."""
+        rules = self.rules.classes
+        backing = {c: v for c, v in votes.items() if decisions.supported(v, rules)}
+        if not backing or rules.min_support is None:  # single linkage: all of them
+            return set(backing)
+        own_classes = {self._live_class(c.class_id) for c in own} - {None}
+        keys = sorted(backing)
+        linked = {
+            (a, b): self._class_votes(members[a], members[b])
+            for i, a in enumerate(keys)
+            for b in keys[i + 1 :]
+        }
+        chosen = decisions.choose_classes(backing, linked, rules)
+        if not own_classes:
+            return chosen
+        anchor = [c for c in own if self._live_class(c.class_id) in own_classes]
+        return {
+            c
+            for c in chosen - own_classes
+            if decisions.supported(self._class_votes(anchor, members[c]), rules)
+        }
 
     def _part_of(
         self, d: SegmentDescriptor, overlaps: list[tuple[Candidate, bool, int, int, int]]

@@ -191,6 +191,7 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
                 clouds=_CLOUDS,
                 descriptors=_DESCRIPTORS,
                 matcher=_MATCHER,
+                fx=geom.fx,
             )
             attached = {s["_id"] for s in graph.segments.by_frame(frame.id) if s.get("instance_id")}
             associator.associate_all(

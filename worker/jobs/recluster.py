@@ -26,6 +26,7 @@ from worker.clustering.kmeans_tv import kmeans_tv
 from worker.clustering.metrics import association_score, pairwise_score
 from worker.clustering.stable_ids import stable_ids
 from worker.clustering.words import Vocabulary, learn_vocabulary
+from worker.decisions import ClassRules
 from worker.jobs.cluster_data import MapSegments, load_edges, load_labels, load_orb, load_segments
 
 Progress = Callable[[float, str], None]
@@ -37,12 +38,17 @@ def _graph(store: Store, seg: MapSegments, params: dict[str, Any], progress: Pro
     h = params.get("histogram", settings.histogram_threshold)
     v = params.get("dimension_ratio", settings.dimension_ratio_threshold)
     f = params.get("vfh", settings.vfh_threshold)
+    # the worker's class rule (worker.decisions), or the paper's connected components
+    average = params.get("linkage", "single") == "average"
+    support = params.get("min_support", 0.5) if average else ClassRules.min_support
     progress(0.2, "loading edges")
     edges = load_edges(store, seg)
-    progress(0.6, "components")
-    inst, cls = graph_algo.rebuild(edges, histogram=h, dimension_ratio=v, vfh=f)
+    progress(0.6, "average linkage" if support is not None else "components")
+    inst, cls = graph_algo.rebuild(
+        edges, histogram=h, dimension_ratio=v, vfh=f, min_support=support
+    )
     info = {
-        "thresholds": {"histogram": h, "dimension_ratio": v, "vfh": f},
+        "thresholds": {"histogram": h, "dimension_ratio": v, "vfh": f, "min_support": support},
         "instance_edges": int(len(edges.instance)),
         "class_pairs": int(len(edges.class_pairs)),
         "class_edges_passing": int(graph_algo.passing(edges, h, v, f).sum()),

@@ -1,0 +1,114 @@
+"""The association decisions as pure functions (``worker.decisions``) on constructed
+descriptors and votes: no store, no ICP."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from worker.decisions import (
+    ClassRules,
+    InstanceRules,
+    average_linkage,
+    choose_classes,
+    comparable,
+    same_instance,
+    same_width,
+    size_sigma_m,
+    supported,
+)
+
+RULES = ClassRules(min_support=0.5)  # average linkage
+
+
+def test_the_default_class_rule_is_single_linkage():
+    # one passing pair joins, as the paper's connected components (Mason 2014 Sec. VI-B)
+    assert ClassRules().min_support is None
+    assert supported([True, False, False], ClassRules())
+    assert not supported([False], ClassRules()) and not supported([], ClassRules())
+
+
+def test_a_chain_of_single_pairs_does_not_join_three_classes():
+    # a new segment S passes with one member of class 1 (of three compared) and with both
+    # compared members of class 2; the two classes' own members are compared and fail
+    votes = {1: [True, False, False], 2: [True, True]}
+    assert choose_classes(votes, {(1, 2): [False, False, False, False]}, RULES) == {2}
+    # ... when most of class 1 backs it too, and the classes are alike, all three join
+    votes = {1: [True, True, False], 2: [True, True]}
+    assert choose_classes(votes, {(1, 2): [True, True, False]}, RULES) == {1, 2}
+    assert choose_classes(votes, {(1, 2): [True, False, False]}, RULES) == {2}
+    assert choose_classes({1: [False]}, {}, RULES) == set()
+
+
+def test_the_batch_rule_joins_groups_by_the_share_of_passing_pairs():
+    # groups 0 = {0, 1}, 1 = {2}, 2 = {3}; A ~ B by 2 of 2 pairs, B ~ C by 1 of 3, A ~ C by
+    # none of 2: A and B join, C stays apart although one pair links it to B
+    labels = np.array([0, 0, 1, 2])
+    pairs = np.array([[0, 2], [1, 2], [2, 3], [2, 3], [2, 3], [0, 3], [1, 3]])
+    passed = np.array([True, True, True, False, False, False, False])
+    out = average_linkage(labels, pairs, passed, RULES.min_support)
+    assert out[0] == out[1] == out[2] != out[3]
+    # with a share of a fifth, A + B and C join: 1 of the 5 pairs between them passes
+    loose = average_linkage(labels, pairs, passed, 0.2)
+    assert len(set(loose.tolist())) == 1
+
+
+def test_support_is_a_share_of_the_pairs_compared():
+    assert supported([True, False], RULES) and not supported([True, False, False], RULES)
+    assert not supported([], RULES)
+
+
+def test_two_cylinders_fifteen_percent_apart_at_one_metre_are_two_classes():
+    fx, round_ = 262.5, 0.35  # 320x240; side flatness of a cylinder (worker/sides.py)
+    a = (0.12, 0.090, 0.045)  # height, width, depth of the view
+    b = (0.12, 0.1035, 0.052)  # 15% wider: the ratio V (0.84) takes them for one size
+    assert comparable(a, 1.0, round_, b, 1.0, round_, RULES)  # without the sensor's noise
+    assert not comparable(a, 1.0, round_, b, 1.0, round_, RULES, fx=fx)
+    assert not same_width(a[1], 1.0, b[1], 1.0, fx, RULES)
+    # 4 mm apart at 1 m is noise; 15 mm apart at 3 m too (the pixel there is 11 mm)
+    assert comparable(a, 1.0, round_, (0.12, 0.094, 0.047), 1.0, round_, RULES, fx=fx)
+    assert same_width(a[1], 3.0, b[1], 3.0, fx, RULES)
+    assert size_sigma_m(2.0, fx) > size_sigma_m(1.0, fx)  # farther, coarser
+    # boxes show one side or another: their widths keep the ratio V only
+    flat = 0.8
+    assert comparable(a, 1.0, flat, b, 1.0, flat, RULES, fx=fx)
+
+
+def test_the_same_mug_seen_from_two_sides_joins_one_class():
+    # the handle shows from the side only: front and side are too unlike in width to be
+    # compared (ratio 0.77 < V), and only compared pairs vote; a three-quarter view is
+    # compared with both and passes, so a side view joins the class of the other two
+    front, quarter, side = (0.10, 0.085, 0.080), (0.10, 0.095, 0.08), (0.10, 0.11, 0.082)
+    assert not comparable(front, 1.2, None, side, 1.4, None, RULES)
+    assert comparable(quarter, 1.3, None, side, 1.4, None, RULES)
+    votes = {7: [True for m in (front, quarter) if comparable(m, 1.2, None, side, 1.4, None,
+                                                                RULES)]}  # fmt: skip
+    assert votes == {7: [True]} and choose_classes(votes, {}, RULES) == {7}
+    # a mug is round: its width is wider by the handle from the side (1-2 cm in the
+    # simulator's views, over the noise), so such a view is not compared with the views
+    # without it, only with those that show it; the class holds on the pairs compared
+    fx, mug = 262.5, 0.38
+    views = [(0.10, 0.085, 0.08), (0.10, 0.087, 0.08), (0.10, 0.105, 0.08), (0.10, 0.086, 0.08)]
+    new = (0.10, 0.088, 0.08)
+    compared = [comparable(v, 1.2, mug, new, 1.2, mug, RULES, fx=fx) for v in views]
+    assert compared == [True, True, False, True]
+    votes = {7: [True] * sum(compared)}
+    assert choose_classes(votes, {}, RULES) == {7}
+    assert not comparable(front, 1.2, None, (0.13, 0.09, 0.08), 1.4, None, RULES)  # taller
+
+
+@pytest.mark.parametrize(
+    ("overlaps", "histogram", "shared", "heights", "hidden", "expected"),
+    [
+        (True, 0.2, 0.2, (0.10, 0.11), False, True),
+        (False, 0.0, 0.9, (0.10, 0.10), False, False),  # no overlap: never
+        (True, 0.42, 0.2, (0.10, 0.10), False, False),  # looks different, weak overlap
+        (True, 0.42, 0.5, (0.10, 0.10), False, True),  # ... strong overlap: looser gate
+        (True, 0.2, 0.5, (0.10, 0.30), False, False),  # another height: another object
+        (True, 0.2, 0.5, (0.10, 0.30), True, True),  # ... unless the shorter top is hidden
+    ],
+)
+def test_same_instance(overlaps, histogram, shared, heights, hidden, expected):
+    got = same_instance(overlaps, histogram, shared, heights, (None, None), hidden,
+                        InstanceRules())  # fmt: skip
+    assert got == expected

@@ -1,0 +1,272 @@
+"""The association decisions (Mason 2014 Sec. VI) as pure functions over scores and
+descriptors, with their thresholds in one object (``AssociationRules``): whether two
+segments are one instance, whether two are compared as a class pair, whether a class
+pair passes, and which classes a new segment joins. ``worker.jobs.associate`` fetches the
+candidates, runs ICP and writes the graph; ``worker.clustering.graph`` applies the same
+class rule to stored edges.
+
+Classes join by single linkage, as in the paper: a segment joins every class one of its
+pairs passes with, joining those classes. ``ClassRules.min_support`` switches to average
+linkage (Sokal and Michener's UPGMA; the average-linkage agglomerative clustering of Duda,
+Hart and Stork, Sec. 10.9): a segment joins a class, and two classes become one, only when
+that share of the class pairs compared between them pass, so that a chain A ~ B ~ C does
+not join A and C through one loose pair. Measured, it is not the default: the views of
+one class pass in few of their pairs, and average linkage split classes far more than it
+kept confusers apart (docs/benchmarks.md, tenth stop)."""
+
+from __future__ import annotations
+
+import heapq
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from worker import association
+from worker.planes import depth_sigma_m
+from worker.sides import FLAT_SIDED_SPLIT, same_side_shape
+
+
+@dataclass(frozen=True)
+class InstanceRules:
+    """Same instance (Mason 2014 Sec. VI-A) and our deviations; each default's reason is
+    at its constant in ``worker.association``."""
+
+    #: |S n T| > f |S| and >= f |T| (the paper's f)
+    overlap_fraction: float = association.OVERLAP_FRACTION
+    tolerance_voxels: int = association.DEFAULT_TOLERANCE_VOXELS
+    max_histogram: float = association.INSTANCE_MAX_HISTOGRAM
+    max_histogram_strong: float = association.INSTANCE_MAX_HISTOGRAM_STRONG
+    strong_overlap: float = association.STRONG_OVERLAP
+    min_height_ratio: float = association.INSTANCE_MIN_HEIGHT_RATIO
+    height_slack_m: float = association.HEIGHT_SLACK_M
+
+
+@dataclass(frozen=True)
+class ClassRules:
+    """Same class (Mason 2014 Sec. VI-B; Sec. VII-A: H=0.21, V=0.84, F=121 on Willow
+    Garage, H=0.35, V=0.71, F=291 on Mobile Objects) and our additions."""
+
+    histogram: float = 0.21
+    dimension_ratio: float = 0.84
+    vfh: float = 121.0
+    #: not the paper's: flat-sided and round segments are not compared (worker/sides.py)
+    flatness_split: float | None = FLAT_SIDED_SPLIT
+    #: heights above the plane this far apart, plus their measurement noise, differ
+    height_tolerance_m: float = association.CLASS_HEIGHT_TOLERANCE_M
+    #: the paper's: pairs seen over 1 m apart in depth are not compared
+    max_depth_difference_m: float = association.MAX_DEPTH_DIFFERENCE_M
+    #: None: a segment joins every class one of its pairs passes with, and so joins them
+    #: (single linkage, the paper's connected components). A share: it joins a class, and
+    #: two classes become one, only when at least this share of the pairs compared
+    #: between them pass (average linkage). Not the default: on generated worlds the
+    #: views of one class pass in few of their pairs (a print box's sides look unalike),
+    #: and 0.5 split them (docs/benchmarks.md, tenth stop)
+    min_support: float | None = None
+    #: two round segments' widths differ when more apart than this many standard errors
+    #: of their difference (the sensor's depth noise and a pixel at each one's range)
+    size_sigmas: float = 3.0
+
+    def accepts(self, histogram: float, dimension_ratio: float, vfh: float) -> bool:
+        return histogram <= self.histogram and dimension_ratio >= self.dimension_ratio and (
+            vfh <= self.vfh)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class AssociationRules:
+    instance: InstanceRules = field(default_factory=InstanceRules)
+    classes: ClassRules = field(default_factory=ClassRules)
+
+
+def rules_for(thresholds: association.ClassThresholds) -> AssociationRules:
+    """The rules with a map's class thresholds."""
+    return AssociationRules(
+        classes=ClassRules(
+            histogram=thresholds.histogram,
+            dimension_ratio=thresholds.dimension_ratio,
+            vfh=thresholds.vfh,
+            flatness_split=thresholds.flatness_split,
+        )
+    )
+
+
+# -- instances ---------------------------------------------------------------------------
+def histogram_gate(shared_fraction: float, rules: InstanceRules) -> float:
+    """The appearance gate of an instance pair: looser when the voxels overlap strongly."""
+    return rules.max_histogram_strong if shared_fraction >= rules.strong_overlap else (
+        rules.max_histogram)  # fmt: skip
+
+
+def similar_height(
+    a: float, b: float, top_a: float | None, top_b: float | None, rules: InstanceRules
+) -> bool:
+    """Heights above the plane ``a``, ``b`` within the slack, tops in the map frame within
+    it, or their ratio at least ``min_height_ratio``."""
+    if abs(a - b) <= rules.height_slack_m:
+        return True
+    if top_a is not None and top_b is not None and abs(top_a - top_b) <= rules.height_slack_m:
+        return True
+    return min(a, b) >= rules.min_height_ratio * max(a, b)
+
+
+def same_instance(
+    overlaps: bool,
+    histogram: float,
+    shared_fraction: float,
+    heights: tuple[float, float],
+    tops: tuple[float | None, float | None],
+    lower_top_hidden: bool,
+    rules: InstanceRules,
+) -> bool:
+    """An instance edge: the voxels overlap after ICP, the two look alike, and they reach
+    the same height (unless the shorter one's top is hidden: then its height is a bound)."""
+    if not overlaps or histogram > histogram_gate(shared_fraction, rules):
+        return False
+    return lower_top_hidden or similar_height(*heights, *tops, rules)
+
+
+# -- classes -----------------------------------------------------------------------------
+def size_sigma_m(depth_m: float, fx: float) -> float:
+    """Standard error of an extent measured at this range: each of its two ends is where
+    a pixel's footprint p falls (p / sqrt(12) each), along the line of sight the sensor's
+    depth noise; in quadrature. At 1 m and 262 px focal length: 2.4 mm."""
+    pixel = depth_m / max(fx, 1e-6)
+    sigma_z = float(depth_sigma_m(np.array([depth_m]))[0])
+    return float(np.sqrt(2 * pixel**2 / 12 + sigma_z**2))
+
+
+def dimension_ratio(a: tuple[float, float, float], b: tuple[float, float, float]) -> float:
+    """The smallest of min/max over height, width and depth."""
+    ratios = [min(x, y) / max(x, y) if max(x, y) > 0 else 1.0 for x, y in zip(a, b, strict=True)]
+    return float(min(ratios))
+
+
+def comparable(
+    dims_a: tuple[float, float, float],
+    depth_a: float,
+    flatness_a: float | None,
+    dims_b: tuple[float, float, float],
+    depth_b: float,
+    flatness_b: float | None,
+    rules: ClassRules,
+    fx: float | None = None,
+) -> bool:
+    """Whether two segments are scored as a class pair at all: each dimension within the
+    ratio V, viewing depths within 1 m (Mason VI-B), heights within the tolerance, not one
+    flat-sided and one round (``same_side_shape``; None: not known), and, two round ones
+    with ``fx`` (the focal length in pixels the points were measured at) given, of the
+    same width within the sensor's noise (``same_width``)."""
+    if not (
+        dimension_ratio(dims_a, dims_b) >= rules.dimension_ratio
+        and abs(depth_a - depth_b) <= rules.max_depth_difference_m
+        and abs(dims_a[0] - dims_b[0]) <= rules.height_tolerance_m
+        and same_side_shape(flatness_a, flatness_b, rules.flatness_split)
+    ):
+        return False
+    if fx is None or not (is_round(flatness_a, rules) and is_round(flatness_b, rules)):
+        return True
+    return same_width(dims_a[1], depth_a, dims_b[1], depth_b, fx, rules)
+
+
+def is_round(flatness: float | None, rules: ClassRules) -> bool:
+    """A round segment (cylinder, sphere, bottle, mug: ``worker.sides``)."""
+    split = rules.flatness_split
+    return flatness is not None and split is not None and flatness < split
+
+
+def same_width(
+    width_a: float, depth_a: float, width_b: float, depth_b: float, fx: float, rules: ClassRules
+) -> bool:
+    """Whether two round segments' widths agree within ``size_sigmas`` standard errors of
+    their difference. A round object's width is its diameter from every side (the
+    silhouette of a cylinder or sphere), so unlike a box's it does not depend on the view:
+    two cylinders 9 and 10.5 cm across, which the ratio V (0.84) takes for one size, are
+    two at 1 m, where the difference of two widths is known to about 3.4 mm. (A box's
+    width is the side it shows: only V applies to it.)"""
+    sigma = float(np.hypot(size_sigma_m(depth_a, fx), size_sigma_m(depth_b, fx)))
+    return abs(width_a - width_b) <= rules.size_sigmas * sigma
+
+
+def supported(votes: Iterable[bool], rules: ClassRules) -> bool:
+    """Whether enough of the pairs compared between two groups pass: one (single
+    linkage) or ``min_support`` of them (average linkage)."""
+    votes = list(votes)
+    if rules.min_support is None:
+        return any(votes)
+    return bool(votes) and sum(votes) >= rules.min_support * len(votes)
+
+
+def choose_classes(
+    votes: dict[int, list[bool]],
+    linked: dict[tuple[int, int], list[bool]],
+    rules: ClassRules,
+) -> set[int]:
+    """The classes a new segment joins, from its class pairs grouped by class (``votes``:
+    class id -> passed per pair compared) and the pairs compared between the members of
+    two such classes (``linked``, keyed (low id, high id)): the classes that support it;
+    of those, the best supported (most passing, then the older id) and the ones linked to
+    it by average linkage. Empty: the segment starts a class of its own (or stays in its
+    instance's)."""
+    backing = {c: v for c, v in votes.items() if supported(v, rules)}
+    if not backing:
+        return set()
+    best = max(backing, key=lambda c: (sum(backing[c]) / len(backing[c]), sum(backing[c]), -c))
+    chosen = {best}
+    for c in backing:
+        if c != best and supported(linked.get((min(c, best), max(c, best)), []), rules):
+            chosen.add(c)
+    return chosen
+
+
+def average_linkage(
+    labels: np.ndarray, pairs: np.ndarray, passed: np.ndarray, min_support: float
+) -> np.ndarray:
+    """Batch form of the class rule: start from the groups ``labels`` (a segment's
+    instance) and join, best supported first, two groups whose compared pairs (``pairs``,
+    (m, 2) segment indices; ``passed`` per pair) pass in at least ``min_support`` of
+    cases, counting the pairs between the groups as they grow (average linkage). Returns
+    the new group of each segment (labels of the joined groups: the lowest one)."""
+    labels = np.asarray(labels, dtype=np.int64)
+    if not len(pairs):
+        return labels.copy()
+    ga, gb = labels[pairs[:, 0]], labels[pairs[:, 1]]
+    between = ga != gb
+    lo, hi = np.minimum(ga, gb)[between], np.maximum(ga, gb)[between]
+    tally: dict[int, dict[int, list[int]]] = {}
+    for a, b, ok in zip(lo.tolist(), hi.tolist(), passed[between].tolist(), strict=True):
+        for x, y in ((a, b), (b, a)):
+            counts = tally.setdefault(x, {}).setdefault(y, [0, 0])
+            counts[0] += int(ok)
+            counts[1] += 1
+    parent: dict[int, int] = {}
+
+    def root(a: int) -> int:
+        while parent.get(a, a) != a:
+            a = parent[a]
+        return a
+
+    heap = [(-p / t, -t, a, b) for a, nb in tally.items() for b, (p, t) in nb.items()
+            if a < b and p >= min_support * t]  # fmt: skip
+    heapq.heapify(heap)
+    while heap:
+        score, total, a, b = heapq.heappop(heap)
+        if root(a) != a or root(b) != b or b not in tally.get(a, {}):
+            continue
+        p, t = tally[a][b]
+        if (-score, -total) != (p / t, t):
+            continue  # stale: the tally changed since
+        keep, gone = min(a, b), max(a, b)
+        parent[gone] = keep
+        for c, (pc, tc) in tally.pop(gone, {}).items():
+            tally[c].pop(gone, None)
+            if c == keep:
+                continue
+            counts = tally[keep].setdefault(c, [0, 0])
+            counts[0] += pc
+            counts[1] += tc
+            tally[c][keep] = counts
+        tally[keep].pop(gone, None)
+        for c, (pc, tc) in tally[keep].items():
+            if pc >= min_support * tc:
+                heapq.heappush(heap, (-pc / tc, -tc, min(keep, c), max(keep, c)))
+    return np.array([root(int(g)) for g in labels], dtype=np.int64)
