@@ -23,6 +23,8 @@ def parse_stamp(value: Any) -> datetime:
     if isinstance(value, int | float):
         if not math.isfinite(value):
             raise ValueError("stamp must be finite")
+        if not MIN_STAMP.timestamp() <= value < MAX_STAMP.timestamp():  # before it overflows
+            raise ValueError(f"stamp {value!r} s is outside 1990..2200 (unit error?)")
         stamp = datetime.fromtimestamp(float(value), tz=UTC)
     elif isinstance(value, datetime):
         stamp = value

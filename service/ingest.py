@@ -72,6 +72,7 @@ class IngestService:
         self._queued = 0
         self._queued_at = 0.0
         self._known: set[tuple[str, str]] = set()
+        self._decodes = threading.BoundedSemaphore(settings.max_decodes)
         self.accepted_total = 0
 
     def ingest(
@@ -82,8 +83,10 @@ class IngestService:
             raise PermissionDenied(
                 f"this key may only post frames for robot {key.robot_id!r}", field="meta.robot_id"
             )
-        color_rgb, color_fmt = decode_color(color)
-        depth_img = decode_depth(depth)
+        limit = self.settings.max_image_pixels
+        with self._decodes:  # a few frames decoded at a time: the API's memory stays bounded
+            color_rgb, color_fmt = decode_color(color, max_pixels=limit)
+            depth_img = decode_depth(depth, max_pixels=limit)
         self._check_sizes(meta, color_rgb.shape[:2], depth_img.shape[:2])
         height, width = depth_img.shape
         color_info = _info(color, color_fmt, width, height)

@@ -16,6 +16,7 @@ from pydantic_settings import (
 )
 
 from service.errors import ConfigError
+from service.images import MAX_IMAGE_PIXELS
 
 #: Secrets that must never protect a deployment outside development.
 PLACEHOLDER_SECRETS = frozenset({"changeme", "change-me", "admin", "secret", "password", "test"})
@@ -45,6 +46,10 @@ class Settings(BaseSettings):
     #: while another waits for the database
     worker_jobs: int = Field(default=1, ge=1, le=16)
     max_body_bytes: int = Field(default=16 * 1024 * 1024, ge=1024)
+    #: images with more pixels are refused from their header, before decoding (bombs)
+    max_image_pixels: int = Field(default=MAX_IMAGE_PIXELS, ge=1)
+    #: frames decoded at a time by one API process (the rest wait): bounds its memory
+    max_decodes: int = Field(default=2, ge=1, le=64)
     max_queue_length: int = Field(default=1000, ge=1)
     queue_retry_after_s: int = Field(default=2, ge=1)
 

@@ -10,7 +10,7 @@ from fastapi import APIRouter, Path, Query, status
 
 from api.deps import JobsDep, Operator, StoreDep
 from api.pagination import CursorQuery, LimitQuery, next_cursor
-from api.routes.objects_common import int_cursor
+from api.routes.objects_common import IdPath, int_cursor
 from models.clustering import (
     Algorithm,
     ClusteringAccepted,
@@ -131,7 +131,7 @@ def _clustering(store: Store, clustering_id: int) -> dict[str, Any]:
 
 
 @router.get("/v1/clusterings/{clustering_id}", response_model=ClusteringPublic, responses=_ERRORS)
-def get_clustering(clustering_id: int, store: StoreDep, _: Operator) -> ClusteringPublic:
+def get_clustering(clustering_id: IdPath, store: StoreDep, _: Operator) -> ClusteringPublic:
     """One version: algorithm, parameters, metrics, and its diff against the version that
     was active when it was computed (clusters split, merged, created, retired)."""
     return clustering_public(_clustering(store, clustering_id))
@@ -143,7 +143,9 @@ def get_clustering(clustering_id: int, store: StoreDep, _: Operator) -> Clusteri
     status_code=status.HTTP_202_ACCEPTED,
     responses=_ERRORS,
 )
-def activate(clustering_id: int, store: StoreDep, jobs: JobsDep, _: Operator) -> ClusteringAccepted:
+def activate(
+    clustering_id: IdPath, store: StoreDep, jobs: JobsDep, _: Operator
+) -> ClusteringAccepted:
     """Make a version the live graph, atomically: readers see the old graph or the new one,
     never a mix. Ids stay stable (clusters are mapped onto current ids by maximum overlap).
     Activating an older version rolls back to it."""
@@ -195,7 +197,7 @@ def _parameter_set(store: Store, pid: int) -> dict[str, Any]:
 @router.get(
     "/v1/parameter-sets/{parameter_set_id}", response_model=ParameterSetPublic, responses=_ERRORS
 )
-def get_parameter_set(parameter_set_id: int, store: StoreDep, _: Operator) -> ParameterSetPublic:
+def get_parameter_set(parameter_set_id: IdPath, store: StoreDep, _: Operator) -> ParameterSetPublic:
     return parameter_set_public(_parameter_set(store, parameter_set_id))
 
 
@@ -206,7 +208,7 @@ def get_parameter_set(parameter_set_id: int, store: StoreDep, _: Operator) -> Pa
     responses=_ERRORS,
 )
 def activate_parameter_set(
-    parameter_set_id: int, store: StoreDep, jobs: JobsDep, _: Operator
+    parameter_set_id: IdPath, store: StoreDep, jobs: JobsDep, _: Operator
 ) -> ClusteringAccepted:
     """Use a sweep's thresholds: they become the map's settings (new frames use them) and a
     ``graph`` recluster with them is computed and activated."""

@@ -82,6 +82,11 @@ async def ingest_frame(request: Request, ingest: IngestDep, key: Robot) -> Frame
         raise ApiError(415, "POST /v1/frames takes multipart/form-data", field="content-type")
     form = await request.form(max_files=3, max_fields=3, max_part_size=MAX_META_BYTES)
     try:
+        for name in ("meta", "color", "depth"):  # one of each: not the last one winning
+            if len(form.getlist(name)) > 1:
+                raise ValidationFailed(
+                    f"{name} is given {len(form.getlist(name))} times; give it once", field=name
+                )
         meta = await _part(form.get("meta"), "meta", file_only=False)
         color = await _part(form.get("color"), "color", file_only=True)
         depth = await _part(form.get("depth"), "depth", file_only=True)

@@ -41,7 +41,7 @@ def parse_time(value: str | None, field: str) -> datetime | None:
 def int_cursor(cursor: str | None) -> int | None:
     if cursor is None:
         return None
-    if not cursor.isdigit():
+    if not cursor.isdigit() or int(cursor) >= 2**63:  # beyond the database's integers
         raise ValidationFailed("cursor is not one this API gave out", field="cursor")
     return int(cursor)
 

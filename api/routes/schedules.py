@@ -10,7 +10,7 @@ from fastapi import APIRouter, Response, status
 
 from api.deps import Admin, StoreDep
 from api.pagination import CursorQuery, LimitQuery, next_cursor
-from api.routes.objects_common import int_cursor
+from api.routes.objects_common import IdPath, int_cursor
 from models.common import ErrorResponse, Page
 from models.schedules import ScheduleIn, SchedulePatch, SchedulePublic
 from service.batch import scheduled_request
@@ -89,13 +89,13 @@ def list_schedules(
 
 
 @router.get("/{schedule_id}", response_model=SchedulePublic, responses=_ERRORS)
-def get_schedule(schedule_id: int, store: StoreDep, _: Admin) -> SchedulePublic:
+def get_schedule(schedule_id: IdPath, store: StoreDep, _: Admin) -> SchedulePublic:
     return _public(_get(store, schedule_id))
 
 
 @router.patch("/{schedule_id}", response_model=SchedulePublic, responses=_ERRORS)
 def patch_schedule(
-    schedule_id: int, body: SchedulePatch, store: StoreDep, _: Admin
+    schedule_id: IdPath, body: SchedulePatch, store: StoreDep, _: Admin
 ) -> SchedulePublic:
     """Change a schedule; a new cron or interval moves its next run."""
     doc = _get(store, schedule_id)
@@ -119,7 +119,7 @@ def patch_schedule(
 
 
 @router.delete("/{schedule_id}", status_code=status.HTTP_204_NO_CONTENT, responses=_ERRORS)
-def delete_schedule(schedule_id: int, store: StoreDep, _: Admin) -> Response:
+def delete_schedule(schedule_id: IdPath, store: StoreDep, _: Admin) -> Response:
     if not store.schedules.delete(schedule_id):
         raise NotFound(f"schedule {schedule_id} not found", field="schedule_id")
     return Response(status_code=status.HTTP_204_NO_CONTENT)

@@ -476,3 +476,23 @@ def test_unknown_ids_and_bad_parameters(api):
         assert r.status_code in (404, 422), name  # a slash is another path
     r = api.http.get("/v1/instances", headers=api.headers("robot"))
     assert r.status_code == 403
+
+
+@pytest.mark.parametrize(
+    ("path", "params", "field"),
+    [
+        ("/v1/classes", {"cursor": "99999999999999999999999"}, "cursor"),
+        ("/v1/instances/1/history", {"from": "1e20"}, "from"),
+        ("/v1/maps/m/objects", {"at": "1e20"}, "at"),
+        ("/v1/maps/m/changes", {"from": "1e20"}, "from"),
+        ("/v1/clusterings/1267826921487754067968", {}, "clustering_id"),
+        ("/v1/schedules/1267826921487754067968", {}, "schedule_id"),
+    ],
+)
+def test_numbers_beyond_range_are_422_naming_the_field(api, path, params, field):
+    role = "admin" if "schedules" in path else "operator"
+    made = api.http.put("/v1/maps/m/settings", headers=api.headers("admin"), json={})
+    assert made.status_code == 200
+    r = api.http.get(path, headers=api.headers(role), params=params)
+    assert r.status_code == 422, r.text
+    assert r.json()["error"]["field"] == field

@@ -47,6 +47,21 @@ def _jpeg_depth() -> bytes:
     return cv2.imencode(".jpg", np.zeros((f.HEIGHT, f.WIDTH, 3), np.uint8))[1].tobytes()
 
 
+def _jpeg_claiming(width: int, height: int) -> bytes:
+    """A small JPEG whose frame header claims another size (a decompression bomb's
+    header: decoding it would allocate width x height pixels)."""
+    data = bytearray(cv2.imencode(".jpg", np.zeros((8, 8, 3), np.uint8))[1].tobytes())
+    sof = data.index(b"\xff\xc0")
+    data[sof + 5 : sof + 9] = height.to_bytes(2, "big") + width.to_bytes(2, "big")
+    return bytes(data)
+
+
+def _png_claiming(width: int, height: int) -> bytes:
+    data = bytearray(GOOD_COLOR)
+    data[16:24] = width.to_bytes(4, "big") + height.to_bytes(4, "big")
+    return bytes(data)
+
+
 def _no_intrinsics():
     meta = _meta()
     del meta["intrinsics"]
@@ -58,6 +73,15 @@ CASES = {
     "meta not an object": ("[1, 2]", GOOD_COLOR, GOOD_DEPTH, 422, "meta"),
     "truncated color png": (_meta(), GOOD_COLOR[:-40], GOOD_DEPTH, 422, "color"),
     "color not an image": (_meta(), b"hello world" * 10, GOOD_DEPTH, 422, "color"),
+    "jpeg bomb over the side limit": (_meta(), _jpeg_claiming(16000, 16000), GOOD_DEPTH, 422,
+                                      "color"),
+    "png over the pixel limit": (_meta(), _png_claiming(8192, 8192), GOOD_DEPTH, 422, "color"),
+    "depth png over the pixel limit": (_meta(), GOOD_COLOR, _png_claiming(5000, 3000), 422,
+                                       "depth"),
+    "stamp beyond the datetime range": (_meta(stamp=1e20), GOOD_COLOR, GOOD_DEPTH, 422,
+                                        "meta.stamp"),
+    "integer stamp beyond any float": (_meta(stamp=10**30), GOOD_COLOR, GOOD_DEPTH, 422,
+                                       "meta.stamp"),
     "grayscale color": (_meta(), _gray_color(), GOOD_DEPTH, 422, "color"),
     "8-bit depth": (_meta(), GOOD_COLOR, _png8_depth(), 422, "depth"),
     "jpeg depth": (_meta(), GOOD_COLOR, _jpeg_depth(), 422, "depth"),
@@ -161,6 +185,35 @@ def test_missing_part(api, missing):
     response = _post_raw(api, "robot", files, data)
     assert response.status_code == 422 and response.json()["error"]["field"] == missing
     assert collection_counts(api.ctx.store.db) == before
+
+
+@pytest.mark.parametrize("part", ["meta", "color", "depth"])
+def test_a_part_given_twice_is_refused(api, part):
+    # (None, text): a plain form field, as the meta part is
+    files = [("meta", (None, json.dumps(_meta()))),
+             ("color", ("c.png", GOOD_COLOR, "image/png")),
+             ("depth", ("d.png", GOOD_DEPTH, "image/png"))]  # fmt: skip
+    second = {"meta": (None, json.dumps(_meta(frame_id="other"))),
+              "color": ("x.png", GOOD_COLOR, "image/png"),
+              "depth": ("x.png", GOOD_DEPTH, "image/png")}  # fmt: skip
+    files.append((part, second[part]))
+    before = collection_counts(api.ctx.store.db)
+    response = api.http.post("/v1/frames", headers=api.headers("robot"), files=files)
+    assert response.status_code == 422, response.text
+    assert response.json()["error"]["field"] == part
+    assert collection_counts(api.ctx.store.db) == before
+
+
+def test_the_pixel_limit_is_read_from_the_header_and_configurable(api):
+    from service.images import image_size
+
+    assert image_size(_jpeg_claiming(16000, 12000), "jpeg") == (16000, 12000)
+    assert image_size(GOOD_COLOR, "png") == (f.WIDTH, f.HEIGHT)
+    api.ctx.ingest.settings = api.ctx.settings.model_copy(update={"max_image_pixels": 100})
+    response = api.http.post("/v1/frames", headers=api.headers("robot"),
+                             **f.multipart(_meta(), GOOD_COLOR, GOOD_DEPTH))  # fmt: skip
+    assert response.status_code == 422 and response.json()["error"]["field"] == "color"
+    assert "OBJECTWORLD_MAX_IMAGE_PIXELS" in response.json()["error"]["message"]
 
 
 def test_images_must_be_file_parts(api):
