@@ -34,6 +34,7 @@ services:
       retries: 10
 
   worker:
+    build: .
     image: objectworld:latest
     command: ["objectworld", "worker"]
     restart: unless-stopped
@@ -44,6 +45,7 @@ services:
         condition: service_healthy  # the API applies migrations at start
 
   scheduler:
+    build: .
     image: objectworld:latest
     command: ["objectworld", "scheduler"]
     restart: unless-stopped

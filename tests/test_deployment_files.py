@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 import yaml
 
 from service.cli import build_parser
@@ -34,9 +35,14 @@ def test_compose_services_run_real_commands_with_real_settings():
     assert "replicas" not in services["worker"].get("deploy", {})  # --scale worker=N works
 
 
-def test_dockerfile_installs_with_the_makefile():
+#: libraries open3d links that python:3.11-slim lacks, and the Debian package of each
+SLIM_LACKS = {"libGL.so.1": "libgl1", "libEGL.so.1": "libegl1", "libX11.so.6": "libx11-6",
+              "libusb-1.0.so.0": "libusb-1.0-0", "libgomp.so.1": "libgomp1"}  # fmt: skip
+
+
+def test_dockerfile_copies_every_package_and_leaves_the_test_extras_out():
     dockerfile = (ROOT / "Dockerfile").read_text()
-    assert "make install" in dockerfile and "FROM python:3.11" in dockerfile
+    assert "FROM python:3.11-slim" in dockerfile
     copied = {line.split()[1] for line in dockerfile.splitlines() if line.startswith("COPY ")}
     packages = {
         p.split(".")[0]
@@ -45,5 +51,25 @@ def test_dockerfile_installs_with_the_makefile():
         ]["packages"]
     }
     assert packages <= copied
-    makefile = (ROOT / "Makefile").read_text()
-    assert "libusb-1.0-0" in makefile
+    assert "pip install" in dockerfile and "[test]" not in dockerfile
+    compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())["services"]
+    assert all(compose[s].get("build") == "." for s in ("api", "worker", "scheduler"))
+
+
+def test_dockerfile_installs_the_libraries_open3d_links():
+    """What ``ldd`` says open3d's library needs, of those a slim image lacks, the
+    Dockerfile installs (the Makefile installs libusb here, which the image lacks too)."""
+    import shutil
+    import subprocess
+
+    import open3d
+
+    if shutil.which("ldd") is None:
+        pytest.skip("no ldd")
+    library = next(Path(open3d.__file__).parent.glob("libOpen3D.so*"))
+    linked = subprocess.run(["ldd", str(library)], capture_output=True, text=True).stdout
+    needed = {name for name in SLIM_LACKS if name in linked}
+    assert {"libGL.so.1", "libEGL.so.1", "libX11.so.6"} <= needed  # why slim images break
+    dockerfile = (ROOT / "Dockerfile").read_text()
+    assert all(SLIM_LACKS[name] in dockerfile for name in needed), needed
+    assert "libusb-1.0-0" in (ROOT / "Makefile").read_text()
