@@ -72,6 +72,7 @@ class FrameState(StrEnum):
     PROCESSING = "processing"
     PROCESSED = "processed"
     FAILED = "failed"
+    CANCELLED = "cancelled"  # its job was cancelled; reprocess or re-POST queues it again
 
 
 class FrameAccepted(BaseModel):

@@ -15,6 +15,7 @@ from pydantic import ValidationError
 
 from models.frames import FrameAccepted, FrameDoc, FrameMeta, FrameState, ImageInfo
 from models.jobs import JobKind
+from service import frame_jobs
 from service.errors import AlreadyExists, Conflict, PermissionDenied, QueueFull, ValidationFailed
 from service.images import decode_color, decode_depth
 from service.queue.manager import JobManager
@@ -162,6 +163,8 @@ class IngestService:
             )
         if existing.state == FrameState.QUEUED:
             self._enqueue(existing)  # idempotent; heals a frame whose enqueue was lost
+        elif existing.state == FrameState.CANCELLED:  # sent again: wanted after all
+            frame_jobs.reprocess(self.store, self.jobs, existing.id)
         return FrameAccepted(frame_id=existing.id, job_id=existing.job_id)
 
     def _enqueue(self, doc: FrameDoc) -> None:

@@ -8,12 +8,13 @@ from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 
-from api.deps import IngestDep, Operator, Robot, StoreDep, WorldDep
+from api.deps import IngestDep, JobsDep, Operator, Robot, StoreDep, WorldDep
 from api.errors import ApiError
 from api.pagination import CursorQuery, LimitQuery, next_cursor
 from models.common import ErrorResponse, Page
 from models.frames import FrameAccepted, FramePublic, FrameState
 from models.world import SegmentPublic
+from service import frame_jobs
 from service.errors import NotFound, ValidationFailed
 
 router = APIRouter(prefix="/v1/frames", tags=["frames"])
@@ -119,6 +120,13 @@ def _frame(store: Any, frame_id: str) -> Any:
     if doc is None:
         raise NotFound(f"frame {frame_id!r} not found", field="frame_id")
     return doc
+
+
+@router.post("/{frame_id}/reprocess", response_model=FramePublic, responses=_ERRORS)
+def reprocess_frame(frame_id: str, store: StoreDep, jobs: JobsDep, _: Operator) -> FramePublic:
+    """Queue a cancelled or failed frame's processing again (409 for other states)."""
+    frame_jobs.reprocess(store, jobs, frame_id)
+    return _frame(store, frame_id).to_public()
 
 
 @router.get("/{frame_id}", response_model=FramePublic, responses=_ERRORS)

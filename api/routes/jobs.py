@@ -6,10 +6,11 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Query
 
-from api.deps import Admin, JobsDep, Operator
+from api.deps import Admin, JobsDep, Operator, StoreDep
 from api.pagination import CursorQuery, LimitQuery, next_cursor
 from models.common import ErrorResponse, Page
 from models.jobs import JobPublic, JobState
+from service import frame_jobs
 from service.errors import Conflict, NotFound
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
@@ -45,22 +46,25 @@ def get_job(job_id: str, jobs: JobsDep, _: Operator) -> JobPublic:
 
 
 @router.post("/{job_id}/retry", response_model=JobPublic, responses=_ERRORS)
-def retry_job(job_id: str, jobs: JobsDep, _: Admin) -> JobPublic:
-    """Re-queue a dead-lettered job with fresh attempts."""
+def retry_job(job_id: str, jobs: JobsDep, store: StoreDep, _: Admin) -> JobPublic:
+    """Re-queue a dead-lettered or cancelled job with fresh attempts (its frame, if it
+    has one, is queued again)."""
     if not jobs.retry(job_id):
-        _missing_or_conflict(jobs, job_id, "only dead jobs can be retried")
+        _missing_or_conflict(jobs, job_id, "only dead or cancelled jobs can be retried")
     job = jobs.get(job_id)
     assert job is not None
+    frame_jobs.requeued(store, job)
     return job.to_public()
 
 
 @router.post("/{job_id}/cancel", response_model=JobPublic, responses=_ERRORS)
-def cancel_job(job_id: str, jobs: JobsDep, _: Operator) -> JobPublic:
-    """Cancel a job that has not started."""
+def cancel_job(job_id: str, jobs: JobsDep, store: StoreDep, _: Operator) -> JobPublic:
+    """Cancel a job that has not started (its frame, if it has one, is cancelled too)."""
     if not jobs.cancel(job_id):
         _missing_or_conflict(jobs, job_id, "only queued jobs can be cancelled")
     job = jobs.get(job_id)
     assert job is not None
+    frame_jobs.cancelled(store, job)
     return job.to_public()
 
 

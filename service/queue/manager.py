@@ -247,10 +247,10 @@ class JobManager:
 
     # -- operator actions --------------------------------------------------------------------
     def retry(self, job_id: str) -> bool:
-        """Re-queue a dead job with a fresh set of attempts."""
+        """Re-queue a dead or cancelled job with a fresh set of attempts."""
         now = ts(self._clock())
         res = self._jobs.update_one(
-            {"_id": job_id, "state": JobState.DEAD.value},
+            {"_id": job_id, "state": {"$in": [JobState.DEAD.value, JobState.CANCELLED.value]}},
             {
                 "$set": {
                     "state": JobState.QUEUED.value,

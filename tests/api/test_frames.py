@@ -175,6 +175,34 @@ def test_dead_frame_job_marks_frame_failed(api):
     assert retry.status_code == 403
     retry = api.http.post(f"/v1/jobs/{job['job_id']}/retry", headers=api.headers("admin"))
     assert retry.status_code == 200 and retry.json()["state"] == "queued"
+    assert api.ctx.store.frames.get("gone").state == FrameState.QUEUED
+
+
+def test_a_cancelled_frame_is_cancelled_and_can_be_processed_again(api):
+    def post():
+        return api.http.post("/v1/frames", headers=api.headers("robot"),
+                             **f.multipart(f.meta(frame_id="later"), f.color_png(),
+                                           f.depth_png()))  # fmt: skip
+
+    def frame_state():
+        return api.http.get("/v1/frames/later", headers=api.headers("operator")).json()["state"]
+
+    job_id = post().json()["job_id"]
+    op = api.headers("operator")
+    assert api.http.post(f"/v1/jobs/{job_id}/cancel", headers=op).json()["state"] == "cancelled"
+    assert frame_state() == "cancelled" and api.ctx.jobs.count_queued() == 0
+    again = post()  # sent again: wanted after all
+    assert again.status_code == 202 and again.json()["job_id"] == job_id
+    assert frame_state() == "queued" and api.ctx.jobs.get(job_id).state.value == "queued"
+    busy = api.http.post("/v1/frames/later/reprocess", headers=op)
+    assert busy.status_code == 409 and busy.json()["error"]["field"] == "frame_id"
+    api.http.post(f"/v1/jobs/{job_id}/cancel", headers=op)
+    assert api.http.post("/v1/frames/later/reprocess", headers=op).json()["state"] == "queued"
+    api.http.post(f"/v1/jobs/{job_id}/cancel", headers=op)
+    retry = api.http.post(f"/v1/jobs/{job_id}/retry", headers=api.headers("admin"))
+    assert retry.status_code == 200 and frame_state() == "queued"
+    assert process_all(api) == 1 and frame_state() == "processed"
+    assert api.http.post("/v1/frames/nope/reprocess", headers=op).status_code == 404
 
 
 def test_frame_whose_enqueue_was_lost_is_repaired(api):
