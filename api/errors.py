@@ -8,6 +8,7 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from pymongo.errors import ConnectionFailure
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service.errors import (
@@ -23,6 +24,9 @@ from service.errors import (
 )
 
 log = logging.getLogger(__name__)
+
+#: seconds a client is told to wait when the database does not answer
+DATABASE_RETRY_AFTER_S = 5
 
 STATUS_BY_ERROR: dict[type[ServiceError], int] = {
     ValidationFailed: 422,
@@ -96,9 +100,21 @@ def install_error_handlers(app: FastAPI) -> None:
     async def _service_error(_: Request, exc: ServiceError) -> JSONResponse:
         status = next((s for cls, s in STATUS_BY_ERROR.items() if isinstance(exc, cls)), 500)
         headers = {"Retry-After": str(exc.retry_after_s)} if isinstance(exc, QueueFull) else None
+        if isinstance(exc, DatabaseUnavailable):
+            headers = {"Retry-After": str(DATABASE_RETRY_AFTER_S)}
         if status >= 500:
             log.error("service error: %s", exc.message, extra={"action": "error"})
         return error_response(status, exc.code, exc.message, exc.field, headers)
+
+    @app.exception_handler(ConnectionFailure)
+    async def _database_down(_: Request, exc: ConnectionFailure) -> JSONResponse:
+        # AutoReconnect, ServerSelectionTimeoutError, NetworkTimeout: the database is away
+        # for now; pymongo reconnects by itself once it answers again
+        log.warning("database unavailable: %s", exc, extra={"action": "error"})
+        return error_response(
+            503, "database_unavailable", "the database does not answer; try again shortly",
+            headers={"Retry-After": str(DATABASE_RETRY_AFTER_S)},
+        )  # fmt: skip
 
     @app.exception_handler(RequestValidationError)
     async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:

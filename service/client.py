@@ -88,10 +88,14 @@ class Client:
         self.close()
 
     def request(self, method: str, path: str, **kwargs: Any) -> httpx.Response:
-        """Send a request; raise ApiError on an error answer (after retrying 429s)."""
+        """Send a request; raise ApiError on an error answer (after retrying 429s, and
+        503s that say when to retry: the database away for a moment)."""
         for attempt in range(self.max_429_retries + 1):
             response = self._http.request(method, path, **kwargs)
-            if response.status_code != 429 or attempt == self.max_429_retries:
+            again = response.status_code == 429 or (
+                response.status_code == 503 and "Retry-After" in response.headers
+            )
+            if not again or attempt == self.max_429_retries:
                 break
             time.sleep(float(response.headers.get("Retry-After", "1")))
         if response.status_code >= 400:

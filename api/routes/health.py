@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import pymongo
 from fastapi import APIRouter
 from fastapi.responses import JSONResponse, PlainTextResponse
 from pymongo.errors import PyMongoError
@@ -16,6 +17,8 @@ router = APIRouter(tags=["operations"])
 
 #: A worker whose heartbeat is older than this is not counted as alive.
 WORKER_ALIVE_S = 60.0
+#: /readyz answers within about this long, 503 when the database has not answered
+READY_TIMEOUT_S = 0.8
 
 
 @router.get("/healthz")
@@ -26,10 +29,12 @@ def healthz() -> dict[str, str]:
 
 @router.get("/readyz", responses={503: {"description": "not ready"}})
 def readyz(ctx: ContextDep) -> JSONResponse:
-    """Ready when the database answers and every migration is applied."""
+    """Ready when the database answers (within READY_TIMEOUT_S) and every migration is
+    applied."""
     try:
-        ctx.store.ping()
-        missing = [m.id for m in pending(ctx.store.db)]
+        with pymongo.timeout(READY_TIMEOUT_S):  # not the client's 5 s server selection
+            ctx.store.ping()
+            missing = [m.id for m in pending(ctx.store.db)]
     except PyMongoError as exc:
         return JSONResponse(
             {"status": "unavailable", "database": f"unreachable: {exc}"}, status_code=503

@@ -68,3 +68,26 @@ def test_admin_key_endpoints(api):
     revoked = api.http.post("/v1/frames", headers={"X-API-Key": key["api_key"]}, **parts)
     assert revoked.status_code == 401
     assert api.http.delete(f"/v1/admin/keys/{key['key_id']}", headers=admin).status_code == 404
+
+
+def test_a_database_outage_is_503_with_retry_after_and_readyz_answers_at_once(api, monkeypatch):
+    import time
+
+    import pymongo
+    from pymongo.errors import AutoReconnect
+
+    def away(*args, **kwargs):
+        raise AutoReconnect("connection refused")
+
+    monkeypatch.setattr(type(api.ctx.world.current()), "classes", away)
+    r = api.http.get("/v1/classes", headers=api.headers("operator"))
+    assert r.status_code == 503 and r.headers["Retry-After"] == "5"
+    assert r.json()["error"]["code"] == "database_unavailable"
+    # a database that does not answer at all: the client would wait 5 s to select it
+    gone = pymongo.MongoClient("mongodb://127.0.0.1:1", serverSelectionTimeoutMS=5000)
+    monkeypatch.setattr(api.ctx.store, "db", gone["objectworld"])
+    start = time.monotonic()
+    r = api.http.get("/readyz")
+    assert r.status_code == 503 and r.json()["status"] == "unavailable"
+    assert time.monotonic() - start < 4.5  # the readiness timeout, not server selection
+    gone.close()
