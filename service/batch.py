@@ -28,9 +28,12 @@ def start_recluster(
     activate: bool = False,
     job_id: str | None = None,
 ) -> tuple[int, str]:
-    """(clustering id, job id) of a new clustering version of ``map_id``."""
+    """(clustering id, job id) of a new clustering version of ``map_id``; 409 when the map
+    has no segments yet (its job could only fail)."""
     if store.maps.get(map_id) is None:
         raise NotFound(f"map {map_id!r} not found", field="map_id")
+    if not store.segments.any_in_map(map_id):
+        raise Conflict(f"map {map_id!r} has no segments yet: nothing to recluster", field="map_id")
     cid = store.clusterings.create(
         map_id=map_id,
         algorithm=algorithm,

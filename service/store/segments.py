@@ -305,6 +305,10 @@ class SegmentRepository:
     def count(self, **query: Any) -> int:
         return self._col.count_documents({self._f(k): v for k, v in query.items()})
 
+    def any_in_map(self, map_id: str) -> bool:
+        """Whether the map has a segment (one index lookup, not a count)."""
+        return self._col.find_one({"map_id": map_id}, {"_id": 1}) is not None
+
     # -- batch reclustering: raw access to both slots -------------------------------------
     def graph_rows(self, fields: tuple[str, ...]) -> list[dict[str, Any]]:
         """Every segment of every map with ``fields`` and both slots' graph fields, as

@@ -121,6 +121,9 @@ def test_recluster_and_activation_errors(api):
     call(api, "POST", "/v1/maps/nowhere/recluster", status=404, json={})
     r = api.http.post("/v1/maps/scene/recluster", headers=api.headers("robot"), json={})
     assert r.status_code == 403
+    call(api, "PUT", "/v1/maps/scene/settings", role="admin", json={})  # a map, no segments
+    empty = call(api, "POST", "/v1/maps/scene/recluster", status=409, json={})
+    assert empty["error"]["field"] == "map_id" and "no segments" in empty["error"]["message"]
     world = table_world({"box": BOX})
     post(api, render(world, {1: (0, 2.4, 2.0, 0.0)}, eye=EYES[0]), "b0", seconds=0)
     process_all(api)

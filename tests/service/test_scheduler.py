@@ -60,6 +60,7 @@ class Clock:
 
 def make_schedule(store: Store, **fields) -> int:
     store.maps.touch("m")
+    store.db["segments"].update_one({"_id": "f:0"}, {"$set": {"map_id": "m"}}, upsert=True)
     doc = {"name": "nightly", "kind": "recluster", "params": {"map_id": "m"}, "cron": "",
            "interval_s": 0.0, "enabled": 1, **fields}  # fmt: skip
     return store.schedules.create(doc)
