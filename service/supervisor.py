@@ -8,6 +8,7 @@ from __future__ import annotations
 import logging
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -16,10 +17,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
 
+from pymongo.errors import PyMongoError
+
 from service.bootstrap import prepare_database
 from service.db import connect
 from service.embedded import EmbeddedMongo, _die_with_parent, discover
 from service.errors import DatabaseUnavailable
+from service.queue.manager import JobManager, worker_id_prefix
 from service.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -129,6 +133,8 @@ class Supervisor:
                     continue
                 if proc is not None:
                     log.error("%s exited with %s; restarting", child.name, proc.returncode)
+                    if child.name.startswith("worker"):
+                        self._hand_back(proc.pid)
                     if now - child.started_at > 60:
                         child.restarts = 0  # it ran for a while: not a crash loop
                     delay = min(RESTART_DELAY_S * 2**child.restarts, RESTART_MAX_DELAY_S)
@@ -138,6 +144,24 @@ class Supervisor:
                 if now >= child.next_start:
                     self._start(child)
         return 0
+
+    def _hand_back(self, pid: int) -> None:
+        """Re-queue the jobs a worker process that died held, now: it cannot finish or
+        release them, and their lease would run for up to ``job_lease_s`` more."""
+        try:
+            client = connect(self.uri, appname="objectworld-up")
+        except DatabaseUnavailable:
+            return  # the leases expire by themselves
+        try:
+            jobs = JobManager(client[self.settings.database])
+            if jobs.expire_leases(worker_id_prefix(socket.gethostname(), pid)):
+                for job in jobs.recover_stalled():
+                    log.warning("job %s of the dead worker (pid %d) handed back", job.id, pid,
+                                extra={"action": "hand_back", "job_id": job.id})  # fmt: skip
+        except PyMongoError:
+            log.exception("could not hand back the dead worker's jobs")
+        finally:
+            client.close()
 
     def _stop_children(self) -> None:
         """API first (no new frames), then workers; SIGKILL after the grace period."""

@@ -22,7 +22,7 @@ from typing import Any
 from models.jobs import JobState
 from service.ingest import repair_unqueued
 from service.queue.jobs import Job
-from service.queue.manager import JobManager
+from service.queue.manager import JobManager, worker_id_prefix
 from service.queue.registry import JobRegistry
 from service.queue.retry import RetryPolicy
 from service.store import Store
@@ -89,7 +89,9 @@ class Worker:
         self.jobs = jobs
         self.registry = registry
         self.policy = policy or RetryPolicy()
-        self.worker_id = worker_id or f"{socket.gethostname()}-{os.getpid()}-{new_id('w')[2:10]}"
+        self.worker_id = worker_id or (
+            worker_id_prefix(socket.gethostname(), os.getpid()) + new_id("w")[2:10]
+        )
         self.poll_interval_s = poll_interval_s
         self.heartbeat_interval_s = heartbeat_interval_s
         self.maintenance_interval_s = maintenance_interval_s

@@ -26,6 +26,12 @@ MAX_ERRORS_KEPT = 20
 MAX_ERROR_CHARS = 4000
 
 
+def worker_id_prefix(host: str, pid: int) -> str:
+    """How the ids of a worker process's job slots begin: its host and process id, so
+    that whoever sees the process exit can find the jobs it held (``expire_leases``)."""
+    return f"{host}-{pid}-"
+
+
 class JobManager:
     """Owns the queue. A claim is one atomic ``find_one_and_update``."""
 
@@ -203,6 +209,22 @@ class JobManager:
             },
         )
         return res.matched_count == 1
+
+    def expire_leases(self, owner_prefix: str) -> int:
+        """End now the leases of the running jobs whose owner's id starts with
+        ``owner_prefix`` (a worker process seen to exit: ``host-pid-``), so that the next
+        ``recover_stalled`` re-queues them instead of waiting out the lease."""
+        past = ts(self._clock()) - 1.0  # already over for ``recover_stalled``
+        running = self._jobs.find({"state": JobState.RUNNING.value}, {"lease_owner": 1})
+        owners = {d.get("lease_owner") for d in running}
+        expired = 0
+        for owner in sorted(o for o in owners if o and str(o).startswith(owner_prefix)):
+            res = self._jobs.update_many(
+                {"state": JobState.RUNNING.value, "lease_owner": owner},
+                {"$set": {"lease_expires_at": past}},
+            )
+            expired += res.modified_count
+        return expired
 
     def recover_stalled(self, *, limit: int = 100) -> list[Job]:
         """Re-queue running jobs whose lease expired (their worker died); dead-letter those

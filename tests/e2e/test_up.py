@@ -114,10 +114,22 @@ def test_killed_worker_process_is_replaced(up):
     while not (workers := list(db["workers"].find())):
         assert time.monotonic() < deadline
         time.sleep(0.1)
+    # a job the worker holds when it dies (a kind no worker runs, so it stays queued after)
+    now = time.time()
+    db["jobs"].insert_one({
+        "_id": "j_held", "kind": "held-by-the-dead", "state": "running", "params": {},
+        "priority": 0, "attempts": 1, "max_attempts": 5, "created_at": now,
+        "updated_at": now, "run_at": now, "lease_owner": workers[0]["_id"],
+        "lease_expires_at": now + 600, "errors": [],
+    })  # fmt: skip
     os.kill(int(workers[0]["pid"]), signal.SIGKILL)
     deadline = time.monotonic() + 30
     while not any(w["pid"] != workers[0]["pid"] for w in db["workers"].find()):
         assert time.monotonic() < deadline, "the supervisor did not restart the worker"
+        time.sleep(0.2)
+    deadline = time.monotonic() + 30  # the lease had ten minutes to run
+    while db["jobs"].find_one({"_id": "j_held"})["state"] != "queued":
+        assert time.monotonic() < deadline, "the dead worker's job was not handed back"
         time.sleep(0.2)
     with Client(up.url, ADMIN_KEY) as admin:
         jobs = admin.wait_for_jobs(_post(admin, 2), timeout_s=60)

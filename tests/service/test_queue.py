@@ -83,6 +83,19 @@ def test_heartbeat_extends_lease_and_expiry_requeues(jobs, clock):
     assert again.id == job.id and again.attempts == 2
 
 
+def test_the_jobs_of_a_worker_seen_to_die_are_handed_back_at_once(jobs, clock):
+    from service.queue.manager import worker_id_prefix
+
+    jobs.enqueue("k"), jobs.enqueue("k")
+    mine = jobs.claim(worker_id_prefix("host", 123) + "slot1", ["k"])
+    other = jobs.claim(worker_id_prefix("host", 1234) + "slot1", ["k"])  # pid 1234 lives
+    assert jobs.recover_stalled() == []  # leases still running
+    assert jobs.expire_leases(worker_id_prefix("host", 123)) == 1
+    assert [j.id for j in jobs.recover_stalled()] == [mine.id]  # no clock advanced
+    assert jobs.get(mine.id).state == JobState.QUEUED
+    assert jobs.get(other.id).state == JobState.RUNNING
+
+
 def test_expired_lease_on_last_attempt_dead_letters(jobs, clock):
     job = jobs.enqueue("k", max_attempts=1)
     jobs.claim("w1", ["k"])
