@@ -89,6 +89,8 @@ class RequestMetrics:
     def __init__(self) -> None:
         self.count: Counter[tuple[str, str, int]] = Counter()
         self.seconds: defaultdict[tuple[str, str, int], float] = defaultdict(float)
+        #: (monotonic time, lines) of the last /metrics answer's database part
+        self.database: tuple[float, list[str]] | None = None
 
 
 class MetricsMiddleware:

@@ -38,6 +38,9 @@ class Settings(BaseSettings):
     host: str = "127.0.0.1"
     port: int = Field(default=8000, ge=0, le=65535)
     admin_key: SecretStr | None = None
+    #: when set, GET /metrics needs "Authorization: Bearer <this>" (Prometheus'
+    #: bearer_token); unset, /metrics is open, as /healthz
+    metrics_key: SecretStr | None = None
 
     workers: int = Field(default=2, ge=0, le=64)
     #: native threads (BLAS, OpenMP, OpenCV) of each worker: one core per worker

@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import hmac
 import math
+import time
+from typing import Annotated
 
 import pymongo
-from fastapi import APIRouter
+from fastapi import APIRouter, Header
 from fastapi.responses import JSONResponse, PlainTextResponse
 from pymongo.errors import PyMongoError
 
-from api.deps import ContextDep
+from api.deps import AppContext, ContextDep
+from api.errors import ApiError
 from migrations.runner import pending
 from service.store.stats import StatsRepository
 
@@ -17,6 +21,8 @@ router = APIRouter(tags=["operations"])
 
 #: A worker whose heartbeat is older than this is not counted as alive.
 WORKER_ALIVE_S = 60.0
+#: /metrics reads the database at most this often
+METRICS_CACHE_S = 5.0
 #: /readyz answers within about this long, 503 when the database has not answered
 READY_TIMEOUT_S = 0.8
 
@@ -56,13 +62,25 @@ def _histogram(lines: list[str], stats: StatsRepository, stat: str, name: str, t
     lines += [f"{name}_sum {total:.6f}", f"{name}_count {count}"]
 
 
-@router.get("/metrics", response_class=PlainTextResponse)
-def metrics(ctx: ContextDep) -> PlainTextResponse:
-    """Prometheus text format: frames, jobs by state, latency histograms, HTTP requests."""
+def _authorized(ctx: AppContext, authorization: str | None) -> None:
+    key = ctx.settings.metrics_key
+    if key is None:
+        return
+    given = (authorization or "").removeprefix("Bearer ").strip()
+    if not hmac.compare_digest(given.encode(), key.get_secret_value().encode()):
+        raise ApiError(401, "GET /metrics needs the metrics key (OBJECTWORLD_METRICS_KEY) "
+                       "as a bearer token", field="authorization")  # fmt: skip
+
+
+def _database_lines(ctx: AppContext) -> list[str]:
+    """The figures read from the database (counts by state, workers, latency histograms),
+    read at most once every METRICS_CACHE_S: they cost a few queries, and a scraper or
+    several must not slow ingest."""
+    now = time.monotonic()
+    cached = ctx.metrics.database
+    if cached is not None and now - cached[0] < METRICS_CACHE_S:
+        return cached[1]
     lines = [
-        "# HELP objectworld_frames_received_total Frames accepted by this API process.",
-        "# TYPE objectworld_frames_received_total counter",
-        f"objectworld_frames_received_total {ctx.ingest.accepted_total}",
         "# HELP objectworld_frames Frames stored, by processing state.",
         "# TYPE objectworld_frames gauge",
     ]
@@ -91,6 +109,23 @@ def metrics(ctx: ContextDep) -> PlainTextResponse:
         "objectworld_job_run_seconds",
         "Seconds a worker spent running one job.",
     )
+    ctx.metrics.database = (now, lines)
+    return lines
+
+
+@router.get("/metrics", response_class=PlainTextResponse, responses={401: {}})
+def metrics(
+    ctx: ContextDep, authorization: Annotated[str | None, Header()] = None
+) -> PlainTextResponse:
+    """Prometheus text format: frames, jobs by state, latency histograms (read from the
+    database at most every METRICS_CACHE_S), HTTP requests of this process."""
+    _authorized(ctx, authorization)
+    lines = [
+        "# HELP objectworld_frames_received_total Frames accepted by this API process.",
+        "# TYPE objectworld_frames_received_total counter",
+        f"objectworld_frames_received_total {ctx.ingest.accepted_total}",
+        *_database_lines(ctx),
+    ]
     lines += [
         "# HELP objectworld_http_requests_total HTTP requests served by this process.",
         "# TYPE objectworld_http_requests_total counter",

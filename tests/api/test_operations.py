@@ -91,3 +91,20 @@ def test_a_database_outage_is_503_with_retry_after_and_readyz_answers_at_once(ap
     assert r.status_code == 503 and r.json()["status"] == "unavailable"
     assert time.monotonic() - start < 4.5  # the readiness timeout, not server selection
     gone.close()
+
+
+def test_metrics_key_and_the_database_read_at_most_every_few_seconds(api, monkeypatch):
+    from pydantic import SecretStr
+
+    calls = []
+    counts = api.ctx.jobs.count_by_state
+    monkeypatch.setattr(api.ctx.jobs, "count_by_state", lambda: calls.append(1) or counts())
+    for _ in range(3):
+        assert api.http.get("/metrics").status_code == 200
+    assert len(calls) == 1  # a scraper's every call does not query the database
+    api.ctx.settings = api.ctx.settings.model_copy(update={"metrics_key": SecretStr("k" * 20)})
+    assert api.http.get("/metrics").status_code == 401
+    wrong = api.http.get("/metrics", headers={"Authorization": "Bearer nope"})
+    assert wrong.status_code == 401 and wrong.json()["error"]["field"] == "authorization"
+    right = api.http.get("/metrics", headers={"Authorization": "Bearer " + "k" * 20})
+    assert right.status_code == 200 and "objectworld_jobs" in right.text
