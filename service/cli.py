@@ -8,10 +8,14 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import httpx
+
 from service.cli_tools import add_bench_commands, add_commands
+from service.client import ApiError
 from service.errors import ServiceError
 from service.logs import configure_logging
 from service.settings import Settings, load_settings
+from sim.world import WorldError
 
 log = logging.getLogger("objectworld")
 
@@ -305,5 +309,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ServiceError as exc:
         print(f"objectworld {args.command}: {exc.message}", file=sys.stderr)
         return 1
+    except ApiError as exc:  # an error answer of the service: its one line
+        print(f"objectworld {args.command}: {exc}", file=sys.stderr)
+        return 1
+    except httpx.TransportError as exc:  # no service there, or it went away
+        url = getattr(args, "url", None) or "the service"
+        print(f"objectworld {args.command}: cannot reach {url}: {exc}", file=sys.stderr)
+        return 1
+    except (FileNotFoundError, WorldError) as exc:  # e.g. sim render nosuchworld
+        print(f"objectworld {args.command}: {exc}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # `objectworld query classes | head`
+        sys.stderr.close()  # nothing more can be written; say nothing
+        return 0
     except KeyboardInterrupt:
         return 130

@@ -39,6 +39,9 @@ PALETTE = {
     "purple": (120, 50, 150), "pink": (230, 140, 170), "teal": (30, 140, 140),
 }  # fmt: skip
 FURNITURE_KINDS = ("table", "table", "counter", "coffee_table", "shelf")
+#: draws of an appearance not yet used on a shape before one is taken as it is (more
+#: classes than shapes x colours cannot all look different)
+REDRAWS = 50
 
 
 @dataclass(frozen=True)
@@ -130,7 +133,9 @@ def generate_classes(rng: np.random.Generator, count: int, objects: int) -> list
         if k == 0:
             colours = [str(c) for c in rng.choice(list(PALETTE), size=3, replace=False)]
             app = _appearance_of("print", colours, rng)
-        while taken(shape, app["colors"][0]):
+        for _ in range(REDRAWS):
+            if not taken(shape, app["colors"][0]):
+                break
             app, colours = _appearance(rng, shape)
         classes.append(GeneratedClass(name_for(shape, colours), shape, _size(rng, shape), app, 1))
     for k in range(count - base_count):
@@ -143,15 +148,17 @@ def generate_classes(rng: np.random.Generator, count: int, objects: int) -> list
         if kind == "colour":
             # another shape, round if the source is flat-sided and the other way round
             colour = source.appearance["colors"][0]
-            other = [s for s in SIZE_RANGES if s != source.shape and not taken(s, colour)
-                     and (s in ROUND) != (source.shape in ROUND)]  # fmt: skip
-            shape = str(rng.choice(other))
+            other = [s for s in SIZE_RANGES
+                     if s != source.shape and (s in ROUND) != (source.shape in ROUND)]  # fmt: skip
+            shape = str(rng.choice([s for s in other if not taken(s, colour)] or other))
             app = {"kind": "solid", "colors": [colour]}
             made = GeneratedClass(name_for(shape, colour_names[:1]), shape, _size(rng, shape),
                                   app, 1, source.name, kind)  # fmt: skip
         elif kind == "shape":
             app = _recolour(source.appearance, rng, source.appearance["colors"])
-            while taken(source.shape, app["colors"][0]):
+            for _ in range(REDRAWS):
+                if not taken(source.shape, app["colors"][0]):
+                    break
                 app = _recolour(source.appearance, rng, source.appearance["colors"])
             named = [n for c in app["colors"] for n, v in PALETTE.items() if list(v) == c]
             made = GeneratedClass(name_for(source.shape, named), source.shape, source.size,

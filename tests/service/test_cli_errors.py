@@ -1,0 +1,39 @@
+"""The CLI fails in one clear line with a non-zero exit, never a traceback (issue 22)."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+
+from service.cli import main
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_no_service_at_the_url_is_one_line(capsys):
+    url = f"http://127.0.0.1:{_free_port()}"
+    assert main(["query", "classes", "--url", url, "--api-key", "k" * 20]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"objectworld query: cannot reach {url}")
+
+
+def test_an_unknown_world_is_one_line(capsys, tmp_path):
+    assert main(["sim", "render", "nosuchworld", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "nosuchworld" in err[0] and "office" in err[0]
+
+
+def test_a_closed_pipe_is_not_a_traceback():
+    # `objectworld ... | head -1`: the reader stops early; 20 worlds (400 KB) overflow the
+    # pipe's buffer, so the writer does meet the closed pipe
+    code = ("import sys; from service.cli import main; "
+            "rc = [main(['sim', 'generate', '--seed', '1', '--classes', '100', "
+            "'--objects', '600']) for _ in range(20)]; sys.exit(max(rc))")  # fmt: skip
+    proc = subprocess.run(f"{sys.executable} -c \"{code}\" | head -1", shell=True,
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert proc.stdout.startswith("#") and "Traceback" not in proc.stderr, proc.stderr
