@@ -131,12 +131,23 @@ def cmd_db(args: argparse.Namespace, settings: Settings) -> int:
 def cmd_keys(args: argparse.Namespace, settings: Settings) -> int:
     from models.keys import Role
     from service.bootstrap import prepare_database
-    from service.db import open_database
+    from service.db import open_database, redact
     from service.store.keys import ApiKeyRepository
 
+    fresh = not settings.mongodb_uri and not (Path(settings.data_dir) / "db").exists()
+    if fresh and not getattr(args, "init", False):
+        raise ServiceError(
+            f"no database in {Path(settings.data_dir).resolve()}: point --data-dir (or "
+            "OBJECTWORLD_DATA_DIR) at the service's, or OBJECTWORLD_MONGODB_URI at its "
+            "MongoDB; --init creates a new one here",
+            field="data_dir",
+        )
     with open_database(settings, appname="objectworld-keys") as conn:
         prepare_database(conn.db, settings)
         keys = ApiKeyRepository(conn.db)
+        where = (f"MongoDB at {redact(settings.mongodb_uri)}" if settings.mongodb_uri
+                 else f"the embedded database in {Path(settings.data_dir).resolve()}")  # fmt: skip
+        print(f"# {where}", file=sys.stderr)
         if args.keys_command == "create":
             if args.robot and args.role != "robot":
                 raise ServiceError("--robot applies to robot keys only", field="robot")
@@ -249,6 +260,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("keys", cmd_keys, "manage API keys (talks to the database directly)")
     keys_sub = p.add_subparsers(dest="keys_command", required=True)
     k = keys_sub.add_parser("create", help="create a key and print it")
+    k.add_argument("--init", action="store_true",
+                   help="create the embedded database if the data dir has none")  # fmt: skip
     k.add_argument("--role", required=True, choices=["robot", "operator", "admin"])
     k.add_argument("--name", default="")
     k.add_argument("--robot", help="robot keys: only this robot_id may be posted")

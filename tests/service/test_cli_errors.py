@@ -37,3 +37,13 @@ def test_a_closed_pipe_is_not_a_traceback():
     proc = subprocess.run(f"{sys.executable} -c \"{code}\" | head -1", shell=True,
                           capture_output=True, text=True, timeout=300)  # fmt: skip
     assert proc.stdout.startswith("#") and "Traceback" not in proc.stderr, proc.stderr
+
+
+def test_keys_refuse_to_create_a_database_unless_asked(tmp_path, monkeypatch, capsys):
+    monkeypatch.delenv("OBJECTWORLD_MONGODB_URI", raising=False)
+    data = tmp_path / "nowhere"
+    assert main(["--data-dir", str(data), "keys", "create", "--role", "robot"]) == 1
+    assert "no database in" in capsys.readouterr().err and not data.exists()
+    assert main(["--data-dir", str(data), "keys", "create", "--role", "robot", "--init"]) == 0
+    out = capsys.readouterr()
+    assert out.out.startswith("ow_") and f"embedded database in {data.resolve()}" in out.err
