@@ -81,8 +81,11 @@ def error_response(
     message: str,
     field: str | None = None,
     headers: dict[str, str] | None = None,
+    errors: list[dict[str, Any]] | None = None,
 ) -> JSONResponse:
     body: dict[str, Any] = {"error": {"code": code, "message": message, "field": field}}
+    if errors and len(errors) > 1:
+        body["error"]["errors"] = errors
     return JSONResponse(body, status_code=status, headers=headers)
 
 
@@ -104,7 +107,8 @@ def install_error_handlers(app: FastAPI) -> None:
             headers = {"Retry-After": str(DATABASE_RETRY_AFTER_S)}
         if status >= 500:
             log.error("service error: %s", exc.message, extra={"action": "error"})
-        return error_response(status, exc.code, exc.message, exc.field, headers)
+        errors = exc.errors if isinstance(exc, ValidationFailed) else None
+        return error_response(status, exc.code, exc.message, exc.field, headers, errors)
 
     @app.exception_handler(ConnectionFailure)
     async def _database_down(_: Request, exc: ConnectionFailure) -> JSONResponse:
@@ -118,11 +122,14 @@ def install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(RequestValidationError)
     async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:
-        errors = exc.errors()
-        first = errors[0] if errors else {"loc": (), "msg": "invalid request"}
-        field = _loc_to_field(tuple(first.get("loc", ())))
-        message = f"{field}: {first['msg']}" if field else str(first["msg"])
-        return error_response(422, "validation_error", message, field)
+        found = exc.errors() or [{"loc": (), "msg": "invalid request"}]
+        errors = [
+            {"field": _loc_to_field(tuple(e.get("loc", ()))), "message": str(e["msg"])}
+            for e in found
+        ]
+        field, msg = errors[0]["field"], str(errors[0]["message"])
+        message = f"{field}: {msg}" if field else msg
+        return error_response(422, "validation_error", message, field, errors=errors)
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(_: Request, exc: StarletteHTTPException) -> JSONResponse:

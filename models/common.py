@@ -82,10 +82,17 @@ class Intrinsics(StrictModel):
         return self
 
 
+class FieldError(BaseModel):
+    field: str | None = None
+    message: str
+
+
 class ErrorBody(BaseModel):
     code: str
     message: str
     field: str | None = None
+    #: validation errors: every problem of the request, the first one above
+    errors: list[FieldError] | None = None
 
 
 class ErrorResponse(BaseModel):

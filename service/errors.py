@@ -15,9 +15,16 @@ class ServiceError(Exception):
 
 
 class ValidationFailed(ServiceError):
-    """Input breaks the contract; nothing was stored."""
+    """Input breaks the contract; nothing was stored. ``errors``: every problem found
+    ({"field", "message"}), when there were several; ``field`` names the first."""
 
     code = "validation_error"
+
+    def __init__(
+        self, message: str, *, field: str | None = None, errors: list[dict[str, str]] | None = None
+    ) -> None:
+        super().__init__(message, field=field)
+        self.errors = errors
 
 
 class NotFound(ServiceError):

@@ -48,9 +48,13 @@ def parse_meta(raw: bytes | str) -> FrameMeta:
     try:
         return FrameMeta.model_validate(data)
     except ValidationError as exc:
-        first = exc.errors()[0]
-        field = field_of(tuple(first["loc"]))
-        raise ValidationFailed(f"{field}: {first['msg']}", field=field) from exc
+        errors = [
+            {"field": field_of(tuple(e["loc"])), "message": str(e["msg"])} for e in exc.errors()
+        ]
+        first = errors[0]
+        raise ValidationFailed(
+            f"{first['field']}: {first['message']}", field=first["field"], errors=errors
+        ) from exc
 
 
 def content_hash(meta: FrameMeta, color_sha256: str, depth_sha256: str) -> str:

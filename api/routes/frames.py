@@ -7,6 +7,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
+from starlette.exceptions import HTTPException
 
 from api.deps import IngestDep, JobsDep, Operator, Robot, StoreDep, WorldDep
 from api.errors import ApiError
@@ -81,7 +82,12 @@ async def ingest_frame(request: Request, ingest: IngestDep, key: Robot) -> Frame
     content_type = request.headers.get("content-type", "")
     if not content_type.startswith("multipart/form-data"):
         raise ApiError(415, "POST /v1/frames takes multipart/form-data", field="content-type")
-    form = await request.form(max_files=3, max_fields=3, max_part_size=MAX_META_BYTES)
+    try:
+        form = await request.form(max_files=3, max_fields=3, max_part_size=MAX_META_BYTES)
+    except HTTPException as exc:  # the multipart body could not be read: say which part
+        detail = str(exc.detail)
+        field = "meta" if "maximum size" in detail else "content-type"
+        raise ApiError(400, f"the multipart body: {detail}", field=field) from exc
     try:
         for name in ("meta", "color", "depth"):  # one of each: not the last one winning
             if len(form.getlist(name)) > 1:

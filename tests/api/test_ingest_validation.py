@@ -270,3 +270,30 @@ def test_unknown_role_for_new_key_is_rejected(api):
         json={"role": "operator", "robot_id": "r1"},
     )
     assert response.status_code == 422 and response.json()["error"]["field"] == "robot_id"
+
+
+def test_every_problem_of_the_meta_is_listed(api):
+    meta = _meta(depth_scale=0, pose_covariance=[0.0] * 35)
+    response = api.http.post("/v1/frames", headers=api.headers("robot"),
+                             **f.multipart(meta, GOOD_COLOR, GOOD_DEPTH))  # fmt: skip
+    error = response.json()["error"]
+    assert response.status_code == 422 and error["field"] == "meta.depth_scale"
+    assert {e["field"] for e in error["errors"]} == {"meta.depth_scale", "meta.pose_covariance"}
+
+
+def test_a_query_lists_every_bad_parameter(api):
+    r = api.http.get("/v1/frames", headers=api.headers("operator"),
+                     params={"limit": "many", "state": "sideways"})  # fmt: skip
+    error = r.json()["error"]
+    assert r.status_code == 422 and {e["field"] for e in error["errors"]} == {"limit", "state"}
+
+
+def test_an_unreadable_multipart_body_names_its_part(api):
+    big = {"meta": ("x" * (70 * 1024))}
+    files = {"color": ("c.png", GOOD_COLOR, "image/png"),
+             "depth": ("d.png", GOOD_DEPTH, "image/png")}  # fmt: skip
+    r = api.http.post("/v1/frames", headers=api.headers("robot"), data=big, files=files)
+    assert r.status_code == 400 and r.json()["error"]["field"] == "meta"
+    headers = {**api.headers("robot"), "content-type": "multipart/form-data"}  # no boundary
+    r = api.http.post("/v1/frames", headers=headers, content=b"--x\r\n")
+    assert r.status_code == 400 and r.json()["error"]["field"] == "content-type"
