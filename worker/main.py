@@ -216,8 +216,12 @@ class Worker:
         else:
             if not self.jobs.finish(job.id, self.worker_id, result or {}):
                 log.warning("lease lost before finish; result dropped", extra=extra)
-            else:
-                log.debug("job done", extra=extra)
+            else:  # one line a job at INFO: what `docker compose logs worker` shows
+                ms = round((time.perf_counter() - start) * 1000)
+                where: dict[str, Any] = {
+                    k: job.params[k] for k in ("frame_id", "map_id") if k in job.params
+                }
+                log.info("job done", extra={**extra, **where, "ms": ms})
         finally:
             self._running.pop(threading.get_ident(), None)
             self.store.stats.observe("job_run", time.perf_counter() - start)

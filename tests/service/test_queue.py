@@ -171,3 +171,22 @@ def test_retry_policy_backoff_formula():
     assert policy.decide(ValueError(), 5, now) is None
     assert policy.decide(PermanentJobError("bad data"), 1, now) is None
     assert policy.decide(ValueError(), 2, now, max_attempts=2) is None
+
+
+def test_a_worker_logs_one_info_line_per_job_done(wire_db, caplog):
+    import logging
+
+    from service.queue.registry import JobRegistry
+    from service.store import Store
+    from worker.main import Worker
+
+    registry = JobRegistry()
+    registry.register("k", lambda ctx, params: {"ok": 1})
+    manager = JobManager(wire_db)
+    manager.enqueue("k", {"frame_id": "f1", "map_id": "m"})
+    worker = Worker(Store(wire_db), manager, registry, worker_id="w-test")
+    with caplog.at_level(logging.INFO, logger="worker.main"):
+        assert worker.run_one()
+    done = [r for r in caplog.records if r.getMessage() == "job done"]
+    assert len(done) == 1 and done[0].frame_id == "f1" and done[0].map_id == "m"
+    assert done[0].ms >= 0
