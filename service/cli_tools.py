@@ -184,6 +184,21 @@ def last_seen_sentence(kind: str, obj_id: int, client: Client) -> str:
     return f"{label} was last seen {stamp} {where} at {at}, frame {seen.frame_id}"
 
 
+def _instance_line(i: Any) -> str:
+    p = i.last_seen.position if i.last_seen else None
+    where = f" at ({p.x:.2f}, {p.y:.2f}, {p.z:.2f})" if p else ""
+    return f"instance {i.instance_id}: class {i.class_id}, {i.sightings} sightings{where}"
+
+
+def _print_rows(args: argparse.Namespace, rows: list[Any], line: Any) -> None:
+    """One line a row, or with --json one JSON array of the API's objects."""
+    if args.json:
+        print(json.dumps([r.model_dump(mode="json") for r in rows], indent=1))
+    else:
+        for r in rows:
+            print(line(r))
+
+
 def cmd_query(args: argparse.Namespace, settings: Settings) -> int:
     with _client(args) as client:
         try:
@@ -194,16 +209,19 @@ def cmd_query(args: argparse.Namespace, settings: Settings) -> int:
                 if obj_id is None:
                     raise SystemExit("give --class N or --instance N")
                 print(last_seen_sentence(kind, obj_id, client))
-            elif args.query_command == "classes":
-                for c in client.list_classes():
-                    print(f"class {c.class_id}: {c.instance_count} instances "
-                          f"{c.instance_ids}, {c.sightings} sightings")  # fmt: skip
-            elif args.query_command == "instances":
-                for i in client.list_instances(map_id=args.map):
-                    p = i.last_seen.position if i.last_seen else None
-                    where = f" at ({p.x:.2f}, {p.y:.2f}, {p.z:.2f})" if p else ""
-                    print(f"instance {i.instance_id}: class {i.class_id}, {i.sightings} "
-                          f"sightings{where}")  # fmt: skip
+            elif args.query_command in ("classes", "instances"):
+                if args.map is not None:
+                    client.get_map(args.map)  # an unknown map is an error, not "nothing"
+                instances = client.list_instances(map_id=args.map)
+                if args.query_command == "classes":
+                    in_map = {i.class_id for i in instances}
+                    classes = [c for c in client.list_classes()
+                               if args.map is None or c.class_id in in_map]  # fmt: skip
+                    _print_rows(args, classes, lambda c: (
+                        f"class {c.class_id}: {c.instance_count} instances "
+                        f"{c.instance_ids}, {c.sightings} sightings"))  # fmt: skip
+                else:
+                    _print_rows(args, instances, _instance_line)
         except ApiError as exc:
             print(f"objectworld query: {exc.message}", file=sys.stderr)
             return 1
@@ -274,7 +292,8 @@ def add_commands(sub: Any, add: Any) -> None:
     for name in ("classes", "instances"):
         s = q.add_parser(name, help=f"list {name}")
         s.set_defaults(func=cmd_query)
-        s.add_argument("--map")
+        s.add_argument("--map", help=f"only the {name} seen in this map (an unknown map fails)")
+        s.add_argument("--json", action="store_true", help="print the API's objects as JSON")
         http(s)
 
 

@@ -47,3 +47,24 @@ def test_keys_refuse_to_create_a_database_unless_asked(tmp_path, monkeypatch, ca
     assert main(["--data-dir", str(data), "keys", "create", "--role", "robot", "--init"]) == 0
     out = capsys.readouterr()
     assert out.out.startswith("ow_") and f"embedded database in {data.resolve()}" in out.err
+
+
+def test_query_map_filters_or_fails_and_json_prints_the_api_objects(api, capsys):
+    import json
+
+    from tests.helpers.app import process_all
+    from tests.helpers.live import serve
+    from tests.helpers.scenes import BOX, frame_parts, render, table_world
+
+    shot = render(table_world({"box": BOX}), {1: (0, 2.4, 2.0, 0.0)}, eye=(3.4, 2.8, 1.45))
+    api.http.post("/v1/frames", headers=api.headers("robot"),
+                  **frame_parts(shot, "b0", seconds=0, map_id="lab"))  # fmt: skip
+    assert process_all(api) == 1
+    key = api.keys["operator"]
+    with serve(api.http.app) as url:
+        common = ["--url", url, "--api-key", key]
+        assert main(["query", "instances", "--map", "nosuch", *common]) == 1
+        assert "nosuch" in capsys.readouterr().err
+        assert main(["query", "classes", "--map", "lab", "--json", *common]) == 0
+        listed = json.loads(capsys.readouterr().out)
+        assert len(listed) == 1 and {"class_id", "instance_ids"} <= set(listed[0])
