@@ -35,10 +35,10 @@ class GraphParams(StrictModel):
     dimension_ratio: Annotated[float, Field(ge=0, le=1)] | None = None
     vfh: Annotated[float, Field(ge=0, le=10_000)] | None = None
     #: how instances join into classes (worker.decisions): "single", the paper's connected
-    #: components, as the worker does; "average", two groups join when at least
-    #: min_support of the class pairs scored between them pass
-    linkage: Literal["single", "average"] = "single"
-    min_support: Annotated[float, Field(gt=0, le=1)] = 0.5
+    #: components; "average", two groups join when at least min_support of the class pairs
+    #: scored between them pass; unset: as the map's class_min_support has the worker do
+    linkage: Literal["single", "average"] | None = None
+    min_support: Annotated[float, Field(gt=0, le=1)] | None = None
 
 
 class DpWordsParams(StrictModel):

@@ -160,6 +160,14 @@ class MapSettings(StrictModel):
             "directions, worker/sides.py; not in Mason 2014); null: the paper's three tests only"
         ),
     )
+    class_min_support: Annotated[float, Field(gt=0, le=1.0)] | None = Field(
+        default=None,
+        description=(
+            "null: a segment joins every class one of its class pairs passes with (single "
+            "linkage, Mason 2014); a share: only classes, and merges, that this share of the "
+            "pairs compared between them pass (average linkage, worker/decisions.py)"
+        ),
+    )
 
 
 class MapPublic(BaseModel):

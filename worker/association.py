@@ -137,6 +137,8 @@ class ClassThresholds:
     vfh: float = 121.0
     #: not the paper's: flat-sided and round segments are not compared (worker/sides.py)
     flatness_split: float | None = FLAT_SIDED_SPLIT
+    #: None: single linkage; a share: average linkage (worker.decisions.ClassRules)
+    min_support: float | None = None
 
     def accepts(self, scores: ClassScores) -> bool:
         return (

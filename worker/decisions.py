@@ -86,6 +86,7 @@ def rules_for(thresholds: association.ClassThresholds) -> AssociationRules:
             dimension_ratio=thresholds.dimension_ratio,
             vfh=thresholds.vfh,
             flatness_split=thresholds.flatness_split,
+            min_support=thresholds.min_support,
         )
     )
 

@@ -117,6 +117,21 @@ def test_a_frame_processed_after_activation_joins_the_new_graph(mugs):
     assert sum(1 for s in segs if s.startswith("mug_late")) == 2
 
 
+def test_graph_reclustering_uses_the_maps_class_rule_unless_asked(mugs):
+    api = mugs
+    c = recluster(api, algorithm="graph")
+    assert c["metrics"]["thresholds"]["min_support"] is None  # single linkage, as the worker
+    settings = call(api, "GET", "/v1/maps/scene")["settings"]
+    call(api, "PUT", "/v1/maps/scene/settings", role="admin",
+         json={**settings, "class_min_support": 0.5})  # fmt: skip
+    c = recluster(api, algorithm="graph")
+    assert c["metrics"]["thresholds"]["min_support"] == 0.5  # average, as the worker now
+    c = recluster(api, algorithm="graph", params={"linkage": "single"})
+    assert c["metrics"]["thresholds"]["min_support"] is None
+    c = recluster(api, algorithm="graph", params={"linkage": "average", "min_support": 0.2})
+    assert c["metrics"]["thresholds"]["min_support"] == 0.2
+
+
 def test_recluster_and_activation_errors(api):
     call(api, "POST", "/v1/maps/nowhere/recluster", status=404, json={})
     r = api.http.post("/v1/maps/scene/recluster", headers=api.headers("robot"), json={})

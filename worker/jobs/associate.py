@@ -585,7 +585,9 @@ class Associator:
             )
             if passed:
                 self.stats.class_edges += 1
-            live = self._live_class(c.class_id)
+            # single linkage needs only the passing pairs' classes (one lookup fewer each)
+            wanted = passed or self.rules.classes.min_support is not None
+            live = self._live_class(c.class_id) if wanted else None
             if live is not None:
                 votes.setdefault(live, []).append(passed)
                 members.setdefault(live, []).append(c)

@@ -94,6 +94,7 @@ def pipeline_config(settings: MapSettings) -> tuple[PipelineConfig, ClassThresho
             dimension_ratio=settings.dimension_ratio_threshold,
             vfh=settings.vfh_threshold,
             flatness_split=settings.side_flatness_split,
+            min_support=settings.class_min_support,
         ),
     )
 

@@ -26,7 +26,6 @@ from worker.clustering.kmeans_tv import kmeans_tv
 from worker.clustering.metrics import association_score, pairwise_score
 from worker.clustering.stable_ids import stable_ids
 from worker.clustering.words import Vocabulary, learn_vocabulary
-from worker.decisions import ClassRules
 from worker.jobs.cluster_data import MapSegments, load_edges, load_labels, load_orb, load_segments
 
 Progress = Callable[[float, str], None]
@@ -38,9 +37,13 @@ def _graph(store: Store, seg: MapSegments, params: dict[str, Any], progress: Pro
     h = params.get("histogram", settings.histogram_threshold)
     v = params.get("dimension_ratio", settings.dimension_ratio_threshold)
     f = params.get("vfh", settings.vfh_threshold)
-    # the worker's class rule (worker.decisions), or the paper's connected components
-    average = params.get("linkage", "single") == "average"
-    support = params.get("min_support", 0.5) if average else ClassRules.min_support
+    # the worker's class rule (the map's class_min_support) unless asked for another
+    linkage = params.get("linkage")
+    support = settings.class_min_support
+    if linkage == "single":
+        support = None
+    elif linkage == "average":
+        support = params.get("min_support") or support or 0.5
     progress(0.2, "loading edges")
     edges = load_edges(store, seg)
     progress(0.6, "average linkage" if support is not None else "components")
