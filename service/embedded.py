@@ -170,6 +170,19 @@ class EmbeddedMongo:
         self._terminate()
         return False
 
+    def restart(self, timeout_s: float = STARTUP_TIMEOUT_S) -> bool:
+        """Start the server again on the port it had, keeping the data dir's lock, so that
+        its clients reconnect by themselves; False if it did not come up."""
+        self._terminate()
+        port = int(self.uri.rstrip("/").rsplit(":", 1)[1])
+        if not self._spawn(port, timeout_s):
+            return False
+        (self.data_dir / STATE_FILE).write_text(
+            json.dumps({"uri": self.uri, "pid": self.process.pid if self.process else 0})
+        )
+        log.warning("embedded database restarted", extra={"action": "db_restart", "uri": self.uri})
+        return True
+
     def stop(self) -> None:
         """Stop the server (SIGTERM, then SIGKILL after STOP_TIMEOUT_S) and free the lock."""
         self._terminate()

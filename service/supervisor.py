@@ -1,5 +1,6 @@
 """``objectworld up``: embedded database (if no URI), migrations, the API, N workers and one
-scheduler as child processes; restarts a crashed child; on Ctrl-C/SIGTERM stops the API and workers
+scheduler as child processes; restarts a crashed child (handing back a dead worker's jobs)
+and a dead embedded database (on its port); on Ctrl-C/SIGTERM stops the API and workers
 first (workers finish or release their job), then the database. Queued jobs live in the
 database, so nothing queued is lost."""
 
@@ -120,13 +121,22 @@ class Supervisor:
         log.info("started %s (pid %d)", child.name, child.process.pid)
 
     def _watch(self) -> int:
+        db_restarts, db_next = 0, 0.0
         while not self.stop.wait(POLL_S):
+            now = time.monotonic()
             if self.embedded is not None and (
                 self.embedded.process is None or self.embedded.process.poll() is not None
             ):
-                log.error("embedded database exited; stopping", extra={"action": "db_died"})
-                return 1
-            now = time.monotonic()
+                # restart it on its port, with backoff; the API answers 503 meanwhile and
+                # the API's, workers' and scheduler's clients reconnect by themselves
+                if now >= db_next:
+                    log.error("embedded database exited; restarting", extra={"action": "db_died"})
+                    if self.embedded.restart():
+                        db_restarts = 0
+                    else:
+                        db_next = now + min(RESTART_DELAY_S * 2**db_restarts, RESTART_MAX_DELAY_S)
+                        db_restarts += 1
+                continue
             for child in self.children:
                 proc = child.process
                 if proc is not None and proc.poll() is None:

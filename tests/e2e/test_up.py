@@ -1,5 +1,6 @@
 """``objectworld up`` as a user runs it: ingest through HTTP, processing by worker processes,
-Ctrl-C/SIGTERM without losing queued jobs, restart with all data, a killed worker replaced."""
+Ctrl-C/SIGTERM without losing queued jobs, restart with all data, a killed worker replaced,
+a killed database restarted."""
 
 from __future__ import annotations
 
@@ -135,6 +136,25 @@ def test_killed_worker_process_is_replaced(up):
         jobs = admin.wait_for_jobs(_post(admin, 2), timeout_s=60)
         assert {j.state.value for j in jobs} == {"done"}
     db.client.close()
+    assert up.stop() == 0
+
+
+def test_the_embedded_database_is_restarted_and_the_service_goes_on(up):
+    up.start(workers=1)
+    with Client(up.url, ADMIN_KEY) as admin:
+        first = admin.wait_for_jobs(_post(admin, 1), timeout_s=60)
+        assert first[0].state.value == "done"
+        state = json.loads((up.data_dir / "embedded.json").read_text())
+        os.kill(int(state["pid"]), signal.SIGKILL)  # the database dies under the service
+        deadline = time.monotonic() + 60
+        while json.loads((up.data_dir / "embedded.json").read_text())["pid"] == state["pid"]:
+            assert time.monotonic() < deadline, "the supervisor did not restart the database"
+            time.sleep(0.2)
+        assert json.loads((up.data_dir / "embedded.json").read_text())["uri"] == state["uri"]
+        admin.wait_ready(timeout_s=60)  # the API reconnected by itself
+        jobs = admin.wait_for_jobs(_post(admin, 2, offset=10), timeout_s=120)
+        assert {j.state.value for j in jobs} == {"done"}  # and so did the worker
+        assert len(admin.list_frames()) == 3  # nothing stored before was lost
     assert up.stop() == 0
 
 
