@@ -202,13 +202,8 @@ class Client:
             time.sleep(poll_s)
 
     def job_counts(self) -> dict[str, int]:
-        """Jobs by state, read from ``/metrics``."""
-        counts: dict[str, int] = {}
-        for line in self.metrics().splitlines():
-            if line.startswith("objectworld_jobs{state="):
-                state = line.split('"')[1]
-                counts[state] = int(float(line.rsplit(" ", 1)[1]))
-        return counts
+        """Jobs by state (``GET /v1/jobs/counts``)."""
+        return {str(k): int(v) for k, v in self.request("GET", "/v1/jobs/counts").json().items()}
 
     # -- the discovered world ------------------------------------------------------------------
     def get_frame_segments(self, frame_id: str) -> list[SegmentPublic]:

@@ -36,6 +36,12 @@ def list_jobs(
     )
 
 
+@router.get("/counts", response_model=dict[str, int], responses=_ERRORS)
+def job_counts(jobs: JobsDep, _: Operator) -> dict[str, int]:
+    """Jobs by state, read now (``/metrics`` may be a few seconds old)."""
+    return jobs.count_by_state()
+
+
 @router.get("/{job_id}", response_model=JobPublic, responses=_ERRORS)
 def get_job(job_id: str, jobs: JobsDep, _: Operator) -> JobPublic:
     """State, attempts, errors and progress (fraction + stage) of one job."""

@@ -108,3 +108,12 @@ def test_metrics_key_and_the_database_read_at_most_every_few_seconds(api, monkey
     assert wrong.status_code == 401 and wrong.json()["error"]["field"] == "authorization"
     right = api.http.get("/metrics", headers={"Authorization": "Bearer " + "k" * 20})
     assert right.status_code == 200 and "objectworld_jobs" in right.text
+
+
+def test_job_counts_are_read_now_not_from_the_metrics_cache(api):
+    assert api.http.get("/metrics").status_code == 200  # fills the metrics' cache
+    api.http.post("/v1/frames", headers=api.headers("robot"),
+                  **f.multipart(f.meta(), f.color_png(), f.depth_png()))  # fmt: skip
+    counts = api.http.get("/v1/jobs/counts", headers=api.headers("operator")).json()
+    assert counts["queued"] == 1
+    assert api.http.get("/v1/jobs/counts", headers=api.headers("robot")).status_code == 403
