@@ -129,3 +129,5 @@ def require(*roles: Role):  # noqa: ANN201 - FastAPI dependency factory
 Robot = Annotated[ApiKeyDoc, Depends(require(Role.ROBOT))]
 Operator = Annotated[ApiKeyDoc, Depends(require(Role.OPERATOR))]
 Admin = Annotated[ApiKeyDoc, Depends(require())]
+#: operators, and robots (which may read what they posted: checked by the route)
+RobotOrOperator = Annotated[ApiKeyDoc, Depends(require(Role.ROBOT, Role.OPERATOR))]

@@ -85,16 +85,19 @@ def cmd_sim_patrol(args: argparse.Namespace, settings: Settings) -> int:
     total = min(len(plan_views(world)), args.limit or 10**9)
     with _client(args) as client:
         bar = tqdm(total=total, desc=f"patrol {world.name}", unit="frame")
-        jobs = []
+        frames = []
         for _, accepted in patrol(world, client, map_id=args.map, camera=camera,
-                                  rate_hz=args.rate, limit=args.limit):  # fmt: skip
-            jobs.append(accepted.job_id)
+                                  rate_hz=args.rate, limit=args.limit,
+                                  robot_id=args.robot):  # fmt: skip
+            frames.append(accepted.frame_id)
             bar.update(1)
         bar.close()
-        print(f"posted {len(jobs)} frames to map {args.map or world.name}")
-        if args.wait:
-            client.wait_for_jobs(jobs, timeout_s=3600)
-            print("all processed")
+        print(f"posted {len(frames)} frames to map {args.map or world.name}")
+        if args.wait:  # by the frames' states: a robot key may read its own
+            with tqdm(total=len(frames), desc="processing", unit="frame") as done:
+                states = client.wait_for_frames(frames, on_finished=lambda _: done.update(1))
+            failed = sum(f.state.value != "processed" for f in states)
+            print("all processed" + (f" ({failed} failed or cancelled)" if failed else ""))
     return 0
 
 
@@ -258,7 +261,9 @@ def add_commands(sub: Any, add: Any) -> None:
     s.add_argument("--rate", type=float, help="frames per second (default: as fast as it can)")
     s.add_argument("--limit", type=int)
     s.add_argument("--resolution")
-    s.add_argument("--wait", action="store_true", help="wait until every frame is processed")
+    s.add_argument("--robot", default="sim", help="robot_id of the frames (default sim)")
+    s.add_argument("--wait", action="store_true",
+                   help="wait until every frame is processed (a robot key will do)")  # fmt: skip
 
     p = add("import", None, "import recorded data through the HTTP API")
     imp = p.add_subparsers(dest="import_command", required=True)

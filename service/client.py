@@ -137,6 +137,33 @@ class Client:
     def get_frame(self, frame_id: str) -> FramePublic:
         return self._get(f"/v1/frames/{frame_id}", FramePublic)
 
+    def wait_for_frames(
+        self,
+        frame_ids: Iterable[str],
+        *,
+        timeout_s: float = 3600.0,
+        poll_s: float = 0.5,
+        on_finished: Callable[[FramePublic], None] | None = None,
+    ) -> list[FramePublic]:
+        """Poll until every frame is processed, failed or cancelled (a robot key may: it
+        reads its own frames); in order, each round stopping at the first one pending, as
+        ``wait_for_jobs``."""
+        order = list(dict.fromkeys(frame_ids))
+        done: list[FramePublic] = []
+        deadline = time.monotonic() + timeout_s
+        while len(done) < len(order):
+            frame = self.get_frame(order[len(done)])
+            if frame.state.value in ("processed", "failed", "cancelled"):
+                done.append(frame)
+                if on_finished:
+                    on_finished(frame)
+                continue
+            if time.monotonic() > deadline:
+                left = len(order) - len(done)
+                raise TimeoutError(f"{left} frames not processed in {timeout_s} s")
+            time.sleep(poll_s)
+        return done
+
     def get_frame_color(self, frame_id: str) -> bytes:
         return self.request("GET", f"/v1/frames/{frame_id}/color").content
 

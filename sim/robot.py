@@ -79,10 +79,12 @@ class Upload:
     truth: FrameTruth
 
 
-def encoded(frame: SimFrame, map_id: str) -> tuple[dict[str, object], bytes, bytes]:
+def encoded(
+    frame: SimFrame, map_id: str, robot_id: str = "sim"
+) -> tuple[dict[str, object], bytes, bytes]:
     """The frame as POSTed: meta, colour PNG, depth PNG."""
     return (
-        frame_meta(frame, map_id),
+        frame_meta(frame, map_id, robot_id),
         encode_color_png(frame.rendered.color),
         encode_depth_png(frame.rendered.depth_mm),
     )
@@ -125,6 +127,7 @@ def patrol(
     limit: int | None = None,
     scenario: Scenario | None = None,
     on_frame: Callable[[SimFrame, FrameAccepted], None] | None = None,
+    robot_id: str = "sim",
 ) -> Iterator[tuple[SimFrame, FrameAccepted]]:
     """Render and POST the patrol (at ``rate_hz`` if given); yields what was posted."""
     map_id = map_id or world.name
@@ -137,7 +140,7 @@ def patrol(
         if interval:
             time.sleep(max(0.0, next_at - time.monotonic()))
             next_at += interval
-        accepted = client.post_frame(*encoded(frame, map_id))
+        accepted = client.post_frame(*encoded(frame, map_id, robot_id))
         if on_frame:
             on_frame(frame, accepted)
         yield frame, accepted

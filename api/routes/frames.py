@@ -9,11 +9,12 @@ from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException
 
-from api.deps import IngestDep, JobsDep, Operator, Robot, StoreDep, WorldDep
+from api.deps import IngestDep, JobsDep, Operator, Robot, RobotOrOperator, StoreDep, WorldDep
 from api.errors import ApiError
 from api.pagination import CursorQuery, LimitQuery, next_cursor
 from models.common import ErrorResponse, Page
 from models.frames import FrameAccepted, FramePublic, FrameState
+from models.keys import Role
 from models.world import SegmentPublic
 from service import frame_jobs
 from service.errors import NotFound, ValidationFailed
@@ -136,9 +137,14 @@ def reprocess_frame(frame_id: str, store: StoreDep, jobs: JobsDep, _: Operator) 
 
 
 @router.get("/{frame_id}", response_model=FramePublic, responses=_ERRORS)
-def get_frame(frame_id: str, store: StoreDep, _: Operator) -> FramePublic:
-    """Meta, stored image info and processing state of one frame."""
-    return _frame(store, frame_id).to_public()
+def get_frame(frame_id: str, store: StoreDep, key: RobotOrOperator) -> FramePublic:
+    """Meta, stored image info and processing state of one frame. A robot key reads the
+    frames it may post: a key bound to a robot, that robot's (so that a robot can wait
+    for its frames to be processed)."""
+    doc = _frame(store, frame_id)
+    if key.role == Role.ROBOT and key.robot_id is not None and doc.robot_id != key.robot_id:
+        raise NotFound(f"frame {frame_id!r} not found", field="frame_id")  # not its own
+    return doc.to_public()
 
 
 @router.get(

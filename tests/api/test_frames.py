@@ -224,3 +224,21 @@ def test_frame_whose_enqueue_was_lost_is_repaired(api):
     assert api.ctx.jobs.get(job_id).params == {"frame_id": "lost"}
     assert repair_unqueued(api.ctx.store, api.ctx.jobs) == 0
     assert process_all(api) == 1 and api.ctx.store.frames.get("lost").state == FrameState.PROCESSED
+
+
+def test_a_robot_reads_and_waits_for_its_own_frames(api):
+    from models.keys import Role
+
+    bound, _ = api.ctx.store.keys.create(Role.ROBOT, robot_id="r7")
+    other, _ = api.ctx.store.keys.create(Role.ROBOT, robot_id="r8")
+    r = api.http.post("/v1/frames", headers={"X-API-Key": bound},
+                      **f.multipart(f.meta(frame_id="mine", robot_id="r7"), f.color_png(),
+                                    f.depth_png()))  # fmt: skip
+    assert r.status_code == 202
+    assert api.http.get("/v1/frames/mine", headers={"X-API-Key": other}).status_code == 404
+    assert api.http.get("/v1/jobs/counts", headers={"X-API-Key": bound}).status_code == 403
+    with serve(api.http.app) as url, Client(url, bound) as robot:
+        assert robot.get_frame("mine").state == FrameState.QUEUED
+        run_worker(api)
+        done = robot.wait_for_frames(["mine"], timeout_s=30)
+    assert [d.state for d in done] == [FrameState.PROCESSED]
