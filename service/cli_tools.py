@@ -93,11 +93,8 @@ def cmd_sim_patrol(args: argparse.Namespace, settings: Settings) -> int:
             bar.update(1)
         bar.close()
         print(f"posted {len(frames)} frames to map {args.map or world.name}")
-        if args.wait:  # by the frames' states: a robot key may read its own
-            with tqdm(total=len(frames), desc="processing", unit="frame") as done:
-                states = client.wait_for_frames(frames, on_finished=lambda _: done.update(1))
-            failed = sum(f.state.value != "processed" for f in states)
-            print("all processed" + (f" ({failed} failed or cancelled)" if failed else ""))
+    if args.wait:
+        _wait_frames(args, frames)
     return 0
 
 
@@ -121,10 +118,17 @@ def cmd_import_tum(args: argparse.Namespace, settings: Settings) -> int:
         raise SystemExit(f"objectworld import tum: {exc}") from exc
     print(f"posted {len(accepted)} frames of {directory} to map {args.map}")
     if args.wait:
-        with _client(args) as client:
-            client.wait_for_jobs([a.job_id for a in accepted], timeout_s=3600)
-        print("all processed")
+        _wait_frames(args, [a.frame_id for a in accepted])
     return 0
+
+
+def _wait_frames(args: argparse.Namespace, frame_ids: list[str]) -> None:
+    """Follow the frames until processed, with a bar (a robot key may: its own frames)."""
+    with _client(args) as client, tqdm(total=len(frame_ids), desc="processing",
+                                       unit="frame") as bar:  # fmt: skip
+        states = client.wait_for_frames(frame_ids, on_finished=lambda _: bar.update(1))
+    failed = sum(f.state.value != "processed" for f in states)
+    print("all processed" + (f" ({failed} failed or cancelled)" if failed else ""))
 
 
 def cmd_bench_segmentation(args: argparse.Namespace, settings: Settings) -> int:

@@ -140,8 +140,9 @@ def test_client_reads_and_lists(api):
         with Client(url, api.keys["robot"]) as robot:
             for i in range(3):
                 robot.post_frame(f.meta(frame_id=f"c{i}"), f.color_png(seed=i), f.depth_png())
+            assert robot.get_frame("c0").state == FrameState.QUEUED  # its own frame's state
             with pytest.raises(ApiError) as err:
-                robot.get_frame("c0")
+                robot.get_frame_color("c0")  # but not the images: operators read those
             assert err.value.status == 403
         with Client(url, api.keys["operator"]) as op:
             assert [fr.frame_id for fr in op.list_frames(map_id="m1")] == ["c0", "c1", "c2"]
