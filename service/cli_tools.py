@@ -27,10 +27,22 @@ def _resolution(text: str | None) -> tuple[int, int] | None:
     return w, h
 
 
-def _client(args: argparse.Namespace) -> Client:
+def service_url(args: argparse.Namespace, settings: Settings) -> str:
+    """Where the service is, in one place: --url, else ``OBJECTWORLD_URL`` (or ``url`` in
+    the config file), else this host at ``OBJECTWORLD_PORT`` (8000), where `up` serves."""
+    if getattr(args, "url", None):
+        return str(args.url)
+    if settings.url:
+        return settings.url
+    host = settings.host if settings.host not in ("", "0.0.0.0", "::") else "127.0.0.1"
+    return f"http://{host}:{settings.port}"
+
+
+def _client(args: argparse.Namespace, settings: Settings) -> Client:
     key = args.api_key or os.environ.get("OBJECTWORLD_API_KEY")
     if not key:
         raise SystemExit("give --api-key or set OBJECTWORLD_API_KEY")
+    args.url = service_url(args, settings)  # for the messages that name it
     return Client(args.url, key)
 
 
@@ -83,7 +95,7 @@ def cmd_sim_patrol(args: argparse.Namespace, settings: Settings) -> int:
     res = _resolution(args.resolution)
     camera = world.camera.scaled(*res) if res else world.camera
     total = min(len(plan_views(world)), args.limit or 10**9)
-    with _client(args) as client:
+    with _client(args, settings) as client:
         bar = tqdm(total=total, desc=f"patrol {world.name}", unit="frame")
         frames = []
         for _, accepted in patrol(world, client, map_id=args.map, camera=camera,
@@ -94,7 +106,7 @@ def cmd_sim_patrol(args: argparse.Namespace, settings: Settings) -> int:
         bar.close()
         print(f"posted {len(frames)} frames to map {args.map or world.name}")
     if args.wait:
-        _wait_frames(args, frames)
+        _wait_frames(args, settings, frames)
     return 0
 
 
@@ -106,7 +118,7 @@ def cmd_import_tum(args: argparse.Namespace, settings: Settings) -> int:
     directory = Path(args.directory)
     try:
         total = sum(1 for _ in read_sequence(directory))
-        with _client(args) as client:
+        with _client(args, settings) as client:
             bar = tqdm(total=min(total, args.limit or total), desc="import", unit="frame")
             accepted = import_tum(directory, client, robot_id=args.robot, map_id=args.map,
                                   intrinsics=args.intrinsics, depth_scale=args.depth_scale,
@@ -118,14 +130,15 @@ def cmd_import_tum(args: argparse.Namespace, settings: Settings) -> int:
         raise SystemExit(f"objectworld import tum: {exc}") from exc
     print(f"posted {len(accepted)} frames of {directory} to map {args.map}")
     if args.wait:
-        _wait_frames(args, [a.frame_id for a in accepted])
+        _wait_frames(args, settings, [a.frame_id for a in accepted])
     return 0
 
 
-def _wait_frames(args: argparse.Namespace, frame_ids: list[str]) -> None:
+def _wait_frames(args: argparse.Namespace, settings: Settings, frame_ids: list[str]) -> None:
     """Follow the frames until processed, with a bar (a robot key may: its own frames)."""
-    with _client(args) as client, tqdm(total=len(frame_ids), desc="processing",
-                                       unit="frame") as bar:  # fmt: skip
+    with _client(args, settings) as client, tqdm(
+        total=len(frame_ids), desc="processing", unit="frame"
+    ) as bar:
         states = client.wait_for_frames(frame_ids, on_finished=lambda _: bar.update(1))
     failed = sum(f.state.value != "processed" for f in states)
     print("all processed" + (f" ({failed} failed or cancelled)" if failed else ""))
@@ -207,7 +220,7 @@ def _print_rows(args: argparse.Namespace, rows: list[Any], line: Any) -> None:
 
 
 def cmd_query(args: argparse.Namespace, settings: Settings) -> int:
-    with _client(args) as client:
+    with _client(args, settings) as client:
         try:
             if args.query_command == "last-seen":
                 kind, obj_id = (
@@ -239,7 +252,8 @@ def add_commands(sub: Any, add: Any) -> None:
     """Register the commands on the main parser's subparsers."""
 
     def http(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--url", default=DEFAULT_URL, help=f"service URL (default {DEFAULT_URL})")
+        p.add_argument("--url", help="service URL (default: $OBJECTWORLD_URL, else "
+                       f"http://127.0.0.1:$OBJECTWORLD_PORT, {DEFAULT_URL})")  # fmt: skip
         p.add_argument("--api-key", help="API key (default: $OBJECTWORLD_API_KEY)")
 
     p = add("sim", None, "the synthetic world")
@@ -333,7 +347,7 @@ def _follow(client: Client, job_id: str, desc: str) -> Any:
 
 def cmd_recluster(args: argparse.Namespace, settings: Settings) -> int:
     params = dict(_param(p) for p in args.param or [])
-    with _client(args) as client:
+    with _client(args, settings) as client:
         try:
             accepted = client.recluster(args.map, args.algo, params, start=args.from_,
                                         end=args.to, activate=args.activate)  # fmt: skip

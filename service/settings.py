@@ -35,6 +35,8 @@ class Settings(BaseSettings):
     mongodb_uri: str = Field(default="", description="empty: start the embedded database")
     database: str = "objectworld"
     data_dir: Path = Path("objectworld-data")
+    #: where CLI commands find the service (default: this host at ``port``)
+    url: str | None = None
     host: str = "127.0.0.1"
     port: int = Field(default=8000, ge=0, le=65535)
     admin_key: SecretStr | None = None

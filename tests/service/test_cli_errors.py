@@ -68,3 +68,20 @@ def test_query_map_filters_or_fails_and_json_prints_the_api_objects(api, capsys)
         assert main(["query", "classes", "--map", "lab", "--json", *common]) == 0
         listed = json.loads(capsys.readouterr().out)
         assert len(listed) == 1 and {"class_id", "instance_ids"} <= set(listed[0])
+
+
+def test_the_service_url_is_resolved_in_one_place(monkeypatch):
+    import argparse
+
+    from service.cli_tools import service_url
+    from service.settings import Settings
+
+    none = argparse.Namespace(url=None)
+    monkeypatch.delenv("OBJECTWORLD_URL", raising=False)
+    monkeypatch.setenv("OBJECTWORLD_PORT", "9123")
+    assert service_url(none, Settings()) == "http://127.0.0.1:9123"
+    monkeypatch.setenv("OBJECTWORLD_HOST", "0.0.0.0")  # up listening everywhere
+    assert service_url(none, Settings()) == "http://127.0.0.1:9123"
+    monkeypatch.setenv("OBJECTWORLD_URL", "http://robot-server:8000")
+    assert service_url(none, Settings()) == "http://robot-server:8000"
+    assert service_url(argparse.Namespace(url="http://x:1"), Settings()) == "http://x:1"
