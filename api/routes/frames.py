@@ -114,7 +114,7 @@ def list_frames(
     limit: LimitQuery = 50,
     cursor: CursorQuery = None,
 ) -> Page[FramePublic]:
-    docs = store.frames.page(map_id=map_id, state=state, limit=limit, after=cursor)
+    docs = store.frames.page(map_id=map_id, state=state, limit=limit, after=cursor or None)
     return Page[FramePublic](
         data=[d.to_public() for d in docs],
         count=len(docs),

@@ -28,7 +28,7 @@ def list_jobs(
     limit: LimitQuery = 50,
     cursor: CursorQuery = None,
 ) -> Page[JobPublic]:
-    found = jobs.page(state=state, kind=kind, limit=limit, after=cursor)
+    found = jobs.page(state=state, kind=kind, limit=limit, after=cursor or None)
     return Page[JobPublic](
         data=[j.to_public() for j in found],
         count=len(found),

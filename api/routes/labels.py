@@ -43,7 +43,7 @@ def list_labels(
     limit: LimitQuery = 50,
     cursor: CursorQuery = None,
 ) -> Page[LabelPublic]:
-    docs = store.labels.page(map_id=map_id, limit=limit, after=cursor)
+    docs = store.labels.page(map_id=map_id, limit=limit, after=cursor or None)
     data = [
         LabelPublic(segment_id=d["_id"], map_id=d["map_id"], object=d["object"],
                     **{"class": d["class"]}, labelled_at=from_ts(d["labelled_at"]))

@@ -8,7 +8,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Path, Query
 
 from api.deps import Admin, Operator, StoreDep, WorldDep
-from api.routes.objects_common import FromQuery, ToQuery, parse_time
+from api.routes.objects_common import ToQuery, parse_time
 from models.common import ID_PATTERN, NAME_PATTERN, ErrorResponse, Page
 from models.world import (
     ChangesPublic,
@@ -118,7 +118,9 @@ def changes(
     world: WorldDep,
     store: StoreDep,
     _: Operator,
-    from_: FromQuery = None,
+    from_: Annotated[
+        str, Query(alias="from", min_length=1, description="RFC 3339 or epoch seconds")
+    ],
     to: ToQuery = None,
 ) -> ChangesPublic:
     """Instances that appeared, disappeared or moved in ``[from, to)`` (a frame stamped at
@@ -132,8 +134,7 @@ def changes(
     colour and dimensions) are one move, the nearest pairs first."""
     _map(store, map_id)
     start = parse_time(from_, "from")
-    if start is None:
-        raise ValidationFailed("from is required", field="from")
+    assert start is not None  # required, and not empty, by the schema
     end = parse_time(to, "to") or datetime.now(UTC)
     if end < start:
         raise ValidationFailed("to is before from", field="to")

@@ -26,7 +26,8 @@ ToQuery = Annotated[str | None, Query(description="RFC 3339 or epoch seconds")]
 
 
 def parse_time(value: str | None, field: str) -> datetime | None:
-    if value is None:
+    """An RFC 3339 or epoch-seconds query value; empty, as absent (the schema allows it)."""
+    if not value:
         return None
     try:
         number: float | None = float(value)
@@ -39,7 +40,7 @@ def parse_time(value: str | None, field: str) -> datetime | None:
 
 
 def int_cursor(cursor: str | None) -> int | None:
-    if cursor is None:
+    if not cursor:  # empty: the first page, as the schema allows
         return None
     if not cursor.isdigit() or int(cursor) >= 2**63:  # beyond the database's integers
         raise ValidationFailed("cursor is not one this API gave out", field="cursor")

@@ -496,3 +496,18 @@ def test_numbers_beyond_range_are_422_naming_the_field(api, path, params, field)
     r = api.http.get(path, headers=api.headers(role), params=params)
     assert r.status_code == 422, r.text
     assert r.json()["error"]["field"] == field
+
+
+@pytest.mark.parametrize(
+    ("path", "params"),
+    [
+        ("/v1/classes", {"cursor": ""}),
+        ("/v1/frames", {"cursor": ""}),
+        ("/v1/jobs", {"cursor": ""}),
+        ("/v1/maps/m/changes", {"from": "1e9", "to": ""}),
+    ],
+)
+def test_empty_query_values_are_absent_as_the_schema_allows(api, path, params):
+    api.http.put("/v1/maps/m/settings", headers=api.headers("admin"), json={})
+    r = api.http.get(path, headers=api.headers("operator"), params=params)
+    assert r.status_code == 200, r.text
