@@ -24,6 +24,7 @@ from api.routes import (
     schedules,
     segments,
 )
+from models.common import ErrorResponse
 from service.bootstrap import prepare_database
 from service.db import open_database
 from service.ingest import IngestService
@@ -49,6 +50,19 @@ def build_context(settings: Settings, db: Any, metrics: RequestMetrics | None = 
         world=WorldQueries(store),
         metrics=metrics or RequestMetrics(),
     )
+
+
+#: what any keyed route may answer besides its own (the error format of every one):
+#: a missing or wrong key, a role that may not, invalid input, a database away
+COMMON_ERRORS: dict[int | str, dict[str, Any]] = {
+    status: {"model": ErrorResponse, "description": text}
+    for status, text in (
+        (401, "no key, or an unknown or revoked one"),
+        (403, "the key's role may not do this"),
+        (422, "invalid input; the field is named"),
+        (503, "the database does not answer (Retry-After) or the service is starting"),
+    )
+}
 
 
 def create_app(settings: Settings | None = None, *, context: AppContext | None = None) -> FastAPI:
@@ -83,6 +97,7 @@ def create_app(settings: Settings | None = None, *, context: AppContext | None =
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     app.add_middleware(MetricsMiddleware, metrics=metrics)
     for module in (frames, segments, instances, classes, maps, clusterings, labels, jobs,
-                   schedules, admin, health):  # fmt: skip
-        app.include_router(module.router)
+                   schedules, admin):  # fmt: skip
+        app.include_router(module.router, responses=COMMON_ERRORS)
+    app.include_router(health.router)  # no key, no body: only what its routes declare
     return app

@@ -49,6 +49,11 @@ def test_openapi_documents_the_frame_contract(api):
     assert set(body["multipart/form-data"]["schema"]["required"]) == {"meta", "color", "depth"}
     assert "/v1/jobs/{job_id}" in schema["paths"]
     assert schema["components"]["securitySchemes"]["APIKeyHeader"]["name"] == "X-API-Key"
+    # every keyed route documents the errors any of them may answer
+    for path, methods in schema["paths"].items():
+        for method, op in methods.items():
+            if path not in ("/healthz", "/readyz", "/metrics"):
+                assert {"401", "403", "422", "503"} <= set(op["responses"]), (method, path)
 
 
 def test_admin_key_endpoints(api):
