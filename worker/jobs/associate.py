@@ -24,6 +24,7 @@ from worker import decisions
 from worker.association import (
     DEFAULT_TOLERANCE_VOXELS,
     PART_MIN_UNMEASURED,
+    ClassScores,
     ClassThresholds,
     FootprintView,
     HistogramMatcher,
@@ -365,7 +366,7 @@ class Associator:
         viewed at depths more than 1 m apart are skipped (Mason VI-B: too different in
         scale to compare), and so are pairs of different heights (``class_height``) or
         side shapes (``same_side_shape``)."""
-        ratio = self.thresholds.dimension_ratio
+        ratio = self.rules.classes.dimension_ratio
         found = self.store.shapes.lookup(self.frame.map_id, [d.dims_tuple for _, d in items], ratio)
         ids = {
             sid: {
@@ -567,7 +568,7 @@ class Associator:
                 c.dims,
                 c.vfh,
             )
-            passed = self.thresholds.accepts(scores)
+            passed = self._passes(scores)
             self.stats.class_pairs += 1
             self._edges.append(
                 {
@@ -618,6 +619,10 @@ class Associator:
             )
         return attached.instance_id, attached.class_id
 
+    def _passes(self, scores: ClassScores) -> bool:
+        """A class pair passes H, V and F (``worker.decisions.ClassRules``)."""
+        return self.rules.classes.accepts(scores.histogram, scores.dimension_ratio, scores.vfh)
+
     def _live_class(self, class_id: int | None) -> int | None:
         """The class id a (possibly merged) class id now goes by."""
         if not class_id:
@@ -637,7 +642,7 @@ class Associator:
                     self.matcher, x.id, y.id, x.load_crop, x.pixels_per_metre, x.dims, x.vfh,
                     y.load_crop, y.pixels_per_metre, y.dims, y.vfh,
                 )  # fmt: skip
-                out.append(self.thresholds.accepts(scores))
+                out.append(self._passes(scores))
         return out
 
     def _comparable_pair(self, x: Candidate, y: Candidate) -> bool:
