@@ -31,7 +31,6 @@ from worker.descriptors import (
 )
 from worker.geometry import column_bounds, transform_points
 from worker.polygons import convex_hull, hull_area, inside_convex
-from worker.sides import FLAT_SIDED_SPLIT
 from worker.vfh import chi_square
 
 OVERLAP_FRACTION = 0.1
@@ -125,27 +124,6 @@ MIN_WINDOW_COVERAGE = 0.5
 #: segment compared with many candidates at slightly different depths is prepared at a few
 #: scales, not one per candidate (the window sweep does not notice a 4% size change).
 SCALE_STEPS_PER_OCTAVE = 8
-
-
-@dataclass(frozen=True)
-class ClassThresholds:
-    """Mason 2014 Sec. VII-A: H=0.21, V=0.84, F=121 on Willow Garage (Mobile Objects:
-    H=0.35, V=0.71, F=291)."""
-
-    histogram: float = 0.21
-    dimension_ratio: float = 0.84
-    vfh: float = 121.0
-    #: not the paper's: flat-sided and round segments are not compared (worker/sides.py)
-    flatness_split: float | None = FLAT_SIDED_SPLIT
-    #: None: single linkage; a share: average linkage (worker.decisions.ClassRules)
-    min_support: float | None = None
-
-    def accepts(self, scores: ClassScores) -> bool:
-        return (
-            scores.histogram <= self.histogram
-            and scores.dimension_ratio >= self.dimension_ratio
-            and scores.vfh <= self.vfh
-        )
 
 
 @dataclass(frozen=True)

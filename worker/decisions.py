@@ -67,28 +67,19 @@ class ClassRules:
     #: of their difference (the sensor's depth noise and a pixel at each one's range)
     size_sigmas: float = 3.0
 
-    def accepts(self, histogram: float, dimension_ratio: float, vfh: float) -> bool:
-        return histogram <= self.histogram and dimension_ratio >= self.dimension_ratio and (
-            vfh <= self.vfh)  # fmt: skip
+    def accepts(self, scores: association.ClassScores) -> bool:
+        """The pair passes H, V and F."""
+        return (
+            scores.histogram <= self.histogram
+            and scores.dimension_ratio >= self.dimension_ratio
+            and scores.vfh <= self.vfh
+        )
 
 
 @dataclass(frozen=True)
 class AssociationRules:
     instance: InstanceRules = field(default_factory=InstanceRules)
     classes: ClassRules = field(default_factory=ClassRules)
-
-
-def rules_for(thresholds: association.ClassThresholds) -> AssociationRules:
-    """The rules with a map's class thresholds."""
-    return AssociationRules(
-        classes=ClassRules(
-            histogram=thresholds.histogram,
-            dimension_ratio=thresholds.dimension_ratio,
-            vfh=thresholds.vfh,
-            flatness_split=thresholds.flatness_split,
-            min_support=thresholds.min_support,
-        )
-    )
 
 
 # -- instances ---------------------------------------------------------------------------

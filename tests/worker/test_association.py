@@ -7,7 +7,6 @@ import pytest
 
 from worker.association import (
     ClassScores,
-    ClassThresholds,
     FootprintView,
     HistogramMatcher,
     dimension_ratio,
@@ -19,6 +18,7 @@ from worker.association import (
     voxel_overlap,
     with_gain,
 )
+from worker.decisions import ClassRules
 from worker.descriptors import (
     decode_keys,
     encode_keys,
@@ -202,7 +202,7 @@ def test_sliding_window_finds_a_partial_view():
 def test_dimension_ratio_and_thresholds():
     assert dimension_ratio((0.1, 0.2, 0.3), (0.1, 0.2, 0.3)) == 1.0
     assert dimension_ratio((0.1, 0.2, 0.3), (0.1, 0.1, 0.3)) == pytest.approx(0.5)
-    t = ClassThresholds()  # Mason 2014 Willow Garage values
+    t = ClassRules()  # Mason 2014 Willow Garage values
     assert (t.histogram, t.dimension_ratio, t.vfh) == (0.21, 0.84, 121.0)
     assert t.accepts(ClassScores(0.2, 0.9, 100.0))
     assert not t.accepts(ClassScores(0.25, 0.9, 100.0))

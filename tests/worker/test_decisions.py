@@ -116,9 +116,8 @@ def test_same_instance(overlaps, histogram, shared, heights, hidden, expected):
 
 def test_the_maps_class_rule_reaches_the_worker():
     from models.world import MapSettings
-    from worker.decisions import rules_for
     from worker.jobs.process_frame import pipeline_config
 
-    assert rules_for(pipeline_config(MapSettings())[1]).classes.min_support is None
+    assert pipeline_config(MapSettings())[1].classes.min_support is None
     average = pipeline_config(MapSettings(class_min_support=0.5))[1]
-    assert rules_for(average).classes.min_support == 0.5
+    assert average.classes.min_support == 0.5

@@ -24,8 +24,6 @@ from worker import decisions
 from worker.association import (
     DEFAULT_TOLERANCE_VOXELS,
     PART_MIN_UNMEASURED,
-    ClassScores,
-    ClassThresholds,
     FootprintView,
     HistogramMatcher,
     class_scores,
@@ -197,21 +195,19 @@ class Associator:
         cloud: PreparedCloud | None,
         centres: np.ndarray,
         *,
-        thresholds: ClassThresholds,
+        rules: decisions.AssociationRules,
         icp: IcpParams,
         clouds: FrameClouds,
         descriptors: DescriptorCache | None = None,
         matcher: HistogramMatcher | None = None,
         tolerance: int = DEFAULT_TOLERANCE_VOXELS,
-        rules: decisions.AssociationRules | None = None,
         fx: float | None = None,
     ) -> None:
         self.store = store
         self.frame = frame
         self.cloud = cloud
         self.centres = centres  # the new frame's segment centroids: ICP looks around them
-        self.thresholds = thresholds
-        self.rules = rules or decisions.rules_for(thresholds)
+        self.rules = rules
         self.fx = fx  # focal length (px) the segments' points were measured at
         self.icp = icp
         self.clouds = clouds
@@ -568,7 +564,7 @@ class Associator:
                 c.dims,
                 c.vfh,
             )
-            passed = self._passes(scores)
+            passed = self.rules.classes.accepts(scores)
             self.stats.class_pairs += 1
             self._edges.append(
                 {
@@ -619,10 +615,6 @@ class Associator:
             )
         return attached.instance_id, attached.class_id
 
-    def _passes(self, scores: ClassScores) -> bool:
-        """A class pair passes H, V and F (``worker.decisions.ClassRules``)."""
-        return self.rules.classes.accepts(scores.histogram, scores.dimension_ratio, scores.vfh)
-
     def _live_class(self, class_id: int | None) -> int | None:
         """The class id a (possibly merged) class id now goes by."""
         if not class_id:
@@ -642,7 +634,7 @@ class Associator:
                     self.matcher, x.id, y.id, x.load_crop, x.pixels_per_metre, x.dims, x.vfh,
                     y.load_crop, y.pixels_per_metre, y.dims, y.vfh,
                 )  # fmt: skip
-                out.append(self._passes(scores))
+                out.append(self.rules.classes.accepts(scores))
         return out
 
     def _comparable_pair(self, x: Candidate, y: Candidate) -> bool:

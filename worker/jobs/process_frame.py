@@ -28,8 +28,9 @@ from service.store import Store
 from service.store.locks import LockTimeout
 from service.store.util import utcnow
 from worker import priority
-from worker.association import ClassThresholds, HistogramMatcher
+from worker.association import HistogramMatcher
 from worker.cloud import bounding_box
+from worker.decisions import AssociationRules, ClassRules
 from worker.geometry import depth_grid, depth_to_metres, pose_matrix
 from worker.jobs.associate import Associator, DescriptorCache, FrameClouds, encode_cloud
 from worker.jobs.records import plane_doc, plane_from_doc, segment_doc, segment_id
@@ -86,15 +87,18 @@ def load_blob(store: Store, blob_id: str) -> bytes:
         raise PermanentJobError(str(exc)) from exc
 
 
-def pipeline_config(settings: MapSettings) -> tuple[PipelineConfig, ClassThresholds]:
+def pipeline_config(settings: MapSettings) -> tuple[PipelineConfig, AssociationRules]:
+    """The pipeline's parameters and the association rules of a map's settings."""
     return (
         PipelineConfig(floor_z_m=settings.floor_z_m, floor_tolerance_m=settings.floor_tolerance_m),
-        ClassThresholds(
-            histogram=settings.histogram_threshold,
-            dimension_ratio=settings.dimension_ratio_threshold,
-            vfh=settings.vfh_threshold,
-            flatness_split=settings.side_flatness_split,
-            min_support=settings.class_min_support,
+        AssociationRules(
+            classes=ClassRules(
+                histogram=settings.histogram_threshold,
+                dimension_ratio=settings.dimension_ratio_threshold,
+                vfh=settings.vfh_threshold,
+                flatness_split=settings.side_flatness_split,
+                min_support=settings.class_min_support,
+            )
         ),
     )
 
@@ -137,7 +141,7 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
     cpu_start = time.thread_time()
     store.frames.set_state(frame.id, FrameState.PROCESSING)
     timer = Timer()
-    config, thresholds = pipeline_config(store.maps.settings(frame.map_id))
+    config, rules = pipeline_config(store.maps.settings(frame.map_id))
     lock = f"map:{frame.map_id}"
     owner = f"{ctx.job.id}:{ctx.job.attempts}"
 
@@ -187,7 +191,7 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
                 frame,
                 prepared,
                 centres,
-                thresholds=thresholds,
+                rules=rules,
                 icp=config.icp,
                 clouds=_CLOUDS,
                 descriptors=_DESCRIPTORS,
