@@ -59,6 +59,36 @@ class ApiError(Exception):
         self.field = field
 
 
+T = TypeVar("T")
+
+
+def _wait_in_order(
+    ids: Iterable[str],
+    fetch: Callable[[str], T],
+    finished: Callable[[T], bool],
+    what: str,
+    timeout_s: float,
+    poll_s: float,
+    on_finished: Callable[[T], None] | None,
+) -> list[T]:
+    """Fetch each id in the order given until ``finished``, a round stopping at the first
+    one not finished (``Client.wait_for_jobs`` says why); TimeoutError after ``timeout_s``."""
+    order = list(dict.fromkeys(ids))
+    done: list[T] = []
+    deadline = time.monotonic() + timeout_s
+    while len(done) < len(order):
+        item = fetch(order[len(done)])
+        if finished(item):
+            done.append(item)
+            if on_finished:
+                on_finished(item)
+            continue
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"{len(order) - len(done)} {what} after {timeout_s} s")
+        time.sleep(poll_s)
+    return done
+
+
 class Client:
     """Typed methods for ingest and every query. Retries 429 answers after Retry-After."""
 
@@ -148,21 +178,11 @@ class Client:
         """Poll until every frame is processed, failed or cancelled (a robot key may: it
         reads its own frames); in order, each round stopping at the first one pending, as
         ``wait_for_jobs``."""
-        order = list(dict.fromkeys(frame_ids))
-        done: list[FramePublic] = []
-        deadline = time.monotonic() + timeout_s
-        while len(done) < len(order):
-            frame = self.get_frame(order[len(done)])
-            if frame.state.value in ("processed", "failed", "cancelled"):
-                done.append(frame)
-                if on_finished:
-                    on_finished(frame)
-                continue
-            if time.monotonic() > deadline:
-                left = len(order) - len(done)
-                raise TimeoutError(f"{left} frames not processed in {timeout_s} s")
-            time.sleep(poll_s)
-        return done
+        return _wait_in_order(
+            frame_ids, self.get_frame,
+            lambda f: f.state.value in ("processed", "failed", "cancelled"),
+            "frames not processed", timeout_s, poll_s, on_finished,
+        )  # fmt: skip
 
     def get_frame_color(self, frame_id: str) -> bytes:
         return self.request("GET", f"/v1/frames/{frame_id}/color").content
@@ -202,20 +222,10 @@ class Client:
         pending job each round (192 after an office patrol) kept the API and the database
         busy on the cores the workers need. ``on_finished`` is called with each finished
         job, in that order (a progress bar)."""
-        order = list(dict.fromkeys(job_ids))
-        done: list[JobPublic] = []
-        deadline = time.monotonic() + timeout_s
-        while len(done) < len(order):
-            job = self.get_job(order[len(done)])
-            if job.state in FINISHED:
-                done.append(job)
-                if on_finished:
-                    on_finished(job)
-                continue
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"{len(order) - len(done)} jobs unfinished after {timeout_s} s")
-            time.sleep(poll_s)
-        return done
+        return _wait_in_order(
+            job_ids, self.get_job, lambda j: j.state in FINISHED, "jobs unfinished",
+            timeout_s, poll_s, on_finished,
+        )  # fmt: skip
 
     def wait_idle(self, *, timeout_s: float = 600.0, poll_s: float = 0.5) -> None:
         """Wait until no job is queued or running (the queue has drained)."""
