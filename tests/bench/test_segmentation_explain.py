@@ -4,14 +4,11 @@ missed object, and the crops drawn for them."""
 from __future__ import annotations
 
 from bench.segmentation_explain import SceneRun, cause_table, explain_objects
-from tests.helpers.scenes import TABLE_HEIGHT, render, table_world
+from tests.helpers.scenes import TABLE_HEIGHT, geometry_and_planes, render, table_world
 from worker.descriptors import pixel_box
 from worker.pipeline import (
     PipelineConfig,
     find_segments,
-    frame_geometry,
-    observe_planes,
-    update_plane_state,
 )
 from worker.segmentation import SegmentTrace
 
@@ -24,13 +21,9 @@ EYE, AT = (2.5, 1.0, 1.45), (2.5, 2.0, TABLE_HEIGHT + 0.05)
 
 def _explain(world, objects):
     shot = render(world, objects, eye=EYE, target=AT)
-    c = shot.camera
-    geom = frame_geometry(shot.rendered.color, shot.rendered.depth_mm, 1000.0,
-                          (c.fx, c.fy, c.cx, c.cy), shot.pose, CONFIG)  # fmt: skip
-    ids = iter(range(1, 100))
-    planes = update_plane_state([], observe_planes(geom, CONFIG), lambda: next(ids), CONFIG)
+    geom, planes = geometry_and_planes(shot, CONFIG)
     trace = SegmentTrace()
-    masks = find_segments(geom, planes.planes, CONFIG, trace=trace)
+    masks = find_segments(geom, planes, CONFIG, trace=trace)
     width = shot.rendered.object_ids.shape[1]
     boxes = [pixel_box(geom.full_pixels(m.pixels), width) for m in masks]
     truth = {k: shot.rendered.object_ids == k for k in objects}

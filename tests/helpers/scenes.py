@@ -16,6 +16,14 @@ from sim.patrol import look_at
 from sim.render import Rendered, SessionScene
 from sim.scenario import Placement
 from sim.world import CameraSpec, World, parse_world
+from worker.pipeline import (
+    FrameGeometry,
+    PipelineConfig,
+    frame_geometry,
+    observe_planes,
+    update_plane_state,
+)
+from worker.planes import PlaneState
 
 TABLE_HEIGHT = 0.75
 TABLE = {"x": 2.5, "y": 2.0, "width": 1.4, "depth": 0.9}
@@ -86,6 +94,19 @@ def render(
         np.asarray(eye, float), np.asarray(target or (TABLE["x"], TABLE["y"], TABLE_HEIGHT), float)
     )
     return Shot(scene.render(pose, camera, np.random.default_rng(seed)), camera, pose)
+
+
+def geometry_and_planes(
+    shot: Shot, config: PipelineConfig | None = None
+) -> tuple[FrameGeometry, list[PlaneState]]:
+    """The pipeline's geometry of a shot and the planes it finds in it, from no planes."""
+    config = config or PipelineConfig()
+    c = shot.camera
+    geom = frame_geometry(shot.rendered.color, shot.rendered.depth_mm, 1000.0,
+                          (c.fx, c.fy, c.cx, c.cy), shot.pose, config)  # fmt: skip
+    ids = iter(range(1, 100))
+    planes = update_plane_state([], observe_planes(geom, config), lambda: next(ids), config)
+    return geom, planes.planes
 
 
 def frame_parts(

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.helpers.scenes import TABLE_HEIGHT, render, table_world
+from tests.helpers.scenes import TABLE_HEIGHT, geometry_and_planes, render, table_world
 from worker.convexity import (
     Patches,
     convex_edges,
@@ -19,9 +19,6 @@ from worker.convexity import (
 from worker.pipeline import (
     PipelineConfig,
     find_segments,
-    frame_geometry,
-    observe_planes,
-    update_plane_state,
 )
 
 CONFIG = PipelineConfig()
@@ -151,14 +148,10 @@ FRONT, RIGHT, LEFT = (2.5, 1.0, 1.45), (3.2, 1.2, 1.4), (1.8, 1.2, 1.5)
 def _objects_per_segment(world, objects, eye) -> list[dict[int, int]]:
     """Per segment found, the pixels of each true object it holds."""
     shot = render(world, objects, eye=eye, target=(X, Y, TABLE_HEIGHT + 0.05))
-    c = shot.camera
-    geom = frame_geometry(shot.rendered.color, shot.rendered.depth_mm, 1000.0,
-                          (c.fx, c.fy, c.cx, c.cy), shot.pose, CONFIG)  # fmt: skip
-    ids = iter(range(1, 100))
-    planes = update_plane_state([], observe_planes(geom, CONFIG), lambda: next(ids), CONFIG)
+    geom, planes = geometry_and_planes(shot, CONFIG)
     truth = shot.rendered.object_ids[:: geom.scale, :: geom.scale].reshape(-1)
     out = []
-    for mask in find_segments(geom, planes.planes, CONFIG):
+    for mask in find_segments(geom, planes, CONFIG):
         values, counts = np.unique(truth[mask.pixels], return_counts=True)
         out.append({int(v): int(n) for v, n in zip(values, counts, strict=True) if v})
     return out

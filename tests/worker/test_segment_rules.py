@@ -9,13 +9,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from tests.helpers.scenes import BOWL, RED_MUG, render, table_world
+from tests.helpers.scenes import BOWL, RED_MUG, geometry_and_planes, render, table_world
 from worker.pipeline import (
     PipelineConfig,
     find_segments,
-    frame_geometry,
-    observe_planes,
-    update_plane_state,
 )
 from worker.planes import PlaneState
 from worker.polygons import boundary_distance, convex_hull, inside_convex
@@ -41,17 +38,6 @@ from worker.segmentation import (
 CONFIG = PipelineConfig()
 
 
-def _frame(shot):
-    c = shot.camera
-    geom = frame_geometry(
-        shot.rendered.color, shot.rendered.depth_mm, 1000.0, (c.fx, c.fy, c.cx, c.cy),
-        shot.pose, CONFIG,
-    )  # fmt: skip
-    ids = iter(range(1, 100))
-    planes = update_plane_state([], observe_planes(geom, CONFIG), lambda: next(ids), CONFIG)
-    return geom, planes.planes
-
-
 def test_far_side_edges_mark_only_the_farther_pixel_of_a_jump():
     depth = np.full((6, 8), 1.0)
     depth[:, 4:] = 1.5  # a plate at 1 m in front of a wall at 1.5 m
@@ -72,7 +58,7 @@ def test_far_side_edges_mark_only_the_farther_pixel_of_a_jump():
 def test_open_vessel_seen_from_above_is_one_segment(shape, eye):
     world = table_world({shape: RED_MUG if shape == "mug" else BOWL})
     shot = render(world, {1: (0, 2.75, 2.15, 0.0)}, eye=eye)
-    geom, planes = _frame(shot)
+    geom, planes = geometry_and_planes(shot, CONFIG)
     masks = find_segments(geom, planes, CONFIG)
     ids = shot.rendered.object_ids[:: geom.scale, :: geom.scale].reshape(-1)
     assert len(masks) == 1
@@ -203,7 +189,7 @@ def test_a_mug_at_the_bottom_of_the_image_is_found_whole(y):
     table's hull; without the reach it is lost or only its top is found."""
     world = table_world({"mug": RED_MUG})
     shot = render(world, {1: (0, 2.5, y, 30.0)}, eye=(2.5, 1.3, 1.35), target=(2.5, 2.6, 0.75))
-    geom, planes = _frame(shot)
+    geom, planes = geometry_and_planes(shot, CONFIG)
     ids = shot.rendered.object_ids[:: geom.scale, :: geom.scale].reshape(-1)
     visible = np.count_nonzero(ids == 1)
     assert np.nonzero(ids.reshape(geom.shape) == 1)[0].max() == geom.shape[0] - 1
