@@ -265,23 +265,6 @@ def part_of(
     return found[0] if len(found) == 1 else None
 
 
-def similar_height(
-    a: float, b: float, top_a: float | None = None, top_b: float | None = None
-) -> bool:
-    """The instance-edge height test on heights above the plane ``a``, ``b`` and, if given,
-    the tops in the map frame (see INSTANCE_MIN_HEIGHT_RATIO)."""
-    if abs(a - b) <= HEIGHT_SLACK_M:
-        return True
-    if top_a is not None and top_b is not None and abs(top_a - top_b) <= HEIGHT_SLACK_M:
-        return True
-    return min(a, b) >= INSTANCE_MIN_HEIGHT_RATIO * max(a, b)
-
-
-def class_height(a: float, b: float) -> bool:
-    """The class-pair height pre-test (see CLASS_HEIGHT_TOLERANCE_M)."""
-    return abs(a - b) <= CLASS_HEIGHT_TOLERANCE_M
-
-
 def dimension_ratio(a: tuple[float, float, float], b: tuple[float, float, float]) -> float:
     """The smallest of min/max over height, width and depth."""
     ratios = [min(x, y) / max(x, y) if max(x, y) > 0 else 1.0 for x, y in zip(a, b, strict=True)]

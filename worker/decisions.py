@@ -127,12 +127,6 @@ def size_sigma_m(depth_m: float, fx: float) -> float:
     return float(np.sqrt(2 * pixel**2 / 12 + sigma_z**2))
 
 
-def dimension_ratio(a: tuple[float, float, float], b: tuple[float, float, float]) -> float:
-    """The smallest of min/max over height, width and depth."""
-    ratios = [min(x, y) / max(x, y) if max(x, y) > 0 else 1.0 for x, y in zip(a, b, strict=True)]
-    return float(min(ratios))
-
-
 def comparable(
     dims_a: tuple[float, float, float],
     depth_a: float,
@@ -149,7 +143,7 @@ def comparable(
     with ``fx`` (the focal length in pixels the points were measured at) given, of the
     same width within the sensor's noise (``same_width``)."""
     if not (
-        dimension_ratio(dims_a, dims_b) >= rules.dimension_ratio
+        association.dimension_ratio(dims_a, dims_b) >= rules.dimension_ratio
         and abs(depth_a - depth_b) <= rules.max_depth_difference_m
         and abs(dims_a[0] - dims_b[0]) <= rules.height_tolerance_m
         and same_side_shape(flatness_a, flatness_b, rules.flatness_split)

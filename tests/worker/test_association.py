@@ -14,11 +14,10 @@ from worker.association import (
     fused_position,
     histogram_distance,
     part_of,
-    similar_height,
     voxel_overlap,
     with_gain,
 )
-from worker.decisions import ClassRules
+from worker.decisions import ClassRules, InstanceRules, similar_height
 from worker.descriptors import (
     decode_keys,
     encode_keys,
@@ -78,13 +77,14 @@ def test_voxel_overlap_tolerance_counts_match_brute_force(tolerance):
 
 
 def test_instance_height_test_uses_the_top_when_the_planes_disagree():
-    assert similar_height(0.30, 0.29)  # within 2 cm
-    assert similar_height(0.10, 0.085)  # ratio 0.85
-    assert not similar_height(0.30, 0.12)  # a lower object where a tall one stood
+    r = InstanceRules()
+    assert similar_height(0.30, 0.29, None, None, r)  # within 2 cm
+    assert similar_height(0.10, 0.085, None, None, r)  # ratio 0.85
+    assert not similar_height(0.30, 0.12, None, None, r)  # a lower object where a tall one stood
     # one view measured over the board below (0.51 m), the other over its own board
-    assert not similar_height(0.51, 0.09)
-    assert similar_height(0.51, 0.09, 1.293, 1.288)
-    assert not similar_height(0.30, 0.12, 1.10, 0.92)  # same plane: the tops differ too
+    assert not similar_height(0.51, 0.09, None, None, r)
+    assert similar_height(0.51, 0.09, 1.293, 1.288, r)
+    assert not similar_height(0.30, 0.12, 1.10, 0.92, r)  # same plane: the tops differ too
 
 
 def _crop(color, w=40, h=30, pattern=False):

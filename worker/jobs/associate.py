@@ -360,8 +360,8 @@ class Associator:
         """Per new segment, earlier segments whose height, width and depth are each within
         the ratio V (from the dimension index), newest first, a few per instance; pairs
         viewed at depths more than 1 m apart are skipped (Mason VI-B: too different in
-        scale to compare), and so are pairs of different heights (``class_height``) or
-        side shapes (``same_side_shape``)."""
+        scale to compare), and so are pairs of different heights or side shapes
+        (``worker.decisions.comparable``)."""
         ratio = self.rules.classes.dimension_ratio
         found = self.store.shapes.lookup(self.frame.map_id, [d.dims_tuple for _, d in items], ratio)
         ids = {
