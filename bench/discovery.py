@@ -249,22 +249,31 @@ def run(
     }
 
 
+def _held(
+    groups: list[int | None], members: list[int | None], min_share: float
+) -> list[tuple[int, int, list[tuple[int, int]]]]:
+    """Per group holding more than one member kind (each with at least ``min_share`` of the
+    group's segments): (group, its segments, [(member, segments)] largest first)."""
+    per: dict[int, Counter[int]] = defaultdict(Counter)
+    for g, m in zip(groups, members, strict=True):
+        if g is not None and m is not None:
+            per[g][m] += 1
+    out = []
+    for g, counts in per.items():
+        total = sum(counts.values())
+        kept = [(m, n) for m, n in counts.most_common() if n >= min_share * total]
+        if len(kept) > 1:
+            out.append((g, total, kept))
+    return out
+
+
 def class_mixes(
     found: list[int | None], true: list[int | None], names: list[str], min_share: float = 0.05
 ) -> list[dict[str, int]]:
     """The found classes holding segments of more than one true class (each true class
     with at least ``min_share`` of the found class's segments): true class name ->
     segments, largest mix first. What classwise precision counts, by name."""
-    per: dict[int, Counter[int]] = defaultdict(Counter)
-    for f, t in zip(found, true, strict=True):
-        if f is not None and t is not None:
-            per[f][t] += 1
-    mixes = []
-    for counts in per.values():
-        total = sum(counts.values())
-        kept = {names[t]: n for t, n in counts.most_common() if n >= min_share * total}
-        if len(kept) > 1:
-            mixes.append(kept)
+    mixes = [{names[t]: n for t, n in kept} for _, _, kept in _held(found, true, min_share)]
     return sorted(mixes, key=lambda m: -sum(m.values()))
 
 
@@ -274,17 +283,8 @@ def class_splits(
     """The true classes found as several classes (each with at least ``min_share`` of the
     true class's segments): name -> segments per found class, largest first. What
     inter-instance recall counts."""
-    per: dict[int, Counter[int]] = defaultdict(Counter)
-    for f, t in zip(found, true, strict=True):
-        if f is not None and t is not None:
-            per[t][f] += 1
-    out = {}
-    for t, counts in sorted(per.items(), key=lambda kv: -sum(kv[1].values())):
-        total = sum(counts.values())
-        kept = [n for _, n in counts.most_common() if n >= min_share * total]
-        if len(kept) > 1:
-            out[names[t]] = kept
-    return out
+    held = sorted(_held(true, found, min_share), key=lambda h: -h[1])
+    return {names[t]: [n for _, n in kept] for t, _, kept in held}
 
 
 def _drain(items: deque[Upload]) -> Iterator[Upload]:
