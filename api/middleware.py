@@ -1,4 +1,5 @@
-"""ASGI middleware: request-body limit (before parsing) and per-route request metrics."""
+"""ASGI middleware: request-body limit (before parsing), cross-site write refusal and
+per-route request metrics."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import json
 import time
 from collections import Counter, defaultdict
 from typing import Any
+from urllib.parse import urlsplit
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -81,6 +83,50 @@ class BodyLimitMiddleware:
             }
         )
         await send({"type": "http.response.body", "body": body})
+
+
+def _error(status: int, code: str, message: str, field: str | None) -> tuple[bytes, list[Any]]:
+    body = json.dumps({"error": {"code": code, "message": message, "field": field}}).encode()
+    headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
+    return body, headers
+
+
+#: methods that change state: refused when a browser says another site sent them
+UNSAFE_METHODS = frozenset({"POST", "PUT", "PATCH", "DELETE"})
+
+
+def cross_site(headers: dict[bytes, bytes]) -> bool:
+    """True when a browser marks the request as sent by another origin: ``Sec-Fetch-Site``
+    cross-site/same-site, or an ``Origin`` whose host:port is not the ``Host`` asked."""
+    fetch_site = headers.get(b"sec-fetch-site", b"").decode("latin-1").lower()
+    if fetch_site in ("cross-site", "same-site"):
+        return True
+    origin = headers.get(b"origin")
+    if origin is None:
+        return False  # robots, the CLI, curl: no browser, no ambient credentials
+    netloc = urlsplit(origin.decode("latin-1")).netloc.lower()
+    return netloc != headers.get(b"host", b"").decode("latin-1").lower()
+
+
+class SameOriginMiddleware:
+    """Refuse (403) state-changing requests a browser sent from another origin.
+
+    The API's only credential is the ``X-API-Key`` header, which a cross-site page cannot
+    attach without a CORS preflight that this API never grants, so a forged request carries
+    no key; this check refuses such a request before any route runs, keyed or not."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http" and scope.get("method") in UNSAFE_METHODS:
+            if cross_site(dict(scope.get("headers") or [])):
+                message = "state-changing request from another origin"
+                body, headers = _error(403, "cross_origin", message, "Origin")
+                await send({"type": "http.response.start", "status": 403, "headers": headers})
+                await send({"type": "http.response.body", "body": body})
+                return
+        await self.app(scope, receive, send)
 
 
 class RequestMetrics:

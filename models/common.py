@@ -15,8 +15,10 @@ UNIT_QUATERNION_TOL = 1e-3
 
 #: Identifiers chosen by clients: robots, maps, frames, regions.
 ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._:\-]{0,127}$"
-#: Region names are for people ("kitchen table"): inner spaces allowed.
-NAME_PATTERN = r"^[A-Za-z0-9](?:[A-Za-z0-9 ._:\-]{0,126}[A-Za-z0-9._:\-])?$"
+#: Region names are for people ("kitchen table", "Küche", "shelf 2/top"): any printable
+#: text without control characters or spaces at either end (the route takes the rest of the
+#: path, slashes included). Every client shows names as text, never as markup.
+NAME_PATTERN = r"^[^\s\x00-\x1f\x7f](?:[^\x00-\x1f\x7f]{0,126}[^\s\x00-\x1f\x7f])?$"
 ClientId = Annotated[str, Field(pattern=ID_PATTERN, max_length=128)]
 
 

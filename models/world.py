@@ -174,6 +174,9 @@ class MapPublic(BaseModel):
     map_id: str
     created_at: datetime | None = None
     settings: MapSettings
+    #: the stamps of the map's first and last frame (null: no frame yet)
+    first_stamp: datetime | None = None
+    last_stamp: datetime | None = None
 
 
 class ObjectAt(BaseModel):

@@ -12,6 +12,7 @@ import json
 import time
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any, TypeVar
+from urllib.parse import quote
 
 import httpx
 from pydantic import BaseModel
@@ -324,9 +325,8 @@ class Client:
         z_max: float | None = None,
     ) -> RegionPublic:
         body = {"polygon": polygon, "z_min": z_min, "z_max": z_max}
-        return RegionPublic.model_validate(
-            self.request("PUT", f"/v1/maps/{map_id}/regions/{name}", json=body).json()
-        )
+        path = f"/v1/maps/{map_id}/regions/{quote(name, safe='')}"  # names may hold ?, #, /
+        return RegionPublic.model_validate(self.request("PUT", path, json=body).json())
 
     def list_regions(self, map_id: str) -> list[RegionPublic]:
         return [RegionPublic.model_validate(d) for d in self._pages(f"/v1/maps/{map_id}/regions")]

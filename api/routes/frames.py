@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
@@ -12,6 +12,7 @@ from starlette.exceptions import HTTPException
 from api.deps import IngestDep, JobsDep, Operator, Robot, RobotOrOperator, StoreDep, WorldDep
 from api.errors import ApiError
 from api.pagination import CursorQuery, LimitQuery, next_cursor
+from api.routes.objects_common import history_cursor
 from models.common import ErrorResponse, Page
 from models.frames import FrameAccepted, FramePublic, FrameState
 from models.keys import Role
@@ -113,13 +114,20 @@ def list_frames(
     state: FrameState | None = None,
     limit: LimitQuery = 50,
     cursor: CursorQuery = None,
+    order: Annotated[
+        Literal["id", "newest"], Query(description="id order, or newest stamp first")
+    ] = "id",
 ) -> Page[FramePublic]:
-    docs = store.frames.page(map_id=map_id, state=state, limit=limit, after=cursor or None)
-    return Page[FramePublic](
-        data=[d.to_public() for d in docs],
-        count=len(docs),
-        next_cursor=next_cursor([d.id for d in docs], limit),
-    )
+    if order == "newest":
+        docs = store.frames.newest(
+            map_id=map_id, state=state, limit=limit, before=history_cursor(cursor)
+        )
+        last = docs[-1] if len(docs) == limit else None
+        nxt = f"{round(last.stamp.timestamp(), 3)}|{last.id}" if last else None
+    else:
+        docs = store.frames.page(map_id=map_id, state=state, limit=limit, after=cursor or None)
+        nxt = next_cursor([d.id for d in docs], limit)
+    return Page[FramePublic](data=[d.to_public() for d in docs], count=len(docs), next_cursor=nxt)
 
 
 def _frame(store: Any, frame_id: str) -> Any:

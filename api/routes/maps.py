@@ -36,15 +36,24 @@ def _map(store: StoreDep, map_id: str) -> MapPublic:
     return found
 
 
+def _with_stamps(store: StoreDep, found: MapPublic) -> MapPublic:
+    ends = store.frames.stamp_range(found.map_id)
+    if ends is None:
+        return found
+    return found.model_copy(update={"first_stamp": ends[0], "last_stamp": ends[1]})
+
+
 @router.get("", response_model=Page[MapPublic])
 def list_maps(store: StoreDep, _: Operator) -> Page[MapPublic]:
-    maps = [m for m in (store.maps.get(i) for i in store.maps.ids()) if m is not None]
+    found = [m for m in (store.maps.get(i) for i in store.maps.ids()) if m is not None]
+    maps = [_with_stamps(store, m) for m in found]
     return Page[MapPublic](data=maps, count=len(maps))
 
 
 @router.get("/{map_id}", response_model=MapPublic, responses=_ERRORS)
 def get_map(map_id: MapPath, store: StoreDep, _: Operator) -> MapPublic:
-    return _map(store, map_id)
+    """A map's settings and the stamps of its first and last frame."""
+    return _with_stamps(store, _map(store, map_id))
 
 
 @router.put("/{map_id}/settings", response_model=MapPublic, responses=_ERRORS)
@@ -69,7 +78,7 @@ def list_regions(map_id: MapPath, store: StoreDep, _: Operator) -> Page[RegionPu
     return Page[RegionPublic](data=regions, count=len(regions))
 
 
-@router.put("/{map_id}/regions/{name}", response_model=RegionPublic, responses=_ERRORS)
+@router.put("/{map_id}/regions/{name:path}", response_model=RegionPublic, responses=_ERRORS)
 def put_region(
     map_id: MapPath, name: NamePath, body: RegionIn, store: StoreDep, _: Operator
 ) -> RegionPublic:
@@ -78,7 +87,7 @@ def put_region(
     return store.maps.put_region(map_id, name, body)
 
 
-@router.delete("/{map_id}/regions/{name}", status_code=204, responses=_ERRORS)
+@router.delete("/{map_id}/regions/{name:path}", status_code=204, responses=_ERRORS)
 def delete_region(map_id: MapPath, name: NamePath, store: StoreDep, _: Operator) -> None:
     if not store.maps.delete_region(map_id, name):
         raise NotFound(f"region {name!r} not found in map {map_id!r}", field="name")

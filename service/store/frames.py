@@ -13,7 +13,7 @@ from pymongo.errors import DuplicateKeyError
 
 from models.frames import FrameDoc, FrameState, FrameSummary
 from service.errors import AlreadyExists
-from service.store.util import encode, ts, utcnow
+from service.store.util import encode, from_ts, ts, utcnow
 
 
 def encode_depth_grid(grid: np.ndarray) -> dict[str, Any]:
@@ -120,6 +120,40 @@ class FrameRepository:
             query["_id"] = {"$gt": after}
         cursor = self._col.find(query).sort("_id", 1).limit(limit)
         return [FrameDoc.model_validate(raw) for raw in cursor]
+
+    def newest(
+        self,
+        *,
+        map_id: str | None = None,
+        state: FrameState | None = None,
+        limit: int = 50,
+        before: tuple[float, str] | None = None,
+    ) -> list[FrameDoc]:
+        """Frames newest first (by stamp, then id), ``limit`` after the cursor (stamp, id)
+        ``before``: the range is read by the stamp index, ties filtered here."""
+        query: dict[str, Any] = {}
+        if map_id is not None:
+            query["map_id"] = map_id
+        if state is not None:
+            query["state"] = state.value
+        if before is not None:
+            query["stamp"] = {"$lte": before[0] + 0.001}
+        cursor = self._col.find(query).sort([("stamp", -1), ("_id", -1)]).limit(limit + 50)
+        docs = [FrameDoc.model_validate(raw) for raw in cursor]
+        if before is not None:
+            docs = [d for d in docs if (round(d.stamp.timestamp(), 3), d.id) < before]
+        return docs[:limit]
+
+    def stamp_range(self, map_id: str) -> tuple[datetime, datetime] | None:
+        """The first and the last stamp of a map's frames (None: no frame yet)."""
+        ends = []
+        for direction in (1, -1):
+            found = self._col.find({"map_id": map_id}, {"stamp": 1}).sort("stamp", direction)
+            doc = next(iter(found.limit(1)), None)
+            if doc is None:
+                return None
+            ends.append(from_ts(doc["stamp"]))
+        return ends[0], ends[1]
 
     def views(self, map_id: str, start: float, end: float) -> list[dict[str, Any]]:
         """Pose, intrinsics and depth grid (decoded; None for frames stored without one) of

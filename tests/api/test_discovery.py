@@ -471,9 +471,9 @@ def test_unknown_ids_and_bad_parameters(api):
     )
     assert r.status_code == 422 and r.json()["error"]["field"] == "polygon"
     square = {"polygon": [[0, 0], [1, 0], [1, 1]]}
-    for name in (" table", "table ", "ta/ble"):
+    for name in (" table", "table "):
         r = api.http.put(f"/v1/maps/m/regions/{name}", headers=api.headers("operator"), json=square)
-        assert r.status_code in (404, 422), name  # a slash is another path
+        assert r.status_code == 422, name
     r = api.http.get("/v1/instances", headers=api.headers("robot"))
     assert r.status_code == 403
 
