@@ -8,15 +8,24 @@ STAMP  := $(VENV)/.installed
 SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
 .PHONY: all install sysdeps demo test test-fast lint fuzz bench bench-ingest bench-discovery \
-	bench-generated bench-real bench-scale bench-recluster up clean
+	bench-generated bench-real bench-scale bench-recluster bench-ui ui-screenshots up clean
 
 all: install
 
 # open3d 0.20 links against libusb-1.0 (ImportError: libusb-1.0.so.0 otherwise).
+# chromium + chromium-driver run the operator page's browser tests; without them (no apt,
+# another OS) those tests are skipped and `make test` says so in its summary.
 sysdeps:
 	@if ! /sbin/ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then \
 		echo "installing Debian package libusb-1.0-0 (needed by open3d)"; \
 		$(SUDO) apt-get update -q && $(SUDO) apt-get install -y -q libusb-1.0-0; \
+	fi
+	@if ! command -v chromedriver >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1; then \
+		echo "installing Debian packages chromium chromium-driver (the operator page tests)"; \
+		$(SUDO) apt-get install -y -q chromium chromium-driver >/dev/null 2>&1 || \
+		{ $(SUDO) apt-get update -q >/dev/null && \
+		  $(SUDO) apt-get install -y -q chromium chromium-driver >/dev/null; } || \
+		echo "chromium not installed: the browser tests will be skipped"; \
 	fi
 
 $(STAMP): pyproject.toml | sysdeps
@@ -73,11 +82,19 @@ bench-real: install
 bench-scale: install
 	$(BIN)/python -m bench.scale $(BENCH_ARGS)
 
+# the operator page's views at 100,000 segments (server answer per view)
+bench-ui: install
+	$(BIN)/python -m bench.ui_views $(BENCH_ARGS)
+
+# the screenshots in docs/ui/ (the browser test, writing its screenshots there)
+ui-screenshots: install
+	OBJECTWORLD_UI_SCREENSHOTS=docs/ui $(BIN)/python -m pytest -q tests/e2e/test_ui_browser.py
+
 bench-recluster: install
 	$(BIN)/python -m bench.dp_speed
 	$(BIN)/objectworld bench recluster office
 
-bench: bench-ingest bench-discovery bench-generated bench-real bench-scale bench-recluster
+bench: bench-ingest bench-discovery bench-generated bench-real bench-scale bench-recluster bench-ui
 
 up: install
 	$(BIN)/objectworld up

@@ -7,10 +7,16 @@ from collections.abc import AsyncIterator
 from typing import Any
 
 from fastapi import FastAPI
+from fastapi_offline import FastAPIOffline
 
 from api.deps import AppContext
 from api.errors import install_error_handlers
-from api.middleware import BodyLimitMiddleware, MetricsMiddleware, RequestMetrics
+from api.middleware import (
+    BodyLimitMiddleware,
+    MetricsMiddleware,
+    RequestMetrics,
+    SameOriginMiddleware,
+)
 from api.routes import (
     admin,
     classes,
@@ -21,8 +27,10 @@ from api.routes import (
     jobs,
     labels,
     maps,
+    me,
     schedules,
     segments,
+    ui,
 )
 from models.common import ErrorResponse
 from service.bootstrap import prepare_database
@@ -84,7 +92,8 @@ def create_app(settings: Settings | None = None, *, context: AppContext | None =
             yield
             app.state.ctx = None
 
-    app = FastAPI(
+    # /docs and /redoc from assets in the package (fastapi-offline), not a CDN
+    app = FastAPIOffline(
         title="objectworld",
         version=VERSION,
         description=(
@@ -95,9 +104,11 @@ def create_app(settings: Settings | None = None, *, context: AppContext | None =
     )
     install_error_handlers(app)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    app.add_middleware(SameOriginMiddleware)
     app.add_middleware(MetricsMiddleware, metrics=metrics)
     for module in (frames, segments, instances, classes, maps, clusterings, labels, jobs,
-                   schedules, admin):  # fmt: skip
+                   schedules, admin, me):  # fmt: skip
         app.include_router(module.router, responses=COMMON_ERRORS)
     app.include_router(health.router)  # no key, no body: only what its routes declare
+    app.include_router(ui.router)  # the operator page: static files, the key is typed in it
     return app
