@@ -217,15 +217,18 @@ class WorldQueries:
         """Every instance of the map at its last sighting at or before ``at``."""
         t = ts(at)
         out = []
-        for doc in self.store.instances.live_in_map(map_id):
-            first, last = doc.get("first_seen"), doc.get("last_seen")
-            if not first or first["stamp"] > t:
-                continue
-            if last and last["stamp"] <= t:
-                s = self.sighting(last)
-            else:
-                seg = self.store.segments.last_before(int(doc["_id"]), t)
+        docs = [d for d in self.store.instances.live_in_map(map_id)
+                if d.get("first_seen") and d["first_seen"]["stamp"] <= t]  # fmt: skip
+        # seen again after t: their last segment at or before t, read in one backward scan
+        later = {int(d["_id"]) for d in docs
+                 if not d.get("last_seen") or d["last_seen"]["stamp"] > t}  # fmt: skip
+        before_t = self.store.segments.last_before_each(map_id, later, t) if later else {}
+        for doc in docs:
+            if int(doc["_id"]) in later:
+                seg = before_t.get(int(doc["_id"]))
                 s = self._segment_sighting(seg) if seg else None
+            else:
+                s = self.sighting(doc["last_seen"])
             if s is None:
                 continue
             p = s.position
@@ -253,6 +256,7 @@ class WorldQueries:
         # stamped at ``start`` is in the window (a session's first frame at its start)
         before_t0, before_t1 = t0 - 1e-6, t1 - 1e-6
         views = self.store.frames.views(map_id, t0, before_t1)
+        seen_in_window: set[int] | None = None  # read once, when first needed
         for doc in self.store.instances.live_in_map(map_id):
             first, last = doc.get("first_seen"), doc.get("last_seen")
             if not first or not last:
@@ -265,8 +269,11 @@ class WorldQueries:
                 continue
             if t0 <= last["stamp"] < t1:
                 continue  # seen again in the window
-            if last["stamp"] >= t1 and self.store.segments.first_between(iid, t0, t1):
-                continue
+            if last["stamp"] >= t1:
+                if seen_in_window is None:
+                    seen_in_window = self.store.segments.instances_between(map_id, t0, t1)
+                if iid in seen_in_window:
+                    continue
             before = last if last["stamp"] < t0 else self._stored_sighting(iid, before_t0)
             if before and any(_looks_at(v, before["position"]) for v in views):
                 disappeared.append((doc, before))

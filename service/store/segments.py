@@ -292,11 +292,56 @@ class SegmentRepository:
         )
         return self._out(next(iter(cursor), None))  # type: ignore[no-any-return]
 
-    def first_between(self, instance_id: int, start: float, end: float) -> dict[str, Any] | None:
-        """An instance's first segment in [start, end)."""
-        query = {self.slot.instance_field: instance_id, "stamp": {"$gte": start, "$lt": end}}
-        cursor = self._col.find(query, self._proj(SIGHTING_FIELDS)).sort("stamp", 1).limit(1)
-        return self._out(next(iter(cursor), None))  # type: ignore[no-any-return]
+    def last_before_each(
+        self, map_id: str, instance_ids: set[int], before: float, *, batch: int | None = None
+    ) -> dict[int, dict[str, Any]]:
+        """The last segment at or before ``before`` of each of these instances of a map.
+
+        Pages of ``batch`` segments (default: four per instance, 32 to 256) read backwards
+        along the stamp index find them while it pays: the read goes on while a page finds
+        at least ``batch // 8`` missing instances (a segment in a page costs about an eighth
+        of one ``last_before`` query on the embedded database); the instances not found by
+        then get a query each. Pages, not one open cursor: nx-27017 0.8.1 sorts a whole
+        unlimited result before answering."""
+        found: dict[int, dict[str, Any]] = {}
+        missing = set(instance_ids)
+        batch = batch or min(256, max(32, 4 * len(missing)))
+        field = self.slot.instance_field
+        upper, seen = before, set[str]()
+        while missing:
+            page = list(
+                self._col.find({"map_id": map_id, "stamp": {"$lte": upper}},
+                               self._proj(SIGHTING_FIELDS))  # fmt: skip
+                .sort("stamp", -1)
+                .limit(batch)
+            )
+            fresh = [d for d in page if d["_id"] not in seen]
+            new = 0
+            for raw in fresh:
+                iid = raw.get(field)
+                if iid in missing:
+                    missing.discard(iid)
+                    found[iid] = self._out(raw)
+                    new += 1
+            if len(page) < batch or not fresh or new < batch // 8:
+                break
+            low = min(float(d["stamp"]) for d in page)
+            # a stamp shared across the page's end is read again; its ids are skipped
+            at_low = {d["_id"] for d in page if float(d["stamp"]) == low}
+            seen = seen | at_low if low == upper else at_low
+            upper = low
+        for iid in missing:
+            doc = self.last_before(iid, before)
+            if doc is not None:
+                found[iid] = doc
+        return found
+
+    def instances_between(self, map_id: str, start: float, end: float) -> set[int]:
+        """The instances of a map with a segment in [start, end): one ``distinct``, a single
+        reply (a query for each of 500 instances took 640 ms at 100,000 segments on the
+        embedded database, this 28 ms)."""
+        query = {"map_id": map_id, "stamp": {"$gte": start, "$lt": end}}
+        return {int(v) for v in self._col.distinct(self.slot.instance_field, query) if v}
 
     def for_map(self, map_id: str, fields: tuple[str, ...]) -> list[dict[str, Any]]:
         cursor = self._col.find({"map_id": map_id}, self._proj(dict.fromkeys(fields, 1)))
