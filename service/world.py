@@ -4,7 +4,9 @@ documents; routes and the CLI call it."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from datetime import datetime
+from itertools import takewhile
 from typing import Any
 
 from models.common import Vec3
@@ -255,7 +257,9 @@ class WorldQueries:
         # the window is [start, end): windows laid end to end share no frame, and a frame
         # stamped at ``start`` is in the window (a session's first frame at its start)
         before_t0, before_t1 = t0 - 1e-6, t1 - 1e-6
-        views = self.store.frames.views(map_id, t0, before_t1)
+        # frames read newest first, as far as a test needs them (each test stops at the
+        # first frame that answers it)
+        views = _Kept(self.store.frames.views(map_id, t0, before_t1))
         seen_in_window: set[int] | None = None  # read once, when first needed
         for doc in self.store.instances.live_in_map(map_id):
             first, last = doc.get("first_seen"), doc.get("last_seen")
@@ -279,20 +283,15 @@ class WorldQueries:
                 disappeared.append((doc, before))
         # the frames of as long a time before the window (for both tests below; a longer
         # look back would read every frame since an instance's last sighting)
-        earlier = (
-            self.store.frames.views(map_id, t0 - (t1 - t0), before_t0)
-            if disappeared or appeared
-            else []
-        )
-        if disappeared:  # ... unless its place was seen empty already before the window
-            disappeared = [
-                (doc, before)
-                for doc, before in disappeared
-                if not any(
-                    v["stamp"] > before["stamp"] and _looks_at(v, before["position"])
-                    for v in earlier
-                )
-            ]
+        earlier = _Kept(self.store.frames.views(map_id, t0 - (t1 - t0), before_t0))
+
+        def seen_empty_since(before: dict[str, Any]) -> bool:
+            since = takewhile(lambda v: bool(v["stamp"] > before["stamp"]), earlier)
+            return any(_looks_at(v, before["position"]) for v in since)
+
+        # ... unless its place was seen empty already before the window
+        disappeared = [(doc, before) for doc, before in disappeared
+                       if not seen_empty_since(before)]  # fmt: skip
         changes: list[Change] = []
         # moves: the nearest (disappeared, newly seen) pairs first, of one class, then of
         # two classes whose segments were compared and looked alike (``_alike``)
@@ -399,6 +398,29 @@ class WorldQueries:
         return {"stamp": seg["stamp"], "map_id": seg["map_id"], "position": sighting_position(seg),
                 "plane_id": seg.get("plane_id"), "frame_id": seg["frame_id"],
                 "segment_id": seg["_id"], "instance_id": instance_id}  # fmt: skip
+
+
+class _Kept:
+    """An iterable over an iterator's items that reads them only as far as a pass asks and
+    keeps what it read for the next pass."""
+
+    def __init__(self, items: Iterator[Any]) -> None:
+        self._items = items
+        self._read: list[Any] = []
+
+    def __iter__(self) -> Iterator[Any]:
+        i = 0
+        while True:
+            if i == len(self._read):
+                item = next(self._items, _END)
+                if item is _END:
+                    return
+                self._read.append(item)
+            yield self._read[i]
+            i += 1
+
+
+_END = object()
 
 
 def _dist(a: dict[str, float], b: dict[str, float]) -> float:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import zlib
+from collections.abc import Iterator
 from datetime import datetime
 from typing import Any
 
@@ -14,6 +15,9 @@ from pymongo.errors import DuplicateKeyError
 from models.frames import FrameDoc, FrameState, FrameSummary
 from service.errors import AlreadyExists
 from service.store.util import encode, from_ts, ts, utcnow
+
+#: a frame's view as ``views`` yields it: pose, intrinsics, stamp, map, state, depth grid
+View = dict[str, Any]
 
 
 def encode_depth_grid(grid: np.ndarray) -> dict[str, Any]:
@@ -155,17 +159,36 @@ class FrameRepository:
             ends.append(from_ts(doc["stamp"]))
         return ends[0], ends[1]
 
-    def views(self, map_id: str, start: float, end: float) -> list[dict[str, Any]]:
+    def views(self, map_id: str, start: float, end: float, *, page: int = 256) -> Iterator[View]:
         """Pose, intrinsics and depth grid (decoded; None for frames stored without one) of
-        the processed frames of a map in a time window (by the stamp index; the map is
-        filtered here)."""
-        query = {"stamp": {"$gte": start, "$lte": end}}
+        the processed frames of a map in [start, end], newest first, read a page at a time
+        as the caller iterates (by the stamp index; the map is filtered here): a caller
+        that stops at the first frame that answers reads a long window only as far as it
+        needs (a day of 20,000 frames took 3.4 s to read whole on the embedded database).
+        A stamp shared across a page's end is read again and its frames skipped."""
         fields = {"pose": 1, "intrinsics": 1, "stamp": 1, "map_id": 1, "state": 1, "depth_grid": 1}
-        return [
-            {**d, "depth_grid": decode_depth_grid(d.get("depth_grid"))}
-            for d in self._col.find(query, fields)
-            if d["map_id"] == map_id and d["state"] == FrameState.PROCESSED.value
-        ]
+        upper, strict, seen = end, False, set[str]()
+
+        def wanted(docs: list[dict[str, Any]]) -> Iterator[View]:
+            for d in docs:
+                if d["map_id"] == map_id and d["state"] == FrameState.PROCESSED.value:
+                    yield {**d, "depth_grid": decode_depth_grid(d.get("depth_grid"))}
+
+        while True:
+            window = {"$gte": start, ("$lt" if strict else "$lte"): upper}
+            docs = list(self._col.find({"stamp": window}, fields).sort("stamp", -1).limit(page))
+            yield from wanted([d for d in docs if d["_id"] not in seen])
+            if len(docs) < page:
+                return
+            low = min(float(d["stamp"]) for d in docs)
+            if low == upper:  # a whole page at one stamp: the rest of that stamp at once
+                rest = self._col.find({"stamp": upper}, fields)
+                yield from wanted([d for d in rest if d["_id"] not in seen
+                                   and d["_id"] not in {x["_id"] for x in docs}])  # fmt: skip
+                strict, seen = True, set()
+            else:
+                at_low = {d["_id"] for d in docs if float(d["stamp"]) == low}
+                upper, strict, seen = low, False, at_low
 
     def count(self, **query: Any) -> int:
         return self._col.count_documents(query)

@@ -263,3 +263,23 @@ def test_last_before_each_is_last_before_for_every_instance(store, db, batch):
         for iid, doc in got.items():
             one = store.segments.last_before(iid, before)
             assert one is not None and one["stamp"] == doc["stamp"]
+
+
+@pytest.mark.parametrize("page", [2, 3, 256])
+def test_views_newest_first_in_pages_with_shared_stamps(store, page):
+    """Every processed frame of the map in [start, end] once, newest first, whatever the
+    page size: stamps shared across a page's end, a whole page at one stamp, other maps
+    and unprocessed frames among them."""
+    base = datetime(2026, 12, 14, 10, 0, 0, tzinfo=UTC)
+    rows = [("a", 0, "m1"), ("b", 1, "m1"), ("c", 1, "m1"), ("d", 1, "m1"), ("e", 1, "m2"),
+            ("f", 2, "m1"), ("g", 3, "m1"), ("h", 3, "m1"), ("q", 3, "m1"), ("z", 9, "m1")]
+    for fid, sec, m in rows:
+        store.frames.insert(frame_doc(fid, map_id=m, stamp=base + timedelta(seconds=sec),
+                                      state=FrameState.PROCESSED))  # fmt: skip
+    store.frames.insert(frame_doc("u", stamp=base + timedelta(seconds=2)))  # queued
+    t = base.timestamp()
+    got = [(v["_id"], v["stamp"] - t) for v in store.frames.views("m1", t + 1, t + 3, page=page)]
+    assert sorted(i for i, _ in got) == ["b", "c", "d", "f", "g", "h", "q"]  # each once
+    assert [s for _, s in got] == sorted((s for _, s in got), reverse=True)
+    views = store.frames.views("m1", t, t + 9, page=page)
+    assert next(views)["_id"] == "z"  # read lazily: the first page answers the first frame
