@@ -340,8 +340,8 @@ class MapDrawing {
   // A top-down drawing in metres: x right, y up (the map frame), scaled to WIDTH pixels.
   constructor(points) {
     const xs = points.map((p) => p[0]), ys = points.map((p) => p[1]);
-    const span = (lo, hi) => { // at least 2 m across, 0.3 m margin
-      const extra = Math.max(0, 2 - (hi - lo)) / 2 + 0.3;
+    const span = (lo, hi) => { // at least 1 m across, 0.3 m margin
+      const extra = Math.max(0, 1 - (hi - lo)) / 2 + 0.3;
       return [lo - extra, hi + extra];
     };
     [this.x0, this.x1] = span(Math.min(...xs), Math.max(...xs));
@@ -501,7 +501,7 @@ async function viewMap(mapId) {
 
   return h("section", {},
     h("h1", {}, `Map ${map.map_id}`),
-    h("p", {}, `Frames from ${fmtTime(map.first_stamp)} to ${fmtTime(map.last_stamp)}; ${planes.count} supporting planes, ${regions.count} named regions.`),
+    h("p", {}, `Frames from ${fmtTime(map.first_stamp)} to ${fmtTime(map.last_stamp)}; ${planes.count} supporting planes (the floor is not drawn), ${regions.count} named regions.`),
     h("div", { class: "time" }, h("label", { for: "time-slider" }, "State at "), slider, timeLabel, " · ", countLine),
     d.svg,
     h("p", { class: "legend" }, "Planes (grey) with their heights; named regions (dashed); instances coloured by class; "
