@@ -16,6 +16,7 @@ COPY worker worker
 COPY migrations migrations
 COPY sim sim
 COPY bench bench
+COPY cli cli
 # the package without the test extras, editable so that the world files in sim/ are used
 RUN python -m venv /opt/venv && pip install -q --no-cache-dir --upgrade pip \
     && pip install -q --no-cache-dir -e . \

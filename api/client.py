@@ -1,6 +1,6 @@
 """Python client of the objectworld HTTP API, used by the demo, the simulator and the tests.
 
-from service.client import Client
+from api.client import Client
 with Client("http://127.0.0.1:8000", api_key="ow_...") as client:
     accepted = client.post_frame(meta, color_png, depth_png)
     client.wait_for_jobs([accepted.job_id])

@@ -16,6 +16,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from api.client import Client
 from bench.metrics import (
     association_score,
     change_score,
@@ -25,7 +26,6 @@ from bench.metrics import (
 from bench.runner import RunningService, peak_rss_mb, running_service
 from models.frames import FrameAccepted
 from models.world import SegmentPublic
-from service.client import Client
 from sim.patrol import plan_views, session_start
 from sim.robot import FrameTruth, Upload, frame_truth, patrol, post_upload, render_uploads
 from sim.scenario import build_scenario

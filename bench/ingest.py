@@ -14,9 +14,9 @@ from datetime import UTC, datetime
 import cv2
 import numpy as np
 
+from api.client import ApiError, Client
 from bench.runner import rss_mb, running_service
-from service.client import ApiError, Client
-from service.images import encode_color_png, encode_depth_png
+from models.images import encode_color_png, encode_depth_png
 
 WIDTH, HEIGHT = 640, 480
 

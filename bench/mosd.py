@@ -14,6 +14,7 @@ from typing import Any, cast
 
 from tqdm import tqdm
 
+from api.client import ApiError, Client
 from bench.metrics import Box, segmentation_score
 from bench.naive_segmenter import naive_segments
 from bench.realdata import service
@@ -24,7 +25,6 @@ from bench.segmentation_explain import (
     segment_scene,
     write_crops,
 )
-from service.client import ApiError, Client
 from sim.importer import LabelledScene, read_mosd
 
 #: Scenes with more objects than this are "cluttered" (mosd-learn has one, mosd-test-even

@@ -14,9 +14,9 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from api.client import Client
 from bench.runner import running_service
 from models.world import MapSettings
-from service.client import Client
 from sim.importer import import_tum
 from sim.registration import SEVEN_SCENES_KINECT
 from sim.tum import read_camera, read_sequence

@@ -17,10 +17,10 @@ from __future__ import annotations
 import time
 from typing import Any
 
+from api.client import Client
 from bench.discovery import LabelledSegment
 from bench.discovery import run as run_discovery
 from bench.metrics import association_score, pairwise_score
-from service.client import Client
 
 PAPER_GRAPH = {"histogram": 0.21, "dimension_ratio": 0.84, "vfh": 121.0}
 

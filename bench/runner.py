@@ -15,7 +15,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from service.client import Client
+from api.client import Client
 from service.embedded import free_port
 
 
@@ -100,7 +100,7 @@ def running_service(
     cmd = [
         sys.executable,
         "-m",
-        "service",
+        "cli",
         "--data-dir",
         str(data_dir),
         "up",

@@ -27,10 +27,10 @@ from typing import Any
 import pymongo
 from pymongo import UpdateOne
 
+from api.client import Client
 from bench.runner import running_service
-from service.client import Client
+from models.images import encode_color_png, encode_depth_png
 from service.embedded import discover
-from service.images import encode_color_png, encode_depth_png
 from service.store.cells import SEGMENTS_PER_CELL
 from service.store.segments import pack_hull, unpack_hull
 from service.store.shapes import SEGMENTS_PER_BUCKET, ShapeEntry, bucket, encode_entry

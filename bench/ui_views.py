@@ -24,9 +24,9 @@ from typing import Any
 
 import pymongo
 
+from api.client import Client
 from bench.runner import running_service
 from bench.scale import MAP, OBJECT_SPACING_M, Filler, _post_session
-from service.client import Client
 from service.embedded import discover
 
 TARGET_MS = 300.0

@@ -17,8 +17,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from service.cli_tools import last_seen_sentence
-from service.client import Client
+from api.client import Client
+from cli.tools import last_seen_sentence
 from service.embedded import free_port
 from service.settings import Settings
 from sim.patrol import plan_views
@@ -40,7 +40,7 @@ def run_demo(settings: Settings, *, keep_data: bool = False, port: int = 0) -> i
     port = port or free_port()
     admin_key = secrets.token_urlsafe(24)
     env = dict(os.environ, OBJECTWORLD_ADMIN_KEY=admin_key, OBJECTWORLD_MONGODB_URI="")
-    cmd = [sys.executable, "-m", "service", "--data-dir", str(data_dir), "up",
+    cmd = [sys.executable, "-m", "cli", "--data-dir", str(data_dir), "up",
            "--port", str(port), "--workers", "2"]  # fmt: skip
     print(f"starting: objectworld up (embedded database in {data_dir}, port {port})", flush=True)
     log = open(data_dir / "service.log", "wb")  # noqa: SIM115 - closed below

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import httpx
 
-from service.cli_tools import add_bench_commands, add_commands
-from service.client import ApiError
+from api.client import ApiError
+from cli.tools import add_bench_commands, add_commands
 from service.errors import ServiceError
 from service.logs import configure_logging
 from service.settings import Settings, load_settings
@@ -32,7 +32,7 @@ def _settings(args: argparse.Namespace) -> Settings:
 
 
 def cmd_up(args: argparse.Namespace, settings: Settings) -> int:
-    from service.supervisor import Supervisor
+    from cli.supervisor import Supervisor
 
     return Supervisor(settings, config_file=args.config).run()
 
@@ -170,7 +170,7 @@ def cmd_keys(args: argparse.Namespace, settings: Settings) -> int:
 
 
 def cmd_demo(args: argparse.Namespace, settings: Settings) -> int:
-    from service.demo import run_demo
+    from cli.demo import run_demo
 
     return run_demo(settings, keep_data=args.keep, port=args.port)
 

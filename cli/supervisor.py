@@ -104,7 +104,7 @@ class Supervisor:
         return env
 
     def _spawn_children(self) -> None:
-        base = [sys.executable, "-m", "service"]
+        base = [sys.executable, "-m", "cli"]
         s = self.settings
         self.children = [Child("api", [*base, "api", "--host", s.host, "--port", str(s.port)])]
         worker = [*base, "worker", "--jobs", str(s.worker_jobs)]

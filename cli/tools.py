@@ -13,7 +13,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from service.client import DEFAULT_URL, ApiError, Client
+from api.client import DEFAULT_URL, ApiError, Client
 from service.settings import Settings
 
 

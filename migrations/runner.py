@@ -13,7 +13,7 @@ from typing import Any
 from pymongo import IndexModel
 from pymongo.database import Database
 
-from service.store.util import ts, utcnow
+from models.clock import ts, utcnow
 
 log = logging.getLogger(__name__)
 

@@ -6,12 +6,12 @@ from __future__ import annotations
 
 from typing import Any
 
+from models.clock import ts
 from models.clustering import ClusteringState, ReclusterIn, SweepIn
 from models.jobs import JobKind
 from service.errors import Conflict, NotFound, ValidationFailed
 from service.queue.manager import JobManager
 from service.store import Store
-from service.store.util import ts
 
 ACTIVATABLE = {ClusteringState.READY.value, ClusteringState.INACTIVE.value}
 

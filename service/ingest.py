@@ -13,6 +13,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
+from models.clock import new_id, utcnow
 from models.frames import FrameAccepted, FrameDoc, FrameMeta, FrameState, ImageInfo
 from models.jobs import JobKind
 from service import frame_jobs
@@ -22,7 +23,6 @@ from service.queue.manager import JobManager
 from service.settings import Settings
 from service.store import Store
 from service.store.keys import ApiKeyDoc
-from service.store.util import new_id, utcnow
 
 log = logging.getLogger(__name__)
 

@@ -15,12 +15,12 @@ import threading
 import time
 from collections.abc import Callable
 
+from models.clock import new_id
 from service.batch import start_scheduled
 from service.cron import CronError, next_run
 from service.errors import ServiceError
 from service.queue.manager import JobManager
 from service.store import Store
-from service.store.util import new_id
 
 log = logging.getLogger(__name__)
 

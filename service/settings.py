@@ -15,8 +15,8 @@ from pydantic_settings import (
     TomlConfigSettingsSource,
 )
 
+from models.images import MAX_IMAGE_PIXELS
 from service.errors import ConfigError
-from service.images import MAX_IMAGE_PIXELS
 
 #: Secrets that must never protect a deployment outside development.
 PLACEHOLDER_SECRETS = frozenset({"changeme", "change-me", "admin", "secret", "password", "test"})

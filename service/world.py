@@ -9,6 +9,7 @@ from datetime import datetime
 from itertools import takewhile
 from typing import Any
 
+from models.clock import from_ts, ts
 from models.common import Vec3
 from models.world import (
     Change,
@@ -25,7 +26,6 @@ from models.world import (
 from service.errors import NotFound
 from service.store import Store
 from service.store.segments import sighting_position, unpack_mask
-from service.store.util import from_ts, ts
 
 #: A disappeared and an appeared instance of one class closer than this are one move.
 MOVE_MATCH_M = 10.0

@@ -13,9 +13,9 @@ from typing import Any
 import cv2
 import numpy as np
 
+from api.client import Client
 from models.frames import FrameAccepted
-from service.client import Client
-from service.images import decode_depth, encode_depth_png
+from models.images import encode_depth_png, read_depth_png
 from sim.registration import DepthToColor, color_pose, register_depth
 from sim.tum import Camera, SequenceError, read_camera, read_sequence
 from worker.clustering.graph import components
@@ -89,7 +89,10 @@ def import_tum(
         )
         depth = frame.depth.read_bytes()
         if depth_to_color is not None:
-            raw = decode_depth(depth)
+            try:
+                raw = read_depth_png(depth)
+            except ValueError as exc:
+                raise SequenceError(f"{frame.depth}: {exc}") from exc
             intr = (camera.fx, camera.fy, camera.cx, camera.cy)
             depth = encode_depth_png(register_depth(raw, intr, camera.depth_scale, depth_to_color))
         accepted.append(client.post_frame(meta, frame.rgb.read_bytes(), depth))

@@ -9,9 +9,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from api.client import Client
 from models.frames import FrameAccepted
-from service.client import Client
-from service.images import encode_color_png, encode_depth_png
+from models.images import encode_color_png, encode_depth_png
 from sim.importer import pose_dict
 from sim.patrol import SimFrame, render_patrol
 from sim.scenario import Scenario, build_scenario

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from service.cli import build_parser
+from cli.main import build_parser
 from service.settings import Settings
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from types import FrameType
 from typing import Any
 
+from models.clock import new_id, utcnow
 from models.jobs import JobState
 from service.ingest import repair_unqueued
 from service.queue.jobs import Job
@@ -26,7 +27,6 @@ from service.queue.manager import JobManager, worker_id_prefix
 from service.queue.registry import JobRegistry
 from service.queue.retry import RetryPolicy
 from service.store import Store
-from service.store.util import new_id, utcnow
 from worker import priority
 
 log = logging.getLogger(__name__)

@@ -11,6 +11,7 @@ from fastapi import APIRouter, Path, Query, status
 from api.deps import JobsDep, Operator, StoreDep
 from api.pagination import CursorQuery, LimitQuery, next_cursor
 from api.routes.objects_common import IdPath, int_cursor
+from models.clock import from_ts, ts, utcnow
 from models.clustering import (
     Algorithm,
     ClusteringAccepted,
@@ -25,7 +26,6 @@ from models.common import ID_PATTERN, ErrorResponse, Page
 from service.batch import start_activation, start_recluster, start_sweep
 from service.errors import Conflict, NotFound
 from service.store import Store
-from service.store.util import from_ts, ts, utcnow
 
 router = APIRouter(tags=["reclustering"])
 _ERRORS: dict[int | str, dict[str, Any]] = {

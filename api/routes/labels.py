@@ -9,10 +9,10 @@ from fastapi import APIRouter, Query
 
 from api.deps import Operator, StoreDep
 from api.pagination import CursorQuery, LimitQuery, next_cursor
+from models.clock import from_ts
 from models.clustering import LabelPublic, LabelsIn, LabelsStored
 from models.common import ID_PATTERN, ErrorResponse, Page
 from service.errors import NotFound, ValidationFailed
-from service.store.util import from_ts
 
 router = APIRouter(prefix="/v1/labels", tags=["labels"])
 _ERRORS: dict[int | str, dict[str, Any]] = {

@@ -11,13 +11,13 @@ from fastapi import APIRouter, Response, status
 from api.deps import Admin, StoreDep
 from api.pagination import CursorQuery, LimitQuery, next_cursor
 from api.routes.objects_common import IdPath, int_cursor
+from models.clock import from_ts
 from models.common import ErrorResponse, Page
 from models.schedules import ScheduleIn, SchedulePatch, SchedulePublic
 from service.batch import scheduled_request
 from service.cron import CronError, next_run
 from service.errors import NotFound, ValidationFailed
 from service.store import Store
-from service.store.util import from_ts
 
 router = APIRouter(prefix="/v1/schedules", tags=["schedules"])
 _ERRORS: dict[int | str, dict[str, Any]] = {

@@ -6,9 +6,9 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from typing import Any
 
+from models.clock import from_ts
 from models.jobs import JobError, JobProgress, JobPublic, JobState
 from service.errors import ServiceError
-from service.store.util import from_ts
 
 
 class PermanentJobError(ServiceError):

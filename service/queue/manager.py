@@ -12,9 +12,9 @@ from pymongo import ReturnDocument
 from pymongo.database import Database
 from pymongo.errors import DuplicateKeyError
 
+from models.clock import new_id, ts, utcnow
 from models.jobs import JobState
 from service.queue.jobs import Job
-from service.store.util import new_id, ts, utcnow
 
 log = logging.getLogger(__name__)
 

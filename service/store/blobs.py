@@ -21,8 +21,8 @@ from bson import Binary, ObjectId
 from bson.errors import InvalidId
 from pymongo.database import Database
 
+from models.clock import new_id, ts, utcnow
 from service.errors import NotFound
-from service.store.util import new_id, ts, utcnow
 
 INLINE_MAX_BYTES = 8 * 1024 * 1024
 

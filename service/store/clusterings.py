@@ -20,9 +20,9 @@ from typing import Any
 
 from pymongo.database import Database
 
+from models.clock import ts, utcnow
 from service.store.blobs import BlobStore
 from service.store.counters import CounterRepository
-from service.store.util import ts, utcnow
 
 ACTIVE = "active"
 INACTIVE = "inactive"

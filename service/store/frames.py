@@ -12,9 +12,10 @@ from bson import Binary
 from pymongo.database import Database
 from pymongo.errors import DuplicateKeyError
 
+from models.clock import from_ts, ts, utcnow
 from models.frames import FrameDoc, FrameState, FrameSummary
 from service.errors import AlreadyExists
-from service.store.util import encode, from_ts, ts, utcnow
+from service.store.util import encode
 
 #: a frame's view as ``views`` yields it: pose, intrinsics, stamp, map, state, depth grid
 View = dict[str, Any]

@@ -23,7 +23,7 @@ from pymongo import ReturnDocument
 from pymongo.database import Database
 from pymongo.errors import DuplicateKeyError
 
-from service.store.util import ts, utcnow
+from models.clock import ts, utcnow
 
 STATE_ID = "graph"
 #: Least time between a flip and the next write of the slot it left.

@@ -7,7 +7,8 @@ from typing import Any
 
 from pymongo.database import Database
 
-from service.store.util import Write, apply_all, find_ids, ts, utcnow
+from models.clock import ts, utcnow
+from service.store.util import Write, apply_all, find_ids
 
 
 def cache_key(frame_a: str, frame_b: str, params_key: str) -> str:

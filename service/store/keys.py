@@ -14,8 +14,9 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field
 from pymongo.database import Database
 
+from models.clock import new_id, ts, utcnow
 from models.keys import ApiKeyPublic, Role
-from service.store.util import encode, new_id, ts, utcnow
+from service.store.util import encode
 
 KEY_PREFIX = "ow_"
 

@@ -9,7 +9,7 @@ from typing import Any
 from pymongo import UpdateOne
 from pymongo.database import Database
 
-from service.store.util import ts, utcnow
+from models.clock import ts, utcnow
 
 
 class LabelRepository:

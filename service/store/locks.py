@@ -15,8 +15,8 @@ from typing import Any
 from pymongo.database import Database
 from pymongo.errors import DuplicateKeyError
 
+from models.clock import ts, utcnow
 from service.errors import ServiceError
-from service.store.util import ts, utcnow
 
 POLL_S = 0.02
 

@@ -6,8 +6,8 @@ from typing import Any
 
 from pymongo.database import Database
 
+from models.clock import from_ts, ts, utcnow
 from models.world import MapPublic, MapSettings, RegionIn, RegionPublic
-from service.store.util import from_ts, ts, utcnow
 
 
 def point_in_polygon(x: float, y: float, polygon: list[list[float]]) -> bool:

@@ -14,8 +14,9 @@ from typing import Any
 
 from pymongo.database import Database
 
+from models.clock import ts, utcnow
 from service.store.graph import SLOTS, Slot
-from service.store.util import Write, apply_all, find_ids, ts, update_matching, utcnow
+from service.store.util import Write, apply_all, find_ids, update_matching
 
 MAX_ALIAS_DEPTH = 64
 #: ``alias_of`` of a live id. Not null: nx-27017 0.8.1 answers null queries inconsistently

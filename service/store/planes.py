@@ -10,9 +10,9 @@ from typing import Any
 from pymongo import UpdateOne
 from pymongo.database import Database
 
+from models.clock import ts, utcnow
 from models.common import Vec3
 from models.world import PlanePublic
-from service.store.util import ts, utcnow
 
 PLANE_FIELDS = (
     "height",

@@ -6,7 +6,7 @@ from typing import Any
 
 from pymongo.database import Database
 
-from service.store.util import ts, utcnow
+from models.clock import ts, utcnow
 
 
 class RegistryRepository:

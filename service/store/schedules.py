@@ -14,8 +14,8 @@ from typing import Any
 from pymongo import ReturnDocument
 from pymongo.database import Database
 
+from models.clock import ts, utcnow
 from service.store.counters import CounterRepository
-from service.store.util import ts, utcnow
 
 
 class ScheduleRepository:

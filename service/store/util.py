@@ -1,37 +1,16 @@
-"""Small helpers shared by repositories.
-
-Times are stored as float seconds since the epoch (UTC), not BSON dates: nx-27017 0.8.1
-stores a datetime written by ``$set``/``$max`` as a string (measured, see
-tests/service/test_backend_compat.py), which breaks range queries. Floats behave the same
-on every backend and sort and compare correctly. Repositories convert at their boundary.
-"""
+"""Small helpers shared by repositories: documents ready for storage (times as float
+seconds, ``models.clock``), reads and writes of many documents at once."""
 
 from __future__ import annotations
 
-import secrets
-from datetime import UTC, datetime
+from datetime import datetime
 from enum import Enum
 from typing import Any, NamedTuple
 
 from pymongo import UpdateOne
 from pymongo.collection import Collection
 
-
-def utcnow() -> datetime:
-    """Aware UTC now."""
-    return datetime.now(UTC)
-
-
-def ts(value: datetime) -> float:
-    """Aware (or UTC-naive) datetime -> float seconds since the epoch."""
-    return as_utc(value).timestamp()
-
-
-def from_ts(value: float | datetime) -> datetime:
-    """Stored time (float seconds, or a datetime from older data) -> aware UTC datetime."""
-    if isinstance(value, datetime):
-        return as_utc(value)
-    return datetime.fromtimestamp(float(value), tz=UTC)
+from models.clock import ts
 
 
 def encode(value: Any) -> Any:
@@ -46,16 +25,6 @@ def encode(value: Any) -> Any:
     if isinstance(value, list | tuple):
         return [encode(v) for v in value]
     return value
-
-
-def new_id(prefix: str) -> str:
-    """A random string id such as ``f_3f9c...`` (96 random bits)."""
-    return f"{prefix}_{secrets.token_hex(12)}"
-
-
-def as_utc(value: datetime) -> datetime:
-    """Aware UTC datetime; naive values are taken as UTC."""
-    return value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
 
 
 def find_ids(

@@ -8,9 +8,9 @@ import threading
 import numpy as np
 import pytest
 
+from api.client import ApiError, Client
 from models.frames import FrameState
-from service.client import ApiError, Client
-from service.images import encode_depth_png
+from models.images import encode_depth_png
 from tests.helpers import frames as f
 from tests.helpers.app import process_all
 from tests.helpers.live import serve

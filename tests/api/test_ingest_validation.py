@@ -205,7 +205,7 @@ def test_a_part_given_twice_is_refused(api, part):
 
 
 def test_the_pixel_limit_is_read_from_the_header_and_configurable(api):
-    from service.images import image_size
+    from models.images import image_size
 
     assert image_size(_jpeg_claiming(16000, 12000), "jpeg") == (16000, 12000)
     assert image_size(GOOD_COLOR, "png") == (f.WIDTH, f.HEIGHT)

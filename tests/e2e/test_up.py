@@ -15,7 +15,7 @@ from pathlib import Path
 import pymongo
 import pytest
 
-from service.client import Client
+from api.client import Client
 from service.embedded import discover, free_port
 from tests.helpers import frames as f
 
@@ -41,7 +41,7 @@ class Up:
             [
                 sys.executable,
                 "-m",
-                "service",
+                "cli",
                 "--data-dir",
                 str(self.data_dir),
                 "up",
@@ -179,7 +179,7 @@ def test_scheduler_in_up_fires_reclusters_and_the_cli_follows_one(up):
         fired = admin.list_schedules()[0]
         assert fired.runs >= 1 and fired.last_job_id
     cli = subprocess.run(
-        [sys.executable, "-m", "service", "recluster", "--map", "scene", "--wait",
+        [sys.executable, "-m", "cli", "recluster", "--map", "scene", "--wait",
          "--url", up.url],
         env=dict(os.environ, OBJECTWORLD_API_KEY=ADMIN_KEY), cwd=ROOT, capture_output=True,
         text=True, timeout=120,

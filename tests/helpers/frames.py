@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from service.images import encode_color_png, encode_depth_png
+from models.images import encode_color_png, encode_depth_png
 
 WIDTH, HEIGHT = 64, 48
 FOCAL = 50.0

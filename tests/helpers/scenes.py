@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from service.images import encode_color_png, encode_depth_png
+from models.images import encode_color_png, encode_depth_png
 from sim.importer import pose_dict
 from sim.patrol import look_at
 from sim.render import Rendered, SessionScene

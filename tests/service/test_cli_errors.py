@@ -6,7 +6,7 @@ import socket
 import subprocess
 import sys
 
-from service.cli import main
+from cli.main import main
 
 
 def _free_port() -> int:
@@ -31,7 +31,7 @@ def test_an_unknown_world_is_one_line(capsys, tmp_path):
 def test_a_closed_pipe_is_not_a_traceback():
     # `objectworld ... | head -1`: the reader stops early; 20 worlds (400 KB) overflow the
     # pipe's buffer, so the writer does meet the closed pipe
-    code = ("import sys; from service.cli import main; "
+    code = ("import sys; from cli.main import main; "
             "rc = [main(['sim', 'generate', '--seed', '1', '--classes', '100', "
             "'--objects', '600']) for _ in range(20)]; sys.exit(max(rc))")  # fmt: skip
     proc = subprocess.run(f"{sys.executable} -c \"{code}\" | head -1", shell=True,
@@ -73,7 +73,7 @@ def test_query_map_filters_or_fails_and_json_prints_the_api_objects(api, capsys)
 def test_the_service_url_is_resolved_in_one_place(monkeypatch):
     import argparse
 
-    from service.cli_tools import service_url
+    from cli.tools import service_url
     from service.settings import Settings
 
     none = argparse.Namespace(url=None)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import httpx
 import pytest
 
-from service.client import Client
+from api.client import Client
 
 
 def _job(job_id: str, state: str) -> dict[str, object]:

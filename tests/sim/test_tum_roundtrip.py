@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from service.client import Client
+from api.client import Client
 from sim.dataset import write_dataset
 from sim.importer import LabelledScene, import_tum, read_mosd
 from sim.tum import SequenceError, interpolate_pose, read_camera, read_poses, read_sequence

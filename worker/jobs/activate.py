@@ -21,6 +21,7 @@ import time
 from collections import Counter, defaultdict
 from typing import Any
 
+from models.clock import ts, utcnow
 from models.clustering import ClusteringState
 from service.queue.jobs import PermanentJobError
 from service.queue.registry import JobContext
@@ -30,7 +31,6 @@ from service.store.graph import READER_GRACE_S, SLOTS, GraphState, Slot
 from service.store.locks import LockTimeout
 from service.store.objects import ClassRepository, InstanceRepository
 from service.store.segments import sighting_position
-from service.store.util import ts, utcnow
 from worker.clustering.stable_ids import IdMapping, restore_ids, stable_ids
 
 ACTIVATION_TTL_S = 900.0

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from models.clock import utcnow
 from models.common import Vec3
 from models.frames import FrameDoc, FrameState, FrameSummary
 from models.world import MapSettings
@@ -26,7 +27,6 @@ from service.queue.jobs import Job, PermanentJobError
 from service.queue.registry import JobContext
 from service.store import Store
 from service.store.locks import LockTimeout
-from service.store.util import utcnow
 from worker import priority
 from worker.association import HistogramMatcher
 from worker.cloud import bounding_box

@@ -14,12 +14,12 @@ from typing import Any
 
 import numpy as np
 
+from models.clock import ts, utcnow
 from models.clustering import ClusteringState
 from service.queue.jobs import PermanentJobError
 from service.queue.registry import JobContext
 from service.store import Store
 from service.store.clusterings import Assignment
-from service.store.util import ts, utcnow
 from worker.clustering import graph as graph_algo
 from worker.clustering.dp import DPMultinomialMixture
 from worker.clustering.kmeans_tv import kmeans_tv

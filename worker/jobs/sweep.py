@@ -19,10 +19,10 @@ from typing import Any
 
 import numpy as np
 
+from models.clock import ts, utcnow
 from service.queue.jobs import PermanentJobError
 from service.queue.registry import JobContext
 from service.store import Store
-from service.store.util import ts, utcnow
 from worker.clustering.sweep import MIN_PRECISION, PAPER_GRID, Labels, SweepResult, grid_values
 from worker.clustering.sweep import sweep as run_sweep
 from worker.jobs.cluster_data import load_edges, load_labels, load_segments
