@@ -19,8 +19,8 @@ from typing import Any
 import pymongo
 import pytest
 
+from api.client import Client
 from bench.runner import RunningService, running_service
-from service.client import Client
 from service.embedded import discover
 from service.queue.manager import JobManager
 from sim.robot import patrol
@@ -118,9 +118,14 @@ def _until(driver: Any, condition: Any) -> Any:
 
 
 def _shot(driver: Any, name: str, tmp_path: Path) -> None:
+    """The whole page (the window made as tall as the page for the picture)."""
     folder = Path(os.environ.get("OBJECTWORLD_UI_SCREENSHOTS") or tmp_path)
     folder.mkdir(parents=True, exist_ok=True)
+    size = driver.get_window_size()
+    height = driver.execute_script("return document.documentElement.scrollHeight")
+    driver.set_window_size(size["width"], max(600, min(int(height) + 40, 4000)))
     driver.save_screenshot(str(folder / f"{name}.png"))
+    driver.set_window_size(size["width"], size["height"])
 
 
 def _login(driver: Any, url: str, key: str) -> None:
@@ -144,6 +149,18 @@ def _alert_shown(driver: Any) -> bool:
     except NoAlertPresentException:
         return False
     return True
+
+
+def _slide(driver: Any, slider: Any, at: int) -> None:
+    """Move the time slider as a drag ends, and wait for the map drawn at that time."""
+    from selenium.webdriver.common.by import By
+
+    driver.execute_script(
+        "const s = arguments[0]; s.value = arguments[1];"
+        "s.dispatchEvent(new Event('input')); s.dispatchEvent(new Event('change'));",
+        slider, at,
+    )  # fmt: skip
+    _until(driver, lambda d: d.find_element(By.ID, "map-svg").get_attribute("data-at") == str(at))
 
 
 def _stamp(text: str) -> datetime:
@@ -211,14 +228,9 @@ def test_operator_walks_through_every_view(page: Any, world: dict[str, Any], tmp
 
     # the time slider to the middle of the first session: the API's objects at that time
     slider = page.find_element(By.ID, "time-slider")
-    first = int(slider.get_attribute("min"))
+    first, last = int(slider.get_attribute("min")), int(slider.get_attribute("max"))
     at = first + 2
-    page.execute_script(
-        "const s = arguments[0]; s.value = arguments[1];"
-        "s.dispatchEvent(new Event('input')); s.dispatchEvent(new Event('change'));",
-        slider, at,
-    )
-    _until(page, lambda d: d.find_element(By.ID, "map-svg").get_attribute("data-at") == str(at))
+    _slide(page, slider, at)
     then = admin.objects_at("tiny", at=str(at))
     drawn = {int(c.get_attribute("data-instance"))
              for c in page.find_elements(By.CSS_SELECTOR, "circle.object")}  # fmt: skip
@@ -246,6 +258,8 @@ def test_operator_walks_through_every_view(page: Any, world: dict[str, Any], tmp
     listed = page.find_elements(By.CSS_SELECTOR, "#changes li")
     assert [li.get_attribute("class") for li in listed] == [c.kind for c in api_changes.data]
     assert api_changes.count > 0  # tiny moves an object between its sessions
+    _slide(page, slider, last)  # back to the end: the state the answer and the changes end at
+    assert len(page.find_elements(By.CSS_SELECTOR, "circle.object")) == at_end.count
     _shot(page, "map", tmp_path)
 
     # jobs: counts as the API's; the dead job's markup error as text, no retry for operators
