@@ -123,7 +123,7 @@ def _shot(driver: Any, name: str, tmp_path: Path) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     size = driver.get_window_size()
     height = driver.execute_script("return document.documentElement.scrollHeight")
-    driver.set_window_size(size["width"], max(600, min(int(height) + 40, 4000)))
+    driver.set_window_size(size["width"], max(600, min(int(height) + 160, 4000)))
     driver.save_screenshot(str(folder / f"{name}.png"))
     driver.set_window_size(size["width"], size["height"])
 
