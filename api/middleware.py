@@ -97,7 +97,9 @@ UNSAFE_METHODS = frozenset({"POST", "PUT", "PATCH", "DELETE"})
 
 def cross_site(headers: dict[bytes, bytes]) -> bool:
     """True when a browser marks the request as sent by another origin: ``Sec-Fetch-Site``
-    cross-site/same-site, or an ``Origin`` whose host:port is not the ``Host`` asked."""
+    cross-site/same-site, or an ``Origin`` whose host:port is neither the ``Host`` asked nor
+    the ``X-Forwarded-Host`` a reverse proxy names (a page cannot set that header on a
+    request to another origin without a preflight, which this API never grants)."""
     fetch_site = headers.get(b"sec-fetch-site", b"").decode("latin-1").lower()
     if fetch_site in ("cross-site", "same-site"):
         return True
@@ -105,7 +107,10 @@ def cross_site(headers: dict[bytes, bytes]) -> bool:
     if origin is None:
         return False  # robots, the CLI, curl: no browser, no ambient credentials
     netloc = urlsplit(origin.decode("latin-1")).netloc.lower()
-    return netloc != headers.get(b"host", b"").decode("latin-1").lower()
+    hosts = {headers.get(b"host", b"").decode("latin-1").lower()}
+    forwarded = headers.get(b"x-forwarded-host", b"").decode("latin-1")
+    hosts |= {h.strip().lower() for h in forwarded.split(",") if h.strip()}
+    return netloc not in hosts
 
 
 class SameOriginMiddleware:

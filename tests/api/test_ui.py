@@ -112,6 +112,9 @@ def test_cross_site_writes_are_refused_before_any_route(api):
     same = {**op, "Origin": f"http://{host}", "Host": host, "Sec-Fetch-Site": "same-origin"}
     assert api.http.put("/v1/maps/m1/regions/table", headers=same, json=square).status_code == 200
     assert api.http.put("/v1/maps/m1/regions/t2", headers=op, json=square).status_code == 200
+    proxied = {**op, "Origin": "https://ow.lab.example", "Host": "127.0.0.1:8000",
+               "X-Forwarded-Host": "ow.lab.example"}  # fmt: skip
+    assert api.http.put("/v1/maps/m1/regions/t3", headers=proxied, json=square).status_code == 200
 
 
 def test_region_names_with_markup_are_kept_verbatim(api):
