@@ -247,11 +247,8 @@ class WorldQueries:
         between its last sighting and start, looking as far back: it was gone before), and
         moved (a disappeared and a newly seen instance of one class, or of two classes
         whose views looked alike, ``_alike``; nearest pairs first: Mason 2014's instance is
-        an object at a place, so a moved object is a new instance). Office world (192
-        frames, one worker):
-        without the "gone before" test 102 instances disappeared, 12 rightly; with the
-        "empty before" test on the place alone 25 appeared, 1 rightly, and on the place and
-        its surroundings (APPEARED_AROUND_CELLS) 7."""
+        an object at a place, so a moved object is a new instance). Why each test is there,
+        measured: docs/benchmarks.md, "Figures moved out of the code"."""
         t0, t1 = ts(start), ts(end)
         appeared, disappeared = [], []
         # the window is [start, end): windows laid end to end share no frame, and a frame
@@ -430,13 +427,10 @@ def _dist(a: dict[str, float], b: dict[str, float]) -> float:
 #: a place is seen empty when the frame's depth there is at least this much beyond it
 EMPTY_BEYOND_M = 0.02
 #: "Appeared" needs the place seen empty before with every depth reading within this many
-#: grid cells of it beyond it too (16 px cells at 640x480: 2 cells are 13 cm at 2 m). With
+#: grid cells of it beyond it too (16 px cells at 640x480: 2 cells are 13 cm at 2 m): with
 #: 3 cm / 1.5 deg localization error an earlier frame's projection of a small object's
 #: place often lands beside it, on the table behind, though the object stood there unseen
-#: (not segmented in that view). Office world (192 frames, one worker): appeared found /
-#: right / true 25 / 1 / 3 with the place's cell alone, 17 / 1 / 3 with 1 cell around,
-#: 7 / 1 / 3 with 2, 2 / 0 / 3 with 3; changes precision 0.419 -> 0.591 at 2, recall 0.634
-#: either way. (The same for the disappearance tests lowered recall: 0.561 at 1 cell.)
+#: (measured: docs/benchmarks.md, "Figures moved out of the code").
 APPEARED_AROUND_CELLS = 2
 
 
@@ -452,9 +446,7 @@ def _looks_at(
     depth there at least EMPTY_BEYOND_M beyond ``p``, the object's centre? Where the object
     still stands the reading is its front, nearer than its centre (it was only missed by
     segmentation); behind something nearer or with no reading the place was not seen.
-    (Mason 2012 Sec. III: an object that should be seen but is not.) Office world (192
-    frames, one worker), by the image and range alone: 106 instances "disappeared", 12 of
-    them rightly; with a reading no nearer than the centre less 10 cm: 105. With
+    (Mason 2012 Sec. III: an object that should be seen but is not.) With
     ``around_cells`` every reading within that many grid cells must lie beyond it too
     (APPEARED_AROUND_CELLS)."""
     pose, intr = view["pose"], view["intrinsics"]

@@ -50,11 +50,9 @@ class IcpParams:
     max_translation_m: float = 0.4
     max_rotation_deg: float = 10.0
     min_fitness: float = 0.2
-    #: a stage stops when fitness and inlier RMSE change by less than this (relative); on
-    #: 200 office pairs 1e-4 against 1e-6: 22 against 28 ms a pair, 18 against 17 pairs
-    #: left more than 5 cm off, median error 6.2 against 6.0 mm. Eighth stop: 5e-4 for the
-    #: coarse stage alone took 9.5 against 11.0 ms a pair with the same error against the
-    #: true poses (146 office pairs), but split an instance on the tiny world (8 for 7)
+    #: a stage stops when fitness and inlier RMSE change by less than this (relative): as
+    #: accurate as 1e-6 and faster, while 5e-4 split an instance on the tiny world
+    #: (docs/benchmarks.md, "Figures moved out of the code")
     relative_change: float = 1e-4
     #: each stage uses at most about this many points of the source's region, every n-th
     #: (0: all); the target keeps all its points, so the correspondences stay as dense; see

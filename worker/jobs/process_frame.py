@@ -48,10 +48,8 @@ from worker.pipeline import (
 #: ICP clouds of recently seen frames, shared by the jobs of this worker process.
 _CLOUDS = FrameClouds(PipelineConfig().icp)
 #: ... the colour crops of segments prepared for histogram matching (the same candidates are
-#: met frame after frame; office world: 62% of the requests hit with 48 MiB, 70% with 128,
-#: 76% with no bound, which held 637 MiB). Ninth stop, one slot, the office run's CPU in the
-#: distances and the worker's peak: 4.0 s and 549 MiB with 128 MiB, 3.4 s and 676 with 256,
-#: 3.3 s and 799 with 384, 3.1 s and 982 with no bound (each crop prepared once) ...
+#: met frame after frame; 256 MiB trades the CPU of preparing crops again against the
+#: worker's peak memory, docs/benchmarks.md, "Figures moved out of the code") ...
 _MATCHER = HistogramMatcher(max_bytes=256 << 20)
 #: ... and the stored descriptors (voxels, crops, VFH) of candidate segments. All three are
 #: keyed by frame or segment id, which the API never reuses for other content in a database.
