@@ -6,8 +6,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from models.clock import ts
-from models.clustering import ClusteringState, ReclusterIn, SweepIn
+from models.clock import ts, utcnow
+from models.clustering import Algorithm, ClusteringState, ReclusterIn, SweepIn
 from models.jobs import JobKind
 from service.errors import Conflict, NotFound, ValidationFailed
 from service.queue.manager import JobManager
@@ -85,6 +85,36 @@ def start_activation(store: Store, jobs: JobManager, clustering_id: int) -> str:
         )
     job = jobs.enqueue(JobKind.ACTIVATE.value, {"clustering_id": clustering_id}, max_attempts=3)
     return job.id
+
+
+def start_parameter_set(
+    store: Store, jobs: JobManager, parameter_set_id: int
+) -> tuple[int, str]:
+    """Use a sweep's thresholds: they become the map's settings (new frames use them), the
+    set becomes the map's active one, and a ``graph`` recluster with them is started that
+    activates itself when computed. (clustering id, job id) of that recluster."""
+    doc = store.parameter_sets.get(parameter_set_id)
+    if doc is None:
+        raise NotFound(f"parameter set {parameter_set_id} not found", field="parameter_set_id")
+    if doc["state"] not in ("ready", "active", "inactive"):
+        raise Conflict(
+            f"parameter set {parameter_set_id} is {doc['state']}", field="parameter_set_id"
+        )
+    map_id = str(doc["map_id"])
+    settings = store.maps.settings(map_id).model_copy(
+        update={
+            "histogram_threshold": doc["histogram"],
+            "dimension_ratio_threshold": doc["dimension_ratio"],
+            "vfh_threshold": doc["vfh"],
+        }
+    )
+    store.maps.put_settings(map_id, settings)
+    for other in store.parameter_sets.with_state("active"):
+        if other.get("map_id") == map_id:
+            store.parameter_sets.update(int(other["_id"]), state="inactive")
+    store.parameter_sets.update(parameter_set_id, state="active", activated_at=ts(utcnow()))
+    params = {k: doc[k] for k in ("histogram", "dimension_ratio", "vfh")}
+    return start_recluster(store, jobs, map_id, Algorithm.GRAPH.value, params, activate=True)
 
 
 def scheduled_request(kind: str, params: dict[str, Any]) -> tuple[str, Any]:

@@ -11,9 +11,8 @@ from fastapi import APIRouter, Path, Query, status
 from api.deps import JobsDep, Operator, StoreDep
 from api.pagination import CursorQuery, LimitQuery, next_cursor
 from api.routes.objects_common import IdPath, int_cursor
-from models.clock import from_ts, ts, utcnow
+from models.clock import from_ts, ts
 from models.clustering import (
-    Algorithm,
     ClusteringAccepted,
     ClusteringPublic,
     ClusteringState,
@@ -23,8 +22,8 @@ from models.clustering import (
     SweepIn,
 )
 from models.common import ID_PATTERN, ErrorResponse, Page
-from service.batch import start_activation, start_recluster, start_sweep
-from service.errors import Conflict, NotFound
+from service.batch import start_activation, start_parameter_set, start_recluster, start_sweep
+from service.errors import NotFound
 from service.store import Store
 
 router = APIRouter(tags=["reclustering"])
@@ -212,24 +211,5 @@ def activate_parameter_set(
 ) -> ClusteringAccepted:
     """Use a sweep's thresholds: they become the map's settings (new frames use them) and a
     ``graph`` recluster with them is computed and activated."""
-    doc = _parameter_set(store, parameter_set_id)
-    if doc["state"] not in ("ready", "active", "inactive"):
-        raise Conflict(
-            f"parameter set {parameter_set_id} is {doc['state']}", field="parameter_set_id"
-        )
-    map_id = str(doc["map_id"])
-    settings = store.maps.settings(map_id).model_copy(
-        update={
-            "histogram_threshold": doc["histogram"],
-            "dimension_ratio_threshold": doc["dimension_ratio"],
-            "vfh_threshold": doc["vfh"],
-        }
-    )
-    store.maps.put_settings(map_id, settings)
-    for other in store.parameter_sets.with_state("active"):
-        if other.get("map_id") == map_id:
-            store.parameter_sets.update(int(other["_id"]), state="inactive")
-    store.parameter_sets.update(parameter_set_id, state="active", activated_at=ts(utcnow()))
-    params = {k: doc[k] for k in ("histogram", "dimension_ratio", "vfh")}
-    cid, job_id = start_recluster(store, jobs, map_id, Algorithm.GRAPH.value, params, activate=True)
+    cid, job_id = start_parameter_set(store, jobs, parameter_set_id)
     return ClusteringAccepted(clustering_id=cid, job_id=job_id)
