@@ -14,7 +14,6 @@ from pymongo.errors import PyMongoError
 
 from api.deps import AppContext, ContextDep
 from api.errors import ApiError
-from migrations.runner import pending
 from service.store.stats import StatsRepository
 
 router = APIRouter(tags=["operations"])
@@ -40,7 +39,7 @@ def readyz(ctx: ContextDep) -> JSONResponse:
     try:
         with pymongo.timeout(READY_TIMEOUT_S):  # not the client's 5 s server selection
             ctx.store.ping()
-            missing = [m.id for m in pending(ctx.store.db)]
+            missing = ctx.store.pending_migrations()
     except PyMongoError as exc:
         return JSONResponse(
             {"status": "unavailable", "database": f"unreachable: {exc}"}, status_code=503

@@ -79,3 +79,9 @@ class Store:
     def ping(self) -> None:
         """Raise if the database does not answer."""
         self.db.client.admin.command("ping")
+
+    def pending_migrations(self) -> list[str]:
+        """Ids of the migrations not applied to this database yet."""
+        from migrations.runner import pending
+
+        return [m.id for m in pending(self.db)]

@@ -29,7 +29,6 @@ from service.store import Store
 from service.store.clusterings import Assignment
 from service.store.graph import READER_GRACE_S, SLOTS, GraphState, Slot
 from service.store.locks import LockTimeout
-from service.store.objects import ClassRepository, InstanceRepository
 from service.store.segments import sighting_position
 from worker.clustering.stable_ids import IdMapping, restore_ids, stable_ids
 
@@ -175,8 +174,8 @@ def _apply(store: Store, doc: dict[str, Any], state: GraphState, owner: str) -> 
         new_i[s] = imap.ids[int(a.instance[k]) if restore else a.instance[k]]
         new_c[s] = cmap.ids[int(a.klass[k]) if restore else a.klass[k]]
 
-    src_instances = InstanceRepository(store.db, src).all_docs()
-    src_classes = ClassRepository(store.db, src).all_docs()
+    src_instances = store.at_slot(src.index).instances.all_docs()
+    src_classes = store.at_slot(src.index).classes.all_docs()
     instance_docs = _objects(rows, new_i, new_c, new_i, src_instances, imap.aliases, with_map=True)
     class_docs = _objects(rows, new_c, new_c, new_i, src_classes, cmap.aliases, with_map=False)
 
@@ -187,8 +186,8 @@ def _apply(store: Store, doc: dict[str, Any], state: GraphState, owner: str) -> 
         != (new_i[s], new_c[s])
     ]
     written = store.segments.write_slot(dst, changed)
-    InstanceRepository(store.db, dst).replace_all(instance_docs)
-    ClassRepository(store.db, dst).replace_all(class_docs)
+    store.at_slot(dst.index).instances.replace_all(instance_docs)
+    store.at_slot(dst.index).classes.replace_all(class_docs)
     if not store.graph.flip(owner, dst.index, cid):
         raise LockTimeout("the activation flag was taken over before the flip")
     store.clusterings.mark_active(cid, map_id)
