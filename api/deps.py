@@ -15,11 +15,11 @@ from api.errors import ApiError
 from api.middleware import RequestMetrics
 from models.keys import Role
 from service.ingest import IngestService
+from service.queries import WorldQueries
 from service.queue.manager import JobManager
 from service.settings import Settings
 from service.store import Store
 from service.store.keys import ApiKeyDoc
-from service.world import WorldQueries
 
 API_KEY_HEADER = "X-API-Key"
 #: A looked-up key is trusted this long before the database is asked again (revocation delay).

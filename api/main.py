@@ -36,10 +36,10 @@ from models.common import ErrorResponse
 from service.bootstrap import prepare_database
 from service.db import open_database
 from service.ingest import IngestService
+from service.queries import WorldQueries
 from service.queue.manager import JobManager
 from service.settings import Settings, load_settings
 from service.store import Store
-from service.world import WorldQueries
 
 VERSION = "0.1.0"
 

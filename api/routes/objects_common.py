@@ -15,7 +15,7 @@ from models.common import ErrorResponse, Page
 from models.frames import parse_stamp
 from models.world import LastSeen, Sighting
 from service.errors import ValidationFailed
-from service.world import WorldQueries
+from service.queries import WorldQueries
 
 ERRORS: dict[int | str, dict[str, Any]] = {
     s: {"model": ErrorResponse} for s in (401, 403, 404, 422)

@@ -381,7 +381,7 @@ def test_queries_on_instances_segments_and_maps(boxes):
 def test_a_removed_box_disappeared_and_a_hidden_one_did_not(api, monkeypatch, occlusion):
     """An hour later the same eye sees box 1's place empty, and box 2's place behind a green
     block put in front of it: box 1 disappeared, the block appeared, and box 2 is not said
-    to be gone, since the frame's depth there is the block's (``service.world._looks_at``);
+    to be gone, since the frame's depth there is the block's (``service.queries._looks_at``);
     judged by the camera's field of view alone it would be. Another hour on, box 1 does not
     disappear again; the boxes, first seen in the map's first frames, never appeared; and
     a frame stamped at a window's start is in it, one at its end is not."""
@@ -425,7 +425,7 @@ def test_a_moved_box_of_a_new_class_is_still_a_move(api, monkeypatch, looks):
     pass it, its new instance is a new class; but the new views were scored against the
     old ones as a class pair and passed the histogram and dimension tests, so the old
     instance moved (``WorldQueries._alike``). Without that look it just disappeared."""
-    monkeypatch.setattr("service.world.MOVE_LOOKS", looks)
+    monkeypatch.setattr("service.queries.MOVE_LOOKS", looks)
     r = api.http.put(
         "/v1/maps/scene/settings", headers=api.headers("admin"), json={"vfh_threshold": 1.0}
     )

@@ -1,11 +1,11 @@
-"""The place tests behind the changes query (``service.world._looks_at``) on a constructed
+"""The place tests behind the changes query (``service.queries._looks_at``) on a constructed
 view: a camera at the origin looking along +z, a 30 x 40 depth grid."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from service.world import _looks_at
+from service.queries import _looks_at
 
 INTRINSICS = {"fx": 525.0, "fy": 525.0, "cx": 320.0, "cy": 240.0, "width": 640, "height": 480}
 POSE = {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
