@@ -4,7 +4,7 @@
 "use strict";
 
 const KEY_STORE = "objectworld.key";
-const state = { key: sessionStorage.getItem(KEY_STORE), me: null, route: 0 };
+const state = { key: sessionStorage.getItem(KEY_STORE), me: null, route: 0, flash: null };
 
 // ---- DOM helpers -------------------------------------------------------------------------
 const SVG_NS = "http://www.w3.org/2000/svg";
@@ -517,13 +517,16 @@ async function viewJobs() {
     api("/v1/jobs/counts"), api("/v1/jobs?state=dead&limit=50"),
     api("/v1/frames?order=newest&limit=20"), api("/v1/clusterings?limit=20"),
   ]);
-  const note = h("p", { id: "jobs-note", class: "note" });
+  // the outcome of the last action, shown again after the view is drawn anew
+  const note = h("p", { id: "jobs-note", class: "note" }, state.flash || "");
+  state.flash = null;
   const act = (button, path, done) => button.addEventListener("click", async () => {
     button.disabled = true;
     try {
       await api(path, { method: "POST" });
       note.textContent = done;
-      setTimeout(render, 500);
+      state.flash = done;
+      setTimeout(() => { if (location.hash === "#/jobs") render(); else state.flash = null; }, 500);
     } catch (err) {
       note.textContent = err.message;
       button.disabled = false;

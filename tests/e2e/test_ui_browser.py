@@ -101,20 +101,24 @@ def page(chromium: tuple[str, str], world: dict[str, Any]) -> Iterator[Any]:
         driver.quit()
 
 
+def _waiter(driver: Any) -> Any:
+    """A wait that retries when the page replaced an element between finding and reading
+    it (a view drawn anew), as a person would look again."""
+    from selenium.common.exceptions import StaleElementReferenceException
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    return WebDriverWait(driver, TIMEOUT_S, ignored_exceptions=[StaleElementReferenceException])
+
+
 def _wait(driver: Any, css: str) -> Any:
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support import expected_conditions as ec
-    from selenium.webdriver.support.ui import WebDriverWait
 
-    return WebDriverWait(driver, TIMEOUT_S).until(
-        ec.presence_of_element_located((By.CSS_SELECTOR, css))
-    )
+    return _waiter(driver).until(ec.presence_of_element_located((By.CSS_SELECTOR, css)))
 
 
 def _until(driver: Any, condition: Any) -> Any:
-    from selenium.webdriver.support.ui import WebDriverWait
-
-    return WebDriverWait(driver, TIMEOUT_S).until(lambda d: condition(d))
+    return _waiter(driver).until(lambda d: condition(d))
 
 
 def _shot(driver: Any, name: str, tmp_path: Path) -> None:
@@ -200,9 +204,9 @@ def test_operator_walks_through_every_view(page: Any, world: dict[str, Any], tmp
     shown = [e.get_attribute("data-segment")
              for e in page.find_elements(By.CSS_SELECTOR, "#timeline .sighting")]  # fmt: skip
     assert shown == [s.segment_id for s in admin.instance_history(expected[0])]
-    page.find_elements(By.CSS_SELECTOR, "#timeline .sighting")[-1].click()
+    page.find_elements(By.CSS_SELECTOR, "#timeline .sighting")[0].click()
     canvas = _wait(page, "#frame-canvas")
-    assert canvas.get_attribute("data-segment") == shown[-1]
+    assert canvas.get_attribute("data-segment") == shown[0]
     outlined = page.execute_script(
         "const c = document.getElementById('frame-canvas').getContext('2d');"
         "const d = c.getImageData(0, 0, c.canvas.width, c.canvas.height).data; let n = 0;"
