@@ -85,6 +85,7 @@ def _dead_job(service: RunningService) -> str:
 @pytest.fixture
 def page(chromium: tuple[str, str], world: dict[str, Any]) -> Iterator[Any]:
     from selenium import webdriver
+    from selenium.common.exceptions import WebDriverException
     from selenium.webdriver.chrome.service import Service
 
     options = webdriver.ChromeOptions()
@@ -93,7 +94,11 @@ def page(chromium: tuple[str, str], world: dict[str, Any]) -> Iterator[Any]:
                 "--window-size=1280,1300"):  # fmt: skip
         options.add_argument(arg)
     options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    driver = webdriver.Chrome(service=Service(chromium[1]), options=options)
+    try:
+        driver = webdriver.Chrome(service=Service(chromium[1]), options=options)
+    except WebDriverException as exc:  # the machine's browser, not the page, is at fault
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        pytest.skip(f"operator page browser tests NOT RUN: Chromium did not start ({first})")
     driver.set_script_timeout(TIMEOUT_S)
     try:
         yield driver
