@@ -16,11 +16,16 @@ class BodyTooLarge(Exception):
     pass
 
 
-def _too_large_body(limit: int) -> bytes:
-    message = f"request body exceeds {limit} bytes (OBJECTWORLD_MAX_BODY_BYTES)"
-    return json.dumps(
-        {"error": {"code": "payload_too_large", "message": message, "field": "body"}}
-    ).encode()
+async def send_error(
+    send: Send, status: int, code: str, message: str, field: str | None, *, close: bool = False
+) -> None:
+    """Answer in the API's error format from middleware, before any route runs."""
+    body = json.dumps({"error": {"code": code, "message": message, "field": field}}).encode()
+    headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
+    if close:
+        headers.append((b"connection", b"close"))
+    await send({"type": "http.response.start", "status": status, "headers": headers})
+    await send({"type": "http.response.body", "body": body})
 
 
 class BodyLimitMiddleware:
@@ -70,25 +75,8 @@ class BodyLimitMiddleware:
                 await self._reject(send)
 
     async def _reject(self, send: Send) -> None:
-        body = _too_large_body(self.max_bytes)
-        await send(
-            {
-                "type": "http.response.start",
-                "status": 413,
-                "headers": [
-                    (b"content-type", b"application/json"),
-                    (b"content-length", str(len(body)).encode()),
-                    (b"connection", b"close"),
-                ],
-            }
-        )
-        await send({"type": "http.response.body", "body": body})
-
-
-def _error(status: int, code: str, message: str, field: str | None) -> tuple[bytes, list[Any]]:
-    body = json.dumps({"error": {"code": code, "message": message, "field": field}}).encode()
-    headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
-    return body, headers
+        message = f"request body exceeds {self.max_bytes} bytes (OBJECTWORLD_MAX_BODY_BYTES)"
+        await send_error(send, 413, "payload_too_large", message, "body", close=True)
 
 
 #: methods that change state: refused when a browser says another site sent them
@@ -127,9 +115,7 @@ class SameOriginMiddleware:
         if scope["type"] == "http" and scope.get("method") in UNSAFE_METHODS:
             if cross_site(dict(scope.get("headers") or [])):
                 message = "state-changing request from another origin"
-                body, headers = _error(403, "cross_origin", message, "Origin")
-                await send({"type": "http.response.start", "status": 403, "headers": headers})
-                await send({"type": "http.response.body", "body": body})
+                await send_error(send, 403, "cross_origin", message, "Origin")
                 return
         await self.app(scope, receive, send)
 

@@ -7,6 +7,7 @@ from typing import Any
 
 from pymongo.database import Database
 
+from migrations.runner import pending
 from service.store.blobs import BlobStore
 from service.store.cells import CellRepository
 from service.store.clusterings import (
@@ -82,6 +83,4 @@ class Store:
 
     def pending_migrations(self) -> list[str]:
         """Ids of the migrations not applied to this database yet."""
-        from migrations.runner import pending
-
         return [m.id for m in pending(self.db)]

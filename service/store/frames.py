@@ -15,7 +15,7 @@ from pymongo.errors import DuplicateKeyError
 from models.clock import from_ts, ts, utcnow
 from models.frames import FrameDoc, FrameState, FrameSummary
 from service.errors import AlreadyExists
-from service.store.util import encode
+from service.store.util import encode, newest_first
 
 #: a frame's view as ``views`` yields it: pose, intrinsics, stamp, map, state, depth grid
 View = dict[str, Any]
@@ -32,6 +32,16 @@ def decode_depth_grid(doc: dict[str, Any] | None) -> np.ndarray | None:
         return None
     grid = np.frombuffer(zlib.decompress(doc["mm"]), dtype="<u2")
     return grid.reshape(doc["shape"])
+
+
+def _listed(map_id: str | None, state: FrameState | None) -> dict[str, Any]:
+    """The filter of a frame listing: optionally one map, one state."""
+    query: dict[str, Any] = {}
+    if map_id is not None:
+        query["map_id"] = map_id
+    if state is not None:
+        query["state"] = state.value
+    return query
 
 
 class FrameRepository:
@@ -116,11 +126,7 @@ class FrameRepository:
         after: str | None = None,
     ) -> list[FrameDoc]:
         """Frames in id order, ``limit`` after the cursor id ``after``."""
-        query: dict[str, Any] = {}
-        if map_id is not None:
-            query["map_id"] = map_id
-        if state is not None:
-            query["state"] = state.value
+        query = _listed(map_id, state)
         if after is not None:
             query["_id"] = {"$gt": after}
         cursor = self._col.find(query).sort("_id", 1).limit(limit)
@@ -136,11 +142,7 @@ class FrameRepository:
     ) -> list[FrameDoc]:
         """Frames newest first (by stamp, then id), ``limit`` after the cursor (stamp, id)
         ``before``: the range is read by the stamp index, ties filtered here."""
-        query: dict[str, Any] = {}
-        if map_id is not None:
-            query["map_id"] = map_id
-        if state is not None:
-            query["state"] = state.value
+        query = _listed(map_id, state)
         if before is not None:
             query["stamp"] = {"$lte": before[0] + 0.001}
         cursor = self._col.find(query).sort([("stamp", -1), ("_id", -1)]).limit(limit + 50)
@@ -163,33 +165,14 @@ class FrameRepository:
     def views(self, map_id: str, start: float, end: float, *, page: int = 256) -> Iterator[View]:
         """Pose, intrinsics and depth grid (decoded; None for frames stored without one) of
         the processed frames of a map in [start, end], newest first, read a page at a time
-        as the caller iterates (by the stamp index; the map is filtered here): a caller
-        that stops at the first frame that answers reads a long window only as far as it
-        needs (a day of 20,000 frames took 3.4 s to read whole on the embedded database).
-        A stamp shared across a page's end is read again and its frames skipped."""
+        as the caller iterates (``newest_first``; the map is filtered here): a caller that
+        stops at the first frame that answers reads a long window only as far as it needs
+        (a day of 20,000 frames took 3.4 s to read whole on the embedded database)."""
         fields = {"pose": 1, "intrinsics": 1, "stamp": 1, "map_id": 1, "state": 1, "depth_grid": 1}
-        upper, strict, seen = end, False, set[str]()
-
-        def wanted(docs: list[dict[str, Any]]) -> Iterator[View]:
+        for docs in newest_first(self._col, {}, fields, upper=end, lower=start, page=page):
             for d in docs:
                 if d["map_id"] == map_id and d["state"] == FrameState.PROCESSED.value:
                     yield {**d, "depth_grid": decode_depth_grid(d.get("depth_grid"))}
-
-        while True:
-            window = {"$gte": start, ("$lt" if strict else "$lte"): upper}
-            docs = list(self._col.find({"stamp": window}, fields).sort("stamp", -1).limit(page))
-            yield from wanted([d for d in docs if d["_id"] not in seen])
-            if len(docs) < page:
-                return
-            low = min(float(d["stamp"]) for d in docs)
-            if low == upper:  # a whole page at one stamp: the rest of that stamp at once
-                rest = self._col.find({"stamp": upper}, fields)
-                yield from wanted([d for d in rest if d["_id"] not in seen
-                                   and d["_id"] not in {x["_id"] for x in docs}])  # fmt: skip
-                strict, seen = True, set()
-            else:
-                at_low = {d["_id"] for d in docs if float(d["stamp"]) == low}
-                upper, strict, seen = low, False, at_low
 
     def count(self, **query: Any) -> int:
         return self._col.count_documents(query)

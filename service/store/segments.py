@@ -17,7 +17,7 @@ from pymongo import UpdateOne
 from pymongo.database import Database
 
 from service.store.graph import SLOTS, Slot
-from service.store.util import Write, apply_all, find_ids, update_matching
+from service.store.util import Write, apply_all, find_ids, newest_first, update_matching
 
 #: Light fields that choose candidates, before their descriptors are fetched.
 SELECTION_FIELDS = (
@@ -298,38 +298,26 @@ class SegmentRepository:
         """The last segment at or before ``before`` of each of these instances of a map.
 
         Pages of ``batch`` segments (default: four per instance, 32 to 256) read backwards
-        along the stamp index find them while it pays: the read goes on while a page finds
-        at least ``batch // 8`` missing instances (a segment in a page costs about an eighth
-        of one ``last_before`` query on the embedded database); the instances not found by
-        then get a query each. Pages, not one open cursor: nx-27017 0.8.1 sorts a whole
-        unlimited result before answering."""
+        along the stamp index (``newest_first``) find them while it pays: the read goes on
+        while a page finds at least ``batch // 8`` missing instances (a segment in a page
+        costs about an eighth of one ``last_before`` query on the embedded database); the
+        instances not found by then get a query each."""
         found: dict[int, dict[str, Any]] = {}
         missing = set(instance_ids)
         batch = batch or min(256, max(32, 4 * len(missing)))
         field = self.slot.instance_field
-        upper, seen = before, set[str]()
-        while missing:
-            page = list(
-                self._col.find({"map_id": map_id, "stamp": {"$lte": upper}},
-                               self._proj(SIGHTING_FIELDS))  # fmt: skip
-                .sort("stamp", -1)
-                .limit(batch)
-            )
-            fresh = [d for d in page if d["_id"] not in seen]
+        pages = newest_first(self._col, {"map_id": map_id}, self._proj(SIGHTING_FIELDS),
+                             upper=before, page=batch)  # fmt: skip
+        while missing and (page := next(pages, None)) is not None:
             new = 0
-            for raw in fresh:
+            for raw in page:
                 iid = raw.get(field)
                 if iid in missing:
                     missing.discard(iid)
                     found[iid] = self._out(raw)
                     new += 1
-            if len(page) < batch or not fresh or new < batch // 8:
+            if new < batch // 8:
                 break
-            low = min(float(d["stamp"]) for d in page)
-            # a stamp shared across the page's end is read again; its ids are skipped
-            at_low = {d["_id"] for d in page if float(d["stamp"]) == low}
-            seen = seen | at_low if low == upper else at_low
-            upper = low
         for iid in missing:
             doc = self.last_before(iid, before)
             if doc is not None:

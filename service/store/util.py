@@ -3,6 +3,7 @@ seconds, ``models.clock``), reads and writes of many documents at once."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from datetime import datetime
 from enum import Enum
 from typing import Any, NamedTuple
@@ -68,3 +69,43 @@ def apply_all(col: Collection[dict[str, Any]], writes: list[Write]) -> None:
         writes[0].apply(col)
     elif writes:
         col.bulk_write([UpdateOne(w.filter, w.update, upsert=w.upsert) for w in writes])
+
+
+def newest_first(
+    col: Collection[dict[str, Any]],
+    query: dict[str, Any],
+    fields: Any,
+    *,
+    upper: float,
+    lower: float | None = None,
+    page: int = 256,
+) -> Iterator[list[dict[str, Any]]]:
+    """The documents of ``query`` with ``lower <= stamp <= upper``, newest first, in pages
+    of at most ``page``, each document once, read only as far as the caller iterates.
+
+    Each page is a query with a limit, by the stamp index: nx-27017 0.8.1 sorts a whole
+    unlimited result before answering (3.5-14 s at 100,000 segments). A stamp shared across
+    a page's end is read again and its documents skipped; a page all of one stamp is
+    followed by the rest of that stamp at once."""
+    strict, seen = False, set[Any]()
+    while True:
+        window: dict[str, float] = {("$lt" if strict else "$lte"): upper}
+        if lower is not None:
+            window["$gte"] = lower
+        docs = list(col.find({**query, "stamp": window}, fields).sort("stamp", -1).limit(page))
+        fresh = [d for d in docs if d["_id"] not in seen]
+        if fresh:
+            yield fresh
+        if len(docs) < page:
+            return
+        low = min(float(d["stamp"]) for d in docs)
+        if low == upper:  # a whole page at one stamp: the rest of that stamp, then below it
+            known = seen | {d["_id"] for d in docs}
+            rest = [d for d in col.find({**query, "stamp": upper}, fields)
+                    if d["_id"] not in known]  # fmt: skip
+            if rest:
+                yield rest
+            strict, seen = True, set()
+        else:
+            upper, strict = low, False
+            seen = {d["_id"] for d in docs if float(d["stamp"]) == low}
