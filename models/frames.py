@@ -73,6 +73,20 @@ class FrameState(StrEnum):
     PROCESSED = "processed"
     FAILED = "failed"
     CANCELLED = "cancelled"  # its job was cancelled; reprocess or re-POST queues it again
+    SKIPPED = "skipped"  # near a keyframe of its robot (the map's ``keyframes: auto``)
+
+
+class KeyframeDecision(BaseModel):
+    """Why a frame was processed or skipped (worker/keyframes.py), with what it was compared
+    with: the robot's last keyframe in the map, how far the camera moved and turned since,
+    and the share of depth cells that disagreed with that keyframe's prediction."""
+
+    processed: bool
+    reason: str
+    near_frame_id: str | None = None
+    moved_m: float | None = None
+    turned_deg: float | None = None
+    depth_changed: float | None = None
 
 
 class FrameAccepted(BaseModel):
@@ -125,6 +139,8 @@ class FramePublic(BaseModel):
     processed_at: datetime | None = None
     error: str | None = None
     summary: FrameSummary | None = None
+    #: null: not decided yet, or the map processes every frame (``keyframes: all``)
+    keyframe: KeyframeDecision | None = None
 
 
 class FrameDoc(BaseModel):
@@ -151,6 +167,7 @@ class FrameDoc(BaseModel):
     processed_at: datetime | None = None
     error: str | None = None
     summary: FrameSummary | None = None
+    keyframe: KeyframeDecision | None = None
     icp_cloud_blob: str | None = None  # downsampled map-frame cloud for ICP against it
 
     def to_mongo(self) -> dict[str, Any]:

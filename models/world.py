@@ -4,7 +4,7 @@ settings. Public (wire) schemas; the stored forms live in the repositories."""
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, Field, field_validator
 
@@ -166,6 +166,25 @@ class MapSettings(StrictModel):
             "null: a segment joins every class one of its class pairs passes with (single "
             "linkage, Mason 2014); a share: only classes, and merges, that this share of the "
             "pairs compared between them pass (average linkage, worker/decisions.py)"
+        ),
+    )
+    keyframes: Literal["auto", "all"] = Field(
+        default="auto",
+        description=(
+            "auto: a frame is processed when its robot moved keyframe_distance_m or turned "
+            "keyframe_angle_deg since its last processed frame in this map, or when its "
+            "depth disagrees with what that frame predicts; else it is skipped "
+            "(worker/keyframes.py); all: every frame is processed"
+        ),
+    )
+    keyframe_distance_m: Annotated[float, Field(ge=0, le=100.0)] = 0.05
+    keyframe_angle_deg: Annotated[float, Field(ge=0, le=180.0)] = 5.0
+    keyframe_depth_share: Annotated[float, Field(ge=0, le=1.0)] = Field(
+        default=0.001,
+        description=(
+            "share of the depth cells compared with the last keyframe that may disagree "
+            "beyond the sensor's noise before a frame counts as changed (0.001: an object "
+            "of 10 cm at 2 m, worker/keyframes.py)"
         ),
     )
 

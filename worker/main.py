@@ -22,7 +22,7 @@ from typing import Any
 from models.clock import new_id, utcnow
 from models.jobs import JobState
 from service.ingest import repair_unqueued
-from service.queue.jobs import Job
+from service.queue.jobs import Job, JobDeferred
 from service.queue.manager import JobManager, worker_id_prefix
 from service.queue.registry import JobRegistry
 from service.queue.retry import RetryPolicy
@@ -192,12 +192,13 @@ class Worker:
         job = self.jobs.claim(self.worker_id, self.registry.names())
         if job is None:
             return False
-        self._execute(job)
-        with self._count:
-            self.processed += 1
+        if self._execute(job):
+            with self._count:
+                self.processed += 1
         return True
 
-    def _execute(self, job: Job) -> None:
+    def _execute(self, job: Job) -> bool:
+        """Run ``job`` and record its outcome; False if it was deferred (not run)."""
         spec = self.registry.get(job.kind)
         assert spec is not None  # only registered kinds are claimed
         ctx = RunContext(self.store, job, self.jobs, self.worker_id)
@@ -211,6 +212,10 @@ class Worker:
             self.jobs.release(job.id, self.worker_id)
             log.warning("job released on shutdown", extra=extra)
             raise
+        except JobDeferred as deferred:  # another job must run first: not a failure
+            self.jobs.release(job.id, self.worker_id, run_at=deferred.run_at)
+            log.debug("job deferred: %s", deferred, extra=extra)
+            return False
         except Exception as exc:  # the job boundary: any failure is recorded, never lost
             self._record_failure(job, exc, extra)
         else:
@@ -225,6 +230,7 @@ class Worker:
         finally:
             self._running.pop(threading.get_ident(), None)
             self.store.stats.observe("job_run", time.perf_counter() - start)
+        return True
 
     def _record_failure(self, job: Job, exc: Exception, extra: dict[str, Any]) -> None:
         text = "".join(traceback.format_exception_only(type(exc), exc)).strip()

@@ -17,6 +17,15 @@ class PermanentJobError(ServiceError):
     code = "permanent_job_error"
 
 
+class JobDeferred(Exception):
+    """Raised by a handler that cannot go on yet (another job must run first): the job goes
+    back to the queue, due at ``run_at`` (None: now), and the attempt does not count."""
+
+    def __init__(self, reason: str, run_at: datetime | None = None) -> None:
+        super().__init__(reason)
+        self.run_at = run_at
+
+
 @dataclass(frozen=True)
 class Job:
     id: str

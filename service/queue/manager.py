@@ -12,7 +12,7 @@ from pymongo import ReturnDocument
 from pymongo.database import Database
 from pymongo.errors import DuplicateKeyError
 
-from models.clock import new_id, ts, utcnow
+from models.clock import from_ts, new_id, ts, utcnow
 from models.jobs import JobState
 from service.queue.jobs import Job
 
@@ -98,7 +98,9 @@ class JobManager:
 
     # -- consuming ---------------------------------------------------------------------------
     def claim(self, worker_id: str, kinds: Iterable[str]) -> Job | None:
-        """Take the best due job: queued and due, highest priority then oldest."""
+        """Take the best due job: queued and due, highest priority, then due the longest
+        (a job given back for later, ``release(run_at=...)``, goes behind those due before
+        it), then oldest."""
         now = ts(self._clock())
         doc = self._jobs.find_one_and_update(
             {"state": JobState.QUEUED.value, "run_at": {"$lte": now}, "kind": {"$in": list(kinds)}},
@@ -113,7 +115,7 @@ class JobManager:
                 },
                 "$inc": {"attempts": 1},
             },
-            sort=[("priority", -1), ("created_at", 1)],
+            sort=[("priority", -1), ("run_at", 1), ("created_at", 1)],
             return_document=ReturnDocument.AFTER,
         )
         return Job.from_doc(doc) if doc else None
@@ -192,15 +194,16 @@ class JobManager:
         res = self._jobs.update_one(self._owned(job.id, worker_id), update)
         return state if res.matched_count == 1 else None
 
-    def release(self, job_id: str, worker_id: str) -> bool:
-        """Give a job back unfinished (worker shutting down); the attempt does not count."""
+    def release(self, job_id: str, worker_id: str, *, run_at: datetime | None = None) -> bool:
+        """Give a job back unfinished (worker shutting down, or the job deferred itself),
+        due again at ``run_at`` (None: now); the attempt does not count."""
         now = ts(self._clock())
         res = self._jobs.update_one(
             self._owned(job_id, worker_id),
             {
                 "$set": {
                     "state": JobState.QUEUED.value,
-                    "run_at": now,
+                    "run_at": max(ts(run_at), now) if run_at else now,
                     "updated_at": now,
                     "lease_owner": None,
                     "lease_expires_at": None,
@@ -209,6 +212,13 @@ class JobManager:
             },
         )
         return res.matched_count == 1
+
+    def states(self, job_ids: list[str]) -> dict[str, tuple[JobState, datetime]]:
+        """{job id: (state, due at)} of the jobs that exist among ``job_ids``."""
+        if not job_ids:
+            return {}
+        found = self._jobs.find({"_id": {"$in": job_ids}}, {"state": 1, "run_at": 1})
+        return {d["_id"]: (JobState(d["state"]), from_ts(d["run_at"])) for d in found}
 
     def expire_leases(self, owner_prefix: str) -> int:
         """End now the leases of the running jobs whose owner's id starts with

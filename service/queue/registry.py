@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 if TYPE_CHECKING:
     from service.queue.jobs import Job
+    from service.queue.manager import JobManager
     from service.store import Store
 
 
@@ -16,6 +17,7 @@ class JobContext(Protocol):
 
     store: Store
     job: Job
+    jobs: JobManager  # the queue the job came from (to ask about other jobs)
 
     def progress(self, fraction: float, stage: str) -> None: ...
 

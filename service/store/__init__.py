@@ -20,6 +20,7 @@ from service.store.edges import EdgeRepository
 from service.store.frames import FrameRepository
 from service.store.graph import SLOTS, GraphStateRepository
 from service.store.icp_cache import IcpCacheRepository
+from service.store.keyframes import KeyframeRepository
 from service.store.keys import ApiKeyRepository
 from service.store.labels import LabelRepository
 from service.store.locks import LockRepository
@@ -50,6 +51,7 @@ class Store:
         self.frames = FrameRepository(db)
         self.icp_cache = IcpCacheRepository(db)
         self.instances = InstanceRepository(db)
+        self.keyframes = KeyframeRepository(db)
         self.keys = ApiKeyRepository(db)
         self.labels = LabelRepository(db)
         self.locks = LockRepository(db)

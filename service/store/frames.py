@@ -13,7 +13,7 @@ from pymongo.database import Database
 from pymongo.errors import DuplicateKeyError
 
 from models.clock import from_ts, ts, utcnow
-from models.frames import FrameDoc, FrameState, FrameSummary
+from models.frames import FrameDoc, FrameState, FrameSummary, KeyframeDecision
 from service.errors import AlreadyExists
 from service.store.util import encode, newest_first
 
@@ -93,6 +93,43 @@ class FrameRepository:
         if depth_grid is not None:
             update["depth_grid"] = encode_depth_grid(depth_grid)
         self._col.update_one({"_id": frame_id}, {"$set": update})
+
+    def mark_planes_done(self, frame_id: str) -> None:
+        """The frame's plane observations are in the map's plane state (one of the
+        pipeline's ordered stages, ``worker.jobs.frame_order``)."""
+        self._col.update_one({"_id": frame_id}, {"$set": {"planes_done": True}})
+
+    def set_keyframe(self, frame_id: str, decision: KeyframeDecision) -> None:
+        """A frame decided to be a keyframe: it goes on through the pipeline."""
+        self._col.update_one({"_id": frame_id}, {"$set": {"keyframe": decision.model_dump()}})
+
+    def mark_skipped(self, frame_id: str, decision: KeyframeDecision) -> None:
+        """A frame near its robot's last keyframe: done, nothing found in it."""
+        update = {
+            "state": FrameState.SKIPPED.value,
+            "keyframe": decision.model_dump(),
+            "processed_at": ts(utcnow()),
+            "error": None,
+        }
+        self._col.update_one({"_id": frame_id}, {"$set": update})
+
+    def unfinished_before(
+        self, map_id: str, stamp: datetime, frame_id: str, *, past: tuple[str, ...] = ()
+    ) -> list[dict[str, Any]]:
+        """Id, job id and stamp of the map's queued or processing frames ordered before
+        (``stamp``, ``frame_id``), leaving out those that hold any of the stage marks
+        ``past`` (``keyframe``: decided; ``planes_done``). One query per state (the
+        embedded database serves an equality from its single-field index; the
+        unfinished frames are few)."""
+        mine = (ts(stamp), frame_id)
+        fields = {"stamp": 1, "job_id": 1, **{mark: 1 for mark in past}}
+        found = []
+        for state in (FrameState.QUEUED, FrameState.PROCESSING):
+            query = {"state": state.value, "map_id": map_id, "stamp": {"$lte": mine[0]}}
+            for d in self._col.find(query, fields):
+                if (d["stamp"], d["_id"]) < mine and not any(d.get(m) for m in past):
+                    found.append(d)
+        return sorted(found, key=lambda d: (d["stamp"], d["_id"]))
 
     def set_icp_cloud(self, frame_id: str, blob_id: str) -> None:
         self._col.update_one({"_id": frame_id}, {"$set": {"icp_cloud_blob": blob_id}})

@@ -33,13 +33,13 @@ def make_harness(db: Any, settings: Settings) -> ApiHarness:
 
 
 def process_all(harness: ApiHarness) -> int:
-    """Run queued jobs with an in-process worker until none is due; returns how many."""
+    """Run queued jobs with an in-process worker until none is due; returns how many ran
+    (a job that deferred itself to an earlier frame is not counted until it runs)."""
     from service.queue.retry import RetryPolicy
     from worker.jobs import build_registry
     from worker.main import Worker
 
     worker = Worker(harness.ctx.store, harness.ctx.jobs, build_registry(), policy=RetryPolicy())
-    n = 0
     while worker.run_one():
-        n += 1
-    return n
+        pass
+    return worker.processed

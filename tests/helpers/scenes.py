@@ -116,11 +116,12 @@ def frame_parts(
     map_id: str = "scene",
     seconds: float = 0.0,
     pose: np.ndarray | None = None,
+    robot_id: str = "r1",
 ) -> dict[str, Any]:
     """Keyword arguments for ``TestClient.post`` of this shot as a frame."""
     stamp = datetime(2026, 12, 14, 9, 0, tzinfo=UTC) + timedelta(seconds=seconds)
     meta = {
-        "robot_id": "r1",
+        "robot_id": robot_id,
         "map_id": map_id,
         "frame_id": frame_id,
         "stamp": stamp.isoformat(),

@@ -190,3 +190,23 @@ def test_a_worker_logs_one_info_line_per_job_done(wire_db, caplog):
     done = [r for r in caplog.records if r.getMessage() == "job done"]
     assert len(done) == 1 and done[0].frame_id == "f1" and done[0].map_id == "m"
     assert done[0].ms >= 0
+
+
+def test_a_released_job_is_due_at_its_time_behind_those_due_before(jobs, clock):
+    """release(run_at=...) (a job deferred itself): the attempt does not count, and it is
+    claimed after the jobs due before that time, though it was queued first."""
+    a = jobs.enqueue("k", {"n": 1})
+    clock.advance(1)
+    b = jobs.enqueue("k", {"n": 2})
+    assert jobs.claim("w", ["k"]).id == a.id
+    assert jobs.release(a.id, "w", run_at=clock.now + timedelta(seconds=5))
+    assert jobs.get(a.id).attempts == 0
+    assert jobs.states([a.id, b.id, "nope"]) == {
+        a.id: (JobState.QUEUED, clock.now + timedelta(seconds=5)),
+        b.id: (JobState.QUEUED, clock.now - timedelta(seconds=0)),
+    }
+    assert jobs.claim("w", ["k"]).id == b.id
+    assert jobs.claim("w", ["k"]) is None  # a is not due yet
+    clock.advance(5)
+    assert jobs.claim("w", ["k"]).id == a.id
+    assert not jobs.release(a.id, "other")  # only the owner gives it back

@@ -2,10 +2,10 @@
 
 decode -> map-frame geometry -> plane observations -> global plane state (under the map's
 plane lock) -> segments -> descriptors -> stored segments -> association + graph (under the
-map lock) -> frame summary. Two locks, because nothing in the graph reads the plane state:
-one job's planes need not wait for another's association. Idempotent: a processed frame is
-skipped; a re-run after a crash rewrites the same segment documents and does not attach a
-segment twice.
+map lock) -> frame summary. The plane update and association take a map's frames in stamp
+order (``frame_order``); the stages between them run beside another frame's association.
+Idempotent: a processed frame is skipped; a re-run after a crash rewrites the same segment
+documents and does not attach a segment twice.
 """
 
 from __future__ import annotations
@@ -19,21 +19,24 @@ import numpy as np
 
 from models.clock import utcnow
 from models.common import Vec3
-from models.frames import FrameDoc, FrameState, FrameSummary
+from models.frames import FrameDoc, FrameState, FrameSummary, KeyframeDecision
 from models.world import MapSettings
 from service.errors import NotFound
 from service.images import decode_color, decode_depth
-from service.queue.jobs import Job, PermanentJobError
+from service.queue.jobs import Job, JobDeferred, PermanentJobError
 from service.queue.registry import JobContext
 from service.store import Store
+from service.store.keyframes import StoredKeyframe
 from service.store.locks import LockTimeout
-from worker import priority
+from worker import keyframes, priority
 from worker.association import HistogramMatcher
 from worker.cloud import bounding_box
 from worker.decisions import AssociationRules, ClassRules
 from worker.geometry import depth_grid, depth_to_metres, pose_matrix
+from worker.jobs import frame_order
 from worker.jobs.associate import Associator, DescriptorCache, FrameClouds, encode_cloud
 from worker.jobs.records import plane_doc, plane_from_doc, segment_doc, segment_id
+from worker.keyframes import KEYFRAME_GRID_SHAPE
 from worker.pipeline import (
     PipelineConfig,
     describe_segment,
@@ -131,24 +134,84 @@ def graph_lock(store: Store, lock: str, owner: str) -> Iterator[Store]:
         time.sleep(ACTIVATION_POLL_S)
 
 
+def _wait_turn(ctx: JobContext, frame: FrameDoc, stage: str) -> None:
+    """``frame_order.wait_turn``; a frame deferred is queued again, as its job is."""
+    try:
+        frame_order.wait_turn(ctx, frame, stage)
+    except JobDeferred:
+        ctx.store.frames.set_state(frame.id, FrameState.QUEUED, only_from=FrameState.PROCESSING)
+        raise
+
+
+def keyframe_decision(
+    ctx: JobContext,
+    frame: FrameDoc,
+    depth: np.ndarray,
+    pose: np.ndarray,
+    settings: MapSettings,
+    timer: Timer,
+) -> KeyframeDecision:
+    """Whether ``frame`` is a keyframe (``worker.keyframes``), against its robot's last
+    keyframe in the map once every earlier frame of the map has decided; a keyframe is
+    recorded as the robot's last."""
+    intr = frame.intrinsics
+    with timer.stage("keyframe"):
+        grid = depth_grid(depth_to_metres(depth, frame.depth_scale), KEYFRAME_GRID_SHAPE)
+        here = keyframes.View(
+            frame.id, pose, (intr.fx, intr.fy, intr.cx, intr.cy, intr.width, intr.height), grid
+        )
+    with timer.stage("wait"):
+        _wait_turn(ctx, frame, frame_order.KEYFRAME)
+    with timer.stage("keyframe"):
+        last = ctx.store.keyframes.last(frame.map_id, frame.robot_id)
+        rule = keyframes.KeyframeRule(
+            distance_m=settings.keyframe_distance_m,
+            angle_deg=settings.keyframe_angle_deg,
+            depth_share=settings.keyframe_depth_share,
+        )
+        before = (
+            keyframes.View(last.frame_id, last.pose, last.intrinsics, last.grid) if last else None
+        )
+        d = keyframes.decide(here, before, rule)
+        decision = KeyframeDecision(
+            processed=d.process, reason=d.reason, near_frame_id=d.near, moved_m=d.moved_m,
+            turned_deg=d.turned_deg, depth_changed=d.depth_changed,
+        )  # fmt: skip
+        if d.process:
+            stored = StoredKeyframe(frame.id, frame.stamp, pose, here.intrinsics, grid)
+            ctx.store.keyframes.put(frame.map_id, frame.robot_id, stored)
+            ctx.store.frames.set_keyframe(frame.id, decision)
+    return decision
+
+
 def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
     store = ctx.store
     frame = load_frame(store, str(params["frame_id"]))
     if frame.state == FrameState.PROCESSED and frame.summary is not None:
         return {"frame_id": frame.id, "skipped": "already processed"}
+    if frame.state == FrameState.SKIPPED:
+        return {"frame_id": frame.id, "skipped": "near a keyframe"}
     cpu_start = time.thread_time()
     store.frames.set_state(frame.id, FrameState.PROCESSING)
     timer = Timer()
-    config, rules = pipeline_config(store.maps.settings(frame.map_id))
+    settings = store.maps.settings(frame.map_id)
+    config, rules = pipeline_config(settings)
     lock = f"map:{frame.map_id}"
     owner = f"{ctx.job.id}:{ctx.job.attempts}"
+    intr = frame.intrinsics
+    pose = pose_matrix(frame.pose.position.as_tuple(), frame.pose.orientation.as_tuple())
 
     with timer.stage("decode"):
-        color, _ = decode_color(load_blob(store, frame.color_blob))
         depth = decode_depth(load_blob(store, frame.depth_blob))
+    if settings.keyframes == "auto" and frame.keyframe is None:  # else decided before a retry
+        decision = keyframe_decision(ctx, frame, depth, pose, settings, timer)
+        if not decision.processed:
+            store.frames.mark_skipped(frame.id, decision)
+            return {"frame_id": frame.id, "skipped": decision.reason,
+                    "near": decision.near_frame_id, "timings_ms": timer.ms}  # fmt: skip
+    with timer.stage("decode"):
+        color, _ = decode_color(load_blob(store, frame.color_blob))
     with timer.stage("geometry"):
-        intr = frame.intrinsics
-        pose = pose_matrix(frame.pose.position.as_tuple(), frame.pose.orientation.as_tuple())
         geom = frame_geometry(
             color, depth, frame.depth_scale, (intr.fx, intr.fy, intr.cx, intr.cy), pose, config
         )
@@ -156,6 +219,9 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
     ctx.progress(0.2, "planes")
     with timer.stage("planes"):
         observations = observe_planes(geom, config)
+    with timer.stage("wait"):
+        _wait_turn(ctx, frame, frame_order.PLANES)
+    with timer.stage("planes"):
         with store.locks.hold(f"planes:{frame.map_id}", owner, ttl_s=MAP_LOCK_TTL_S):
             planes = [plane_from_doc(d) for d in store.planes.for_map(frame.map_id)]
             update = update_plane_state(
@@ -163,6 +229,7 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
             )
             changed = [plane_doc(p) for p in update.planes if p.id in update.changed]
             store.planes.save(frame.map_id, changed, update.merged)
+            store.frames.mark_planes_done(frame.id)
     ctx.progress(0.4, "segments")
     with timer.stage("segments"):
         seen = [(pid, o.hull) for pid, o in zip(update.observed, observations, strict=True)]
@@ -182,6 +249,8 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
         docs = [segment_doc(frame, d) for d in descriptors]
         store.segments.upsert_many(docs)
     ctx.progress(0.6, "association")
+    with timer.stage("wait"):
+        _wait_turn(ctx, frame, frame_order.GRAPH)
     with timer.stage("association"):
         with graph_lock(store, lock, owner) as graph, priority.urgent():  # others wait on it
             associator = Associator(

@@ -108,3 +108,33 @@ def test_views_newest_first_in_pages_with_shared_stamps(store, page):
     assert [s for _, s in got] == sorted((s for _, s in got), reverse=True)
     views = store.frames.views("m1", t, t + 9, page=page)
     assert next(views)["_id"] == "z"  # read lazily: the first page answers the first frame
+
+
+def test_unfinished_before_orders_by_stamp_then_id(store):
+    """What a frame waits for (worker/jobs/frame_order.py): the map's queued or processing
+    frames before it by (stamp, id); with ``past`` only those holding none of those marks
+    (here: whose planes are not in the map yet)."""
+    t0 = datetime(2026, 12, 14, 10, 0, tzinfo=UTC)
+    for fid, seconds, state, map_id in [
+        ("a", 0, FrameState.PROCESSED, "m1"),
+        ("b", 1, FrameState.PROCESSING, "m1"),
+        ("c", 2, FrameState.QUEUED, "m1"),
+        ("c2", 2, FrameState.QUEUED, "m1"),  # same stamp, later id
+        ("d", 3, FrameState.QUEUED, "m1"),
+        ("x", 0, FrameState.QUEUED, "m2"),  # another map
+        ("e", 1, FrameState.FAILED, "m1"),
+    ]:
+        store.frames.insert(
+            frame_doc(fid, stamp=t0 + timedelta(seconds=seconds), state=state, map_id=map_id)
+        )
+    store.frames.mark_planes_done("b")
+
+    def ids(fid, seconds, **kw):
+        found = store.frames.unfinished_before("m1", t0 + timedelta(seconds=seconds), fid, **kw)
+        return [d["_id"] for d in found]
+
+    assert ids("c2", 2) == ["b", "c"]
+    assert ids("c", 2) == ["b"]
+    assert ids("d", 3) == ["b", "c", "c2"]
+    assert ids("d", 3, past=("planes_done",)) == ["c", "c2"]
+    assert ids("a", 0) == []

@@ -1,0 +1,75 @@
+"""Keyframes through the API and the worker (issue 23): a robot standing still is processed
+once, until the scene in front of it changes or it moves; the decision and its reason are
+in ``GET /v1/frames/{id}``; ``keyframes: all`` processes every frame."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.helpers.app import process_all
+from tests.helpers.scenes import BOX, frame_parts, render, table_world
+
+EYE = (3.4, 2.8, 1.45)
+BOX_HERE = {1: (0, 2.2, 1.8, 10.0)}
+
+
+def post(api, shot, frame_id, seconds, **kw):
+    r = api.http.post(
+        "/v1/frames",
+        headers=api.headers("robot"),
+        **frame_parts(shot, frame_id, seconds=seconds, **kw),
+    )
+    assert r.status_code == 202, r.text
+
+
+def frame(api, frame_id):
+    r = api.http.get(f"/v1/frames/{frame_id}", headers=api.headers("operator"))
+    assert r.status_code == 200, r.text
+    return r.json()
+
+
+@pytest.fixture
+def world():
+    return table_world({"box": BOX})
+
+
+def test_a_still_robot_skips_frames_until_the_scene_changes_or_it_moves(api, world):
+    post(api, render(world, BOX_HERE, eye=EYE, seed=0), "k0", 0)
+    post(api, render(world, BOX_HERE, eye=EYE, seed=1), "k1", 1)  # the same, other noise
+    post(api, render(world, {}, eye=EYE, seed=2), "k2", 2)  # the box was taken away
+    post(api, render(world, {}, eye=EYE, seed=3), "k3", 3)
+    post(api, render(world, {}, eye=(3.5, 2.8, 1.45), seed=4), "k4", 4)  # 10 cm further
+    post(api, render(world, BOX_HERE, eye=EYE, seed=5), "other", 5, robot_id="r2")
+    assert process_all(api) == 6
+    got = {fid: frame(api, fid) for fid in ("k0", "k1", "k2", "k3", "k4", "other")}
+    states = {fid: (f["state"], f["keyframe"]["reason"]) for fid, f in got.items()}
+    assert states == {
+        "k0": ("processed", "first"),
+        "k1": ("skipped", "near keyframe"),
+        "k2": ("processed", "depth changed"),
+        "k3": ("skipped", "near keyframe"),
+        "k4": ("processed", "moved"),
+        "other": ("processed", "first"),  # another robot: its own keyframes
+    }
+    assert got["k1"]["keyframe"]["near_frame_id"] == "k0"
+    assert got["k3"]["keyframe"]["near_frame_id"] == "k2"
+    assert got["k4"]["keyframe"]["moved_m"] == pytest.approx(0.1, abs=0.005)
+    assert got["k1"]["summary"] is None and got["k1"]["processed_at"]
+    segments = api.http.get("/v1/frames/k1/segments", headers=api.headers("operator"))
+    assert segments.status_code == 200 and segments.json()["data"] == []
+
+
+def test_keyframes_all_processes_every_frame(api, world):
+    settings = api.http.get("/v1/maps/scene", headers=api.headers("operator"))
+    body = {
+        **(settings.json()["settings"] if settings.status_code == 200 else {}),
+        "keyframes": "all",
+    }
+    r = api.http.put("/v1/maps/scene/settings", headers=api.headers("admin"), json=body)
+    assert r.status_code == 200, r.text
+    for i in range(3):
+        post(api, render(world, BOX_HERE, eye=EYE, seed=i), f"a{i}", i)
+    assert process_all(api) == 3
+    for i in range(3):
+        got = frame(api, f"a{i}")
+        assert (got["state"], got["keyframe"]) == ("processed", None)

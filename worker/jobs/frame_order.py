@@ -1,0 +1,71 @@
+"""The ordered stages of ``process_frame``: a map's frames pass them in (stamp, id) order.
+
+Three stages read state that earlier frames write: the keyframe test reads the robot's
+last keyframe, the plane update the map's planes, association the instance graph. Run in
+any other order they give another world model (issue 23: with two workers about one demo
+run in six numbered its classes differently), so a frame waits at each until every
+earlier frame of its map has passed it or is finished; the rest (decoding, geometry,
+plane observations, segments, descriptors, stored segments) runs in parallel across
+frames. The result is the one a single worker gives taking the frames in stamp order,
+whatever the number of workers.
+
+Waiting holds the job's slot, so it is bounded: when an earlier frame's job is not running
+(queued, or due later after a failure) the job is deferred (given back, due after that one,
+the attempt not counted) so that a worker can take the earlier frame first; after
+``WAIT_S`` it is deferred too. Frames whose job is gone, done, dead or cancelled do not hold
+the others back (they are failed, cancelled or stuck: nothing would end the wait)."""
+
+from __future__ import annotations
+
+import time
+from datetime import timedelta
+
+from models.clock import utcnow
+from models.frames import FrameDoc
+from models.jobs import JobState
+from service.queue.jobs import JobDeferred
+from service.queue.registry import JobContext
+
+#: How long a frame waits for an earlier one that is running before it is deferred.
+WAIT_S = 120.0
+POLL_S = 0.05
+#: A frame deferred after the wait is due again this much later.
+RETRY_AFTER_S = 1.0
+
+#: the stages, by the marks an earlier frame holds once past them (``FrameRepository``)
+KEYFRAME = "keyframe"
+PLANES = "planes"
+GRAPH = "graph"
+_PAST = {KEYFRAME: ("keyframe", "planes_done"), PLANES: ("planes_done",), GRAPH: ()}
+
+
+def wait_turn(ctx: JobContext, frame: FrameDoc, stage: str) -> float:
+    """Return once every earlier frame of ``frame``'s map has passed ``stage`` (KEYFRAME:
+    decided whether it is one; PLANES: its plane update; GRAPH: everything, it is
+    processed) or cannot; raises JobDeferred as the module says. Returns the seconds
+    waited."""
+    start = time.monotonic()
+    deadline = start + WAIT_S
+    while True:
+        earlier = ctx.store.frames.unfinished_before(
+            frame.map_id, frame.stamp, frame.id, past=_PAST[stage]
+        )
+        if not earlier:
+            return time.monotonic() - start
+        states = ctx.jobs.states(sorted({str(d["job_id"]) for d in earlier}))
+        live = [states[j] for j in (str(d["job_id"]) for d in earlier) if j in states]
+        live = [(s, due) for s, due in live if s in (JobState.QUEUED, JobState.RUNNING)]
+        if not live:
+            return time.monotonic() - start
+        queued = [due for s, due in live if s == JobState.QUEUED]
+        if queued:  # let a worker take the earlier frame first
+            raise JobDeferred(
+                f"frame {frame.id} waits for an earlier frame of map {frame.map_id} ({stage})",
+                run_at=max(queued) + timedelta(milliseconds=1),
+            )
+        if time.monotonic() > deadline:
+            raise JobDeferred(
+                f"frame {frame.id} waited {WAIT_S:.0f} s for earlier frames ({stage})",
+                run_at=utcnow() + timedelta(seconds=RETRY_AFTER_S),
+            )
+        time.sleep(POLL_S)
