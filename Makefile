@@ -8,7 +8,8 @@ STAMP  := $(VENV)/.installed
 SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
 .PHONY: all install sysdeps demo test test-fast lint fuzz bench bench-ingest bench-discovery \
-	bench-generated bench-real bench-scale bench-recluster bench-ui ui-screenshots up clean
+	bench-generated bench-real bench-scale bench-recluster bench-stream bench-ui ui-screenshots \
+	up clean
 
 all: install
 
@@ -82,6 +83,10 @@ bench-real: install
 bench-scale: install
 	$(BIN)/python -m bench.scale $(BENCH_ARGS)
 
+# a robot streaming at camera rate (keyframes, lag, disk growth)
+bench-stream: install
+	$(BIN)/python -m bench.stream office --fps 30 --seconds 120 $(BENCH_ARGS)
+
 # the operator page's views at 100,000 segments (server answer per view)
 bench-ui: install
 	$(BIN)/python -m bench.ui_views $(BENCH_ARGS)
@@ -94,7 +99,7 @@ bench-recluster: install
 	$(BIN)/python -m bench.dp_speed
 	$(BIN)/objectworld bench recluster office
 
-bench: bench-ingest bench-discovery bench-generated bench-real bench-scale bench-recluster bench-ui
+bench: bench-ingest bench-discovery bench-generated bench-real bench-scale bench-recluster bench-stream bench-ui
 
 up: install
 	$(BIN)/objectworld up

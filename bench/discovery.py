@@ -28,7 +28,7 @@ from models.frames import FrameAccepted
 from models.world import SegmentPublic
 from sim.patrol import plan_views, session_start
 from sim.robot import FrameTruth, Upload, frame_truth, patrol, post_upload, render_uploads
-from sim.scenario import build_scenario
+from sim.scenario import Scenario, build_scenario
 from sim.world import CameraSpec, World, load_world
 from worker.descriptors import rle_to_mask
 
@@ -114,9 +114,7 @@ def run(
     world: World = load_world(world_name)
     camera: CameraSpec = world.camera.scaled(*resolution) if resolution else world.camera
     scenario = build_scenario(world)
-    class_of = {o.object_id: o.class_index for o in scenario.objects}
     total = min(len(plan_views(world)), limit or 10**9)
-    min_px = MIN_VISIBLE_PX * camera.width * camera.height / (640 * 480)
     truths: dict[str, FrameTruth] = {}
     with _service(url, api_key, workers, worker_jobs, worker_cores) as (base, admin_key, service):
         with Client(base, admin_key) as admin:
@@ -152,30 +150,9 @@ def run(
             jobs = _wait(admin, job_ids, show_progress)
             elapsed = time.monotonic() - start
             memory = _memory(service) if service else {}
-            labelled: list[LabelledSegment] = []
-            seg_frames = []
-            for fid, truth in truths.items():
-                segments = admin.get_frame_segments(fid)
-                placements = scenario.sessions[truth.session]
-                labelled += label_segments(truth, segments, placements, class_of)
-                objects = [
-                    v.box
-                    for v in truth.visible
-                    if v.pixels >= min_px and v.median_depth_m <= MAX_OBJECT_DEPTH_M
-                ]
-                seg_frames.append(([tuple(s.pixel_box) for s in segments], objects))
             summaries = [admin.get_frame(fid).summary for fid in truths]
-            changes = _changes(admin, world, map_id, scenario, labelled)
+            labelled, scores = score_map(admin, world, scenario, map_id, truths, camera)
             after = then(admin, map_id, labelled) if then else None
-    good = [s for s in labelled if s.object_id is not None]
-    seg_score = segmentation_score(seg_frames)
-    pred_class = [s.segment.class_id for s in good]
-    pred_inst = [s.segment.instance_id for s in good]
-    gt_inst = [s.gt_instance for s in good]
-    gt_cls = [s.gt_class for s in good]
-    full = association_score(pred_class, gt_inst, gt_cls)
-    names = [c.name for c in world.classes]
-    inst_only = association_score(pred_inst, gt_inst, gt_cls)
     runs = sum(s.icp_runs for s in summaries if s)
     hits = sum(s.icp_cache_hits for s in summaries if s)
     spans = [(j.started_at, j.finished_at) for j in jobs if j.finished_at and j.started_at]
@@ -197,6 +174,64 @@ def run(
         "frames": len(truths),
         "rendered_first": render_first,
         "jobs_failed": sum(j.state.value != "done" for j in jobs),
+        **scores,
+        "icp": {
+            "runs": runs,
+            "cache_hits": hits,
+            "hit_rate": hits / (runs + hits) if runs + hits else 0.0,
+        },
+        "throughput": {
+            "frames_per_s_end_to_end": len(truths) / elapsed if elapsed else 0.0,
+            "worker_frames_per_s": len(spans) / busy if busy else 0.0,
+            "worker_jobs": worker_jobs,
+            "worker_cores": sorted(worker_cores) if worker_cores else None,
+            "worker_s_per_frame_median": statistics.median(durations) if durations else 0.0,
+            "worker_s_per_frame_median_after_patrol": statistics.median(alone) if alone else 0.0,
+            "jobs_after_patrol": len(alone),
+            "stage_ms_median": {k: statistics.median(v) for k, v in sorted(stages.items())},
+            "worker_cpu_s_per_frame_median": statistics.median(cpu) if cpu else 0.0,
+        },
+        "peak_memory_mb": memory,
+        **({"then": after} if then else {}),
+    }
+
+
+def score_map(
+    admin: Client,
+    world: World,
+    scenario: Scenario,
+    map_id: str,
+    truths: dict[str, FrameTruth],
+    camera: CameraSpec,
+) -> tuple[list[LabelledSegment], dict[str, Any]]:
+    """The frames' segments labelled with the ground truth, and the scores: segmentation
+    (every frame in ``truths``: a skipped one found nothing), association, pairwise,
+    counts, class mixes and splits, changes."""
+    class_of = {o.object_id: o.class_index for o in scenario.objects}
+    min_px = MIN_VISIBLE_PX * camera.width * camera.height / (640 * 480)
+    labelled: list[LabelledSegment] = []
+    seg_frames = []
+    for fid, truth in truths.items():
+        segments = admin.get_frame_segments(fid)
+        placements = scenario.sessions[truth.session]
+        labelled += label_segments(truth, segments, placements, class_of)
+        objects = [
+            v.box
+            for v in truth.visible
+            if v.pixels >= min_px and v.median_depth_m <= MAX_OBJECT_DEPTH_M
+        ]
+        seg_frames.append(([tuple(s.pixel_box) for s in segments], objects))
+    changes = _changes(admin, world, map_id, scenario, labelled)
+    good = [s for s in labelled if s.object_id is not None]
+    seg_score = segmentation_score(seg_frames)
+    pred_class = [s.segment.class_id for s in good]
+    pred_inst = [s.segment.instance_id for s in good]
+    gt_inst = [s.gt_instance for s in good]
+    gt_cls = [s.gt_class for s in good]
+    full = association_score(pred_class, gt_inst, gt_cls)
+    names = [c.name for c in world.classes]
+    inst_only = association_score(pred_inst, gt_inst, gt_cls)
+    return labelled, {
         "segments": len(labelled),
         "bad_segments": len(labelled) - len(good),
         "segmentation": {
@@ -228,24 +263,6 @@ def run(
         "class_mixes": class_mixes(pred_class, gt_cls, names),
         "class_splits": class_splits(pred_class, gt_cls, names),
         "changes": changes,
-        "icp": {
-            "runs": runs,
-            "cache_hits": hits,
-            "hit_rate": hits / (runs + hits) if runs + hits else 0.0,
-        },
-        "throughput": {
-            "frames_per_s_end_to_end": len(truths) / elapsed if elapsed else 0.0,
-            "worker_frames_per_s": len(spans) / busy if busy else 0.0,
-            "worker_jobs": worker_jobs,
-            "worker_cores": sorted(worker_cores) if worker_cores else None,
-            "worker_s_per_frame_median": statistics.median(durations) if durations else 0.0,
-            "worker_s_per_frame_median_after_patrol": statistics.median(alone) if alone else 0.0,
-            "jobs_after_patrol": len(alone),
-            "stage_ms_median": {k: statistics.median(v) for k, v in sorted(stages.items())},
-            "worker_cpu_s_per_frame_median": statistics.median(cpu) if cpu else 0.0,
-        },
-        "peak_memory_mb": memory,
-        **({"then": after} if then else {}),
     }
 
 

@@ -416,6 +416,13 @@ def add_batch_commands(sub: Any, add: Any) -> None:
     add("scheduler", cmd_scheduler, "run the scheduler (fires stored schedules as jobs)")
 
 
+def cmd_bench_stream(args: argparse.Namespace, settings: Settings) -> int:
+    from bench.stream import main
+
+    main(list(args.rest))
+    return 0
+
+
 def add_bench_commands(bench_sub: Any) -> None:
     b = bench_sub.add_parser("segmentation", help="segmentation P/R on labelled real scenes")
     b.set_defaults(func=cmd_bench_segmentation)
@@ -441,6 +448,11 @@ def add_bench_commands(bench_sub: Any) -> None:
     b.add_argument("--scans", type=int, default=5000, help="dp-words Gibbs scans (paper: 5000)")
     b.add_argument("--workers", type=int)
     b.add_argument("--json", action="store_true")
+    b = bench_sub.add_parser(
+        "stream", add_help=False, help="a robot streaming at camera rate (python -m bench.stream)"
+    )
+    b.set_defaults(func=cmd_bench_stream)
+    b.add_argument("rest", nargs=argparse.REMAINDER, help="WORLD --fps --seconds --dwell ...")
     for parser in bench_sub.choices.values():
         if parser.get_default("func") in (cmd_bench_segmentation, cmd_bench_kitchen):
             parser.add_argument("--url")

@@ -215,7 +215,13 @@ class Worker:
         except JobDeferred as deferred:  # another job must run first: not a failure
             self.jobs.release(job.id, self.worker_id, run_at=deferred.run_at)
             log.debug("job deferred: %s", deferred, extra=extra)
-            return False
+            instead = (
+                self.jobs.claim_id(deferred.instead, self.worker_id) if deferred.instead else None
+            )
+            if instead is None:
+                return False
+            self._running.pop(threading.get_ident(), None)
+            return self._execute(instead)  # the earlier one, at once
         except Exception as exc:  # the job boundary: any failure is recorded, never lost
             self._record_failure(job, exc, extra)
         else:

@@ -19,11 +19,15 @@ class PermanentJobError(ServiceError):
 
 class JobDeferred(Exception):
     """Raised by a handler that cannot go on yet (another job must run first): the job goes
-    back to the queue, due at ``run_at`` (None: now), and the attempt does not count."""
+    back to the queue, due at ``run_at`` (None: now), and the attempt does not count; the
+    worker then takes the queued job ``instead`` if it can (the one to run first)."""
 
-    def __init__(self, reason: str, run_at: datetime | None = None) -> None:
+    def __init__(
+        self, reason: str, run_at: datetime | None = None, instead: str | None = None
+    ) -> None:
         super().__init__(reason)
         self.run_at = run_at
+        self.instead = instead
 
 
 @dataclass(frozen=True)

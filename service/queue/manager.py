@@ -101,9 +101,21 @@ class JobManager:
         """Take the best due job: queued and due, highest priority, then due the longest
         (a job given back for later, ``release(run_at=...)``, goes behind those due before
         it), then oldest."""
+        query = {"kind": {"$in": list(kinds)}}
+        return self._take(
+            query, worker_id, sort=[("priority", -1), ("run_at", 1), ("created_at", 1)]
+        )
+
+    def claim_id(self, job_id: str, worker_id: str) -> Job | None:
+        """Take this job if it is queued and due (None otherwise)."""
+        return self._take({"_id": job_id}, worker_id)
+
+    def _take(
+        self, query: dict[str, Any], worker_id: str, *, sort: list[tuple[str, int]] | None = None
+    ) -> Job | None:
         now = ts(self._clock())
         doc = self._jobs.find_one_and_update(
-            {"state": JobState.QUEUED.value, "run_at": {"$lte": now}, "kind": {"$in": list(kinds)}},
+            {"state": JobState.QUEUED.value, "run_at": {"$lte": now}, **query},
             {
                 "$set": {
                     "state": JobState.RUNNING.value,
@@ -115,7 +127,7 @@ class JobManager:
                 },
                 "$inc": {"attempts": 1},
             },
-            sort=[("priority", -1), ("run_at", 1), ("created_at", 1)],
+            sort=sort,
             return_document=ReturnDocument.AFTER,
         )
         return Job.from_doc(doc) if doc else None

@@ -210,3 +210,6 @@ def test_a_released_job_is_due_at_its_time_behind_those_due_before(jobs, clock):
     clock.advance(5)
     assert jobs.claim("w", ["k"]).id == a.id
     assert not jobs.release(a.id, "other")  # only the owner gives it back
+    assert jobs.claim_id(b.id, "w") is None  # running: not queued
+    assert jobs.release(a.id, "w")
+    assert jobs.claim_id(a.id, "w").id == a.id

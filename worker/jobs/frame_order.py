@@ -10,10 +10,11 @@ frames. The result is the one a single worker gives taking the frames in stamp o
 whatever the number of workers.
 
 Waiting holds the job's slot, so it is bounded: when an earlier frame's job is not running
-(queued, or due later after a failure) the job is deferred (given back, due after that one,
-the attempt not counted) so that a worker can take the earlier frame first; after
-``WAIT_S`` it is deferred too. Frames whose job is gone, done, dead or cancelled do not hold
-the others back (they are failed, cancelled or stuck: nothing would end the wait)."""
+(queued, or due later after a failure) the job is deferred (given back, the attempt not
+counted) and the worker takes the earliest such frame's job instead, if it is due; after
+``WAIT_S`` of waiting for running ones the job is deferred too. Frames whose job is gone,
+done, dead or cancelled do not hold the others back (they are failed, cancelled or stuck:
+nothing would end the wait)."""
 
 from __future__ import annotations
 
@@ -53,15 +54,19 @@ def wait_turn(ctx: JobContext, frame: FrameDoc, stage: str) -> float:
         if not earlier:
             return time.monotonic() - start
         states = ctx.jobs.states(sorted({str(d["job_id"]) for d in earlier}))
-        live = [states[j] for j in (str(d["job_id"]) for d in earlier) if j in states]
-        live = [(s, due) for s, due in live if s in (JobState.QUEUED, JobState.RUNNING)]
+        live = [
+            (str(d["job_id"]), states[str(d["job_id"])][0])
+            for d in earlier  # oldest first
+            if str(d["job_id"]) in states
+            and states[str(d["job_id"])][0] in (JobState.QUEUED, JobState.RUNNING)
+        ]
         if not live:
             return time.monotonic() - start
-        queued = [due for s, due in live if s == JobState.QUEUED]
-        if queued:  # let a worker take the earlier frame first
+        queued = [job_id for job_id, state in live if state == JobState.QUEUED]
+        if queued:  # let this worker take the earliest of them first
             raise JobDeferred(
                 f"frame {frame.id} waits for an earlier frame of map {frame.map_id} ({stage})",
-                run_at=max(queued) + timedelta(milliseconds=1),
+                instead=queued[0],
             )
         if time.monotonic() > deadline:
             raise JobDeferred(

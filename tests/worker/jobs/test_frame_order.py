@@ -42,13 +42,14 @@ def add(store: Store, jobs: JobManager, fid: str, seconds: float) -> Job:
     return job
 
 
-def test_a_frame_defers_to_an_earlier_queued_one(queue):
+def test_a_frame_defers_to_the_earliest_queued_one(queue):
     store, jobs = queue
+    add(store, jobs, "middle", 1)
     add(store, jobs, "early", 0)
-    late = add(store, jobs, "late", 1)
+    late = add(store, jobs, "late", 2)
     with pytest.raises(JobDeferred) as raised:
         frame_order.wait_turn(Ctx(store, late, jobs), store.frames.get("late"), "planes")
-    assert raised.value.run_at > jobs.get("j_early").run_at  # due after the earlier one
+    assert raised.value.instead == "j_early"  # the worker takes that one instead
 
 
 def test_a_frame_waits_for_a_running_earlier_one_then_goes_on(queue, monkeypatch):
