@@ -25,7 +25,7 @@ from bench.metrics import (
 )
 from bench.runner import RunningService, peak_rss_mb, running_service
 from models.frames import FrameAccepted
-from models.world import SegmentPublic
+from models.world import MapSettings, SegmentPublic
 from sim.patrol import plan_views, session_start
 from sim.robot import FrameTruth, Upload, frame_truth, patrol, post_upload, render_uploads
 from sim.scenario import Scenario, build_scenario
@@ -120,6 +120,9 @@ def run(
         with Client(base, admin_key) as admin:
             map_id = f"{world.name}-{int(time.time())}" if url else world.name
             robot_key = admin.create_key("robot", name="bench-discovery").api_key
+            # every frame processed, as the paper's benchmarks do (the patrol's views are
+            # keyframes anyway: 14 cm to 3 m apart)
+            admin.put_map_settings(map_id, MapSettings(keyframes="all"))
             job_ids: list[str] = []
             with Client(base, robot_key) as robot:
                 posted: Iterator[tuple[FrameTruth, FrameAccepted]]
@@ -143,7 +146,8 @@ def run(
                 bar = tqdm(total=total, desc=desc, unit="frame", disable=not show_progress)
                 for truth, accepted in posted:
                     truths[accepted.frame_id] = truth
-                    job_ids.append(accepted.job_id)
+                    if accepted.job_id:  # else skipped at ingest (not with keyframes: all)
+                        job_ids.append(accepted.job_id)
                     bar.update(1)
             bar.close()
             patrol_done = datetime.now(UTC)

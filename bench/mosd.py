@@ -97,7 +97,7 @@ def run_set(
     scenes = list(read_mosd(directory))
     name = Path(directory).name
     accepted, rejected = _post_set(scenes, robot, run_id, name, show_progress)
-    jobs = admin.wait_for_jobs([a.job_id for a in accepted.values()], timeout_s=1800)
+    jobs = admin.wait_for_jobs([a.job_id for a in accepted.values() if a.job_id], timeout_s=1800)
     failed = {s for s, j in zip(accepted, jobs, strict=True) if j.state.value != "done"}
     truths: dict[str, list[list[Box]]] = {k: [] for k in TRUTHS}
     ours: list[list[Box]] = []

@@ -56,7 +56,7 @@ def run_kitchen(directory: Path, *, url: str | None = None, api_key: str | None 
     total = sum(1 for _ in read_sequence(Path(directory)))
     with service(url, api_key, workers) as (base, admin_key), Client(base, admin_key) as admin:
         map_id = f"kitchen-{int(time.time())}"
-        admin.put_map_settings(map_id, MapSettings(floor_z_m=floor_z_m))
+        admin.put_map_settings(map_id, MapSettings(floor_z_m=floor_z_m, keyframes="all"))
         robot = Client(base, admin.create_key("robot", name="bench-kitchen").api_key)
         bar = tqdm(total=min(total, limit or total), desc="post", unit="frame",
                    disable=not show_progress)  # fmt: skip
@@ -66,7 +66,7 @@ def run_kitchen(directory: Path, *, url: str | None = None, api_key: str | None 
                               depth_to_color=calibration)  # fmt: skip
         bar.close()
         robot.close()
-        jobs = admin.wait_for_jobs([a.job_id for a in accepted], timeout_s=3600)
+        jobs = admin.wait_for_jobs([a.job_id for a in accepted if a.job_id], timeout_s=3600)
         elapsed = time.monotonic() - start
         planes = admin.list_planes(map_id)
         per_frame = [len(admin.get_frame_segments(a.frame_id)) for a in accepted]

@@ -53,7 +53,8 @@ def _post_session(robot: Client, session: int, prefix: str) -> list[str]:
         meta["frame_id"] = f"{prefix}-{frame.view.frame_id}"
         accepted = robot.post_frame(meta, encode_color_png(frame.rendered.color),
                                     encode_depth_png(frame.rendered.depth_mm))  # fmt: skip
-        jobs.append(accepted.job_id)
+        if accepted.job_id:
+            jobs.append(accepted.job_id)
     return jobs
 
 

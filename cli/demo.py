@@ -58,7 +58,8 @@ def run_demo(settings: Settings, *, keep_data: bool = False, port: int = 0) -> i
             jobs = []
             with Client(url, robot_key) as robot:
                 for frame, accepted in patrol(world, robot, scenario=build_scenario(world)):
-                    jobs.append(accepted.job_id)
+                    if accepted.job_id:  # else skipped near a keyframe (none in the patrol)
+                        jobs.append(accepted.job_id)
                     print(f"  posted {accepted.frame_id} (session {frame.view.session}, "
                           f"stamp {frame.view.stamp:%Y-%m-%d %H:%M:%S})", flush=True)  # fmt: skip
             done = admin.wait_for_jobs(jobs, timeout_s=600)

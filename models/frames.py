@@ -77,7 +77,7 @@ class FrameState(StrEnum):
 
 
 class KeyframeDecision(BaseModel):
-    """Why a frame was processed or skipped (worker/keyframes.py), with what it was compared
+    """Why a frame was processed or skipped (service/keyframe_rule.py), with what it was compared
     with: the robot's last keyframe in the map, how far the camera moved and turned since,
     and the share of depth cells that disagreed with that keyframe's prediction."""
 
@@ -93,7 +93,10 @@ class FrameAccepted(BaseModel):
     """``202`` answer of ``POST /v1/frames``."""
 
     frame_id: str
-    job_id: str
+    #: null: the frame was skipped near a keyframe at ingest and needs no processing
+    job_id: str | None
+    state: FrameState = FrameState.QUEUED
+    keyframe: KeyframeDecision | None = None
 
 
 class ImageInfo(BaseModel):
@@ -135,7 +138,7 @@ class FramePublic(BaseModel):
     color: ImageInfo
     depth: ImageInfo
     state: FrameState
-    job_id: str
+    job_id: str | None  # null: skipped near a keyframe at ingest, never queued
     processed_at: datetime | None = None
     error: str | None = None
     summary: FrameSummary | None = None
@@ -162,7 +165,7 @@ class FrameDoc(BaseModel):
     color_blob: str
     depth_blob: str
     content_hash: str
-    job_id: str
+    job_id: str | None
     state: FrameState
     processed_at: datetime | None = None
     error: str | None = None

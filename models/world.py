@@ -174,7 +174,7 @@ class MapSettings(StrictModel):
             "auto: a frame is processed when its robot moved keyframe_distance_m or turned "
             "keyframe_angle_deg since its last processed frame in this map, or when its "
             "depth disagrees with what that frame predicts; else it is skipped "
-            "(worker/keyframes.py); all: every frame is processed"
+            "(service/keyframe_rule.py); all: every frame is processed"
         ),
     )
     keyframe_distance_m: Annotated[float, Field(ge=0, le=100.0)] = 0.05
@@ -184,7 +184,7 @@ class MapSettings(StrictModel):
         description=(
             "share of the depth cells compared with the last keyframe that may disagree "
             "beyond the sensor's noise before a frame counts as changed (0.001: an object "
-            "of 10 cm at 2 m, worker/keyframes.py)"
+            "of 10 cm at 2 m, service/keyframe_rule.py)"
         ),
     )
 

@@ -44,9 +44,11 @@ def reprocess(store: Store, jobs: JobManager, frame_id: str) -> Job:
             "processed again",
             field="frame_id",
         )
-    if not jobs.retry(frame.job_id):
-        jobs.enqueue(JobKind.PROCESS_FRAME.value, {"frame_id": frame_id}, job_id=frame.job_id)
-    job = jobs.get(frame.job_id)
+    job_id = frame.job_id
+    assert job_id is not None  # only a skipped frame has none, and it is not reprocessable
+    if not jobs.retry(job_id):
+        jobs.enqueue(JobKind.PROCESS_FRAME.value, {"frame_id": frame_id}, job_id=job_id)
+    job = jobs.get(job_id)
     assert job is not None
     requeued(store, job)
     return job

@@ -11,23 +11,38 @@ import time
 from datetime import timedelta
 from typing import Any
 
+import numpy as np
 from pydantic import ValidationError
 
 from models.clock import new_id, utcnow
-from models.frames import FrameAccepted, FrameDoc, FrameMeta, FrameState, ImageInfo
+from models.depth_grid import depth_grid
+from models.frames import (
+    FrameAccepted,
+    FrameDoc,
+    FrameMeta,
+    FrameState,
+    ImageInfo,
+    KeyframeDecision,
+)
 from models.jobs import JobKind
-from service import frame_jobs
+from models.poses import pose_matrix
+from models.world import MapSettings
+from service import frame_jobs, keyframe_rule
 from service.errors import AlreadyExists, Conflict, PermissionDenied, QueueFull, ValidationFailed
 from service.images import decode_color, decode_depth
+from service.keyframe_rule import KEYFRAME_GRID_SHAPE
 from service.queue.manager import JobManager
 from service.settings import Settings
 from service.store import Store
+from service.store.keyframes import StoredKeyframe
 from service.store.keys import ApiKeyDoc
 
 log = logging.getLogger(__name__)
 
 #: How long a queue-length reading is reused before counting again.
 QUEUE_COUNT_TTL_S = 0.5
+#: How long a map's settings are reused before reading them again.
+SETTINGS_TTL_S = 2.0
 #: A queued frame whose job is still missing after this long lost its enqueue (the API died
 #: between the two writes): repair it.
 REPAIR_AFTER_S = 30.0
@@ -78,6 +93,8 @@ class IngestService:
         self._queued_at = 0.0
         self._known: set[tuple[str, str]] = set()
         self._decodes = threading.BoundedSemaphore(settings.max_decodes)
+        self._settings: dict[str, tuple[float, MapSettings]] = {}
+        self._robot_locks: dict[tuple[str, str], threading.Lock] = {}
         self.accepted_total = 0
 
     def ingest(
@@ -102,9 +119,10 @@ class IngestService:
             existing = self.store.frames.get(meta.frame_id)
             if existing is not None:
                 return self._repeat(existing, digest)
-        self._check_queue()
 
         frame_id = meta.frame_id or new_id("f")
+        decision = self._keyframe(frame_id, meta, depth_img)  # checks the queue for a keyframe
+        skipped = decision is not None and not decision.processed
         color_blob = self.store.blobs.put(
             color, content_type=f"image/{color_fmt}", sha256=color_info.sha256
         )
@@ -124,8 +142,10 @@ class IngestService:
             color_blob=color_blob,
             depth_blob=depth_blob,
             content_hash=digest,
-            job_id=new_id("j"),
-            state=FrameState.QUEUED,
+            job_id=None if skipped else new_id("j"),
+            state=FrameState.SKIPPED if skipped else FrameState.QUEUED,
+            processed_at=utcnow() if skipped else None,
+            keyframe=decision,
         )
         try:
             self.store.frames.insert(doc)
@@ -135,13 +155,71 @@ class IngestService:
             existing = self.store.frames.get(frame_id)
             assert existing is not None
             return self._repeat(existing, digest)
-        self._enqueue(doc)
+        if not skipped:
+            self._enqueue(doc)
         self._touch(meta.robot_id, meta.map_id)
         with self._lock:
-            self._queued += 1
+            self._queued += 0 if skipped else 1
             self.accepted_total += 1
         log.debug("frame accepted", extra={"action": "ingest", "frame_id": frame_id})
-        return FrameAccepted(frame_id=frame_id, job_id=doc.job_id)
+        return FrameAccepted(
+            frame_id=frame_id, job_id=doc.job_id, state=doc.state, keyframe=decision
+        )
+
+    def _keyframe(
+        self, frame_id: str, meta: FrameMeta, depth: np.ndarray
+    ) -> KeyframeDecision | None:
+        """Whether the frame is a keyframe of its robot in its map (``service.keyframe_rule``;
+        None: the map processes every frame, and only the queue is checked). One robot's
+        frames decide one at a time, in the order they arrive; a keyframe is recorded as
+        the robot's last once the queue has room for it (a 429 records nothing)."""
+        settings = self._map_settings(meta.map_id)
+        if settings.keyframes != "auto":
+            self._check_queue()
+            return None
+        intr = meta.intrinsics
+        grid = depth_grid(
+            depth.astype(np.float32) / np.float32(meta.depth_scale), KEYFRAME_GRID_SHAPE
+        )
+        pose = pose_matrix(meta.pose.position.as_tuple(), meta.pose.orientation.as_tuple())
+        here = keyframe_rule.View(
+            frame_id, pose, (intr.fx, intr.fy, intr.cx, intr.cy, intr.width, intr.height), grid
+        )
+        rule = keyframe_rule.KeyframeRule(
+            distance_m=settings.keyframe_distance_m,
+            angle_deg=settings.keyframe_angle_deg,
+            depth_share=settings.keyframe_depth_share,
+        )
+        with self._robot_lock(meta.robot_id, meta.map_id):
+            last = self.store.keyframes.last(meta.map_id, meta.robot_id)
+            before = None
+            if last is not None:
+                before = keyframe_rule.View(last.frame_id, last.pose, last.intrinsics, last.grid)
+            d = keyframe_rule.decide(here, before, rule)
+            if d.process:
+                self._check_queue()
+                stored = StoredKeyframe(frame_id, meta.stamp, pose, here.intrinsics, grid)
+                self.store.keyframes.put(meta.map_id, meta.robot_id, stored)
+        return KeyframeDecision(
+            processed=d.process, reason=d.reason, near_frame_id=d.near, moved_m=d.moved_m,
+            turned_deg=d.turned_deg, depth_changed=d.depth_changed,
+        )  # fmt: skip
+
+    def _map_settings(self, map_id: str) -> MapSettings:
+        """A map's settings, read again after SETTINGS_TTL_S."""
+        now = time.monotonic()
+        with self._lock:
+            cached = self._settings.get(map_id)
+        if cached is not None and now - cached[0] < SETTINGS_TTL_S:
+            return cached[1]
+        settings = self.store.maps.settings(map_id)
+        with self._lock:
+            self._settings[map_id] = (now, settings)
+        return settings
+
+    def _robot_lock(self, robot_id: str, map_id: str) -> threading.Lock:
+        with self._lock:
+            return self._robot_locks.setdefault((robot_id, map_id), threading.Lock())
 
     def _check_sizes(
         self, meta: FrameMeta, color_hw: tuple[int, ...], depth_hw: tuple[int, ...]
@@ -169,7 +247,13 @@ class IngestService:
             self._enqueue(existing)  # idempotent; heals a frame whose enqueue was lost
         elif existing.state == FrameState.CANCELLED:  # sent again: wanted after all
             frame_jobs.reprocess(self.store, self.jobs, existing.id)
-        return FrameAccepted(frame_id=existing.id, job_id=existing.job_id)
+            existing = self.store.frames.get(existing.id) or existing
+        return FrameAccepted(
+            frame_id=existing.id,
+            job_id=existing.job_id,
+            state=existing.state,
+            keyframe=existing.keyframe,
+        )
 
     def _enqueue(self, doc: FrameDoc) -> None:
         self.jobs.enqueue(

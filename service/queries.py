@@ -442,7 +442,7 @@ def _looks_at(
     around_cells: int = 0,
 ) -> bool:
     """Did a frame (pose + intrinsics) see the place ``p`` empty: inside its image, within
-    sensor range, and (frames with a depth grid, ``worker.geometry.depth_grid``) with the
+    sensor range, and (frames with a depth grid, ``models.depth_grid``) with the
     depth there at least EMPTY_BEYOND_M beyond ``p``, the object's centre? Where the object
     still stands the reading is its front, nearer than its centre (it was only missed by
     segmentation); behind something nearer or with no reading the place was not seen.

@@ -4,21 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-
-def quaternion_to_matrix(q: tuple[float, float, float, float] | np.ndarray) -> np.ndarray:
-    """3x3 rotation of a quaternion in ROS order (x, y, z, w); normalised first."""
-    x, y, z, w = np.asarray(q, dtype=np.float64)
-    norm = np.sqrt(x * x + y * y + z * z + w * w)
-    if not np.isfinite(norm) or norm == 0:
-        raise ValueError("q must be a finite, non-zero quaternion")
-    x, y, z, w = x / norm, y / norm, z / norm, w / norm
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+from models.poses import pose_matrix, quaternion_to_matrix  # noqa: F401 (used from here)
 
 
 def matrix_to_quaternion(rotation: np.ndarray) -> np.ndarray:
@@ -42,17 +28,6 @@ def matrix_to_quaternion(rotation: np.ndarray) -> np.ndarray:
     out = np.asarray(q)
     out /= np.linalg.norm(out)
     return -out if out[3] < 0 else out
-
-
-def pose_matrix(
-    position: tuple[float, float, float] | np.ndarray,
-    orientation: tuple[float, float, float, float] | np.ndarray,
-) -> np.ndarray:
-    """4x4 homogeneous transform map <- camera from a position and an (x, y, z, w) quaternion."""
-    transform = np.eye(4)
-    transform[:3, :3] = quaternion_to_matrix(orientation)
-    transform[:3, 3] = np.asarray(position, dtype=np.float64)
-    return transform
 
 
 def transform_points(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -140,28 +115,3 @@ def backproject(
     points[:, 2] = z
     return points, index
 
-
-#: cells of a frame's depth grid (rows, columns): 16 px cells at 640 x 480
-DEPTH_GRID_SHAPE = (30, 40)
-
-
-def depth_grid(depth_m: np.ndarray, shape: tuple[int, int] = DEPTH_GRID_SHAPE) -> np.ndarray:
-    """A frame's depth (metres, 0 or NaN = no reading) as the median of each cell's readings
-    (every second pixel each way), in millimetres (uint16, 0 = under half of them read).
-    Kept with the frame so that "was this place in sight?" is answered without the image."""
-    rows, cols = shape
-    sampled = np.asarray(depth_m, dtype=np.float32)
-    if sampled.shape[0] >= 2 * rows and sampled.shape[1] >= 2 * cols:
-        sampled = sampled[::2, ::2]
-    h, w = sampled.shape
-    if h < rows or w < cols:
-        return np.zeros(shape, dtype=np.uint16)  # too small to say anything
-    ch, cw = h // rows, w // cols
-    blocks = sampled[: ch * rows, : cw * cols].reshape(rows, ch, cols, cw)
-    cells = blocks.transpose(0, 2, 1, 3).reshape(rows, cols, ch * cw)
-    read = np.isfinite(cells) & (cells > 0)
-    ordered = np.sort(np.where(read, cells, np.inf), axis=2)  # readings first
-    count = read.sum(axis=2)
-    median = np.take_along_axis(ordered, (count // 2)[..., None], axis=2)[..., 0]
-    grid = np.where(count * 2 >= ch * cw, np.round(median * 1000.0), 0)
-    return np.clip(grid, 0, 65535).astype(np.uint16)

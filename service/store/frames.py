@@ -13,7 +13,7 @@ from pymongo.database import Database
 from pymongo.errors import DuplicateKeyError
 
 from models.clock import from_ts, ts, utcnow
-from models.frames import FrameDoc, FrameState, FrameSummary, KeyframeDecision
+from models.frames import FrameDoc, FrameState, FrameSummary
 from service.errors import AlreadyExists
 from service.store.util import encode, newest_first
 
@@ -83,7 +83,7 @@ class FrameRepository:
         depth_grid: np.ndarray | None = None,
     ) -> None:
         """Processed, with its summary and (for the changes query) its depth grid
-        (``worker.geometry.depth_grid``)."""
+        (``models.depth_grid``)."""
         update: dict[str, Any] = {
             "state": FrameState.PROCESSED.value,
             "summary": summary.model_dump(),
@@ -99,26 +99,12 @@ class FrameRepository:
         pipeline's ordered stages, ``worker.jobs.frame_order``)."""
         self._col.update_one({"_id": frame_id}, {"$set": {"planes_done": True}})
 
-    def set_keyframe(self, frame_id: str, decision: KeyframeDecision) -> None:
-        """A frame decided to be a keyframe: it goes on through the pipeline."""
-        self._col.update_one({"_id": frame_id}, {"$set": {"keyframe": decision.model_dump()}})
-
-    def mark_skipped(self, frame_id: str, decision: KeyframeDecision) -> None:
-        """A frame near its robot's last keyframe: done, nothing found in it."""
-        update = {
-            "state": FrameState.SKIPPED.value,
-            "keyframe": decision.model_dump(),
-            "processed_at": ts(utcnow()),
-            "error": None,
-        }
-        self._col.update_one({"_id": frame_id}, {"$set": update})
-
     def unfinished_before(
         self, map_id: str, stamp: datetime, frame_id: str, *, past: tuple[str, ...] = ()
     ) -> list[dict[str, Any]]:
         """Id, job id and stamp of the map's queued or processing frames ordered before
         (``stamp``, ``frame_id``), leaving out those that hold any of the stage marks
-        ``past`` (``keyframe``: decided; ``planes_done``). One query per state (the
+        ``past`` (``planes_done``). One query per state (the
         embedded database serves an equality from its single-field index; the
         unfinished frames are few)."""
         mine = (ts(stamp), frame_id)

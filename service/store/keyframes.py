@@ -1,5 +1,5 @@
 """The ``keyframes`` collection: each robot's last keyframe in each map (pose, intrinsics,
-depth grid), what the next frame of that robot is compared with (worker/keyframes.py)."""
+depth grid), what the next frame of that robot is compared with (service/keyframe_rule.py)."""
 
 from __future__ import annotations
 

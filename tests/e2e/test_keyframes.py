@@ -14,12 +14,14 @@ BOX_HERE = {1: (0, 2.2, 1.8, 10.0)}
 
 
 def post(api, shot, frame_id, seconds, **kw):
+    """POST the shot; the 202's answer (state, keyframe decision, job id or null)."""
     r = api.http.post(
         "/v1/frames",
         headers=api.headers("robot"),
         **frame_parts(shot, frame_id, seconds=seconds, **kw),
     )
     assert r.status_code == 202, r.text
+    return r.json()
 
 
 def frame(api, frame_id):
@@ -34,13 +36,20 @@ def world():
 
 
 def test_a_still_robot_skips_frames_until_the_scene_changes_or_it_moves(api, world):
-    post(api, render(world, BOX_HERE, eye=EYE, seed=0), "k0", 0)
-    post(api, render(world, BOX_HERE, eye=EYE, seed=1), "k1", 1)  # the same, other noise
+    first = post(api, render(world, BOX_HERE, eye=EYE, seed=0), "k0", 0)
+    same = post(api, render(world, BOX_HERE, eye=EYE, seed=1), "k1", 1)  # the same, other noise
     post(api, render(world, {}, eye=EYE, seed=2), "k2", 2)  # the box was taken away
     post(api, render(world, {}, eye=EYE, seed=3), "k3", 3)
     post(api, render(world, {}, eye=(3.5, 2.8, 1.45), seed=4), "k4", 4)  # 10 cm further
     post(api, render(world, BOX_HERE, eye=EYE, seed=5), "other", 5, robot_id="r2")
-    assert process_all(api) == 6
+    # decided at ingest: a skipped frame is answered so and queues no job
+    assert (first["state"], first["keyframe"]["reason"]) == ("queued", "first") and first["job_id"]
+    assert (same["state"], same["job_id"], same["keyframe"]["near_frame_id"]) == (
+        "skipped",
+        None,
+        "k0",
+    )
+    assert process_all(api) == 4
     got = {fid: frame(api, fid) for fid in ("k0", "k1", "k2", "k3", "k4", "other")}
     states = {fid: (f["state"], f["keyframe"]["reason"]) for fid, f in got.items()}
     assert states == {

@@ -5,12 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from models.depth_grid import DEPTH_GRID_SHAPE, depth_grid
 from worker.cloud import bounding_box, frame_cloud
 from worker.geometry import (
-    DEPTH_GRID_SHAPE,
     backproject,
     column_bounds,
-    depth_grid,
     dot3,
     finite3,
     matrix_to_quaternion,

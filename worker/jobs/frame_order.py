@@ -1,13 +1,13 @@
 """The ordered stages of ``process_frame``: a map's frames pass them in (stamp, id) order.
 
-Three stages read state that earlier frames write: the keyframe test reads the robot's
-last keyframe, the plane update the map's planes, association the instance graph. Run in
-any other order they give another world model (issue 23: with two workers about one demo
-run in six numbered its classes differently), so a frame waits at each until every
-earlier frame of its map has passed it or is finished; the rest (decoding, geometry,
-plane observations, segments, descriptors, stored segments) runs in parallel across
-frames. The result is the one a single worker gives taking the frames in stamp order,
-whatever the number of workers.
+Two stages read state that earlier frames write: the plane update reads the map's planes,
+association the instance graph. Run in any other order they give another world model
+(issue 23: with two workers about one demo run in six numbered its classes differently),
+so a frame waits at each until every earlier frame of its map has passed it or is
+finished; the rest (decoding, geometry, plane observations, segments, descriptors, stored
+segments) runs in parallel across frames. The result is the one a single worker gives
+taking the frames in stamp order, whatever the number of workers. (Which frames are
+keyframes is decided at ingest, ``service.ingest``.)
 
 Waiting holds the job's slot, so it is bounded: when an earlier frame's job is not running
 (queued, or due later after a failure) the job is deferred (given back, the attempt not
@@ -34,17 +34,15 @@ POLL_S = 0.05
 RETRY_AFTER_S = 1.0
 
 #: the stages, by the marks an earlier frame holds once past them (``FrameRepository``)
-KEYFRAME = "keyframe"
 PLANES = "planes"
 GRAPH = "graph"
-_PAST = {KEYFRAME: ("keyframe", "planes_done"), PLANES: ("planes_done",), GRAPH: ()}
+_PAST = {PLANES: ("planes_done",), GRAPH: ()}
 
 
 def wait_turn(ctx: JobContext, frame: FrameDoc, stage: str) -> float:
-    """Return once every earlier frame of ``frame``'s map has passed ``stage`` (KEYFRAME:
-    decided whether it is one; PLANES: its plane update; GRAPH: everything, it is
-    processed) or cannot; raises JobDeferred as the module says. Returns the seconds
-    waited."""
+    """Return once every earlier frame of ``frame``'s map has passed ``stage`` (PLANES: its
+    plane update; GRAPH: everything, it is processed) or cannot; raises JobDeferred as the
+    module says. Returns the seconds waited."""
     start = time.monotonic()
     deadline = start + WAIT_S
     while True:

@@ -19,24 +19,23 @@ import numpy as np
 
 from models.clock import utcnow
 from models.common import Vec3
-from models.frames import FrameDoc, FrameState, FrameSummary, KeyframeDecision
+from models.depth_grid import depth_grid
+from models.frames import FrameDoc, FrameState, FrameSummary
 from models.world import MapSettings
 from service.errors import NotFound
 from service.images import decode_color, decode_depth
 from service.queue.jobs import Job, JobDeferred, PermanentJobError
 from service.queue.registry import JobContext
 from service.store import Store
-from service.store.keyframes import StoredKeyframe
 from service.store.locks import LockTimeout
-from worker import keyframes, priority
+from worker import priority
 from worker.association import HistogramMatcher
 from worker.cloud import bounding_box
 from worker.decisions import AssociationRules, ClassRules
-from worker.geometry import depth_grid, depth_to_metres, pose_matrix
+from worker.geometry import depth_to_metres, pose_matrix
 from worker.jobs import frame_order
 from worker.jobs.associate import Associator, DescriptorCache, FrameClouds, encode_cloud
 from worker.jobs.records import plane_doc, plane_from_doc, segment_doc, segment_id
-from worker.keyframes import KEYFRAME_GRID_SHAPE
 from worker.pipeline import (
     PipelineConfig,
     describe_segment,
@@ -143,53 +142,12 @@ def _wait_turn(ctx: JobContext, frame: FrameDoc, stage: str) -> None:
         raise
 
 
-def keyframe_decision(
-    ctx: JobContext,
-    frame: FrameDoc,
-    depth: np.ndarray,
-    pose: np.ndarray,
-    settings: MapSettings,
-    timer: Timer,
-) -> KeyframeDecision:
-    """Whether ``frame`` is a keyframe (``worker.keyframes``), against its robot's last
-    keyframe in the map once every earlier frame of the map has decided; a keyframe is
-    recorded as the robot's last."""
-    intr = frame.intrinsics
-    with timer.stage("keyframe"):
-        grid = depth_grid(depth_to_metres(depth, frame.depth_scale), KEYFRAME_GRID_SHAPE)
-        here = keyframes.View(
-            frame.id, pose, (intr.fx, intr.fy, intr.cx, intr.cy, intr.width, intr.height), grid
-        )
-    with timer.stage("wait"):
-        _wait_turn(ctx, frame, frame_order.KEYFRAME)
-    with timer.stage("keyframe"):
-        last = ctx.store.keyframes.last(frame.map_id, frame.robot_id)
-        rule = keyframes.KeyframeRule(
-            distance_m=settings.keyframe_distance_m,
-            angle_deg=settings.keyframe_angle_deg,
-            depth_share=settings.keyframe_depth_share,
-        )
-        before = (
-            keyframes.View(last.frame_id, last.pose, last.intrinsics, last.grid) if last else None
-        )
-        d = keyframes.decide(here, before, rule)
-        decision = KeyframeDecision(
-            processed=d.process, reason=d.reason, near_frame_id=d.near, moved_m=d.moved_m,
-            turned_deg=d.turned_deg, depth_changed=d.depth_changed,
-        )  # fmt: skip
-        if d.process:
-            stored = StoredKeyframe(frame.id, frame.stamp, pose, here.intrinsics, grid)
-            ctx.store.keyframes.put(frame.map_id, frame.robot_id, stored)
-            ctx.store.frames.set_keyframe(frame.id, decision)
-    return decision
-
-
 def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
     store = ctx.store
     frame = load_frame(store, str(params["frame_id"]))
     if frame.state == FrameState.PROCESSED and frame.summary is not None:
         return {"frame_id": frame.id, "skipped": "already processed"}
-    if frame.state == FrameState.SKIPPED:
+    if frame.state == FrameState.SKIPPED:  # decided at ingest; no job is queued for one
         return {"frame_id": frame.id, "skipped": "near a keyframe"}
     cpu_start = time.thread_time()
     store.frames.set_state(frame.id, FrameState.PROCESSING)
@@ -203,13 +161,6 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
 
     with timer.stage("decode"):
         depth = decode_depth(load_blob(store, frame.depth_blob))
-    if settings.keyframes == "auto" and frame.keyframe is None:  # else decided before a retry
-        decision = keyframe_decision(ctx, frame, depth, pose, settings, timer)
-        if not decision.processed:
-            store.frames.mark_skipped(frame.id, decision)
-            return {"frame_id": frame.id, "skipped": decision.reason,
-                    "near": decision.near_frame_id, "timings_ms": timer.ms}  # fmt: skip
-    with timer.stage("decode"):
         color, _ = decode_color(load_blob(store, frame.color_blob))
     with timer.stage("geometry"):
         geom = frame_geometry(

@@ -4,9 +4,10 @@ A camera at 30 frames/s sees nearly the same scene in consecutive frames; Mason 
 processes a patrol's views, not a video. A frame is processed when the camera moved or
 turned enough since the robot's last keyframe, or when its depth disagrees with what that
 keyframe predicts for the new pose (something appeared, went or moved while the robot
-stood still); otherwise it is skipped as near that keyframe.
+stood still); otherwise it is skipped as near that keyframe. Decided at ingest
+(``service.ingest``), so that a skipped frame costs no job: pure numpy, no I/O.
 
-The depth test compares reduced-resolution depth grids (``worker.geometry.depth_grid``):
+The depth test compares reduced-resolution depth grids (``models.depth_grid``):
 the keyframe's readings are moved into the new camera and z-buffered; a cell disagrees
 when no prediction in its 3x3 neighbourhood is within four standard deviations of the
 Kinect's axial noise at that range (Nguyen, Izadi & Lovell 2012: 1.2 mm + 1.9 mm (z -

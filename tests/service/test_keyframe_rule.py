@@ -1,4 +1,4 @@
-"""The keyframe rule (worker/keyframes.py) on constructed depth grids: first frame, moved,
+"""The keyframe rule (service/keyframes.py) on constructed depth grids: first frame, moved,
 turned, unchanged, noise only, an object gone while the camera stood still."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from worker import keyframes as kf
+from service import keyframe_rule as kf
 from worker.geometry import pose_matrix
 
 INTR = (100.0, 100.0, 80.0, 60.0, 160, 120)  # one pixel a cell: 120 x 160 grid
