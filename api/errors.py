@@ -16,6 +16,7 @@ from service.errors import (
     ConfigError,
     Conflict,
     DatabaseUnavailable,
+    Gone,
     NotFound,
     PermissionDenied,
     QueueFull,
@@ -31,6 +32,7 @@ DATABASE_RETRY_AFTER_S = 5
 STATUS_BY_ERROR: dict[type[ServiceError], int] = {
     ValidationFailed: 422,
     NotFound: 404,
+    Gone: 410,
     Conflict: 409,
     AlreadyExists: 409,
     PermissionDenied: 403,

@@ -128,6 +128,7 @@ class RequestMetrics:
         self.seconds: defaultdict[tuple[str, str, int], float] = defaultdict(float)
         #: (monotonic time, lines) of the last /metrics answer's database part
         self.database: tuple[float, list[str]] | None = None
+        self.usage: tuple[float, list[str]] | None = None
 
 
 class MetricsMiddleware:

@@ -9,7 +9,9 @@ sending the view at ``--fps``, then goes on to the next view. Simplification: it
 between views (no poses interpolated, so no frames rendered on the way), and the frames
 of one stay are one rendering sent again (the same sensor noise), so each stay gives one
 keyframe and the rest is skipped. The views are rendered once and kept on disk
-(``--cache``) so that rendering does not limit the stream."""
+(``--cache``) so that rendering does not limit the stream. The service keeps skipped
+frames' images ``--skipped-ttl`` seconds (30; its default is an hour) so that the growth
+over the stream's last minute is the growth after the TTL."""
 
 from __future__ import annotations
 
@@ -23,10 +25,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import pymongo
+
 from api.client import ApiError, Client
 from bench.discovery import score_map
 from bench.runner import RunningService, running_service
 from models.clock import from_ts
+from service.embedded import discover
+from service.store.usage import collection_bytes
 from sim.robot import Upload, render_uploads
 from sim.scenario import build_scenario
 from sim.world import load_world
@@ -58,7 +64,13 @@ def rendered_views(world_name: str, views: int, cache: Path) -> list[Upload]:
 
 
 def disk_bytes(data_dir: Path) -> int:
+    """Bytes of the service's data dir (the embedded database's files)."""
     return sum(p.stat().st_size for p in data_dir.rglob("*") if p.is_file())
+
+
+def stored_bytes(db: Any) -> int:
+    """Data bytes of every collection (what the database holds, freed space not counted)."""
+    return sum(u["bytes"] for u in collection_bytes(db).values())
 
 
 def stream(
@@ -112,15 +124,19 @@ def stream(
                     sent.append(Sent(str(meta["frame_id"]), view))
 
     depth: list[tuple[float, int]] = []
-    disk: list[tuple[float, int]] = []
+    disk: list[tuple[float, int, int]] = []  # (t, data dir bytes, stored bytes)
     done = threading.Event()
+    uri = discover(service.data_dir)
+    assert uri is not None
 
     def monitor() -> None:
+        db: Any = pymongo.MongoClient(uri)["objectworld"]
         with Client(service.url, service.admin_key) as admin:
             while not done.wait(1.0):
                 counts = admin.job_counts()
-                depth.append((time.monotonic() - start, counts.get("queued", 0)))
-                disk.append((time.monotonic() - start, disk_bytes(service.data_dir)))
+                t = time.monotonic() - start
+                depth.append((t, counts.get("queued", 0)))
+                disk.append((t, disk_bytes(service.data_dir), stored_bytes(db)))
 
     watcher = threading.Thread(target=monitor, daemon=True)
     watcher.start()
@@ -152,13 +168,24 @@ def _pct(values: list[float], q: float) -> float:
 
 
 def run(
-    world_name: str, *, fps: float, seconds: float, dwell_s: float, workers: int, cache: Path
+    world_name: str,
+    *,
+    fps: float,
+    seconds: float,
+    dwell_s: float,
+    workers: int,
+    cache: Path,
+    skipped_ttl_s: float,
 ) -> dict[str, Any]:
     world = load_world(world_name)
     views = min(int(seconds / dwell_s) + 1, 10**6)
     uploads = rendered_views(world_name, views, cache)
     scenario = build_scenario(world)
-    with running_service(workers=workers) as service:
+    retention = {
+        "OBJECTWORLD_SKIPPED_IMAGES_TTL_S": str(skipped_ttl_s),
+        "OBJECTWORLD_COMPACT_INTERVAL_S": str(max(min(skipped_ttl_s / 3, 300.0), 5.0)),
+    }
+    with running_service(workers=workers, extra_env=retention) as service:
         disk_start = disk_bytes(service.data_dir)
         got = stream(service, uploads, map_id=world.name, fps=fps, seconds=seconds, dwell_s=dwell_s)
         with Client(service.url, service.admin_key) as admin:
@@ -178,8 +205,9 @@ def run(
     ]
     depth = got["depth"]
     last_minute = [q for t, q in depth if t >= got["streamed_s"] - 60 and t <= got["streamed_s"]]
-    disk = got["disk"]
-    minutes = (disk[-1][0] - disk[0][0]) / 60 if len(disk) > 1 else 0.0
+    disk = [d for d in got["disk"] if d[0] <= got["streamed_s"]]
+    late = [d for d in disk if d[0] >= got["streamed_s"] - 60]  # the stream's last minute
+    minutes = (late[-1][0] - late[0][0]) / 60 if len(late) > 1 else 0.0
     states: dict[str, int] = {}
     for f in frames.values():
         states[f.state.value] = states.get(f.state.value, 0) + 1
@@ -205,7 +233,11 @@ def run(
         "lag_keyframe_p50_s": _pct(lag, 0.5),
         "lag_keyframe_p95_s": _pct(lag, 0.95),
         "lag_any_p95_s": _pct(decided, 0.95),
-        "disk_mb_per_min": (disk[-1][1] - disk[0][1]) / 1e6 / minutes if minutes else 0.0,
+        "skipped_ttl_s": skipped_ttl_s,
+        "disk_mb_per_min_last_60s": (late[-1][1] - late[0][1]) / 1e6 / minutes if minutes else 0.0,
+        "stored_mb_per_min_last_60s": (
+            (late[-1][2] - late[0][2]) / 1e6 / minutes if minutes else 0.0
+        ),
         "disk_mb_total": (disk[-1][1] - disk_start) / 1e6 if disk else 0.0,
         "scores": {
             "segmentation": scores["segmentation"],
@@ -242,8 +274,9 @@ def format_report(r: dict[str, Any], base: dict[str, Any] | None) -> str:
         f"frames by state                         {r['states']}",
         f"lag POST -> processed, keyframes        p50 {r['lag_keyframe_p50_s']:.2f} s, "
         f"p95 {r['lag_keyframe_p95_s']:.2f} s (any frame decided: p95 {r['lag_any_p95_s']:.2f} s)",
-        f"stored bytes                            {r['disk_mb_per_min']:.1f} MB/min "
-        f"({r['disk_mb_total']:.0f} MB in all)",
+        f"growth over the stream's last 60 s       {r['stored_mb_per_min_last_60s']:.1f} MB/min "
+        f"stored, {r['disk_mb_per_min_last_60s']:.1f} MB/min on disk ({r['disk_mb_total']:.0f} MB "
+        f"in all; skipped frames' images kept {r['skipped_ttl_s']:g} s)",
     ]
     rows = [("stream (keyframes)", r["scores"])] + ([("each view once", base)] if base else [])
     lines.append(f"{'':24s} seg P / R      classwise  intra  inter  instances  classes")
@@ -266,12 +299,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seconds", type=float, default=120.0)
     parser.add_argument("--dwell", type=float, default=3.0, help="seconds at each view (3)")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument(
+        "--skipped-ttl", type=float, default=30.0,
+        help="seconds the service keeps a skipped frame's images (30; the service's default "
+        "is an hour, longer than a benchmark)",
+    )  # fmt: skip
     parser.add_argument("--cache", type=Path, default=CACHE, help=f"renders kept here ({CACHE})")
     parser.add_argument("--no-baseline", action="store_true", help="skip each-view-once run")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     r = run(args.world, fps=args.fps, seconds=args.seconds, dwell_s=args.dwell,
-            workers=args.workers, cache=args.cache)  # fmt: skip
+            workers=args.workers, cache=args.cache, skipped_ttl_s=args.skipped_ttl)  # fmt: skip
     base = None if args.no_baseline else baseline(args.world, r["views"], args.workers)
     if args.json:
         print(json.dumps({**r, "baseline": base}, indent=2, default=str))

@@ -117,6 +117,8 @@ def cmd_db(args: argparse.Namespace, settings: Settings) -> int:
 
     from service.embedded import EmbeddedMongo
 
+    if args.action == "usage":
+        return _db_usage(settings)
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -125,6 +127,22 @@ def cmd_db(args: argparse.Namespace, settings: Settings) -> int:
         while not stop.wait(0.5):
             if server.process is None or server.process.poll() is not None:
                 return 1
+    return 0
+
+
+def _db_usage(settings: Settings) -> int:
+    """Bytes per collection of the service's database (GridFS: fs.files + fs.chunks)."""
+    from service.db import open_database
+    from service.store.usage import collection_bytes
+
+    with open_database(settings, appname="objectworld-db-usage") as conn:
+        usage = collection_bytes(conn.db)
+    print(f"{'collection':24s} {'documents':>10s} {'MB':>10s} {'stored MB':>10s} {'index MB':>9s}")
+    for name, u in usage.items():
+        print(f"{name:24s} {u['documents']:10d} {u['bytes'] / 1e6:10.1f} "
+              f"{u['storage_bytes'] / 1e6:10.1f} {u['index_bytes'] / 1e6:9.1f}")  # fmt: skip
+    total = sum(u["bytes"] for u in usage.values())
+    print(f"{'total':24s} {'':10s} {total / 1e6:10.1f}")
     return 0
 
 
@@ -255,7 +273,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p = add("migrate", cmd_migrate, "apply pending migrations")
     p.add_argument("--status", action="store_true", help="list migrations and their state")
-    p = add("db", cmd_db, "run only the embedded database in the foreground")
+    p = add("db", cmd_db, "run only the embedded database in the foreground; or: db usage")
+    p.add_argument("action", nargs="?", choices=["serve", "usage"], default="serve",
+                   help="serve (default): run it; usage: bytes per collection")  # fmt: skip
     p.add_argument("--db-port", type=int, default=27017)
     p = add("keys", cmd_keys, "manage API keys (talks to the database directly)")
     keys_sub = p.add_subparsers(dest="keys_command", required=True)

@@ -397,7 +397,9 @@ def cmd_scheduler(args: argparse.Namespace, settings: Settings) -> int:
             return 2
         jobs = JobManager(conn.db, lease_s=settings.job_lease_s,
                           default_max_attempts=settings.job_max_attempts)  # fmt: skip
-        Scheduler(Store(conn.db), jobs).run(stop)
+        Scheduler(
+            Store(conn.db), jobs, compact_interval_s=settings.compact_interval_s
+        ).run(stop)
     return 0
 
 

@@ -144,6 +144,8 @@ class FramePublic(BaseModel):
     summary: FrameSummary | None = None
     #: null: not decided yet, or the map processes every frame (``keyframes: all``)
     keyframe: KeyframeDecision | None = None
+    #: when its raw images were dropped (a skipped frame, after the TTL); null: kept
+    images_dropped_at: datetime | None = None
 
 
 class FrameDoc(BaseModel):
@@ -171,6 +173,8 @@ class FrameDoc(BaseModel):
     error: str | None = None
     summary: FrameSummary | None = None
     keyframe: KeyframeDecision | None = None
+    images_until: datetime | None = None  # a skipped frame's images are dropped after this
+    images_dropped_at: datetime | None = None
     icp_cloud_blob: str | None = None  # downsampled map-frame cloud for ICP against it
 
     def to_mongo(self) -> dict[str, Any]:
@@ -178,6 +182,8 @@ class FrameDoc(BaseModel):
 
     def to_public(self) -> FramePublic:
         data = self.model_dump(
-            exclude={"id", "color_blob", "depth_blob", "content_hash", "icp_cloud_blob"}
+            exclude={
+                "id", "color_blob", "depth_blob", "content_hash", "icp_cloud_blob", "images_until"
+            }
         )
         return FramePublic(frame_id=self.id, **data)

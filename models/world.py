@@ -172,13 +172,17 @@ class MapSettings(StrictModel):
         default="auto",
         description=(
             "auto: a frame is processed when its robot moved keyframe_distance_m or turned "
-            "keyframe_angle_deg since its last processed frame in this map, or when its "
+            "keyframe_angle_deg since its last processed frame in this map, or "
+            "keyframe_interval_s passed, or when its "
             "depth disagrees with what that frame predicts; else it is skipped "
             "(service/keyframe_rule.py); all: every frame is processed"
         ),
     )
     keyframe_distance_m: Annotated[float, Field(ge=0, le=100.0)] = 0.05
     keyframe_angle_deg: Annotated[float, Field(ge=0, le=180.0)] = 5.0
+    keyframe_interval_s: Annotated[float, Field(ge=0, le=86400.0)] = Field(
+        default=10.0, description="a frame this long after its robot's last keyframe is one"
+    )
     keyframe_depth_share: Annotated[float, Field(ge=0, le=1.0)] = Field(
         default=0.001,
         description=(

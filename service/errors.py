@@ -33,6 +33,12 @@ class NotFound(ServiceError):
     code = "not_found"
 
 
+class Gone(ServiceError):
+    """The resource existed but was dropped by the retention policy."""
+
+    code = "gone"
+
+
 class Conflict(ServiceError):
     """The request conflicts with what is stored (e.g. same frame_id, other content)."""
 

@@ -34,6 +34,7 @@ from service.keyframe_rule import KEYFRAME_GRID_SHAPE
 from service.queue.manager import JobManager
 from service.settings import Settings
 from service.store import Store
+from service.store.frames import SKIPPED_COUNTER
 from service.store.keyframes import StoredKeyframe
 from service.store.keys import ApiKeyDoc
 
@@ -123,10 +124,15 @@ class IngestService:
         frame_id = meta.frame_id or new_id("f")
         decision = self._keyframe(frame_id, meta, depth_img)  # checks the queue for a keyframe
         skipped = decision is not None and not decision.processed
-        color_blob = self.store.blobs.put(
-            color, content_type=f"image/{color_fmt}", sha256=color_info.sha256
-        )
-        depth_blob = self.store.blobs.put(depth, content_type="image/png", sha256=depth_info.sha256)
+        keep = not skipped or self.settings.skipped_images_ttl_s > 0  # 0: never written
+        color_blob = depth_blob = ""
+        if keep:
+            color_blob = self.store.blobs.put(
+                color, content_type=f"image/{color_fmt}", sha256=color_info.sha256
+            )
+            depth_blob = self.store.blobs.put(
+                depth, content_type="image/png", sha256=depth_info.sha256
+            )
         doc = FrameDoc(
             _id=frame_id,
             robot_id=meta.robot_id,
@@ -146,16 +152,25 @@ class IngestService:
             state=FrameState.SKIPPED if skipped else FrameState.QUEUED,
             processed_at=utcnow() if skipped else None,
             keyframe=decision,
+            images_until=(
+                utcnow() + timedelta(seconds=self.settings.skipped_images_ttl_s)
+                if skipped and keep
+                else None
+            ),
+            images_dropped_at=None if keep else utcnow(),
         )
         try:
             self.store.frames.insert(doc)
         except AlreadyExists:  # a concurrent request with the same frame_id won the insert
-            self.store.blobs.delete(color_blob)
-            self.store.blobs.delete(depth_blob)
+            for blob in (color_blob, depth_blob):
+                if blob:
+                    self.store.blobs.delete(blob)
             existing = self.store.frames.get(frame_id)
             assert existing is not None
             return self._repeat(existing, digest)
-        if not skipped:
+        if skipped:
+            self.store.counters.next(SKIPPED_COUNTER)
+        else:
             self._enqueue(doc)
         self._touch(meta.robot_id, meta.map_id)
         with self._lock:
@@ -170,9 +185,10 @@ class IngestService:
         self, frame_id: str, meta: FrameMeta, depth: np.ndarray
     ) -> KeyframeDecision | None:
         """Whether the frame is a keyframe of its robot in its map (``service.keyframe_rule``;
-        None: the map processes every frame, and only the queue is checked). One robot's
-        frames decide one at a time, in the order they arrive; a keyframe is recorded as
-        the robot's last once the queue has room for it (a 429 records nothing)."""
+        None: the map processes every frame, and only the queue is checked), against the
+        robot's keyframe before it in time. One robot's frames decide one at a time, as
+        they arrive; a keyframe is recorded once the queue has room for it (a 429 records
+        nothing)."""
         settings = self._map_settings(meta.map_id)
         if settings.keyframes != "auto":
             self._check_queue()
@@ -183,18 +199,25 @@ class IngestService:
         )
         pose = pose_matrix(meta.pose.position.as_tuple(), meta.pose.orientation.as_tuple())
         here = keyframe_rule.View(
-            frame_id, pose, (intr.fx, intr.fy, intr.cx, intr.cy, intr.width, intr.height), grid
+            frame_id,
+            pose,
+            (intr.fx, intr.fy, intr.cx, intr.cy, intr.width, intr.height),
+            grid,
+            meta.stamp.timestamp(),
         )
         rule = keyframe_rule.KeyframeRule(
             distance_m=settings.keyframe_distance_m,
             angle_deg=settings.keyframe_angle_deg,
+            interval_s=settings.keyframe_interval_s,
             depth_share=settings.keyframe_depth_share,
         )
         with self._robot_lock(meta.robot_id, meta.map_id):
-            last = self.store.keyframes.last(meta.map_id, meta.robot_id)
+            last = self.store.keyframes.last(meta.map_id, meta.robot_id, meta.stamp)
             before = None
             if last is not None:
-                before = keyframe_rule.View(last.frame_id, last.pose, last.intrinsics, last.grid)
+                before = keyframe_rule.View(
+                    last.frame_id, last.pose, last.intrinsics, last.grid, last.stamp.timestamp()
+                )
             d = keyframe_rule.decide(here, before, rule)
             if d.process:
                 self._check_queue()

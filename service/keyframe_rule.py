@@ -37,6 +37,9 @@ class KeyframeRule:
 
     distance_m: float = 0.05
     angle_deg: float = 5.0
+    #: a frame this long after the keyframe is one whatever it sees: a parked robot's view
+    #: stays current (a place seen empty again is evidence for the changes query)
+    interval_s: float = 10.0
     #: share of compared cells that may disagree: fewer than a 10 cm object at 2 m leaves
     #: (29 pixels, 7 cells across through a 585-pixel lens; 5 x 5 = 25 of the 19,200
     #: cells once the neighbourhood test takes a cell off each side)
@@ -44,18 +47,21 @@ class KeyframeRule:
 
 @dataclass(frozen=True)
 class View:
-    """A frame as the test needs it: camera pose (map <- camera), intrinsics, depth grid."""
+    """A frame as the test needs it: camera pose (map <- camera), intrinsics, depth grid,
+    stamp (seconds)."""
 
     frame_id: str
     pose: np.ndarray  # 4x4
     intrinsics: tuple[float, float, float, float, int, int]  # fx, fy, cx, cy, width, height
     grid: np.ndarray  # uint16 mm, 0 = no reading
+    stamp: float = 0.0
 
 
 @dataclass(frozen=True)
 class Decision:
     process: bool
-    reason: str  # first | moved | turned | depth changed | too little overlap | near keyframe
+    reason: str  # first | moved | turned | interval | depth changed | too little overlap
+    # | near keyframe
     near: str | None = None  # the keyframe compared with
     moved_m: float | None = None
     turned_deg: float | None = None
@@ -135,6 +141,8 @@ def decide(frame: View, keyframe: View | None, rule: KeyframeRule) -> Decision:
         return found
     if turned >= rule.angle_deg:
         return replace(found, reason="turned")
+    if abs(frame.stamp - keyframe.stamp) >= rule.interval_s:
+        return replace(found, reason="interval")
     share, overlap = disagreement(frame.grid, predict(keyframe, frame.pose, frame.grid.shape))
     found = replace(found, depth_changed=round(share, 5))
     if overlap < MIN_OVERLAP:

@@ -16,6 +16,7 @@ import time
 from collections.abc import Callable
 
 from models.clock import new_id
+from models.jobs import JobKind
 from service.batch import start_scheduled
 from service.cron import CronError, next_run
 from service.errors import ServiceError
@@ -38,11 +39,13 @@ class Scheduler:
         owner: str | None = None,
         lease_s: float = LEASE_S,
         clock: Callable[[], float] = time.time,
+        compact_interval_s: float = 0.0,
     ) -> None:
         self.store, self.jobs = store, jobs
         self.owner = owner or new_id("sched")
         self.lease_s = lease_s
         self.clock = clock
+        self.compact_interval_s = compact_interval_s
 
     def tick(self) -> list[str]:
         """Fire every due schedule (if this replica holds the lease); returns job ids."""
@@ -71,6 +74,12 @@ class Scheduler:
             self.store.schedules.record_job(sid, job_id)
             log.info("schedule %s fired job %s (%s)", sid, job_id, doc["kind"])
             fired.append(job_id)
+        if self.compact_interval_s > 0:  # retention: one job a slot (the id makes it so)
+            slot = int(now // self.compact_interval_s)
+            job_id = f"compact-{slot}"
+            if not self.jobs.existing_ids([job_id]):
+                self.jobs.enqueue(JobKind.COMPACT.value, {}, job_id=job_id, priority=-1)
+                fired.append(job_id)
         return fired
 
     def run(self, stop: threading.Event, poll_s: float = POLL_S) -> None:

@@ -61,6 +61,12 @@ class Settings(BaseSettings):
     job_lease_s: float = Field(default=30.0, gt=0)
     heartbeat_interval_s: float = Field(default=10.0, gt=0)
     job_max_attempts: int = Field(default=5, ge=1)
+    #: the raw images of a frame skipped near a keyframe are dropped this long after it
+    #: arrived (the ``compact`` job); its meta, pose and keyframe decision stay; 0: they
+    #: are never written
+    skipped_images_ttl_s: float = Field(default=3600.0, ge=0)
+    #: how often the scheduler queues the ``compact`` job (0: never)
+    compact_interval_s: float = Field(default=300.0, ge=0)
     retry_base_delay_s: float = Field(default=2.0, ge=0)
     retry_max_delay_s: float = Field(default=300.0, ge=0)
     poll_interval_s: float = Field(default=0.2, gt=0)

@@ -18,7 +18,7 @@ from models.frames import FrameAccepted, FramePublic, FrameState
 from models.keys import Role
 from models.world import SegmentPublic
 from service import frame_jobs
-from service.errors import NotFound, ValidationFailed
+from service.errors import Gone, NotFound, ValidationFailed
 
 router = APIRouter(prefix="/v1/frames", tags=["frames"])
 
@@ -56,7 +56,7 @@ _MULTIPART_BODY: dict[str, Any] = {
 }
 
 _ERRORS: dict[int | str, dict[str, Any]] = {
-    s: {"model": ErrorResponse} for s in (401, 403, 404, 409, 413, 415, 422, 429)
+    s: {"model": ErrorResponse} for s in (401, 403, 404, 409, 410, 413, 415, 422, 429)
 }
 
 
@@ -137,6 +137,17 @@ def _frame(store: Any, frame_id: str) -> Any:
     return doc
 
 
+def _kept_images(store: Any, frame_id: str) -> Any:
+    doc = _frame(store, frame_id)
+    if doc.images_dropped_at is not None:
+        raise Gone(
+            f"the images of frame {frame_id} were dropped at {doc.images_dropped_at.isoformat()} "
+            "(skipped near a keyframe; OBJECTWORLD_SKIPPED_IMAGES_TTL_S)",
+            field="frame_id",
+        )
+    return doc
+
+
 @router.post("/{frame_id}/reprocess", response_model=FramePublic, responses=_ERRORS)
 def reprocess_frame(frame_id: str, store: StoreDep, jobs: JobsDep, _: Operator) -> FramePublic:
     """Queue a cancelled or failed frame's processing again (409 for other states)."""
@@ -161,8 +172,9 @@ def get_frame(frame_id: str, store: StoreDep, key: RobotOrOperator) -> FramePubl
     response_class=Response,
 )
 def get_color(frame_id: str, store: StoreDep, _: Operator) -> Response:
-    """The colour image exactly as it was posted."""
-    doc = _frame(store, frame_id)
+    """The colour image exactly as it was posted (410 once dropped: a skipped frame's, after
+    its TTL)."""
+    doc = _kept_images(store, frame_id)
     return Response(store.blobs.get(doc.color_blob), media_type=f"image/{doc.color.format}")
 
 
@@ -172,8 +184,8 @@ def get_color(frame_id: str, store: StoreDep, _: Operator) -> Response:
     response_class=Response,
 )
 def get_depth(frame_id: str, store: StoreDep, _: Operator) -> Response:
-    """The 16-bit depth PNG exactly as it was posted."""
-    doc = _frame(store, frame_id)
+    """The 16-bit depth PNG exactly as it was posted (410 once dropped)."""
+    doc = _kept_images(store, frame_id)
     return Response(store.blobs.get(doc.depth_blob), media_type="image/png")
 
 

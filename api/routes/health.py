@@ -14,7 +14,9 @@ from pymongo.errors import PyMongoError
 
 from api.deps import AppContext, ContextDep
 from api.errors import ApiError
+from service.store.frames import SKIPPED_COUNTER
 from service.store.stats import StatsRepository
+from service.store.usage import collection_bytes
 
 router = APIRouter(tags=["operations"])
 
@@ -22,6 +24,8 @@ router = APIRouter(tags=["operations"])
 WORKER_ALIVE_S = 60.0
 #: /metrics reads the database at most this often
 METRICS_CACHE_S = 5.0
+#: bytes per collection change slowly and cost a command each: read once a minute
+USAGE_CACHE_S = 60.0
 #: /readyz answers within about this long, 503 when the database has not answered
 READY_TIMEOUT_S = 0.8
 
@@ -83,7 +87,8 @@ def _database_lines(ctx: AppContext) -> list[str]:
         "# HELP objectworld_frames Frames stored, by processing state.",
         "# TYPE objectworld_frames gauge",
     ]
-    for state, n in sorted(ctx.store.frames.count_by_state().items()):
+    skipped = ctx.store.counters.current(SKIPPED_COUNTER)
+    for state, n in sorted(ctx.store.frames.count_by_state(skipped=skipped).items()):
         lines.append(f'objectworld_frames{{state="{state}"}} {n}')
     lines += ["# HELP objectworld_jobs Jobs by state.", "# TYPE objectworld_jobs gauge"]
     for state, n in sorted(ctx.jobs.count_by_state().items()):
@@ -112,6 +117,22 @@ def _database_lines(ctx: AppContext) -> list[str]:
     return lines
 
 
+def _usage_lines(ctx: AppContext) -> list[str]:
+    """Bytes per collection (GridFS: ``fs.files``, ``fs.chunks``), once every USAGE_CACHE_S."""
+    now = time.monotonic()
+    cached = ctx.metrics.usage
+    if cached is not None and now - cached[0] < USAGE_CACHE_S:
+        return cached[1]
+    lines = [
+        "# HELP objectworld_collection_bytes Data bytes per collection (GridFS: fs.*).",
+        "# TYPE objectworld_collection_bytes gauge",
+    ]
+    for name, u in collection_bytes(ctx.store.db).items():
+        lines.append(f'objectworld_collection_bytes{{collection="{name}"}} {u["bytes"]}')
+    ctx.metrics.usage = (now, lines)
+    return lines
+
+
 @router.get("/metrics", response_class=PlainTextResponse, responses={401: {}})
 def metrics(
     ctx: ContextDep, authorization: Annotated[str | None, Header()] = None
@@ -124,6 +145,7 @@ def metrics(
         "# TYPE objectworld_frames_received_total counter",
         f"objectworld_frames_received_total {ctx.ingest.accepted_total}",
         *_database_lines(ctx),
+        *_usage_lines(ctx),
     ]
     lines += [
         "# HELP objectworld_http_requests_total HTTP requests served by this process.",

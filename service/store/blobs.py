@@ -76,6 +76,15 @@ class BlobStore:
         else:
             self._col.delete_one({"_id": blob_id})
 
+    def delete_many(self, blob_ids: list[str]) -> None:
+        """Delete these blobs (unknown ids are no error): the inline ones in one command."""
+        inline = [b for b in blob_ids if b and not b.startswith("g_")]
+        if inline:
+            self._col.delete_many({"_id": {"$in": inline}})
+        for blob_id in blob_ids:
+            if blob_id.startswith("g_"):
+                self.delete(blob_id)
+
     def count(self) -> int:
         """Number of inline blobs (GridFS files cannot be counted on nx-27017)."""
         return self._col.count_documents({})

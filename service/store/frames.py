@@ -17,6 +17,10 @@ from models.frames import FrameDoc, FrameState, FrameSummary
 from service.errors import AlreadyExists
 from service.store.util import encode, newest_first
 
+#: the counter (``counters``) of frames skipped near a keyframe, kept by ingest: they are too
+#: many to count by their state on the embedded database
+SKIPPED_COUNTER = "frames_skipped"
+
 #: a frame's view as ``views`` yields it: pose, intrinsics, stamp, map, state, depth grid
 View = dict[str, Any]
 
@@ -117,6 +121,17 @@ class FrameRepository:
                     found.append(d)
         return sorted(found, key=lambda d: (d["stamp"], d["_id"]))
 
+    def images_due(self, now: datetime, *, limit: int = 500) -> list[FrameDoc]:
+        """Frames whose raw images are due to be dropped (``images_until`` passed)."""
+        cursor = self._col.find({"images_until": {"$lte": ts(now)}}).limit(limit)
+        return [FrameDoc.model_validate(raw) for raw in cursor]
+
+    def mark_images_dropped(self, frame_ids: list[str], at: datetime) -> None:
+        self._col.update_many(
+            {"_id": {"$in": frame_ids}},
+            {"$set": {"images_dropped_at": ts(at)}, "$unset": {"images_until": ""}},
+        )
+
     def set_icp_cloud(self, frame_id: str, blob_id: str) -> None:
         self._col.update_one({"_id": frame_id}, {"$set": {"icp_cloud_blob": blob_id}})
 
@@ -200,14 +215,16 @@ class FrameRepository:
     def count(self, **query: Any) -> int:
         return self._col.count_documents(query)
 
-    def count_by_state(self) -> dict[str, int]:
-        """Frames per state (without ``count_documents``, which scans on nx-27017);
-        ``processed`` is the rest of the estimated total."""
+    def count_by_state(self, *, skipped: int = 0) -> dict[str, int]:
+        """Frames per state (without ``count_documents``, which scans on nx-27017):
+        ``skipped`` is given (SKIPPED_COUNTER), ``processed`` is the rest of the estimated
+        total."""
         counts = {
             s.value: len(list(self._col.find({"state": s.value}, {"_id": 1})))
             for s in FrameState
-            if s != FrameState.PROCESSED
+            if s not in (FrameState.PROCESSED, FrameState.SKIPPED)
         }
+        counts[FrameState.SKIPPED.value] = skipped
         rest = self._col.estimated_document_count() - sum(counts.values())
         counts[FrameState.PROCESSED.value] = max(rest, 0)
         return {k: v for k, v in counts.items() if v}

@@ -1,5 +1,8 @@
-"""The ``keyframes`` collection: each robot's last keyframe in each map (pose, intrinsics,
-depth grid), what the next frame of that robot is compared with (service/keyframe_rule.py)."""
+"""The ``keyframes`` collection: each robot's most recent keyframes in each map (pose,
+intrinsics, depth grid), what its next frames are compared with (service/keyframe_rule.py).
+
+A few are kept, not one, so that a frame that arrives after a later one (a robot posting
+from several threads) is compared with the keyframe before it in time, not after."""
 
 from __future__ import annotations
 
@@ -13,6 +16,9 @@ from pymongo.errors import DuplicateKeyError
 
 from models.clock import from_ts, ts
 from service.store.frames import decode_depth_grid, encode_depth_grid
+
+#: keyframes kept per robot and map
+KEPT = 4
 
 
 @dataclass(frozen=True)
@@ -28,47 +34,58 @@ def _key(map_id: str, robot_id: str) -> str:
     return f"{map_id}\n{robot_id}"  # neither id may hold a newline (ClientId)
 
 
+def _encode(k: StoredKeyframe) -> dict[str, Any]:
+    return {
+        "frame_id": k.frame_id,
+        "stamp": ts(k.stamp),
+        "pose": [float(v) for v in np.asarray(k.pose).reshape(-1)],
+        "intrinsics": list(k.intrinsics),
+        "grid": encode_depth_grid(k.grid),
+    }
+
+
+def _decode(doc: dict[str, Any]) -> StoredKeyframe:
+    fx, fy, cx, cy, width, height = doc["intrinsics"]
+    grid = decode_depth_grid(doc["grid"])
+    assert grid is not None
+    return StoredKeyframe(
+        frame_id=doc["frame_id"],
+        stamp=from_ts(doc["stamp"]),
+        pose=np.asarray(doc["pose"], dtype=np.float64).reshape(4, 4),
+        intrinsics=(float(fx), float(fy), float(cx), float(cy), int(width), int(height)),
+        grid=grid,
+    )
+
+
 class KeyframeRepository:
     def __init__(self, db: Database[dict[str, Any]]) -> None:
         self._col = db["keyframes"]
 
-    def last(self, map_id: str, robot_id: str) -> StoredKeyframe | None:
-        doc = self._col.find_one({"_id": _key(map_id, robot_id)})
-        if doc is None:
-            return None
-        fx, fy, cx, cy, width, height = doc["intrinsics"]
-        grid = decode_depth_grid(doc["grid"])
-        assert grid is not None
-        return StoredKeyframe(
-            frame_id=doc["frame_id"],
-            stamp=from_ts(doc["stamp"]),
-            pose=np.asarray(doc["pose"], dtype=np.float64).reshape(4, 4),
-            intrinsics=(float(fx), float(fy), float(cx), float(cy), int(width), int(height)),
-            grid=grid,
-        )
+    def _recent(self, key: str) -> list[dict[str, Any]] | None:
+        doc = self._col.find_one({"_id": key})
+        return None if doc is None else list(doc.get("recent") or [])
 
-    def put(self, map_id: str, robot_id: str, keyframe: StoredKeyframe) -> bool:
-        """Record ``keyframe`` as the robot's last unless a later one (by stamp, then frame
-        id) is recorded already; True if it was recorded."""
+    def last(self, map_id: str, robot_id: str, before: datetime) -> StoredKeyframe | None:
+        """The robot's latest keyframe at or before ``before`` (a frame's stamp), else its
+        earliest kept one; None before its first."""
+        recent = self._recent(_key(map_id, robot_id))
+        if not recent:
+            return None
+        earlier = [d for d in recent if d["stamp"] <= ts(before)]
+        return _decode(earlier[-1] if earlier else recent[0])
+
+    def put(self, map_id: str, robot_id: str, keyframe: StoredKeyframe) -> None:
+        """Add ``keyframe`` to the robot's kept ones (the KEPT latest by stamp). Callers
+        serialise one robot's writes (``IngestService`` holds a lock per robot and map)."""
         key = _key(map_id, robot_id)
-        current = self._col.find_one({"_id": key}, {"stamp": 1, "frame_id": 1})
-        if current and (current["stamp"], current["frame_id"]) > (
-            ts(keyframe.stamp),
-            keyframe.frame_id,
-        ):
-            return False
-        fields = {
-            "frame_id": keyframe.frame_id,
-            "stamp": ts(keyframe.stamp),
-            "pose": [float(v) for v in np.asarray(keyframe.pose).reshape(-1)],
-            "intrinsics": list(keyframe.intrinsics),
-            "grid": encode_depth_grid(keyframe.grid),
-        }
-        if current is None:  # insert, not upsert: nx-27017 0.8.1 drops a filter's _id
+        recent = self._recent(key)
+        if recent is None:  # insert, not upsert: nx-27017 0.8.1 drops a filter's _id
             try:
-                self._col.insert_one({"_id": key, **fields})
-                return True
+                self._col.insert_one({"_id": key, "recent": [_encode(keyframe)]})
+                return
             except DuplicateKeyError:
-                pass  # written meanwhile (the frames of a map decide in turn, but a late one)
-        self._col.update_one({"_id": key}, {"$set": fields})
-        return True
+                recent = self._recent(key) or []
+        kept = [d for d in recent if d["frame_id"] != keyframe.frame_id] + [_encode(keyframe)]
+        kept.sort(key=lambda d: (d["stamp"], d["frame_id"]))
+        # the whole list with $set: nx-27017 0.8.1 stores a sub-document pushed as a string
+        self._col.update_one({"_id": key}, {"$set": {"recent": kept[-KEPT:]}})

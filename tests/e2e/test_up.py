@@ -102,7 +102,7 @@ def test_up_ingest_stop_restart(up):
         frames = admin.list_frames()
         assert len(frames) == 34  # every frame survived the restart
         assert {fr.state.value for fr in frames} == {"processed"}  # and no queued job was lost
-        assert admin.job_counts()["done"] == 34
+        assert len(admin.list_jobs(state="done", kind="process_frame")) == 34
         assert admin.get_frame_color("e1") == f.color_png(seed=1)
     assert up.stop() == 0
 

@@ -87,3 +87,10 @@ def test_prediction_moves_readings_into_the_new_camera():
     shifted = kf.predict(view("k", one), pose(x=-0.1), kf.KEYFRAME_GRID_SHAPE)
     row, col = np.argwhere(shifted > 0)[0]
     assert (row, col) == (60, 85)  # 11 cm right at 2 m: 5.5 pixels, u = 85.5
+
+
+def test_a_still_view_long_after_its_keyframe_is_one_again():
+    key = kf.View("k", pose(), INTR, wall(), 100.0)
+    soon = kf.decide(kf.View("b", pose(), INTR, wall(), 109.0), key, RULE)
+    later = kf.decide(kf.View("c", pose(), INTR, wall(), 110.0), key, RULE)
+    assert (soon.process, later.process, later.reason) == (False, True, "interval")

@@ -8,6 +8,7 @@ from datetime import UTC, datetime
 
 import pytest
 
+from migrations.runner import apply_all
 from service.cron import Cron, CronError, next_run
 from service.queue.manager import JobManager
 from service.scheduler import Scheduler
@@ -84,6 +85,26 @@ def test_two_schedulers_fire_each_slot_once(wire_db):
     assert len(jobs) == 6
     assert len(list(wire_db["clusterings"].find({}))) == 6  # each firing made one version
     assert store.schedules.get(sid)["runs"] == 6
+
+
+def test_the_leader_queues_one_compact_job_a_slot(wire_db):
+    """Retention: the ``compact`` job every compact_interval_s, once a slot however many
+    schedulers tick; none when the interval is 0."""
+    apply_all(wire_db)
+    clock = Clock(T0)
+    a = Scheduler(
+        Store(wire_db), JobManager(wire_db), owner="a", clock=clock, compact_interval_s=60
+    )
+    b = Scheduler(
+        Store(wire_db), JobManager(wire_db), owner="b", clock=clock, compact_interval_s=60
+    )
+    off = Scheduler(Store(wire_db), JobManager(wire_db), owner="a", clock=clock)
+    for _ in range(3):
+        for s in (a, b, a, off):
+            s.tick()
+        clock.t += 60
+    jobs = sorted(d["_id"] for d in wire_db["jobs"].find({"kind": "compact"}))
+    assert jobs == [f"compact-{int(T0 // 60) + i}" for i in range(3)]
 
 
 def test_concurrent_schedulers_that_both_think_they_lead_still_fire_once(wire_db, monkeypatch):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from models.jobs import JobKind
 from service.queue.registry import JobRegistry
-from worker.jobs import activate, process_frame, recluster, sweep
+from worker.jobs import activate, compact, process_frame, recluster, sweep
 
 
 def build_registry() -> JobRegistry:
@@ -13,4 +13,5 @@ def build_registry() -> JobRegistry:
     registry.register(JobKind.RECLUSTER.value, recluster.run, on_dead=recluster.on_dead)
     registry.register(JobKind.ACTIVATE.value, activate.run)
     registry.register(JobKind.SWEEP.value, sweep.run, on_dead=sweep.on_dead)
+    registry.register(JobKind.COMPACT.value, compact.run)
     return registry
