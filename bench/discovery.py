@@ -324,8 +324,8 @@ def _wait(admin: Client, job_ids: list[str], show_progress: bool) -> list[Any]:
 
 
 def _memory(service: RunningService) -> dict[str, float]:
-    out = {"api": max((peak_rss_mb(p) for p in service.child_pids("service api")), default=0.0)}
-    workers = service.child_pids("service worker")
+    out = {"api": max((peak_rss_mb(p) for p in service.child_pids("-m cli api")), default=0.0)}
+    workers = service.child_pids("-m cli worker")
     out["worker_max"] = max((peak_rss_mb(p) for p in workers), default=0.0)
     db = service.child_pids("nx_27017")
     out["database"] = max((peak_rss_mb(p) for p in db), default=0.0)

@@ -10,6 +10,7 @@ import statistics
 import threading
 import time
 from datetime import UTC, datetime
+from typing import Any
 
 import cv2
 import numpy as np
@@ -17,6 +18,7 @@ import numpy as np
 from api.client import ApiError, Client
 from bench.runner import rss_mb, running_service
 from models.images import encode_color_png, encode_depth_png
+from models.world import MapSettings
 
 WIDTH, HEIGHT = 640, 480
 
@@ -56,14 +58,20 @@ def meta(frame_id: str) -> dict[str, object]:
     }
 
 
-def run(duration_s: float, clients: int, workers: int) -> dict[str, float]:
+def run(
+    duration_s: float, clients: int, workers: int, keyframes: str = "all"
+) -> dict[str, Any]:
+    """``keyframes``: the map's setting. ``all`` (default) queues every frame for the
+    workers, as before keyframes; with ``auto`` the frames, all from one pose, are skipped
+    at ingest after the first, and the workers have little to do."""
     frames = [textured_frame(seed) for seed in range(8)]
     sizes = [len(c) for c, _ in frames]
     with running_service(workers=workers) as service:
-        api_pid = service.child_pids("service api")[0]
+        api_pid = service.child_pids("-m cli api")[0]
         mem_start = rss_mb(api_pid)
         with Client(service.url, service.admin_key) as admin:
             robot_key = admin.create_key("robot", name="bench").api_key
+            admin.put_map_settings("bench", MapSettings(keyframes=keyframes))
         latencies: list[float] = []
         rejected = [0]
         lock = threading.Lock()
@@ -98,6 +106,7 @@ def run(duration_s: float, clients: int, workers: int) -> dict[str, float]:
     return {
         "clients": clients,
         "workers": workers,
+        "keyframes": keyframes,
         "duration_s": round(elapsed, 1),
         "color_png_kb": round(statistics.mean(sizes) / 1024, 1),
         "depth_png_kb": round(statistics.mean(len(d) for _, d in frames) / 1024, 1),
@@ -116,15 +125,18 @@ def main() -> None:
     parser.add_argument("--duration-s", type=float, default=30.0)
     parser.add_argument("--clients", type=int, default=4)
     parser.add_argument("--workers", type=int, default=2, help="worker processes of the service")
+    parser.add_argument("--keyframes", choices=["all", "auto"], default="all",
+                        help="the map's setting (all: every frame queued)")  # fmt: skip
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
-    result = run(args.duration_s, args.clients, args.workers)
+    result = run(args.duration_s, args.clients, args.workers, args.keyframes)
     if args.json:
         print(json.dumps(result))
         return
     print(
         f"ingest benchmark: {result['clients']} clients x {result['duration_s']} s, "
-        f"{result['workers']} workers, colour PNG {result['color_png_kb']} KB, "
+        f"{result['workers']} workers, keyframes {result['keyframes']}, "
+        f"colour PNG {result['color_png_kb']} KB, "
         f"depth PNG {result['depth_png_kb']} KB"
     )
     print(

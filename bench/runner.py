@@ -50,7 +50,7 @@ class RunningService:
         if not cores or not cores <= allowed:
             raise SystemExit(f"--worker-cores must be among this machine's cores {sorted(allowed)}")
         rest = allowed - cores or allowed
-        workers = set(self.child_pids("service worker"))
+        workers = set(self.child_pids("-m cli worker"))
         others = set(self.child_pids("")) - workers | {self.process.pid, os.getpid()}
         for pids, where in ((workers, cores), (others, rest)):
             for pid in pids:

@@ -96,6 +96,9 @@ class IngestService:
         self._decodes = threading.BoundedSemaphore(settings.max_decodes)
         self._settings: dict[str, tuple[float, MapSettings]] = {}
         self._robot_locks: dict[tuple[str, str], threading.Lock] = {}
+        #: keyframes decided but not yet stored, by (robot, map): the next frames compare
+        #: with them meanwhile
+        self._pending: dict[tuple[str, str], list[StoredKeyframe]] = {}
         self.accepted_total = 0
 
     def ingest(
@@ -122,7 +125,30 @@ class IngestService:
                 return self._repeat(existing, digest)
 
         frame_id = meta.frame_id or new_id("f")
-        decision = self._keyframe(frame_id, meta, depth_img)  # checks the queue for a keyframe
+        decision, keyframe = self._keyframe(frame_id, meta, depth_img)  # + the queue check
+        try:
+            return self._store(meta, frame_id, digest, color, depth, color_info, depth_info,
+                               color_fmt, decision, keyframe)  # fmt: skip
+        finally:
+            if keyframe is not None:  # stored, or failed: either way no longer pending
+                with self._robot_lock(meta.robot_id, meta.map_id):
+                    waiting = self._pending[(meta.robot_id, meta.map_id)]
+                    waiting[:] = [k for k in waiting if k is not keyframe]  # by identity
+
+    def _store(
+        self,
+        meta: FrameMeta,
+        frame_id: str,
+        digest: str,
+        color: bytes,
+        depth: bytes,
+        color_info: ImageInfo,
+        depth_info: ImageInfo,
+        color_fmt: str,
+        decision: KeyframeDecision | None,
+        keyframe: StoredKeyframe | None,
+    ) -> FrameAccepted:
+        """Write the images and the frame, record its keyframe, queue its job."""
         skipped = decision is not None and not decision.processed
         keep = not skipped or self.settings.skipped_images_ttl_s > 0  # 0: never written
         color_blob = depth_blob = ""
@@ -168,6 +194,9 @@ class IngestService:
             existing = self.store.frames.get(frame_id)
             assert existing is not None
             return self._repeat(existing, digest)
+        if keyframe is not None:  # recorded once stored: a failed POST sent again is no repeat
+            with self._robot_lock(meta.robot_id, meta.map_id):
+                self.store.keyframes.put(meta.map_id, meta.robot_id, keyframe)
         if skipped:
             self.store.counters.next(SKIPPED_COUNTER)
         else:
@@ -183,16 +212,16 @@ class IngestService:
 
     def _keyframe(
         self, frame_id: str, meta: FrameMeta, depth: np.ndarray
-    ) -> KeyframeDecision | None:
-        """Whether the frame is a keyframe of its robot in its map (``service.keyframe_rule``;
-        None: the map processes every frame, and only the queue is checked), against the
-        robot's keyframe before it in time. One robot's frames decide one at a time, as
-        they arrive; a keyframe is recorded once the queue has room for it (a 429 records
-        nothing)."""
+    ) -> tuple[KeyframeDecision | None, StoredKeyframe | None]:
+        """Whether the frame is a keyframe of its robot in its map (``service.keyframe_rule``),
+        against the robot's keyframe before it in time, and what to record for it once the
+        frame is stored; (None, None): the map processes every frame. A frame that will be
+        queued is refused here when the queue is full. Two frames of one robot decided at
+        once may both become keyframes (one more processed frame, never one lost)."""
         settings = self._map_settings(meta.map_id)
         if settings.keyframes != "auto":
             self._check_queue()
-            return None
+            return None, None
         intr = meta.intrinsics
         grid = depth_grid(
             depth.astype(np.float32) / np.float32(meta.depth_scale), KEYFRAME_GRID_SHAPE
@@ -211,22 +240,29 @@ class IngestService:
             interval_s=settings.keyframe_interval_s,
             depth_share=settings.keyframe_depth_share,
         )
-        with self._robot_lock(meta.robot_id, meta.map_id):
+        robot = (meta.robot_id, meta.map_id)
+        with self._robot_lock(*robot):
             last = self.store.keyframes.last(meta.map_id, meta.robot_id, meta.stamp)
+            # ... or one of this process's keyframes not stored yet, if it is later
+            pending = [k for k in self._pending.get(robot, []) if k.stamp <= meta.stamp]
+            if pending and (last is None or max(k.stamp for k in pending) > last.stamp):
+                last = max(pending, key=lambda k: k.stamp)
             before = None
             if last is not None:
                 before = keyframe_rule.View(
                     last.frame_id, last.pose, last.intrinsics, last.grid, last.stamp.timestamp()
                 )
             d = keyframe_rule.decide(here, before, rule)
+            stored = None
             if d.process:
                 self._check_queue()
                 stored = StoredKeyframe(frame_id, meta.stamp, pose, here.intrinsics, grid)
-                self.store.keyframes.put(meta.map_id, meta.robot_id, stored)
-        return KeyframeDecision(
+                self._pending.setdefault(robot, []).append(stored)
+        decision = KeyframeDecision(
             processed=d.process, reason=d.reason, near_frame_id=d.near, moved_m=d.moved_m,
             turned_deg=d.turned_deg, depth_changed=d.depth_changed,
         )  # fmt: skip
+        return decision, stored
 
     def _map_settings(self, map_id: str) -> MapSettings:
         """A map's settings, read again after SETTINGS_TTL_S."""

@@ -82,3 +82,24 @@ def test_keyframes_all_processes_every_frame(api, world):
     for i in range(3):
         got = frame(api, f"a{i}")
         assert (got["state"], got["keyframe"]) == ("processed", None)
+
+
+def test_a_keyframe_whose_post_failed_is_still_one_when_sent_again(api, world, monkeypatch):
+    """A keyframe is recorded only once its frame is stored: a POST that fails on the way
+    (the database gone) and is sent again is not compared with itself and skipped."""
+    from pymongo.errors import AutoReconnect
+
+    shot = render(world, BOX_HERE, eye=EYE, seed=0)
+    store = api.ctx.store
+    real_put = store.blobs.put
+
+    def broken(*args, **kw):
+        raise AutoReconnect("the database went away")
+
+    monkeypatch.setattr(store.blobs, "put", broken)
+    r = api.http.post("/v1/frames", headers=api.headers("robot"), **frame_parts(shot, "f0"))
+    assert r.status_code == 503, r.text
+    monkeypatch.setattr(store.blobs, "put", real_put)
+    again = post(api, shot, "f0", 0)
+    assert (again["state"], again["keyframe"]["reason"]) == ("queued", "first")
+    assert post(api, render(world, BOX_HERE, eye=EYE, seed=1), "f1", 1)["state"] == "skipped"
