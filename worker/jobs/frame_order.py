@@ -11,7 +11,8 @@ keyframes is decided at ingest, ``service.ingest``.)
 
 Waiting holds the job's slot, so it is bounded: when an earlier frame's job is not running
 (queued, or due later after a failure) the job is deferred (given back, the attempt not
-counted) and the worker takes the earliest such frame's job instead, if it is due; after
+counted) and the worker takes the earliest such frame's job instead, or, when that one is
+not due yet, the job is due again just after it; after
 ``WAIT_S`` of waiting for running ones the job is deferred too. Frames whose job is gone,
 done, dead or cancelled do not hold the others back (they are failed, cancelled or stuck:
 nothing would end the wait)."""
@@ -53,18 +54,20 @@ def wait_turn(ctx: JobContext, frame: FrameDoc, stage: str) -> float:
             return time.monotonic() - start
         states = ctx.jobs.states(sorted({str(d["job_id"]) for d in earlier}))
         live = [
-            (str(d["job_id"]), states[str(d["job_id"])][0])
-            for d in earlier  # oldest first
-            if str(d["job_id"]) in states
-            and states[str(d["job_id"])][0] in (JobState.QUEUED, JobState.RUNNING)
+            (job_id, *states[job_id])  # (id, state, due at), oldest frame first
+            for job_id in (str(d["job_id"]) for d in earlier)
+            if job_id in states and states[job_id][0] in (JobState.QUEUED, JobState.RUNNING)
         ]
         if not live:
             return time.monotonic() - start
-        queued = [job_id for job_id, state in live if state == JobState.QUEUED]
-        if queued:  # let this worker take the earliest of them first
+        queued = [(job_id, due) for job_id, state, due in live if state == JobState.QUEUED]
+        if queued:  # let this worker take the earliest of them first ...
+            job_id, due = queued[0]
+            later = due > utcnow()  # ... or, while it waits out a retry delay, wait too
             raise JobDeferred(
                 f"frame {frame.id} waits for an earlier frame of map {frame.map_id} ({stage})",
-                instead=queued[0],
+                run_at=due + timedelta(milliseconds=1) if later else None,
+                instead=None if later else job_id,
             )
         if time.monotonic() > deadline:
             raise JobDeferred(

@@ -152,17 +152,16 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
     cpu_start = time.thread_time()
     store.frames.set_state(frame.id, FrameState.PROCESSING)
     timer = Timer()
-    settings = store.maps.settings(frame.map_id)
-    config, rules = pipeline_config(settings)
+    config, rules = pipeline_config(store.maps.settings(frame.map_id))
     lock = f"map:{frame.map_id}"
     owner = f"{ctx.job.id}:{ctx.job.attempts}"
-    intr = frame.intrinsics
-    pose = pose_matrix(frame.pose.position.as_tuple(), frame.pose.orientation.as_tuple())
 
     with timer.stage("decode"):
-        depth = decode_depth(load_blob(store, frame.depth_blob))
         color, _ = decode_color(load_blob(store, frame.color_blob))
+        depth = decode_depth(load_blob(store, frame.depth_blob))
     with timer.stage("geometry"):
+        intr = frame.intrinsics
+        pose = pose_matrix(frame.pose.position.as_tuple(), frame.pose.orientation.as_tuple())
         geom = frame_geometry(
             color, depth, frame.depth_scale, (intr.fx, intr.fy, intr.cx, intr.cy), pose, config
         )

@@ -112,3 +112,18 @@ def test_frames_posted_out_of_order_are_processed_in_stamp_order(api):
     done = [fr.processed_at for fr in frames]
     assert done == sorted(done)
     assert [api.ctx.jobs.get(fr.job_id).attempts for fr in frames] == [1, 1, 1]
+
+
+def test_a_frame_behind_one_waiting_out_a_retry_delay_is_due_after_it(queue):
+    """The earlier frame's job failed and is due again in a minute: the later one is not
+    handed it (it is not due) but deferred until then, instead of spinning."""
+    store, jobs = queue
+    early = add(store, jobs, "early", 0)
+    late = add(store, jobs, "late", 1)
+    assert jobs.claim("w", ["process_frame"]).id == early.id
+    due = datetime.now(UTC) + timedelta(seconds=60)
+    jobs.fail(jobs.get(early.id) or early, "w", "transient", retry_at=due)
+    with pytest.raises(JobDeferred) as raised:
+        frame_order.wait_turn(Ctx(store, late, jobs), store.frames.get("late"), "graph")
+    assert raised.value.instead is None
+    assert raised.value.run_at is not None and raised.value.run_at > due
