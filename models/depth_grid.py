@@ -1,5 +1,6 @@
 """A frame's depth image reduced to a grid of cell medians, as stored with frames (for "was
-this place in sight?") and with keyframes (``service.keyframes``)."""
+this place in sight?") and with keyframes (``service.store.keyframes``; compared by
+``service.keyframe_rule``)."""
 
 from __future__ import annotations
 

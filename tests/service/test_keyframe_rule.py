@@ -1,4 +1,4 @@
-"""The keyframe rule (service/keyframes.py) on constructed depth grids: first frame, moved,
+"""The keyframe rule (service/keyframe_rule.py) on constructed depth grids: first frame, moved,
 turned, unchanged, noise only, an object gone while the camera stood still."""
 
 from __future__ import annotations
