@@ -14,10 +14,10 @@ import cv2
 import numpy as np
 
 from bench.metrics import fifty_fifty, match_one_to_one
+from models.poses import pose_matrix
 from service.images import decode_color, decode_depth
 from sim.importer import LabelledScene
 from worker.descriptors import pixel_box
-from worker.geometry import pose_matrix
 from worker.pipeline import (
     FrameGeometry,
     PipelineConfig,

@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from worker.geometry import matrix_to_quaternion, quaternion_to_matrix
+from models.poses import quaternion_to_matrix
+from worker.geometry import matrix_to_quaternion
 
 #: rgb and depth images further apart than this are not paired (TUM's associate.py: 20 ms)
 MAX_ASSOCIATION_S = 0.02

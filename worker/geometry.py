@@ -1,10 +1,8 @@
-"""Camera geometry: poses as matrices, depth back-projection, rigid transforms."""
+"""Camera geometry: rotation matrices as quaternions, depth back-projection, rigid transforms."""
 
 from __future__ import annotations
 
 import numpy as np
-
-from models.poses import pose_matrix, quaternion_to_matrix  # noqa: F401 (used from here)
 
 
 def matrix_to_quaternion(rotation: np.ndarray) -> np.ndarray:

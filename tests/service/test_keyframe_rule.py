@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
+from models.poses import pose_matrix
 from service import keyframe_rule as kf
-from worker.geometry import pose_matrix
 
 INTR = (100.0, 100.0, 80.0, 60.0, 160, 120)  # one pixel a cell: 120 x 160 grid
 RULE = kf.KeyframeRule()

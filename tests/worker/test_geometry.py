@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from models.depth_grid import DEPTH_GRID_SHAPE, depth_grid
+from models.poses import pose_matrix, quaternion_to_matrix
 from worker.cloud import bounding_box, frame_cloud
 from worker.geometry import (
     backproject,
@@ -14,8 +15,6 @@ from worker.geometry import (
     finite3,
     matrix_to_quaternion,
     norm3,
-    pose_matrix,
-    quaternion_to_matrix,
     transform_points,
 )
 

@@ -8,8 +8,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from models.poses import pose_matrix
 from tests.helpers.scenes import BOX, TABLE, TABLE_HEIGHT, render, table_world
-from worker.geometry import pose_matrix
 from worker.jobs.records import plane_doc, plane_from_doc
 from worker.pipeline import (
     PipelineConfig,

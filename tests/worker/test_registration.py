@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from models.poses import pose_matrix
 from tests.helpers.scenes import BOX, RED_MUG, render, table_world
-from worker.geometry import pose_matrix
 from worker.pipeline import PipelineConfig, frame_geometry
 from worker.registration import IcpParams, PreparedCloud, register
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from worker.geometry import quaternion_to_matrix
+from models.poses import quaternion_to_matrix
 from worker.vfh import BINS_F, SIZE, chi_square, pair_features, vfh
 
 

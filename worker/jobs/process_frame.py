@@ -21,6 +21,7 @@ from models.clock import utcnow
 from models.common import Vec3
 from models.depth_grid import depth_grid
 from models.frames import FrameDoc, FrameState, FrameSummary
+from models.poses import pose_matrix
 from models.world import MapSettings
 from service.errors import NotFound
 from service.images import decode_color, decode_depth
@@ -32,7 +33,7 @@ from worker import priority
 from worker.association import HistogramMatcher
 from worker.cloud import bounding_box
 from worker.decisions import AssociationRules, ClassRules
-from worker.geometry import depth_to_metres, pose_matrix
+from worker.geometry import depth_to_metres
 from worker.jobs import frame_order
 from worker.jobs.associate import Associator, DescriptorCache, FrameClouds, encode_cloud
 from worker.jobs.records import plane_doc, plane_from_doc, segment_doc, segment_id
