@@ -35,7 +35,6 @@ from service.queue.manager import JobManager
 from service.settings import Settings
 from service.store import Store
 from service.store.frames import SKIPPED_COUNTER
-from service.store.keyframes import StoredKeyframe
 from service.store.keys import ApiKeyDoc
 
 log = logging.getLogger(__name__)
@@ -98,7 +97,7 @@ class IngestService:
         self._robot_locks: dict[tuple[str, str], threading.Lock] = {}
         #: keyframes decided but not yet stored, by (robot, map): the next frames compare
         #: with them meanwhile
-        self._pending: dict[tuple[str, str], list[StoredKeyframe]] = {}
+        self._pending: dict[tuple[str, str], list[keyframe_rule.View]] = {}
         self.accepted_total = 0
 
     def ingest(
@@ -146,7 +145,7 @@ class IngestService:
         depth_info: ImageInfo,
         color_fmt: str,
         decision: KeyframeDecision | None,
-        keyframe: StoredKeyframe | None,
+        keyframe: keyframe_rule.View | None,
     ) -> FrameAccepted:
         """Write the images and the frame, record its keyframe, queue its job."""
         skipped = decision is not None and not decision.processed
@@ -212,7 +211,7 @@ class IngestService:
 
     def _keyframe(
         self, frame_id: str, meta: FrameMeta, depth: np.ndarray
-    ) -> tuple[KeyframeDecision | None, StoredKeyframe | None]:
+    ) -> tuple[KeyframeDecision | None, keyframe_rule.View | None]:
         """Whether the frame is a keyframe of its robot in its map (``service.keyframe_rule``),
         against the robot's keyframe before it in time, and what to record for it once the
         frame is stored; (None, None): the map processes every frame. A frame that will be
@@ -242,22 +241,17 @@ class IngestService:
         )
         robot = (meta.robot_id, meta.map_id)
         with self._robot_lock(*robot):
-            last = self.store.keyframes.last(meta.map_id, meta.robot_id, meta.stamp)
+            before = self.store.keyframes.last(meta.map_id, meta.robot_id, here.stamp)
             # ... or one of this process's keyframes not stored yet, if it is later
-            pending = [k for k in self._pending.get(robot, []) if k.stamp <= meta.stamp]
-            if pending and (last is None or max(k.stamp for k in pending) > last.stamp):
-                last = max(pending, key=lambda k: k.stamp)
-            before = None
-            if last is not None:
-                before = keyframe_rule.View(
-                    last.frame_id, last.pose, last.intrinsics, last.grid, last.stamp.timestamp()
-                )
+            pending = [k for k in self._pending.get(robot, []) if k.stamp <= here.stamp]
+            if pending and (before is None or max(k.stamp for k in pending) > before.stamp):
+                before = max(pending, key=lambda k: k.stamp)
             d = keyframe_rule.decide(here, before, rule)
             stored = None
             if d.process:
                 self._check_queue()
-                stored = StoredKeyframe(frame_id, meta.stamp, pose, here.intrinsics, grid)
-                self._pending.setdefault(robot, []).append(stored)
+                stored = here
+                self._pending.setdefault(robot, []).append(here)
         decision = KeyframeDecision(
             processed=d.process, reason=d.reason, near_frame_id=d.near, moved_m=d.moved_m,
             turned_deg=d.turned_deg, depth_changed=d.depth_changed,

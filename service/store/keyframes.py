@@ -1,59 +1,49 @@
 """The ``keyframes`` collection: each robot's most recent keyframes in each map (pose,
-intrinsics, depth grid), what its next frames are compared with (service/keyframe_rule.py).
+intrinsics, depth grid, stamp: ``keyframe_rule.View``), what its next frames are compared
+with (service/keyframe_rule.py).
 
 A few are kept, not one, so that a frame that arrives after a later one (a robot posting
 from several threads) is compared with the keyframe before it in time, not after."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from datetime import datetime
 from typing import Any
 
 import numpy as np
 from pymongo.database import Database
 from pymongo.errors import DuplicateKeyError
 
-from models.clock import from_ts, ts
+from service.keyframe_rule import View
 from service.store.frames import decode_depth_grid, encode_depth_grid
 
 #: keyframes kept per robot and map
 KEPT = 4
 
 
-@dataclass(frozen=True)
-class StoredKeyframe:
-    frame_id: str
-    stamp: datetime
-    pose: np.ndarray  # 4x4, map <- camera
-    intrinsics: tuple[float, float, float, float, int, int]  # fx, fy, cx, cy, width, height
-    grid: np.ndarray  # uint16 mm
-
-
 def _key(map_id: str, robot_id: str) -> str:
     return f"{map_id}\n{robot_id}"  # neither id may hold a newline (ClientId)
 
 
-def _encode(k: StoredKeyframe) -> dict[str, Any]:
+def _encode(k: View) -> dict[str, Any]:
     return {
         "frame_id": k.frame_id,
-        "stamp": ts(k.stamp),
+        "stamp": float(k.stamp),
         "pose": [float(v) for v in np.asarray(k.pose).reshape(-1)],
         "intrinsics": list(k.intrinsics),
         "grid": encode_depth_grid(k.grid),
     }
 
 
-def _decode(doc: dict[str, Any]) -> StoredKeyframe:
+def _decode(doc: dict[str, Any]) -> View:
     fx, fy, cx, cy, width, height = doc["intrinsics"]
     grid = decode_depth_grid(doc["grid"])
     assert grid is not None
-    return StoredKeyframe(
+    return View(
         frame_id=doc["frame_id"],
-        stamp=from_ts(doc["stamp"]),
         pose=np.asarray(doc["pose"], dtype=np.float64).reshape(4, 4),
         intrinsics=(float(fx), float(fy), float(cx), float(cy), int(width), int(height)),
         grid=grid,
+        stamp=float(doc["stamp"]),
     )
 
 
@@ -65,16 +55,16 @@ class KeyframeRepository:
         doc = self._col.find_one({"_id": key})
         return None if doc is None else list(doc.get("recent") or [])
 
-    def last(self, map_id: str, robot_id: str, before: datetime) -> StoredKeyframe | None:
-        """The robot's latest keyframe at or before ``before`` (a frame's stamp), else its
-        earliest kept one; None before its first."""
+    def last(self, map_id: str, robot_id: str, before: float) -> View | None:
+        """The robot's latest keyframe at or before ``before`` (a frame's stamp, seconds),
+        else its earliest kept one; None before its first."""
         recent = self._recent(_key(map_id, robot_id))
         if not recent:
             return None
-        earlier = [d for d in recent if d["stamp"] <= ts(before)]
+        earlier = [d for d in recent if d["stamp"] <= before]
         return _decode(earlier[-1] if earlier else recent[0])
 
-    def put(self, map_id: str, robot_id: str, keyframe: StoredKeyframe) -> None:
+    def put(self, map_id: str, robot_id: str, keyframe: View) -> None:
         """Add ``keyframe`` to the robot's kept ones (the KEPT latest by stamp). Callers
         serialise one robot's writes (``IngestService`` holds a lock per robot and map)."""
         key = _key(map_id, robot_id)
