@@ -104,20 +104,20 @@ class FrameRepository:
         self._col.update_one({"_id": frame_id}, {"$set": {"planes_done": True}})
 
     def unfinished_before(
-        self, map_id: str, stamp: datetime, frame_id: str, *, past: tuple[str, ...] = ()
+        self, map_id: str, stamp: datetime, frame_id: str, *, planes_pending: bool = False
     ) -> list[dict[str, Any]]:
         """Id, job id and stamp of the map's queued or processing frames ordered before
-        (``stamp``, ``frame_id``), leaving out those that hold any of the stage marks
-        ``past`` (``planes_done``). One query per state (the
-        embedded database serves an equality from its single-field index; the
-        unfinished frames are few)."""
+        (``stamp``, ``frame_id``); with ``planes_pending`` only those whose planes are not in
+        the map's state yet (``mark_planes_done``). One query per state (the embedded
+        database serves an equality from its single-field index; the unfinished frames are
+        few)."""
         mine = (ts(stamp), frame_id)
-        fields = {"stamp": 1, "job_id": 1, **{mark: 1 for mark in past}}
+        fields = {"stamp": 1, "job_id": 1, "planes_done": 1}
         found = []
         for state in (FrameState.QUEUED, FrameState.PROCESSING):
             query = {"state": state.value, "map_id": map_id, "stamp": {"$lte": mine[0]}}
             for d in self._col.find(query, fields):
-                if (d["stamp"], d["_id"]) < mine and not any(d.get(m) for m in past):
+                if (d["stamp"], d["_id"]) < mine and not (planes_pending and d.get("planes_done")):
                     found.append(d)
         return sorted(found, key=lambda d: (d["stamp"], d["_id"]))
 

@@ -34,10 +34,10 @@ POLL_S = 0.05
 #: A frame deferred after the wait is due again this much later.
 RETRY_AFTER_S = 1.0
 
-#: the stages, by the marks an earlier frame holds once past them (``FrameRepository``)
+#: the stages: an earlier frame is past PLANES once its planes are marked done, past GRAPH
+#: once it is finished
 PLANES = "planes"
 GRAPH = "graph"
-_PAST = {PLANES: ("planes_done",), GRAPH: ()}
 
 
 def wait_turn(ctx: JobContext, frame: FrameDoc, stage: str) -> float:
@@ -48,7 +48,7 @@ def wait_turn(ctx: JobContext, frame: FrameDoc, stage: str) -> float:
     deadline = start + WAIT_S
     while True:
         earlier = ctx.store.frames.unfinished_before(
-            frame.map_id, frame.stamp, frame.id, past=_PAST[stage]
+            frame.map_id, frame.stamp, frame.id, planes_pending=stage == PLANES
         )
         if not earlier:
             return time.monotonic() - start

@@ -112,8 +112,8 @@ def test_views_newest_first_in_pages_with_shared_stamps(store, page):
 
 def test_unfinished_before_orders_by_stamp_then_id(store):
     """What a frame waits for (worker/jobs/frame_order.py): the map's queued or processing
-    frames before it by (stamp, id); with ``past`` only those holding none of those marks
-    (here: whose planes are not in the map yet)."""
+    frames before it by (stamp, id); with planes_pending only those whose planes are not in
+    the map yet."""
     t0 = datetime(2026, 12, 14, 10, 0, tzinfo=UTC)
     for fid, seconds, state, map_id in [
         ("a", 0, FrameState.PROCESSED, "m1"),
@@ -136,5 +136,5 @@ def test_unfinished_before_orders_by_stamp_then_id(store):
     assert ids("c2", 2) == ["b", "c"]
     assert ids("c", 2) == ["b"]
     assert ids("d", 3) == ["b", "c", "c2"]
-    assert ids("d", 3, past=("planes_done",)) == ["c", "c2"]
+    assert ids("d", 3, planes_pending=True) == ["c", "c2"]
     assert ids("a", 0) == []
