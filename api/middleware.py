@@ -126,9 +126,8 @@ class RequestMetrics:
     def __init__(self) -> None:
         self.count: Counter[tuple[str, str, int]] = Counter()
         self.seconds: defaultdict[tuple[str, str, int], float] = defaultdict(float)
-        #: (monotonic time, lines) of the last /metrics answer's database part
-        self.database: tuple[float, list[str]] | None = None
-        self.usage: tuple[float, list[str]] | None = None
+        #: (monotonic time, lines) of the parts of /metrics read from the database, by part
+        self.cached: dict[str, tuple[float, list[str]]] = {}
 
 
 class MetricsMiddleware:

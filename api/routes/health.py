@@ -5,6 +5,7 @@ from __future__ import annotations
 import hmac
 import math
 import time
+from collections.abc import Callable
 from typing import Annotated
 
 import pymongo
@@ -75,14 +76,22 @@ def _authorized(ctx: AppContext, authorization: str | None) -> None:
                        "as a bearer token", field="authorization")  # fmt: skip
 
 
-def _database_lines(ctx: AppContext) -> list[str]:
-    """The figures read from the database (counts by state, workers, latency histograms),
-    read at most once every METRICS_CACHE_S: they cost a few queries, and a scraper or
-    several must not slow ingest."""
+def _cached(
+    ctx: AppContext, part: str, ttl_s: float, read: Callable[[AppContext], list[str]]
+) -> list[str]:
+    """``read(ctx)``, read again only after ``ttl_s``: the database parts of /metrics cost
+    queries, and a scraper or several must not slow ingest."""
     now = time.monotonic()
-    cached = ctx.metrics.database
-    if cached is not None and now - cached[0] < METRICS_CACHE_S:
+    cached = ctx.metrics.cached.get(part)
+    if cached is not None and now - cached[0] < ttl_s:
         return cached[1]
+    lines = read(ctx)
+    ctx.metrics.cached[part] = (now, lines)
+    return lines
+
+
+def _database_lines(ctx: AppContext) -> list[str]:
+    """The figures read from the database: counts by state, workers, latency histograms."""
     lines = [
         "# HELP objectworld_frames Frames stored, by processing state.",
         "# TYPE objectworld_frames gauge",
@@ -113,23 +122,17 @@ def _database_lines(ctx: AppContext) -> list[str]:
         "objectworld_job_run_seconds",
         "Seconds a worker spent running one job.",
     )
-    ctx.metrics.database = (now, lines)
     return lines
 
 
 def _usage_lines(ctx: AppContext) -> list[str]:
-    """Bytes per collection (GridFS: ``fs.files``, ``fs.chunks``), once every USAGE_CACHE_S."""
-    now = time.monotonic()
-    cached = ctx.metrics.usage
-    if cached is not None and now - cached[0] < USAGE_CACHE_S:
-        return cached[1]
+    """Bytes per collection (GridFS: ``fs.files``, ``fs.chunks``)."""
     lines = [
         "# HELP objectworld_collection_bytes Data bytes per collection (GridFS: fs.*).",
         "# TYPE objectworld_collection_bytes gauge",
     ]
     for name, u in collection_bytes(ctx.store.db).items():
         lines.append(f'objectworld_collection_bytes{{collection="{name}"}} {u["bytes"]}')
-    ctx.metrics.usage = (now, lines)
     return lines
 
 
@@ -144,8 +147,8 @@ def metrics(
         "# HELP objectworld_frames_received_total Frames accepted by this API process.",
         "# TYPE objectworld_frames_received_total counter",
         f"objectworld_frames_received_total {ctx.ingest.accepted_total}",
-        *_database_lines(ctx),
-        *_usage_lines(ctx),
+        *_cached(ctx, "database", METRICS_CACHE_S, _database_lines),
+        *_cached(ctx, "usage", USAGE_CACHE_S, _usage_lines),
     ]
     lines += [
         "# HELP objectworld_http_requests_total HTTP requests served by this process.",
