@@ -17,7 +17,7 @@ from tests.helpers.scenes import (
     BOX,
     RED_MUG,
     TABLE_HEIGHT,
-    frame_parts,
+    post_shot,
     render,
     table_world,
 )
@@ -25,21 +25,11 @@ from tests.helpers.scenes import (
 EYES = [(3.4, 2.8, 1.45), (3.25, 2.95, 1.5), (1.7, 2.9, 1.45)]
 
 
-def post(api, shot, frame_id, seconds, **kw):
-    r = api.http.post(
-        "/v1/frames",
-        headers=api.headers("robot"),
-        **frame_parts(shot, frame_id, seconds=seconds, **kw),
-    )
-    assert r.status_code == 202, r.text
-    return r.json()
-
-
 def post_views(api, world, objects, name, *, seed=0, seconds=0):
     """The scene seen from the first two EYES, posted as frames ``{name}_0``, ``{name}_1``."""
     for i, eye in enumerate(EYES[:2]):
         shot = render(world, objects, eye=eye, seed=seed + i)
-        post(api, shot, f"{name}_{i}", seconds=seconds + i)
+        post_shot(api, shot, f"{name}_{i}", seconds=seconds + i)
 
 
 def get(api, path, **params):
@@ -54,7 +44,7 @@ def boxes(api):
     world = table_world({"box": BOX})
     objects = {1: (0, 2.2, 1.8, 10.0), 2: (0, 2.85, 2.25, 80.0)}
     for i, eye in enumerate(EYES):
-        post(api, render(world, objects, eye=eye, seed=i), f"box_{i}", seconds=10 * i)
+        post_shot(api, render(world, objects, eye=eye, seed=i), f"box_{i}", seconds=10 * i)
     assert process_all(api) == len(EYES)
     return api
 
@@ -100,11 +90,11 @@ def test_a_view_taken_at_another_exposure_is_the_same_instance(api, monkeypatch,
     monkeypatch.setattr("worker.association.MAX_EXPOSURE_GAIN", max_gain)
     world = table_world({"box": BOX})
     objects = {1: (0, 2.5, 2.0, 30.0)}
-    post(api, render(world, objects, eye=EYES[0], seed=0), "bright", seconds=0)
+    post_shot(api, render(world, objects, eye=EYES[0], seed=0), "bright", seconds=0)
     dark = render(world, objects, eye=EYES[1], seed=1)
     color = (dark.rendered.color.astype(np.float32) * 0.6).astype(np.uint8)
     dark = dataclasses.replace(dark, rendered=dataclasses.replace(dark.rendered, color=color))
-    post(api, dark, "dark", seconds=1)
+    post_shot(api, dark, "dark", seconds=1)
     assert process_all(api) == 2
     instances = get(api, "/v1/instances", map_id="scene")["data"]
     assert len(instances) == (1 if max_gain > 1 else 2), instances
@@ -123,7 +113,7 @@ def test_a_sighting_takes_in_views_older_than_its_candidates(api, monkeypatch):
         monkeypatch.setattr("worker.jobs.associate.FUSION_VIEWS_PER_INSTANCE", views)
         for i, eye in enumerate(eyes):
             shot = render(world, {1: (0, 2.5, 2.0, 0.0)}, eye=eye, seed=i)
-            post(api, shot, f"{map_id}_{i}", seconds=i, map_id=map_id)
+            post_shot(api, shot, f"{map_id}_{i}", seconds=i, map_id=map_id)
         assert process_all(api) == len(eyes)
         [instance] = get(api, "/v1/instances", map_id=map_id)["data"]
         assert instance["sightings"] == len(eyes)
@@ -167,10 +157,10 @@ def test_a_patch_seen_inside_an_object_is_part_of_it(api, monkeypatch, inside_fr
     world = table_world({"box": BOX})
     objects = {1: (0, 2.5, 2.0, 30.0)}
     for i, eye in enumerate(EYES[:2]):
-        post(api, render(world, objects, eye=eye, seed=i), f"whole_{i}", seconds=i)
+        post_shot(api, render(world, objects, eye=eye, seed=i), f"whole_{i}", seconds=i)
     patch = inside_only(render(world, objects, eye=EYES[2], seed=2))
-    post(api, patch, "patch", seconds=2)
-    post(api, render(world, objects, eye=EYES[0], seed=3), "whole_3", seconds=3)
+    post_shot(api, patch, "patch", seconds=2)
+    post_shot(api, render(world, objects, eye=EYES[0], seed=3), "whole_3", seconds=3)
     assert process_all(api) == 4
     [segment] = get(api, "/v1/frames/patch/segments")["data"]
     assert segment["dims"]["height"] < 0.12, segment["dims"]
@@ -207,9 +197,9 @@ def test_a_view_with_the_top_cut_off_is_still_the_same_instance(api):
     top is cut off (``top_hidden``), so its height is only a lower bound: one instance."""
     world = table_world({"box": BOX})
     objects = {1: (0, 2.5, 2.0, 30.0)}
-    post(api, render(world, objects, eye=EYES[0], seed=0), "whole", seconds=0)
+    post_shot(api, render(world, objects, eye=EYES[0], seed=0), "whole", seconds=0)
     low = render(world, objects, eye=(3.1, 2.5, 0.95), target=(2.5, 2.0, 0.64), seed=1)
-    post(api, low, "cut", seconds=1)
+    post_shot(api, low, "cut", seconds=1)
     assert process_all(api) == 2
     heights = sorted(
         get(api, f"/v1/frames/{f}/segments")["data"][0]["dims"]["height"] for f in ("cut", "whole")
@@ -280,7 +270,7 @@ def test_the_same_frame_twice_adds_nothing_new(boxes):
     before_i = get(api, "/v1/instances")["data"]
     before_c = get(api, "/v1/classes")["data"]
     shot = render(world, objects, eye=EYES[0], seed=0)  # identical content, new frame id
-    post(api, shot, "box_again", seconds=100)
+    post_shot(api, shot, "box_again", seconds=100)
     assert process_all(api) == 1
     after_i = get(api, "/v1/instances")["data"]
     assert [i["instance_id"] for i in after_i] == [i["instance_id"] for i in before_i]
@@ -391,8 +381,8 @@ def test_a_removed_box_disappeared_and_a_hidden_one_did_not(api, monkeypatch, oc
              "appearance": {"kind": "solid", "colors": [[40, 160, 60]]}}  # fmt: skip
     world = table_world({"box": BOX, "block": block})
     post_views(api, world, {1: (0, 2.2, 1.8, 10.0), 2: (0, 2.85, 2.25, 80.0)}, "before")
-    post(api, render(world, {3: (1, 3.0, 2.3, 0.0)}, eye=EYES[0], seed=5), "after", 3600)
-    post(api, render(world, {3: (1, 3.0, 2.3, 0.0)}, eye=EYES[0], seed=6), "later", 7200)
+    post_shot(api, render(world, {3: (1, 3.0, 2.3, 0.0)}, eye=EYES[0], seed=5), "after", 3600)
+    post_shot(api, render(world, {3: (1, 3.0, 2.3, 0.0)}, eye=EYES[0], seed=6), "later", 7200)
     assert process_all(api) == 4
     instances = get(api, "/v1/instances", map_id="scene")["data"]
     at = {round(i["last_seen"]["position"]["x"], 1): i["instance_id"] for i in instances}

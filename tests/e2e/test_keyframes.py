@@ -7,21 +7,10 @@ from __future__ import annotations
 import pytest
 
 from tests.helpers.app import process_all
-from tests.helpers.scenes import BOX, frame_parts, render, table_world
+from tests.helpers.scenes import BOX, frame_parts, post_shot, render, table_world
 
 EYE = (3.4, 2.8, 1.45)
 BOX_HERE = {1: (0, 2.2, 1.8, 10.0)}
-
-
-def post(api, shot, frame_id, seconds, **kw):
-    """POST the shot; the 202's answer (state, keyframe decision, job id or null)."""
-    r = api.http.post(
-        "/v1/frames",
-        headers=api.headers("robot"),
-        **frame_parts(shot, frame_id, seconds=seconds, **kw),
-    )
-    assert r.status_code == 202, r.text
-    return r.json()
 
 
 def frame(api, frame_id):
@@ -36,12 +25,13 @@ def world():
 
 
 def test_a_still_robot_skips_frames_until_the_scene_changes_or_it_moves(api, world):
-    first = post(api, render(world, BOX_HERE, eye=EYE, seed=0), "k0", 0)
-    same = post(api, render(world, BOX_HERE, eye=EYE, seed=1), "k1", 1)  # the same, other noise
-    post(api, render(world, {}, eye=EYE, seed=2), "k2", 2)  # the box was taken away
-    post(api, render(world, {}, eye=EYE, seed=3), "k3", 3)
-    post(api, render(world, {}, eye=(3.5, 2.8, 1.45), seed=4), "k4", 4)  # 10 cm further
-    post(api, render(world, BOX_HERE, eye=EYE, seed=5), "other", 5, robot_id="r2")
+    first = post_shot(api, render(world, BOX_HERE, eye=EYE, seed=0), "k0", 0)
+    # the same view, other noise
+    same = post_shot(api, render(world, BOX_HERE, eye=EYE, seed=1), "k1", 1)
+    post_shot(api, render(world, {}, eye=EYE, seed=2), "k2", 2)  # the box was taken away
+    post_shot(api, render(world, {}, eye=EYE, seed=3), "k3", 3)
+    post_shot(api, render(world, {}, eye=(3.5, 2.8, 1.45), seed=4), "k4", 4)  # 10 cm further
+    post_shot(api, render(world, BOX_HERE, eye=EYE, seed=5), "other", 5, robot_id="r2")
     # decided at ingest: a skipped frame is answered so and queues no job
     assert (first["state"], first["keyframe"]["reason"]) == ("queued", "first") and first["job_id"]
     assert (same["state"], same["job_id"], same["keyframe"]["near_frame_id"]) == (
@@ -77,7 +67,7 @@ def test_keyframes_all_processes_every_frame(api, world):
     r = api.http.put("/v1/maps/scene/settings", headers=api.headers("admin"), json=body)
     assert r.status_code == 200, r.text
     for i in range(3):
-        post(api, render(world, BOX_HERE, eye=EYE, seed=i), f"a{i}", i)
+        post_shot(api, render(world, BOX_HERE, eye=EYE, seed=i), f"a{i}", i)
     assert process_all(api) == 3
     for i in range(3):
         got = frame(api, f"a{i}")
@@ -100,6 +90,6 @@ def test_a_keyframe_whose_post_failed_is_still_one_when_sent_again(api, world, m
     r = api.http.post("/v1/frames", headers=api.headers("robot"), **frame_parts(shot, "f0"))
     assert r.status_code == 503, r.text
     monkeypatch.setattr(store.blobs, "put", real_put)
-    again = post(api, shot, "f0", 0)
+    again = post_shot(api, shot, "f0", 0)
     assert (again["state"], again["keyframe"]["reason"]) == ("queued", "first")
-    assert post(api, render(world, BOX_HERE, eye=EYE, seed=1), "f1", 1)["state"] == "skipped"
+    assert post_shot(api, render(world, BOX_HERE, eye=EYE, seed=1), "f1", 1)["state"] == "skipped"

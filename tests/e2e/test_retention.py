@@ -9,7 +9,7 @@ import pytest
 from service.settings import Settings
 from service.store.usage import collection_bytes
 from tests.helpers.app import make_harness, process_all
-from tests.helpers.scenes import BOX, frame_parts, render, table_world
+from tests.helpers.scenes import BOX, post_shot, render, table_world
 
 EYE = (3.4, 2.8, 1.45)
 BOX_HERE = {1: (0, 2.2, 1.8, 10.0)}
@@ -70,11 +70,7 @@ def post_scene(api) -> None:
     for n, (fid, objects, seed) in enumerate(
         [("k0", BOX_HERE, 0), ("k1", BOX_HERE, 1), ("k2", {}, 2), ("k3", {}, 3)]
     ):
-        shot = render(world, objects, eye=EYE, seed=seed)
-        r = api.http.post(
-            "/v1/frames", headers=api.headers("robot"), **frame_parts(shot, fid, seconds=n)
-        )
-        assert r.status_code == 202, r.text
+        post_shot(api, render(world, objects, eye=EYE, seed=seed), fid, n)
 
 
 def test_compaction_drops_skipped_images_and_no_answer_changes(api):

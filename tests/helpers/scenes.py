@@ -136,3 +136,12 @@ def frame_parts(
             "depth": ("d.png", encode_depth_png(shot.rendered.depth_mm), "image/png"),
         },
     }
+
+
+def post_shot(api: Any, shot: Shot, frame_id: str, seconds: float = 0.0, **kw: Any) -> Any:
+    """POST the shot as a frame through the harness's API (``frame_parts``); asserts the 202
+    and returns its answer (state, keyframe decision, job id or null)."""
+    r = api.http.post("/v1/frames", headers=api.headers("robot"),
+                      **frame_parts(shot, frame_id, seconds=seconds, **kw))  # fmt: skip
+    assert r.status_code == 202, r.text
+    return r.json()
