@@ -246,16 +246,12 @@ class IngestService:
             pending = [k for k in self._pending.get(robot, []) if k.stamp <= here.stamp]
             if pending and (before is None or max(k.stamp for k in pending) > before.stamp):
                 before = max(pending, key=lambda k: k.stamp)
-            d = keyframe_rule.decide(here, before, rule)
+            decision = keyframe_rule.decide(here, before, rule)
             stored = None
-            if d.process:
+            if decision.processed:
                 self._check_queue()
                 stored = here
                 self._pending.setdefault(robot, []).append(here)
-        decision = KeyframeDecision(
-            processed=d.process, reason=d.reason, near_frame_id=d.near, moved_m=d.moved_m,
-            turned_deg=d.turned_deg, depth_changed=d.depth_changed,
-        )  # fmt: skip
         return decision, stored
 
     def _map_settings(self, map_id: str) -> MapSettings:

@@ -18,9 +18,11 @@ half-cell shifts of a small motion at depth edges do not count.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
+
+from models.frames import KeyframeDecision
 
 #: The grid the depth test compares (cells of 4x4 pixels at 640x480).
 KEYFRAME_GRID_SHAPE = (120, 160)
@@ -55,17 +57,6 @@ class View:
     intrinsics: tuple[float, float, float, float, int, int]  # fx, fy, cx, cy, width, height
     grid: np.ndarray  # uint16 mm, 0 = no reading
     stamp: float = 0.0
-
-
-@dataclass(frozen=True)
-class Decision:
-    process: bool
-    reason: str  # first | moved | turned | interval | depth changed | too little overlap
-    # | near keyframe
-    near: str | None = None  # the keyframe compared with
-    moved_m: float | None = None
-    turned_deg: float | None = None
-    depth_changed: float | None = None  # share of compared cells that disagree
 
 
 def motion(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
@@ -131,22 +122,26 @@ def disagreement(grid: np.ndarray, predicted: np.ndarray) -> tuple[float, float]
     return float(off.sum()) / max(float(compared.sum()), 1.0), overlap
 
 
-def decide(frame: View, keyframe: View | None, rule: KeyframeRule) -> Decision:
-    """Whether ``frame`` is processed, against the robot's last keyframe."""
+def decide(frame: View, keyframe: View | None, rule: KeyframeRule) -> KeyframeDecision:
+    """Whether ``frame`` is processed, against the robot's last keyframe; the reason is one
+    of first, moved, turned, interval, depth changed, too little overlap, near keyframe."""
     if keyframe is None:
-        return Decision(True, "first")
+        return KeyframeDecision(processed=True, reason="first")
     moved, turned = motion(keyframe.pose, frame.pose)
-    found = Decision(True, "moved", keyframe.frame_id, round(moved, 4), round(turned, 3))
+    found = KeyframeDecision(
+        processed=True, reason="moved", near_frame_id=keyframe.frame_id,
+        moved_m=round(moved, 4), turned_deg=round(turned, 3),
+    )  # fmt: skip
     if moved >= rule.distance_m:
         return found
     if turned >= rule.angle_deg:
-        return replace(found, reason="turned")
+        return found.model_copy(update={"reason": "turned"})
     if abs(frame.stamp - keyframe.stamp) >= rule.interval_s:
-        return replace(found, reason="interval")
+        return found.model_copy(update={"reason": "interval"})
     share, overlap = disagreement(frame.grid, predict(keyframe, frame.pose, frame.grid.shape))
-    found = replace(found, depth_changed=round(share, 5))
+    found = found.model_copy(update={"depth_changed": round(share, 5)})
     if overlap < MIN_OVERLAP:
-        return replace(found, reason="too little overlap")
+        return found.model_copy(update={"reason": "too little overlap"})
     if share > rule.depth_share:
-        return replace(found, reason="depth changed")
-    return replace(found, process=False, reason="near keyframe")
+        return found.model_copy(update={"reason": "depth changed"})
+    return found.model_copy(update={"processed": False, "reason": "near keyframe"})

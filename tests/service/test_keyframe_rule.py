@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from models.frames import KeyframeDecision
 from models.poses import pose_matrix
 from service import keyframe_rule as kf
 
@@ -29,15 +30,17 @@ def view(frame_id: str, grid: np.ndarray, p: np.ndarray | None = None) -> kf.Vie
 
 
 def test_the_first_frame_of_a_robot_is_a_keyframe():
-    assert kf.decide(view("a", wall()), None, RULE) == kf.Decision(True, "first")
+    first = KeyframeDecision(processed=True, reason="first")
+    assert kf.decide(view("a", wall()), None, RULE) == first
 
 
 def test_moved_or_turned_beyond_the_thresholds_is_a_keyframe():
     key = view("k", wall())
     moved = kf.decide(view("b", wall(), pose(x=0.06)), key, RULE)
-    assert (moved.process, moved.reason, moved.near, moved.moved_m) == (True, "moved", "k", 0.06)
+    got = (moved.processed, moved.reason, moved.near_frame_id, moved.moved_m)
+    assert got == (True, "moved", "k", 0.06)
     turned = kf.decide(view("c", wall(), pose(yaw_deg=6.0)), key, RULE)
-    assert (turned.process, turned.reason) == (True, "turned")
+    assert (turned.processed, turned.reason) == (True, "turned")
     assert turned.turned_deg == pytest.approx(6.0, abs=1e-3)
 
 
@@ -49,7 +52,7 @@ def test_the_same_view_with_sensor_noise_is_skipped_near_its_keyframe():
 
     key = view("k", noisy().astype(np.uint16))
     got = kf.decide(view("b", noisy().astype(np.uint16), pose(x=0.01)), key, RULE)
-    assert (got.process, got.reason, got.near) == (False, "near keyframe", "k")
+    assert (got.processed, got.reason, got.near_frame_id) == (False, "near keyframe", "k")
     assert got.depth_changed is not None and got.depth_changed <= RULE.depth_share
 
 
@@ -61,17 +64,17 @@ def test_an_object_gone_while_the_camera_stood_still_makes_a_keyframe():
     before[50:57, 70:77] = 1700
     key = view("k", before)
     got = kf.decide(view("b", wall()), key, RULE)
-    assert (got.process, got.reason) == (True, "depth changed")
+    assert (got.processed, got.reason) == (True, "depth changed")
     assert got.depth_changed == pytest.approx(25 / wall().size, abs=1e-5)
     # the same view with the box still there is skipped
-    assert not kf.decide(view("c", before.copy()), key, RULE).process
+    assert not kf.decide(view("c", before.copy()), key, RULE).processed
 
 
 def test_a_view_the_keyframe_barely_saw_is_a_keyframe():
     sparse = np.zeros(kf.KEYFRAME_GRID_SHAPE, dtype=np.uint16)
     sparse[:10] = 2000  # the keyframe read only the top rows
     got = kf.decide(view("b", wall()), view("k", sparse), RULE)
-    assert (got.process, got.reason) == (True, "too little overlap")
+    assert (got.processed, got.reason) == (True, "too little overlap")
 
 
 def test_prediction_moves_readings_into_the_new_camera():
@@ -93,4 +96,4 @@ def test_a_still_view_long_after_its_keyframe_is_one_again():
     key = kf.View("k", pose(), INTR, wall(), 100.0)
     soon = kf.decide(kf.View("b", pose(), INTR, wall(), 109.0), key, RULE)
     later = kf.decide(kf.View("c", pose(), INTR, wall(), 110.0), key, RULE)
-    assert (soon.process, later.process, later.reason) == (False, True, "interval")
+    assert (soon.processed, later.processed, later.reason) == (False, True, "interval")
