@@ -1,0 +1,157 @@
+"""The backtracking segmenter of Mason, Marthi & Parr 2012 (Sec. VI): in an earlier frame
+that saw the features which have now gone, mask the planes (RANSAC) and the depth edges,
+and flood-fill from the features' pixels; a region that holds at least three of them and is
+no larger than 0.7 m on any side is the object that went away. Pure: arrays in, arrays out."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from worker.feature_map import project
+from worker.geometry import backproject
+from worker.planes import depth_sigma_m
+from worker.segmentation import depth_edges
+
+
+@dataclass(frozen=True)
+class BacktrackSegment:
+    pixels: np.ndarray  # flat pixel indices (v * width + u), sorted
+    cluster_ids: np.ndarray  # the disappeared clusters whose pixels seeded it
+    extent_m: tuple[float, float, float]  # map-frame bounding box sides
+    centroid: tuple[float, float, float]  # map frame
+
+
+_NEIGHBOURHOOD = ((0, 0), (-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (1, 1), (-1, 1), (1, -1))
+
+
+def fit_planes(
+    points: np.ndarray,
+    *,
+    rng: np.random.Generator | int | None = None,
+    distance_m: float = 0.01,
+    min_share: float = 0.05,
+    max_planes: int = 6,
+    iterations: int = 300,
+    sample: int = 4000,
+) -> list[tuple[np.ndarray, float]]:
+    """Planes (unit normal n, offset o with n.x + o = 0) found one after another by RANSAC
+    (Sec. VI uses PCL's), each holding at least ``min_share`` of the points; the inliers of
+    each are taken out before the next search. Scored on a random subsample for speed."""
+    rng = np.random.default_rng(rng)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError("points must be (N, 3)")
+    left = points if len(points) <= sample else points[rng.choice(len(points), sample, False)]
+    need = max(int(min_share * len(left)), 3)
+    planes: list[tuple[np.ndarray, float]] = []
+    while len(planes) < max_planes and len(left) >= need:
+        tri = left[rng.integers(0, len(left), size=(iterations, 3))]
+        normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        norm = np.linalg.norm(normals, axis=1)
+        ok = norm > 1e-9
+        if not ok.any():
+            break
+        normals = normals[ok] / norm[ok, None]
+        offsets = -np.einsum("ij,ij->i", normals, tri[ok, 0])
+        counts = (np.abs(left @ normals.T + offsets) < distance_m).sum(axis=0)
+        best = int(np.argmax(counts))
+        if counts[best] < need:
+            break
+        inliers = np.abs(left @ normals[best] + offsets[best]) < distance_m
+        # least-squares refit on the inliers
+        centre = left[inliers].mean(axis=0)
+        normal = np.linalg.svd(left[inliers] - centre, full_matrices=False)[2][2]
+        planes.append((normal, float(-normal @ centre)))
+        left = left[np.abs(left @ normal - normal @ centre) >= distance_m]
+    return planes
+
+
+def backtrack_segments(
+    depth_m: np.ndarray,
+    intrinsics: tuple[float, float, float, float],
+    pose: np.ndarray,
+    cluster_points: np.ndarray,
+    cluster_ids: np.ndarray,
+    *,
+    rng: np.random.Generator | int | None = None,
+    min_clusters: int = 3,
+    max_extent_m: float = 0.7,
+    plane_distance_m: float = 0.01,
+    seed_slack_m: float = 0.03,
+) -> list[BacktrackSegment]:
+    """Sec. VI on one earlier frame: the regions of the planes-and-edges mask's complement
+    that the disappeared clusters (map points ``cluster_points``) fall in.
+
+    A cluster seeds only where this frame saw it: its projection lies in the image and the
+    depth there agrees with it (within ``seed_slack_m`` plus the noise); a cluster hidden in
+    this frame says nothing about the region in front of it. Plane pixels are those within
+    ``plane_distance_m`` (plus the noise at their depth) of a RANSAC plane; depth edges are
+    those of ``worker.segmentation.depth_edges``."""
+    if depth_m.ndim != 2:
+        raise ValueError("depth_m must be (H, W)")
+    if cluster_points.shape != (len(cluster_ids), 3):
+        raise ValueError("cluster_points must be (len(cluster_ids), 3)")
+    h, w = depth_m.shape
+    fx, fy, cx, cy = intrinsics
+    cam, index = backproject(depth_m, fx, fy, cx, cy, min_depth_m=0.1)
+    if len(cam) == 0 or len(cluster_ids) == 0:
+        return []
+    z_all = cam[:, 2]
+    # planes in the camera frame (the mask is all that is needed of them)
+    mask = np.ones(h * w, bool)  # True: not to be filled
+    free = np.ones(len(cam), bool)
+    for normal, offset in fit_planes(cam, rng=rng, distance_m=plane_distance_m):
+        tol = plane_distance_m + 3.0 * depth_sigma_m(z_all)
+        free &= np.abs(cam @ normal + offset) >= tol
+    mask[index[free]] = False
+    mask |= depth_edges(depth_m).reshape(-1)
+    labels_n, labels = cv2.connectedComponents(
+        (~mask).reshape(h, w).astype(np.uint8), connectivity=4
+    )
+    labels = labels.reshape(-1)
+    z, uv = project(cluster_points, pose, intrinsics)
+    with np.errstate(invalid="ignore"):
+        inside = (z > 0.1) & (uv[:, 0] >= 0) & (uv[:, 0] < w - 0.5) & (uv[:, 1] >= 0) & (
+            uv[:, 1] < h - 0.5
+        )
+    seeds: dict[int, list[int]] = {}
+    for k in np.flatnonzero(inside):
+        u, v = int(round(uv[k, 0])), int(round(uv[k, 1]))
+        # a corner keypoint sits on a silhouette: look for the region in a 3x3 neighbourhood
+        for dv, du in _NEIGHBOURHOOD:
+            uu, vv = min(max(u + du, 0), w - 1), min(max(v + dv, 0), h - 1)
+            reading = float(depth_m[vv, uu])
+            lab = int(labels[vv * w + uu])
+            slack = seed_slack_m + 3.0 * float(depth_sigma_m(np.array([z[k]]))[0])
+            if lab > 0 and reading > 0 and abs(reading - z[k]) <= slack:
+                seeds.setdefault(lab, []).append(int(k))
+                break
+    if not seeds:
+        return []
+    rot, t = pose[:3, :3], pose[:3, 3]
+    by_label = np.full(h * w, -1, np.int64)
+    by_label[index] = np.arange(len(index))
+    out: list[BacktrackSegment] = []
+    for lab, members in sorted(seeds.items()):
+        if len(set(members)) < min_clusters or lab >= labels_n:
+            continue
+        pixels = np.flatnonzero(labels == lab)
+        rows = by_label[pixels]
+        pts = cam[rows[rows >= 0]] @ rot.T + t
+        if len(pts) == 0:
+            continue
+        extent = pts.max(axis=0) - pts.min(axis=0)
+        if (extent > max_extent_m).any():
+            continue
+        centre = pts.mean(axis=0)
+        out.append(
+            BacktrackSegment(
+                pixels=pixels,
+                cluster_ids=np.unique(cluster_ids[members]),
+                extent_m=(float(extent[0]), float(extent[1]), float(extent[2])),
+                centroid=(float(centre[0]), float(centre[1]), float(centre[2])),
+            )
+        )
+    return out
