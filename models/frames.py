@@ -176,6 +176,7 @@ class FrameDoc(BaseModel):
     images_until: datetime | None = None  # a skipped frame's images are dropped after this
     images_dropped_at: datetime | None = None
     icp_cloud_blob: str | None = None  # downsampled map-frame cloud for ICP against it
+    features_done: bool = False  # folded into the map's feature map (Mason 2012)
 
     def to_mongo(self) -> dict[str, Any]:
         return self.model_dump(by_alias=True, mode="python")
@@ -183,7 +184,8 @@ class FrameDoc(BaseModel):
     def to_public(self) -> FramePublic:
         data = self.model_dump(
             exclude={
-                "id", "color_blob", "depth_blob", "content_hash", "icp_cloud_blob", "images_until"
+                "id", "color_blob", "depth_blob", "content_hash", "icp_cloud_blob", "images_until",
+                "features_done",
             }
         )
         return FramePublic(frame_id=self.id, **data)

@@ -25,6 +25,7 @@ class JobKind(StrEnum):
     ACTIVATE = "activate"  # make a computed clustering version the live graph
     SWEEP = "sweep"
     COMPACT = "compact"
+    BACKTRACK = "backtrack"  # cut what disappeared out of the frames that saw it
 
 
 class JobProgress(BaseModel):

@@ -191,6 +191,20 @@ class MapSettings(StrictModel):
             "of 10 cm at 2 m, service/keyframe_rule.py)"
         ),
     )
+    disappearance: bool = Field(
+        default=True,
+        description=(
+            "keep the map's sparse feature map and find what went away with it (Mason 2012, "
+            "worker/feature_map.py); false: changes come from the instance graph alone"
+        ),
+    )
+    feature_stability_k: Annotated[int, Field(ge=1, le=50)] = Field(
+        default=3,
+        description=(
+            "looks in a row a feature cluster must be observed to enter the feature map, and "
+            "missed (its place seen through) to count as gone (Mason 2012's k; see README)"
+        ),
+    )
 
 
 class MapPublic(BaseModel):
@@ -219,11 +233,72 @@ class ObjectsAtPublic(BaseModel):
 
 class Change(BaseModel):
     kind: str  # appeared | disappeared | moved
-    instance_id: int
+    #: the instance; null for a disappearance whose segments overlap no known instance
+    instance_id: int | None
     class_id: int | None
     before: Sighting | None = None  # disappeared, moved: the last sighting before ``from``
     after: Sighting | None = None  # appeared, moved: the first sighting after ``from``
     new_instance_id: int | None = None  # moved: the instance at the new place
+    #: what found it: ``graph`` (an instance not seen again where its place was looked at)
+    #: or ``disappearance`` (features that should have been seen and were not, Mason 2012)
+    method: Literal["graph", "disappearance"] = "graph"
+    #: disappearance: the feature-map event (``GET /v1/maps/{map}/feature-events``)
+    event_id: str | None = None
+    #: both methods reported it (the fused answer)
+    confirmed: bool = False
+
+
+class FeatureSegment(BaseModel):
+    """A segment the backtracking segmenter cut in an earlier frame (Mason 2012 Sec. VI)."""
+
+    frame_id: str
+    stamp: datetime
+    box: tuple[int, int, int, int]  # u0, v0, u1, v1 (exclusive ends), pixels
+    mask: MaskRle
+    pixels: int
+    centroid: Vec3  # map frame
+    clusters: int  # disappeared feature clusters that seeded it
+    instance_id: int | None = None  # the pipeline's instance it overlaps, if any
+
+
+class FeatureEventPublic(BaseModel):
+    """Something the feature map says went away (``disappeared``): its clusters stopped being
+    seen where the camera saw through their place, k looks in a row (Mason 2012 Sec. V),
+    and the segments it was cut from in the frames that had seen it (Sec. VI)."""
+
+    event_id: str
+    map_id: str
+    kind: Literal["disappeared", "appeared"]
+    method: Literal["disappearance"] = "disappearance"
+    noticed_at: datetime  # stamp of the frame that made it sure
+    noticed_frame: str
+    last_seen: datetime | None  # the latest earlier frame it was cut from
+    position: Vec3
+    clusters: list[int]
+    segments: list[FeatureSegment]
+    instance_id: int | None = None
+    class_id: int | None = None
+
+
+class FeatureEvent(FeatureEventPublic):
+    """A ``feature_events`` document as stored."""
+
+    model_config = {"populate_by_name": True}
+
+    event_id: str = Field(alias="_id")
+
+    @property
+    def id(self) -> str:
+        return self.event_id
+
+    def to_public(self) -> FeatureEventPublic:
+        return FeatureEventPublic(**self.model_dump())
+
+
+class FeatureEventsPublic(BaseModel):
+    map_id: str
+    data: list[FeatureEventPublic]
+    count: int
 
 
 class ChangesPublic(BaseModel):

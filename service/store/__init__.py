@@ -17,6 +17,7 @@ from service.store.clusterings import (
 )
 from service.store.counters import CounterRepository
 from service.store.edges import EdgeRepository
+from service.store.features import FeatureCellRepository, FeatureEventRepository
 from service.store.frames import FrameRepository
 from service.store.graph import SLOTS, GraphStateRepository
 from service.store.icp_cache import IcpCacheRepository
@@ -48,6 +49,8 @@ class Store:
         self.clusterings = ClusteringRepository(db)
         self.counters = CounterRepository(db)
         self.edges = EdgeRepository(db)
+        self.feature_cells = FeatureCellRepository(db)
+        self.feature_events = FeatureEventRepository(db)
         self.frames = FrameRepository(db)
         self.icp_cache = IcpCacheRepository(db)
         self.instances = InstanceRepository(db)

@@ -103,21 +103,35 @@ class FrameRepository:
         pipeline's ordered stages, ``worker.jobs.frame_order``)."""
         self._col.update_one({"_id": frame_id}, {"$set": {"planes_done": True}})
 
+    def mark_features_done(self, frame_id: str) -> None:
+        """The frame is folded into the map's feature map (a retry must not fold it twice)."""
+        self._col.update_one({"_id": frame_id}, {"$set": {"features_done": True}})
+
     def unfinished_before(
-        self, map_id: str, stamp: datetime, frame_id: str, *, planes_pending: bool = False
+        self,
+        map_id: str,
+        stamp: datetime,
+        frame_id: str,
+        *,
+        planes_pending: bool = False,
+        features_pending: bool = False,
     ) -> list[dict[str, Any]]:
         """Id, job id and stamp of the map's queued or processing frames ordered before
         (``stamp``, ``frame_id``); with ``planes_pending`` only those whose planes are not in
-        the map's state yet (``mark_planes_done``). One query per state (the embedded
+        the map's state yet (``mark_planes_done``), with ``features_pending`` those not in
+        its feature map yet (``mark_features_done``). One query per state (the embedded
         database serves an equality from its single-field index; the unfinished frames are
         few)."""
         mine = (ts(stamp), frame_id)
-        fields = {"stamp": 1, "job_id": 1, "planes_done": 1}
+        fields = {"stamp": 1, "job_id": 1, "planes_done": 1, "features_done": 1}
         found = []
         for state in (FrameState.QUEUED, FrameState.PROCESSING):
             query = {"state": state.value, "map_id": map_id, "stamp": {"$lte": mine[0]}}
             for d in self._col.find(query, fields):
-                if (d["stamp"], d["_id"]) < mine and not (planes_pending and d.get("planes_done")):
+                passed = (planes_pending and d.get("planes_done")) or (
+                    features_pending and d.get("features_done")
+                )
+                if (d["stamp"], d["_id"]) < mine and not passed:
                     found.append(d)
         return sorted(found, key=lambda d: (d["stamp"], d["_id"]))
 

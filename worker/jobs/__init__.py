@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from models.jobs import JobKind
 from service.queue.registry import JobRegistry
-from worker.jobs import activate, compact, process_frame, recluster, sweep
+from worker.jobs import activate, backtrack, compact, process_frame, recluster, sweep
 
 
 def build_registry() -> JobRegistry:
@@ -14,4 +14,5 @@ def build_registry() -> JobRegistry:
     registry.register(JobKind.ACTIVATE.value, activate.run)
     registry.register(JobKind.SWEEP.value, sweep.run, on_dead=sweep.on_dead)
     registry.register(JobKind.COMPACT.value, compact.run)
+    registry.register(JobKind.BACKTRACK.value, backtrack.run)
     return registry

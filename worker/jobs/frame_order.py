@@ -1,13 +1,13 @@
 """The ordered stages of ``process_frame``: a map's frames pass them in (stamp, id) order.
 
-Two stages read state that earlier frames write: the plane update reads the map's planes,
-association the instance graph. Run in any other order they give another world model
-(issue 23: with two workers about one demo run in six numbered its classes differently),
-so a frame waits at each until every earlier frame of its map has passed it or is
-finished; the rest (decoding, geometry, plane observations, segments, descriptors, stored
-segments) runs in parallel across frames. The result is the one a single worker gives
-taking the frames in stamp order, whatever the number of workers. (Which frames are
-keyframes is decided at ingest, ``service.ingest``.)
+Three stages read state that earlier frames write: the plane update reads the map's planes,
+the feature-map update its feature clusters, association the instance graph. Run in any
+other order they give another world model (issue 23: with two workers about one demo run
+in six numbered its classes differently), so a frame waits at each until every earlier
+frame of its map has passed it or is finished; the rest (decoding, geometry, plane
+observations, segments, descriptors, stored segments) runs in parallel across frames. The
+result is the one a single worker gives taking the frames in stamp order, whatever the
+number of workers. (Which frames are keyframes is decided at ingest, ``service.ingest``.)
 
 Waiting holds the job's slot, so it is bounded: when an earlier frame's job is not running
 (queued, or due later after a failure) the job is deferred (given back, the attempt not
@@ -34,22 +34,25 @@ POLL_S = 0.05
 #: A frame deferred after the wait is due again this much later.
 RETRY_AFTER_S = 1.0
 
-#: the stages: an earlier frame is past PLANES once its planes are marked done, past GRAPH
-#: once it is finished
+#: the stages: an earlier frame is past PLANES once its planes are marked done, past
+#: FEATURES once it is in the feature map, past GRAPH once it is finished
 PLANES = "planes"
+FEATURES = "features"
 GRAPH = "graph"
 
 
 def wait_turn(ctx: JobContext, frame: FrameDoc, stage: str) -> float:
     """Return once every earlier frame of ``frame``'s map has passed ``stage`` (PLANES: its
-    plane update; GRAPH: everything, it is processed) or cannot; raises JobDeferred as the
+    plane update; FEATURES: its feature-map update; GRAPH: everything, it is processed) or
+    cannot; raises JobDeferred as the
     module says. Returns the seconds waited."""
     start = time.monotonic()
     deadline = start + WAIT_S
     while True:
         earlier = ctx.store.frames.unfinished_before(
-            frame.map_id, frame.stamp, frame.id, planes_pending=stage == PLANES
-        )
+            frame.map_id, frame.stamp, frame.id, planes_pending=stage == PLANES,
+            features_pending=stage == FEATURES,
+        )  # fmt: skip
         if not earlier:
             return time.monotonic() - start
         states = ctx.jobs.states(sorted({str(d["job_id"]) for d in earlier}))

@@ -1,9 +1,10 @@
 """``process_frame``: the discovery pipeline of Mason 2014 for one stored frame.
 
 decode -> map-frame geometry -> plane observations -> global plane state (under the map's
-plane lock) -> segments -> descriptors -> stored segments -> association + graph (under the
-map lock) -> frame summary. The plane update and association take a map's frames in stamp
-order (``frame_order``); the stages between them run beside another frame's association.
+plane lock) -> segments -> descriptors -> stored segments -> feature map (Mason 2012) ->
+association + graph (under the map lock) -> frame summary. The plane update, the feature
+map and association take a map's frames in stamp order (``frame_order``); the stages
+between them run beside another frame's.
 Idempotent: a processed frame is skipped; a re-run after a crash rewrites the same segment
 documents and does not attach a segment twice.
 """
@@ -13,8 +14,10 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import asdict
 from typing import Any
 
+import cv2
 import numpy as np
 
 from models.clock import utcnow
@@ -34,7 +37,7 @@ from worker.association import HistogramMatcher
 from worker.cloud import bounding_box
 from worker.decisions import AssociationRules, ClassRules
 from worker.geometry import depth_to_metres
-from worker.jobs import frame_order
+from worker.jobs import feature_map, frame_order
 from worker.jobs.associate import Associator, DescriptorCache, FrameClouds, encode_cloud
 from worker.jobs.records import plane_doc, plane_from_doc, segment_doc, segment_id
 from worker.pipeline import (
@@ -49,7 +52,7 @@ from worker.pipeline import (
 )
 
 #: ICP clouds of recently seen frames, shared by the jobs of this worker process.
-_CLOUDS = FrameClouds(PipelineConfig().icp)
+CLOUDS = FrameClouds(PipelineConfig().icp)
 #: ... the colour crops of segments prepared for histogram matching (the same candidates are
 #: met frame after frame; 256 MiB trades the CPU of preparing crops again against the
 #: worker's peak memory, docs/benchmarks.md, "Figures moved out of the code") ...
@@ -62,7 +65,7 @@ _DESCRIPTORS = DescriptorCache(max_bytes=64 << 20)
 def reset_caches() -> None:
     """Forget the cached clouds, crops and descriptors (a process that switches to another
     database, as the tests do, where frame ids repeat)."""
-    _CLOUDS.clear()
+    CLOUDS.clear()
     _MATCHER.clear()
     _DESCRIPTORS.clear()
 
@@ -153,7 +156,8 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
     cpu_start = time.thread_time()
     store.frames.set_state(frame.id, FrameState.PROCESSING)
     timer = Timer()
-    config, rules = pipeline_config(store.maps.settings(frame.map_id))
+    settings = store.maps.settings(frame.map_id)
+    config, rules = pipeline_config(settings)
     lock = f"map:{frame.map_id}"
     owner = f"{ctx.job.id}:{ctx.job.attempts}"
 
@@ -193,12 +197,22 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
     with timer.stage("store"):
         centres = np.array([d.centroid for d in descriptors]).reshape(-1, 3)
         cloud = icp_cloud(geom, config, centres)
-        prepared = _CLOUDS.put(frame.id, cloud) if len(cloud) else None
+        prepared = CLOUDS.put(frame.id, cloud) if len(cloud) else None
         if len(cloud):
             blob = store.blobs.put(encode_cloud(cloud), content_type="application/x-cloud")
             store.frames.set_icp_cloud(frame.id, blob)
         docs = [segment_doc(frame, d) for d in descriptors]
         store.segments.upsert_many(docs)
+    found = None
+    if settings.disappearance:  # Mason 2012 Sec. V, in the map's frame order
+        with timer.stage("wait"):
+            _wait_turn(ctx, frame, frame_order.FEATURES)
+        with timer.stage("features"):
+            gray = cv2.cvtColor(color, cv2.COLOR_RGB2GRAY)
+            depth_m = depth_to_metres(depth, frame.depth_scale)
+            found = feature_map.update(
+                ctx, frame, gray, depth_m, pose, geom.valid_points, prepared, CLOUDS, settings
+            )
     ctx.progress(0.6, "association")
     with timer.stage("wait"):
         _wait_turn(ctx, frame, frame_order.GRAPH)
@@ -211,7 +225,7 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
                 centres,
                 rules=rules,
                 icp=config.icp,
-                clouds=_CLOUDS,
+                clouds=CLOUDS,
                 descriptors=_DESCRIPTORS,
                 matcher=_MATCHER,
                 fx=geom.fx,
@@ -255,6 +269,7 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
         "class_edges": stats.class_edges,
         "icp_runs": stats.icp_runs,
         "icp_cache_hits": stats.icp_cache_hits,
+        "features": asdict(found) if found else None,
         "timings_ms": timer.ms,
     }
 

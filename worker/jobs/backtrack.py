@@ -1,0 +1,171 @@
+"""``backtrack``: cut what disappeared out of the frames that had seen it (Mason 2012 Sec. VI)
+and record it as a ``disappeared`` event.
+
+Seeds are the feature clusters gone around a frame (``worker.jobs.feature_map``). In each
+stored frame that observed one, the seeds are moved into that frame's coordinates (ICP
+against the frame that placed them, as in the feature-map stage) and handed to the
+segmenter (``worker.backtrack``). Segments that share clusters, in any frame, are one
+object: one event, merged with a stored event that holds any of its clusters. A segment
+that covers most of a pipeline segment of its frame gives the event that segment's
+instance (the most pixels win)."""
+
+from __future__ import annotations
+
+from collections import Counter
+from typing import Any
+
+import numpy as np
+
+from models.clock import from_ts
+from models.common import Vec3
+from models.poses import pose_matrix
+from models.world import FeatureEvent, FeatureSegment, MaskRle
+from service.errors import NotFound
+from service.images import decode_depth
+from service.queue.registry import JobContext
+from service.store.segments import unpack_mask
+from worker.backtrack import BacktrackSegment, backtrack_segments
+from worker.descriptors import mask_rle, pixel_box, rle_to_mask
+from worker.geometry import depth_to_metres
+from worker.graph import UnionFind
+from worker.jobs.process_frame import CLOUDS
+from worker.registration import register
+
+#: the most recent frames looked back at per job
+MAX_FRAMES = 12
+#: share of a backtracked segment's pixels a pipeline segment must cover to lend its instance
+INSTANCE_OVERLAP = 0.5
+EVENT_LOCK_TTL_S = 60.0
+
+
+def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
+    store = ctx.store
+    map_id, seeds = str(params["map_id"]), list(params["seeds"])
+    if not seeds:
+        return {"events": 0, "segments": 0, "frames": []}
+    ids = np.array([int(s["id"]) for s in seeds], dtype=np.int64)
+    points = np.array([s["point"] for s in seeds], dtype=np.float64).reshape(-1, 3)
+    anchors = [str(s["anchor"]) for s in seeds]
+    frame_ids = {f for s in seeds for f in s["frames"]} - {str(params["frame_id"])}
+    frames = [f for f in (store.frames.get(i) for i in sorted(frame_ids)) if f is not None]
+    frames = sorted(frames, key=lambda f: f.stamp, reverse=True)[:MAX_FRAMES]
+    found: list[tuple[Any, BacktrackSegment, int | None]] = []
+    for n, frame in enumerate(frames):
+        ctx.progress(n / max(len(frames), 1), f"frame {frame.id}")
+        if not frame.depth_blob:
+            continue  # its images were dropped
+        try:
+            depth = decode_depth(store.blobs.get(frame.depth_blob))
+        except NotFound:
+            continue
+        depth_m = depth_to_metres(depth, frame.depth_scale)
+        pose = pose_matrix(frame.pose.position.as_tuple(), frame.pose.orientation.as_tuple())
+        here = points.copy()
+        mine = CLOUDS.get(store, frame.id)
+        for anchor in sorted(set(anchors) - {frame.id}):
+            sel = np.array([a == anchor for a in anchors])
+            target = CLOUDS.get(store, anchor)
+            if mine is None or target is None:
+                continue
+            result = register(mine, target, CLOUDS.params, centres=points[sel][::4])
+            if result.accepted:
+                back = np.linalg.inv(result.transform)
+                here[sel] = points[sel] @ back[:3, :3].T + back[:3, 3]
+        intr = frame.intrinsics
+        segments = backtrack_segments(
+            depth_m, (intr.fx, intr.fy, intr.cx, intr.cy), pose, here, ids, rng=0
+        )
+        width, height = intr.width, intr.height
+        pipeline = store.segments.by_frame(frame.id)
+        for seg in segments:
+            found.append((frame, seg, _instance_of(seg, pipeline, width, height)))
+    events = _events(map_id, params, found)
+    with store.locks.hold(f"feature-events:{map_id}", f"{ctx.job.id}", ttl_s=EVENT_LOCK_TTL_S):
+        for event in events:
+            old = store.feature_events.holding(map_id, event.clusters)
+            merged = _merge(event, old)
+            store.feature_events.delete([e.id for e in old if e.id != merged.id])
+            store.feature_events.save(merged)
+    return {"events": len(events), "segments": len(found), "frames": [f.id for f in frames]}
+
+
+def _instance_of(
+    seg: BacktrackSegment, pipeline: list[dict[str, Any]], width: int, height: int
+) -> int | None:
+    mine = np.zeros(width * height, bool)
+    mine[seg.pixels] = True
+    best, best_overlap = None, 0
+    for doc in pipeline:
+        if not doc.get("instance_id") or not doc.get("mask"):
+            continue
+        mask = rle_to_mask(unpack_mask(doc["mask"]), width, height).reshape(-1)
+        overlap = int((mask & mine).sum())
+        if overlap > best_overlap:
+            best, best_overlap = int(doc["instance_id"]), overlap
+    return best if best_overlap >= INSTANCE_OVERLAP * len(seg.pixels) else None
+
+
+def _events(
+    map_id: str, params: dict[str, Any], found: list[tuple[Any, BacktrackSegment, int | None]]
+) -> list[FeatureEvent]:
+    """Segments sharing a cluster are one object: one event each."""
+    uf: UnionFind[tuple[int, int]] = UnionFind()  # (0, segment) and (1, cluster) nodes
+    for k, (_, seg, _) in enumerate(found):
+        uf.add((0, k))
+        for c in seg.cluster_ids.tolist():
+            uf.add((1, int(c)))
+            uf.union((0, k), (1, int(c)))
+    groups: dict[tuple[int, int], list[int]] = {}
+    for k in range(len(found)):
+        groups.setdefault(uf.find((0, k)), []).append(k)
+    events = []
+    for members in groups.values():
+        segs = []
+        clusters: set[int] = set()
+        for k in members:
+            frame, seg, instance = found[k]
+            u0, v0, u1, v1 = pixel_box(seg.pixels, frame.intrinsics.width)
+            rle = mask_rle(seg.pixels, frame.intrinsics.width)
+            segs.append(FeatureSegment(
+                frame_id=frame.id, stamp=frame.stamp, box=(u0, v0, u1, v1),
+                mask=MaskRle.model_validate(rle),
+                pixels=int(seg.pixels.size), centroid=Vec3(x=seg.centroid[0], y=seg.centroid[1],
+                z=seg.centroid[2]), clusters=int(seg.cluster_ids.size), instance_id=instance,
+            ))  # fmt: skip
+            clusters.update(int(c) for c in seg.cluster_ids)
+        events.append(_event(map_id, params, segs, sorted(clusters)))
+    return events
+
+
+def _event(
+    map_id: str, params: dict[str, Any], segs: list[FeatureSegment], clusters: list[int]
+) -> FeatureEvent:
+    segs = sorted(segs, key=lambda s: (s.stamp, s.frame_id))
+    votes = Counter(s.instance_id for s in segs if s.instance_id is not None)
+    centre = np.mean([[s.centroid.x, s.centroid.y, s.centroid.z] for s in segs], axis=0)
+    return FeatureEvent.model_validate({
+        "_id": f"{map_id}:{clusters[0]}",
+        "map_id": map_id,
+        "kind": "disappeared",
+        "noticed_at": from_ts(float(params["stamp"])),
+        "noticed_frame": str(params["frame_id"]),
+        "last_seen": segs[-1].stamp,
+        "position": Vec3(x=float(centre[0]), y=float(centre[1]), z=float(centre[2])),
+        "clusters": clusters,
+        "segments": segs,
+        "instance_id": votes.most_common(1)[0][0] if votes else None,
+    })  # fmt: skip
+
+
+def _merge(new: FeatureEvent, old: list[FeatureEvent]) -> FeatureEvent:
+    """One event from a new one and the stored events sharing its clusters: the earliest
+    notice keeps its id and time; segments and clusters are joined."""
+    if not old:
+        return new
+    first = min(old, key=lambda e: (e.noticed_at, e.id))
+    segs = {(s.frame_id, s.box): s for e in [*old, new] for s in e.segments}
+    clusters = sorted({c for e in [*old, new] for c in e.clusters})
+    merged = _event(new.map_id, {"stamp": first.noticed_at.timestamp(),
+                                 "frame_id": first.noticed_frame},
+                    list(segs.values()), clusters)  # fmt: skip
+    return merged.model_copy(update={"event_id": first.id})

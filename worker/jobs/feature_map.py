@@ -1,0 +1,253 @@
+"""The feature-map stage of ``process_frame`` (Mason 2012 Sec. V): the frame's ORB features
+folded into the clusters around it, and a ``backtrack`` job queued when clusters are gone.
+
+Runs in the frame's GRAPH turn (``frame_order``), so a map's frames pass it in stamp order.
+Before the clusters are tested, those placed by the frames that placed most of the ones in
+sight are moved into this frame's coordinates with ICP (``worker.registration``): a 2-D
+localizer's error between visits (3 cm / 1.5 deg in the simulator) moves a small object's
+features off it, and a place still occupied would look seen through. Clusters whose
+placing frame could not be aligned give no free-space evidence in this frame."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from models.clock import ts, utcnow
+from models.frames import FrameDoc
+from models.jobs import JobKind
+from models.world import MapSettings
+from service.queue.registry import JobContext
+from service.store.features import FeatureCell, cell_of
+from worker.feature_map import (
+    CANDIDATE,
+    GONE,
+    FeatureClusters,
+    FeatureMapParams,
+    detect_features,
+    should_see,
+    update_map,
+)
+from worker.jobs.associate import FrameClouds
+from worker.registration import PreparedCloud, downsample, register
+
+#: placing frames aligned per new frame (the ones that placed most clusters in sight) ...
+ANCHORS_PER_FRAME = 2
+#: ... each when it placed at least this many of them
+MIN_ANCHOR_CLUSTERS = 10
+#: disappeared clusters of this long before a frame seed its backtracking together (one
+#: object's clusters are missed over several looks; a robot's visit to a place is minutes)
+BACKTRACK_WINDOW_S = 3600.0
+#: every n-th cluster's point gives ICP the region to align around
+CENTRE_STRIDE = 4
+
+
+@dataclass(frozen=True)
+class FeatureStats:
+    features: int
+    clusters: int
+    expected: int
+    matched: int
+    missed: int
+    disappeared: int
+    added: int
+    aligned: int
+    backtrack_job: str | None
+
+
+def params_for(settings: MapSettings) -> FeatureMapParams:
+    return FeatureMapParams(stable_k=settings.feature_stability_k)
+
+
+def _cells_in_view(pose: np.ndarray, points: np.ndarray) -> list[tuple[int, int]]:
+    """The cells of the x-y box around the camera and what it sees."""
+    xy = np.vstack([points[::50, :2], pose[None, :2, 3]]) if len(points) else pose[None, :2, 3]
+    (x0, y0), (x1, y1) = xy.min(axis=0), xy.max(axis=0)
+    a, b = cell_of(float(x0), float(y0))
+    c, d = cell_of(float(x1), float(y1))
+    return [(i, j) for i in range(a, c + 1) for j in range(b, d + 1)]
+
+
+class _Table:
+    """Frame ids <-> the integer keys ``worker.feature_map`` refers to frames by."""
+
+    def __init__(self) -> None:
+        self.ids: list[str] = []
+        self._index: dict[str, int] = {}
+
+    def key(self, frame_id: str) -> int:
+        if frame_id not in self._index:
+            self._index[frame_id] = len(self.ids)
+            self.ids.append(frame_id)
+        return self._index[frame_id]
+
+
+def _decode(cells: list[FeatureCell], table: _Table, params: FeatureMapParams) -> FeatureClusters:
+    parts = [FeatureClusters.empty(params)]
+    for cell in cells:
+        if cell.size == 0:
+            continue
+        a = dict(cell.arrays)
+        keys = np.array([table.key(f) for f in cell.frame_ids] + [-1], dtype=np.int64)
+        a["frames"] = keys[a["frames"]]  # -1 indexes the trailing -1
+        a["anchor"] = keys[a["anchor"]]
+        parts.append(FeatureClusters(**a))
+    return FeatureClusters.concat(parts)
+
+
+def _encode(
+    clusters: FeatureClusters, table: _Table, cells: set[tuple[int, int]]
+) -> list[FeatureCell]:
+    """The clusters split into their cells (``cells`` are also written when left empty)."""
+    where = [cell_of(float(x), float(y)) for x, y in clusters.points[:, :2]]
+    out = []
+    for cell in sorted(cells | set(where)):
+        mine = np.array([w == cell for w in where], dtype=bool)
+        part = clusters.take(mine)
+        used = np.unique(np.concatenate([part.frames.reshape(-1), part.anchor]))
+        used = used[used >= 0]
+        arrays = {
+            f: getattr(part, f) for f in ("ids", "points", "descriptors", "n_descriptors", "seen",
+                                          "missed", "state", "updated", "state_at")
+        }  # fmt: skip
+        arrays["frames"] = _local(part.frames, used)
+        arrays["anchor"] = _local(part.anchor, used)
+        out.append(FeatureCell(cell, arrays, [table.ids[int(k)] for k in used]))
+    return out
+
+
+def _cells_of(clusters: FeatureClusters) -> dict[int, tuple[int, int]]:
+    return {
+        int(i): cell_of(float(p[0]), float(p[1]))
+        for i, p in zip(clusters.ids.tolist(), clusters.points, strict=True)
+    }
+
+
+def _local(keys: np.ndarray, used: np.ndarray) -> np.ndarray:
+    """Table keys -> indices into ``used`` (sorted), -1 staying -1."""
+    out = np.searchsorted(used, keys).astype(np.int64)
+    out[keys < 0] = -1
+    return out
+
+
+def update(
+    ctx: JobContext,
+    frame: FrameDoc,
+    gray: np.ndarray,
+    depth_m: np.ndarray,
+    pose: np.ndarray,
+    points: np.ndarray,
+    prepared: PreparedCloud | None,
+    clouds: FrameClouds,
+    settings: MapSettings,
+) -> FeatureStats | None:
+    """Fold the frame into its map's feature map; None when it already was (a retry)."""
+    store = ctx.store
+    if frame.features_done:
+        return None
+    params = params_for(settings)
+    intr = frame.intrinsics
+    intrinsics = (intr.fx, intr.fy, intr.cx, intr.cy)
+    features = detect_features(gray, depth_m, intrinsics, pose, n_features=params.n_features)
+    wanted = _cells_in_view(pose, points)
+    table = _Table()
+    cells = store.feature_cells.load(frame.map_id, wanted)
+    clusters = _decode(cells, table, params)
+    key = table.key(frame.id)
+    stamp = ts(frame.stamp)
+
+    # clusters into this frame's coordinates, anchor by anchor (module docstring)
+    here = clusters.points.copy()
+    first = should_see(clusters.points, pose, intrinsics, depth_m, params, free_space=False)
+    aligned = np.zeros(len(clusters), bool)
+    runs = 0
+    in_sight = (first != 0) & (clusters.state != 0)
+    if in_sight.any():
+        mine = prepared
+        counts = np.bincount(clusters.anchor[in_sight])
+        for anchor in np.argsort(counts)[::-1][:ANCHORS_PER_FRAME]:
+            if counts[anchor] < MIN_ANCHOR_CLUSTERS:
+                break
+            if int(anchor) == key:
+                continue
+            target = clouds.get(store, table.ids[int(anchor)])
+            if target is None:
+                continue
+            if mine is None:
+                mine = PreparedCloud(downsample(points, clouds.params.voxel_m), clouds.params)
+            sel = in_sight & (clusters.anchor == anchor)
+            result = register(mine, target, clouds.params,
+                              centres=clusters.points[sel][::CENTRE_STRIDE])  # fmt: skip
+            runs += 1
+            if not result.accepted:
+                continue
+            back = np.linalg.inv(result.transform)
+            group = clusters.anchor == anchor
+            here[group] = clusters.points[group] @ back[:3, :3].T + back[:3, 3]
+            aligned |= group
+    aligned |= clusters.anchor == key
+    view = clusters.take(np.arange(len(clusters)))
+    view.points = here
+    # free-space evidence only where it was aligned, and where a miss can matter: a stable
+    # cluster's (a candidate seen through is forgotten k looks later instead of at once)
+    sight = should_see(here, pose, intrinsics, depth_m, params,
+                       free_space=aligned & (clusters.state != CANDIDATE))  # fmt: skip
+
+    def new_ids(n: int) -> np.ndarray:
+        first_id = store.counters.next("feature_cluster", n) if n else 0
+        return np.arange(first_id, first_id + n, dtype=np.int64)
+
+    result_map = update_map(view, features, sight, key, stamp, new_ids, params)
+    after = result_map.clusters
+    # put back the stored coordinates of the old clusters (new ones are in this frame's)
+    original = dict(zip(clusters.ids.tolist(), clusters.points, strict=True))
+    after.points = np.array(
+        [original.get(int(i), p) for i, p in zip(after.ids.tolist(), after.points, strict=True)]
+    ).reshape(-1, 3)
+    # only the cells where something changed are written again
+    before_cell = _cells_of(clusters)
+    after_cell = _cells_of(after)
+    dirty = {before_cell.get(i) or after_cell[i] for i in result_map.touched.tolist()}
+    keep = np.array([after_cell[int(i)] in dirty for i in after.ids.tolist()], dtype=bool)
+    store.feature_cells.save(
+        frame.map_id, _encode(after.take(keep), table, dirty), utcnow()
+    )
+    job_id = None
+    if result_map.disappeared.size:
+        job_id = _queue_backtrack(ctx, frame, after, table, stamp)
+    store.frames.mark_features_done(frame.id)
+    return FeatureStats(
+        features=len(features.points),
+        clusters=len(clusters),
+        expected=int(result_map.expected.size),
+        matched=int(result_map.matched.size),
+        missed=int(result_map.missed.size),
+        disappeared=int(result_map.disappeared.size),
+        added=int(result_map.added.size),
+        aligned=runs,
+        backtrack_job=job_id,
+    )
+
+
+def _queue_backtrack(
+    ctx: JobContext, frame: FrameDoc, clusters: FeatureClusters, table: _Table, stamp: float
+) -> str:
+    """A ``backtrack`` job seeded with every cluster around that went gone lately."""
+    recent = (clusters.state == GONE) & (clusters.state_at >= stamp - BACKTRACK_WINDOW_S)
+    seeds = [
+        {
+            "id": int(clusters.ids[i]),
+            "point": [float(v) for v in clusters.points[i]],
+            "anchor": table.ids[int(clusters.anchor[i])],
+            "frames": [table.ids[int(k)] for k in clusters.frames[i] if k >= 0],
+        }
+        for i in np.flatnonzero(recent)
+    ]
+    job = ctx.jobs.enqueue(
+        JobKind.BACKTRACK.value,
+        {"map_id": frame.map_id, "frame_id": frame.id, "stamp": stamp, "seeds": seeds},
+        job_id=f"backtrack-{frame.id}",
+    )
+    return job.id
+
