@@ -32,6 +32,7 @@ from models.schedules import SchedulePublic
 from models.world import (
     ChangesPublic,
     ClassPublic,
+    FeatureEventsPublic,
     InstancePublic,
     LastSeen,
     MapPublic,
@@ -341,8 +342,22 @@ class Client:
         params = {"at": at, "bbox": ",".join(map(str, bbox)) if bbox else None}
         return self._get(f"/v1/maps/{map_id}/objects", ObjectsAtPublic, **params)
 
-    def changes(self, map_id: str, *, start: str, end: str | None = None) -> ChangesPublic:
-        return self._get(f"/v1/maps/{map_id}/changes", ChangesPublic, **{"from": start, "to": end})
+    def changes(
+        self, map_id: str, *, start: str, end: str | None = None, method: str = "fused"
+    ) -> ChangesPublic:
+        """Changes in [start, end) by ``method``: fused (default), graph or disappearance."""
+        return self._get(
+            f"/v1/maps/{map_id}/changes", ChangesPublic,
+            **{"from": start, "to": end, "method": method},
+        )  # fmt: skip
+
+    def feature_events(
+        self, map_id: str, *, start: str, end: str | None = None
+    ) -> FeatureEventsPublic:
+        """What the feature map saw go in [start, end), with the segments cut for it."""
+        return self._get(
+            f"/v1/maps/{map_id}/feature-events", FeatureEventsPublic, **{"from": start, "to": end}
+        )
 
     # -- operations --------------------------------------------------------------------------
     def health(self) -> dict[str, Any]:

@@ -15,6 +15,7 @@ from models.world import (
     Change,
     ClassPublic,
     Dims,
+    FeatureEvent,
     InstancePublic,
     LastSeen,
     MaskRle,
@@ -240,7 +241,56 @@ class WorldQueries:
                                 sighting=s))  # fmt: skip
         return out
 
-    def changes(self, map_id: str, start: datetime, end: datetime) -> list[Change]:
+    def changes(
+        self, map_id: str, start: datetime, end: datetime, method: str = "fused"
+    ) -> list[Change]:
+        """Changes in [start, end) found by ``method``: ``graph`` (``graph_changes``),
+        ``disappearance`` (the feature map's events, Mason 2012) or ``fused``: the graph's
+        changes, a disappearance or move marked ``confirmed`` where a feature-map event of
+        the same instance (or within FUSE_MATCH_M of its place) agrees. Events no graph
+        change explains are not added, and graph changes no event confirms are not dropped:
+        on office each made the answer worse (docs/benchmarks.md, "Thirteenth stop")."""
+        if method == "graph":
+            return self.graph_changes(map_id, start, end)
+        events = self.store.feature_events.between(
+            map_id, ts(start), ts(end), kind="disappeared"
+        )
+        found = [self._event_change(e, ts(start)) for e in events]
+        if method == "disappearance":
+            return found
+        if method != "fused":
+            raise ValueError(f"unknown method {method!r}")
+        graph = self.graph_changes(map_id, start, end)
+        used: set[int] = set()
+        fused: list[Change] = []
+        for change in graph:
+            if change.kind in ("disappeared", "moved") and change.before is not None:
+                match = next(
+                    (k for k, (e, c) in enumerate(zip(events, found, strict=True))
+                     if k not in used and _same_place(change, c, e)),
+                    None,
+                )  # fmt: skip
+                if match is not None:
+                    used.add(match)
+                    change = change.model_copy(
+                        update={"confirmed": True, "event_id": events[match].id}
+                    )
+            fused.append(change)
+        return fused
+
+    def _event_change(self, event: FeatureEvent, before_t: float) -> Change:
+        """A feature-map event as a change: its instance's last sighting before the window
+        (none when its segments overlap no instance)."""
+        before = None
+        cid = None
+        if event.instance_id is not None:
+            before = self.sighting(self._stored_sighting(event.instance_id, before_t))
+            doc = self.store.instances.get(event.instance_id)
+            cid = (doc or {}).get("class_id") or None
+        return Change(kind="disappeared", instance_id=event.instance_id, class_id=cid,
+                      before=before, method="disappearance", event_id=event.id)  # fmt: skip
+
+    def graph_changes(self, map_id: str, start: datetime, end: datetime) -> list[Change]:
         """Instances that appeared (first seen in [start, end), where a frame saw the place
         empty in as long a time before start), disappeared (seen before start, not in
         [start, end), although a frame in [start, end) saw the place empty, and none did
@@ -418,6 +468,20 @@ class _Kept:
 
 
 _END = object()
+
+
+#: a graph change and a feature-map event this close (event centre to the instance's last
+#: sighting) are one change, when neither names an instance the other does not
+FUSE_MATCH_M = 0.3
+
+
+def _same_place(change: Change, found: Change, event: FeatureEvent) -> bool:
+    if found.instance_id is not None and found.instance_id == change.instance_id:
+        return True
+    assert change.before is not None
+    p = change.before.position
+    q = event.position
+    return _dist({"x": p.x, "y": p.y, "z": p.z}, {"x": q.x, "y": q.y, "z": q.z}) <= FUSE_MATCH_M
 
 
 def _dist(a: dict[str, float], b: dict[str, float]) -> float:

@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 from datetime import UTC, datetime
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Path, Query
 
 from api.deps import Admin, Operator, StoreDep, WorldDep
 from api.routes.objects_common import ToQuery, parse_time
+from models.clock import ts
 from models.common import ID_PATTERN, NAME_PATTERN, ErrorResponse, Page
 from models.world import (
     ChangesPublic,
+    FeatureEventsPublic,
     MapPublic,
     MapSettings,
     ObjectsAtPublic,
@@ -131,8 +133,14 @@ def changes(
         str, Query(alias="from", min_length=1, description="RFC 3339 or epoch seconds")
     ],
     to: ToQuery = None,
+    method: Annotated[
+        Literal["fused", "graph", "disappearance"],
+        Query(description="graph, disappearance (the feature map's events) or both fused"),
+    ] = "fused",
 ) -> ChangesPublic:
-    """Instances that appeared, disappeared or moved in ``[from, to)`` (a frame stamped at
+    """Changes in ``[from, to)``, each with the method that found it.
+
+    ``graph``: instances that appeared, disappeared or moved in ``[from, to)`` (a frame stamped at
     ``from`` is in the window, one at ``to`` is not). An
     instance disappeared when a frame in the window saw its place empty (the depth there
     lies beyond the object) and none had before the window; it appeared when first seen in
@@ -140,12 +148,40 @@ def changes(
     around (within 2 cells of 16 px: allowing for the localization error). Each check
     looks back as long a time before ``from`` as the window lasts. A disappeared instance
     and a newly seen one of its class (or of a class whose views looked alike to it by
-    colour and dimensions) are one move, the nearest pairs first."""
+    colour and dimensions) are one move, the nearest pairs first. ``disappearance``:
+    what the feature map saw go (features that should have been seen and were not, their
+    place seen through; Mason 2012), cut out of the frames that had seen it. ``fused``
+    (the default): the graph's changes, confirmed where an event agrees, and the events
+    no graph change explains."""
     _map(store, map_id)
     start = parse_time(from_, "from")
     assert start is not None  # required, and not empty, by the schema
     end = parse_time(to, "to") or datetime.now(UTC)
     if end < start:
         raise ValidationFailed("to is before from", field="to")
-    found = world.changes(map_id, start, end)
+    found = world.changes(map_id, start, end, method)
     return ChangesPublic(map_id=map_id, **{"from": start}, to=end, data=found, count=len(found))
+
+
+@router.get("/{map_id}/feature-events", response_model=FeatureEventsPublic, responses=_ERRORS)
+def feature_events(
+    map_id: MapPath,
+    store: StoreDep,
+    _: Operator,
+    from_: Annotated[
+        str, Query(alias="from", min_length=1, description="RFC 3339 or epoch seconds")
+    ],
+    to: ToQuery = None,
+) -> FeatureEventsPublic:
+    """What the feature map saw go in ``[from, to)`` (by the time it was noticed), with the
+    segments the backtracking segmenter cut out of the frames that had seen it (Mason 2012
+    Sec. V-VI)."""
+    _map(store, map_id)
+    start = parse_time(from_, "from")
+    assert start is not None
+    end = parse_time(to, "to") or datetime.now(UTC)
+    if end < start:
+        raise ValidationFailed("to is before from", field="to")
+    found = store.feature_events.between(map_id, ts(start), ts(end))
+    data = [e.to_public() for e in found]
+    return FeatureEventsPublic(map_id=map_id, data=data, count=len(data))
