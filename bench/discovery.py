@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
 
+import numpy as np
 from tqdm import tqdm
 
 from api.client import Client
@@ -25,12 +26,16 @@ from bench.metrics import (
 )
 from bench.runner import RunningService, peak_rss_mb, running_service
 from models.frames import FrameAccepted
-from models.world import MapSettings, SegmentPublic
+from models.world import FeatureEventPublic, MapSettings, SegmentPublic
+from service.images import decode_color
 from sim.patrol import plan_views, session_start
 from sim.robot import FrameTruth, Upload, frame_truth, patrol, post_upload, render_uploads
 from sim.scenario import Scenario, build_scenario
 from sim.world import CameraSpec, World, load_world
-from worker.descriptors import rle_to_mask
+from worker.clustering.dp import DPMultinomialMixture
+from worker.clustering.kmeans_tv import kmeans_tv
+from worker.clustering.words import learn_vocabulary
+from worker.descriptors import orb_features, rle_to_mask
 
 #: Objects smaller than this in a frame (pixels at 640x480, scaled) are not expected to be
 #: segmented; nor are objects farther than the segmentation range.
@@ -102,6 +107,7 @@ def run(
     limit: int | None = None,
     show_progress: bool = True,
     render_first: bool = True,
+    disappearance: bool = True,
     then: Callable[[Client, str, list[LabelledSegment]], dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
     """Patrol, process, score. ``then(admin client, map id, labelled segments)`` runs while
@@ -122,7 +128,9 @@ def run(
             robot_key = admin.create_key("robot", name="bench-discovery").api_key
             # every frame processed, as the paper's benchmarks do (the patrol's views are
             # keyframes anyway: 14 cm to 3 m apart)
-            admin.put_map_settings(map_id, MapSettings(keyframes="all"))
+            admin.put_map_settings(
+                map_id, MapSettings(keyframes="all", disappearance=disappearance)
+            )
             job_ids: list[str] = []
             with Client(base, robot_key) as robot:
                 posted: Iterator[tuple[FrameTruth, FrameAccepted]]
@@ -152,6 +160,7 @@ def run(
             bar.close()
             patrol_done = datetime.now(UTC)
             jobs = _wait(admin, job_ids, show_progress)
+            admin.wait_idle(timeout_s=3600.0)  # the backtrack jobs the frames queued
             elapsed = time.monotonic() - start
             memory = _memory(service) if service else {}
             summaries = [admin.get_frame(fid).summary for fid in truths]
@@ -225,7 +234,14 @@ def score_map(
             if v.pixels >= min_px and v.median_depth_m <= MAX_OBJECT_DEPTH_M
         ]
         seg_frames.append(([tuple(s.pixel_box) for s in segments], objects))
-    changes = _changes(admin, world, map_id, scenario, labelled)
+    changes = {
+        method: _changes(admin, world, map_id, scenario, labelled, method)
+        for method in ("graph", "disappearance", "fused")
+    }  # (without a feature map, disappearance finds nothing and fused is graph)
+    changes["fused"]["confirmed_only"] = _changes(
+        admin, world, map_id, scenario, labelled, "fused", confirmed_only=True
+    )
+    backtracked = disappearance_segments(admin, map_id, truths, scenario, min_px)
     good = [s for s in labelled if s.object_id is not None]
     seg_score = segmentation_score(seg_frames)
     pred_class = [s.segment.class_id for s in good]
@@ -266,8 +282,109 @@ def score_map(
         },
         "class_mixes": class_mixes(pred_class, gt_cls, names),
         "class_splits": class_splits(pred_class, gt_cls, names),
-        "changes": changes,
+        "changes": changes["fused"],
+        "changes_by_method": changes,
+        "disappearance": backtracked,
     }
+
+
+def disappearance_segments(
+    admin: Client,
+    map_id: str,
+    truths: dict[str, FrameTruth],
+    scenario: Scenario,
+    min_px: float,
+) -> dict[str, Any]:
+    """Mason 2012 Table I on the simulator: the segments the backtracking segmenter cut,
+    against the objects that really went away (disappeared or moved in a later session, up
+    to the session the event was noticed in) seen in the frames it looked back at, with the
+    50-50 rule one to one."""
+    session_of = {fid: t.session for fid, t in truths.items()}
+    vanished: list[set[int]] = [set()] + [
+        set(c["disappeared"]) | set(c["moved"]) for c in scenario.changes
+    ]
+    jobs = [j for j in admin.list_jobs(kind="backtrack") if j.result]
+    events = admin.feature_events(map_id, start="2000-01-01T00:00:00Z").data
+    cut: dict[str, list[tuple[int, int, int, int]]] = defaultdict(list)
+    for e in events:
+        for s in e.segments:
+            cut[s.frame_id].append(tuple(s.box))  # type: ignore[arg-type]
+    looked: dict[str, int] = {}
+    for j in jobs:
+        at = session_of.get(str(j.params.get("frame_id")), 0)
+        for fid in (j.result or {}).get("frames", []):
+            looked[fid] = max(looked.get(fid, 0), at)
+    frames = []
+    on_vanished = 0
+    for fid, upto in looked.items():
+        truth = truths.get(fid)
+        if truth is None:
+            continue
+        gone = set().union(*vanished[truth.session + 1 : upto + 1])
+        objects = [v.box for v in truth.visible if v.object_id in gone and v.pixels >= min_px]
+        frames.append((cut.get(fid, []), objects))
+        ids = truth.object_ids
+        for box in cut.get(fid, []):
+            u0, v0, u1, v1 = box
+            values = ids[v0:v1, u0:u1].reshape(-1)
+            values = values[values > 0]
+            if values.size and Counter(values.tolist()).most_common(1)[0][0] in gone:
+                on_vanished += 1
+    score = segmentation_score(frames)
+    return {
+        "tracker": tracker_scores(admin, events, truths),
+        "events": len(events),
+        "events_with_instance": sum(e.instance_id is not None for e in events),
+        "frames_looked_at": len(looked),
+        "segments": score.predicted,
+        "segments_on_a_vanished_object": on_vanished,
+        "objects": score.objects,
+        "precision": score.precision,
+        "recall": score.recall,
+    }
+
+
+def tracker_scores(
+    admin: Client, events: list[FeatureEventPublic], truths: dict[str, FrameTruth]
+) -> dict[str, Any]:
+    """Mason 2012 Table II on the disappeared segments: ORB features recomputed on each
+    segment (Sec. VII), visual words (K-means, W = 250), the DP tracker (alpha 9, theta 100,
+    5000 scans, Sec. VIII-IX), pairwise precision / recall over the valid segments (those on
+    an object); beside it the K-means baseline told the true number of objects."""
+    per_segment: list[np.ndarray] = []
+    truth_of: list[int] = []
+    colors: dict[str, np.ndarray] = {}
+    for e in events:
+        for seg in e.segments:
+            truth = truths.get(seg.frame_id)
+            if truth is None:
+                continue
+            h, w = truth.object_ids.shape
+            mask = rle_to_mask(seg.mask.model_dump(), w, h)
+            values = truth.object_ids[mask]
+            values = values[values > 0]
+            if values.size == 0:
+                continue  # invalid: on no object
+            if seg.frame_id not in colors:
+                colors[seg.frame_id] = decode_color(admin.get_frame_color(seg.frame_id))[0]
+            _, desc = orb_features(colors[seg.frame_id], np.flatnonzero(mask.reshape(-1)),
+                                   tuple(seg.box))  # type: ignore[arg-type]  # fmt: skip
+            if len(desc) == 0:
+                continue
+            per_segment.append(desc)
+            truth_of.append(int(Counter(values.tolist()).most_common(1)[0][0]))
+    out: dict[str, Any] = {"segments": len(per_segment), "objects": len(set(truth_of))}
+    if len(per_segment) < 2:
+        return out
+    vocabulary = learn_vocabulary(per_segment)
+    bags = vocabulary.bags(per_segment)
+    dp = DPMultinomialMixture(alpha=9.0, theta=100.0, n_scans=5000, rng=0).fit(bags)
+    km = kmeans_tv(bags.toarray(), len(set(truth_of)), rng=0)
+    for name, labels in (("dp", dp.labels_.tolist()), ("kmeans", km.tolist())):
+        score = pairwise_score(labels, truth_of)
+        out[name] = {"precision": score.precision, "recall": score.recall,
+                     "clusters": len(set(labels))}  # fmt: skip
+    return out
 
 
 def _held(
@@ -333,9 +450,18 @@ def _memory(service: RunningService) -> dict[str, float]:
 
 
 def _changes(
-    admin: Client, world: World, map_id: str, scenario: Any, labelled: list[LabelledSegment]
+    admin: Client,
+    world: World,
+    map_id: str,
+    scenario: Any,
+    labelled: list[LabelledSegment],
+    method: str = "fused",
+    *,
+    confirmed_only: bool = False,
 ) -> dict[str, Any]:
-    """Service changes between consecutive sessions against the scenario's changes."""
+    """Service changes between consecutive sessions against the scenario's changes, by one
+    method; ``confirmed_only`` keeps of the fused answer's disappearances and moves those
+    both methods reported."""
     obj_of_instance: dict[int, Counter[int]] = defaultdict(Counter)
     for s in labelled:
         if s.object_id is not None and s.segment.instance_id is not None:
@@ -350,9 +476,11 @@ def _changes(
         start = session_start(world, k)
         end = session_start(world, k + 1) if k + 1 < world.sessions else None
         answer = admin.changes(
-            map_id, start=start.isoformat(), end=end.isoformat() if end else None
+            map_id, start=start.isoformat(), end=end.isoformat() if end else None, method=method
         )
         for change in answer.data:
+            if confirmed_only and change.kind != "appeared" and not change.confirmed:
+                continue
             predicted.append((k, change.kind, obj(change.instance_id)))
         gt = scenario.changes[k - 1]
         actual += [
@@ -427,6 +555,44 @@ def format_table(r: dict[str, Any]) -> str:
             ", ".join(
                 f"{k} {v['found']}/{v['right']}/{v['true']}" for k, v in ch["by_kind"].items()
             ),
+        ),
+        (
+            "  changes P / R by method: graph | disappearance | fused | both agree",
+            " | ".join(
+                f"{m['precision']:.3f} / {m['recall']:.3f}"
+                for m in (
+                    *(r["changes_by_method"][k] for k in ("graph", "disappearance", "fused")),
+                    r["changes_by_method"]["fused"]["confirmed_only"],
+                )
+            ),
+        ),
+        (
+            "    same, object changed (any kind)",
+            " | ".join(
+                f"{m['object_changed_precision']:.3f} / {m['object_changed_recall']:.3f}"
+                for m in (
+                    *(r["changes_by_method"][k] for k in ("graph", "disappearance", "fused")),
+                    r["changes_by_method"]["fused"]["confirmed_only"],
+                )
+            ),
+        ),
+        (
+            "disappearance segments P / R (Mason 2012 Table I)",
+            f"{r['disappearance']['precision']:.3f} / {r['disappearance']['recall']:.3f} "
+            f"({r['disappearance']['segments']} cut, "
+            f"{r['disappearance']['segments_on_a_vanished_object']} on a vanished object, "
+            f"{r['disappearance']['objects']} true, {r['disappearance']['events']} events)",
+        ),
+        (
+            "disappearance tracker P / R, DP | K-means (Table II)",
+            " | ".join(
+                f"{t[k]['precision']:.3f} / {t[k]['recall']:.3f} ({t[k]['clusters']} clusters)"
+                if k in t else "-"
+                for k in ("dp", "kmeans")
+                for t in [r["disappearance"]["tracker"]]
+            )
+            + f" over {r['disappearance']['tracker']['segments']} segments of "
+            f"{r['disappearance']['tracker']['objects']} objects",
         ),
         (
             "ICP runs / cache hits (hit rate)",

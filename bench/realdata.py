@@ -67,7 +67,9 @@ def run_kitchen(directory: Path, *, url: str | None = None, api_key: str | None 
         bar.close()
         robot.close()
         jobs = admin.wait_for_jobs([a.job_id for a in accepted if a.job_id], timeout_s=3600)
+        admin.wait_idle(timeout_s=3600)  # the backtrack jobs the frames queued
         elapsed = time.monotonic() - start
+        false_alarms = _false_alarms(admin, map_id, [a.frame_id for a in accepted])
         planes = admin.list_planes(map_id)
         per_frame = [len(admin.get_frame_segments(a.frame_id)) for a in accepted]
         instances = admin.list_instances(map_id=map_id)
@@ -129,7 +131,26 @@ def run_kitchen(directory: Path, *, url: str | None = None, api_key: str | None 
         "icp_runs": sum(s.icp_runs for s in summaries if s),
         "icp_cache_hits": sum(s.icp_cache_hits for s in summaries if s),
         "frames_per_s": len(accepted) / elapsed if elapsed else 0.0,
+        "false_alarms": false_alarms,
     }
+
+
+def _false_alarms(admin: Client, map_id: str, frame_ids: list[str]) -> dict[str, int]:
+    """Nothing moves in the kitchen: every disappearance or appearance reported is false.
+    The sequence is split into two sessions at its middle frame's stamp (issue 26); counted
+    are the feature map's events over the whole sequence and the changes of the second
+    session by each method."""
+    stamps = sorted(admin.get_frame(f).stamp for f in frame_ids)
+    if not stamps:
+        return {}
+    middle = stamps[len(stamps) // 2].isoformat()
+    out = {
+        "feature_events": admin.feature_events(map_id, start=stamps[0].isoformat()).count,
+    }
+    for method in ("graph", "disappearance", "fused"):
+        found = admin.changes(map_id, start=middle, method=method).data
+        out[f"changes_{method}"] = len(found)
+    return out
 
 
 def format_kitchen(r: dict[str, Any]) -> str:
@@ -152,6 +173,11 @@ def format_kitchen(r: dict[str, Any]) -> str:
         f"widest view: {r['instances_spread_beyond_width']}; with the segments' centroids "
         f"instead of the sightings' fused positions: {r['instances_centroids_over_limit']}",
         f"ICP runs {r['icp_runs']}, cache hits {r['icp_cache_hits']}",
+        "false alarms (nothing moves): feature-map events "
+        f"{r['false_alarms'].get('feature_events', 0)}; changes in the second half by "
+        "graph / disappearance / fused: "
+        + " / ".join(str(r["false_alarms"].get(f"changes_{m}", 0))
+                     for m in ("graph", "disappearance", "fused")),  # fmt: skip
         f"  {'instance':>8s} {'class':>5s} {'sightings':>9s} {'spread m':>8s} {'centroids':>9s}"
         f" {'width m':>7s}  position (m)",
     ]

@@ -212,6 +212,7 @@ def cmd_bench_discovery(args: argparse.Namespace, settings: Settings) -> int:
             workers=args.workers or 2, worker_jobs=args.worker_jobs,
             worker_cores=_cores(args.worker_cores), resolution=resolution, limit=args.limit,
             show_progress=not args.json, render_first=not args.live,
+            disappearance=not args.no_disappearance,
         )  # fmt: skip
         print(json.dumps(many, indent=1) if args.json else format_generated(many))
         return 0
@@ -228,6 +229,7 @@ def cmd_bench_discovery(args: argparse.Namespace, settings: Settings) -> int:
         limit=args.limit,
         show_progress=not args.json,
         render_first=not args.live,
+        disappearance=not args.no_disappearance,
     )
     print(json.dumps(result, indent=1) if args.json else format_table(result))
     return 0
@@ -300,6 +302,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="instead, N worlds drawn at random (sim generate), seeds --seed ...",
     )  # fmt: skip
     b.add_argument("--seed", type=int, default=100, help="first seed of --generated (100)")
+    b.add_argument(
+        "--no-disappearance", action="store_true",
+        help="the map without its feature map (changes from the instance graph alone)",
+    )  # fmt: skip
     b.add_argument("--url", help="use this running service instead of starting one")
     b.add_argument("--api-key", help="admin key of the service given by --url")
     b.add_argument("--workers", type=int, help="workers of the service started (default 2)")
