@@ -1,7 +1,8 @@
 """The feature-map stage of ``process_frame`` (Mason 2012 Sec. V): the frame's ORB features
 folded into the clusters around it, and a ``backtrack`` job queued when clusters are gone.
 
-Runs in the frame's GRAPH turn (``frame_order``), so a map's frames pass it in stamp order.
+Runs in the frame's FEATURES turn (``frame_order``), so a map's frames pass it in stamp
+order.
 Before the clusters are tested, those placed by the frames that placed most of the ones in
 sight are moved into this frame's coordinates with ICP (``worker.registration``): a 2-D
 localizer's error between visits (3 cm / 1.5 deg in the simulator) moves a small object's
@@ -23,6 +24,7 @@ from service.store.features import FeatureCell, cell_of
 from worker.feature_map import (
     CANDIDATE,
     GONE,
+    HIDDEN,
     FeatureClusters,
     FeatureMapParams,
     detect_features,
@@ -60,9 +62,12 @@ def params_for(settings: MapSettings) -> FeatureMapParams:
     return FeatureMapParams(stable_k=settings.feature_stability_k)
 
 
-def _cells_in_view(pose: np.ndarray, points: np.ndarray) -> list[tuple[int, int]]:
-    """The cells of the x-y box around the camera and what it sees."""
-    xy = np.vstack([points[::50, :2], pose[None, :2, 3]]) if len(points) else pose[None, :2, 3]
+def _cells_in_view(
+    pose: np.ndarray, points: np.ndarray, features: np.ndarray
+) -> list[tuple[int, int]]:
+    """The cells of the x-y box around the camera, what it sees and its features (every
+    cell a new cluster can land in is read, so writing it back loses nothing)."""
+    xy = np.vstack([points[::50, :2], features[:, :2], pose[None, :2, 3]])
     (x0, y0), (x1, y1) = xy.min(axis=0), xy.max(axis=0)
     a, b = cell_of(float(x0), float(y0))
     c, d = cell_of(float(x1), float(y1))
@@ -150,7 +155,7 @@ def update(
     intr = frame.intrinsics
     intrinsics = (intr.fx, intr.fy, intr.cx, intr.cy)
     features = detect_features(gray, depth_m, intrinsics, pose, n_features=params.n_features)
-    wanted = _cells_in_view(pose, points)
+    wanted = _cells_in_view(pose, points, features.points)
     table = _Table()
     cells = store.feature_cells.load(frame.map_id, wanted)
     clusters = _decode(cells, table, params)
@@ -162,7 +167,7 @@ def update(
     first = should_see(clusters.points, pose, intrinsics, depth_m, params, free_space=False)
     aligned = np.zeros(len(clusters), bool)
     runs = 0
-    in_sight = (first != 0) & (clusters.state != 0)
+    in_sight = (first != HIDDEN) & (clusters.state != CANDIDATE)
     if in_sight.any():
         mine = prepared
         counts = np.bincount(clusters.anchor[in_sight])
