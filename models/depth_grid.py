@@ -1,8 +1,10 @@
 """A frame's depth image reduced to a grid of cell medians, as stored with frames (for "was
-this place in sight?") and with keyframes (``service.store.keyframes``; compared by
-``service.keyframe_rule``)."""
+this place in sight?", ``saw_empty``) and with keyframes (``service.store.keyframes``;
+compared by ``service.keyframe_rule``)."""
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
@@ -30,3 +32,66 @@ def depth_grid(depth_m: np.ndarray, shape: tuple[int, int] = DEPTH_GRID_SHAPE) -
     median = np.take_along_axis(ordered, (count // 2)[..., None], axis=2)[..., 0]
     grid = np.where(count * 2 >= ch * cw, np.round(median * 1000.0), 0)
     return np.clip(grid, 0, 65535).astype(np.uint16)
+
+
+#: a place is seen empty when the frame's depth there is at least this much beyond it
+EMPTY_BEYOND_M = 0.02
+#: "Appeared" needs the place seen empty before with every depth reading within this many
+#: grid cells of it beyond it too (16 px cells at 640x480: 2 cells are 13 cm at 2 m): with
+#: 3 cm / 1.5 deg localization error an earlier frame's projection of a small object's
+#: place often lands beside it, on the table behind, though the object stood there unseen
+#: (measured: docs/benchmarks.md, "Figures moved out of the code").
+APPEARED_AROUND_CELLS = 2
+
+
+def saw_empty(
+    view: dict[str, Any],
+    p: dict[str, float],
+    *,
+    max_range_m: float = 3.5,
+    around_cells: int = 0,
+) -> bool:
+    """Did a frame (pose + intrinsics) see the place ``p`` empty: inside its image, within
+    sensor range, and (frames with a depth grid, ``models.depth_grid``) with the
+    depth there at least EMPTY_BEYOND_M beyond ``p``, the object's centre? Where the object
+    still stands the reading is its front, nearer than its centre (it was only missed by
+    segmentation); behind something nearer or with no reading the place was not seen.
+    (Mason 2012 Sec. III: an object that should be seen but is not.) With
+    ``around_cells`` every reading within that many grid cells must lie beyond it too
+    (APPEARED_AROUND_CELLS)."""
+    pose, intr = view["pose"], view["intrinsics"]
+    q = pose["orientation"]
+    x, y, z, w = q["x"], q["y"], q["z"], q["w"]
+    # rotation matrix of the camera (map <- camera), then map -> camera = R^T (p - t)
+    r = [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ]
+    d = [
+        p["x"] - pose["position"]["x"],
+        p["y"] - pose["position"]["y"],
+        p["z"] - pose["position"]["z"],
+    ]
+    cam = [sum(r[i][k] * d[i] for i in range(3)) for k in range(3)]
+    if not 0.3 < cam[2] <= max_range_m:
+        return False
+    u = intr["fx"] * cam[0] / cam[2] + intr["cx"]
+    v = intr["fy"] * cam[1] / cam[2] + intr["cy"]
+    margin = 0.05
+    inside = (
+        margin * intr["width"] <= u <= (1 - margin) * intr["width"]
+        and margin * intr["height"] <= v <= (1 - margin) * intr["height"]
+    )
+    grid = view.get("depth_grid")
+    if not inside or grid is None:
+        return inside
+    rows, cols = grid.shape
+    row = min(int(v / intr["height"] * rows), rows - 1)
+    col = min(int(u / intr["width"] * cols), cols - 1)
+    reading = float(grid[row, col]) / 1000.0
+    if not (reading > 0 and reading >= cam[2] + EMPTY_BEYOND_M):
+        return False
+    k = around_cells  # ... and so is every reading around it (cells with none do not count)
+    window = grid[max(row - k, 0) : row + k + 1, max(col - k, 0) : col + k + 1] / 1000.0
+    return bool((window[window > 0] >= cam[2] + EMPTY_BEYOND_M).all())

@@ -11,6 +11,7 @@ from typing import Any
 
 from models.clock import from_ts, ts
 from models.common import Vec3
+from models.depth_grid import APPEARED_AROUND_CELLS, saw_empty
 from models.world import (
     Change,
     ClassPublic,
@@ -246,16 +247,15 @@ class WorldQueries:
     ) -> list[Change]:
         """Changes in [start, end) found by ``method``: ``graph`` (``graph_changes``),
         ``disappearance`` (the feature map's events, Mason 2012) or ``fused``: the graph's
-        changes, a disappearance or move marked ``confirmed`` where a feature-map event of
-        the same instance (or within FUSE_MATCH_M of its place) agrees. Events no graph
-        change explains are not added, and graph changes no event confirms are not dropped:
-        on office each made the answer worse (docs/benchmarks.md, "Thirteenth stop")."""
+        changes, each marked ``confirmed`` where a feature-map event of its kind (a move's
+        disappearance) of the same instance, or within FUSE_MATCH_M of its place, agrees.
+        Events no graph change explains are not added, and graph changes no event confirms
+        are not dropped: on office each made the answer worse (docs/benchmarks.md,
+        "Thirteenth stop")."""
         if method == "graph":
             return self.graph_changes(map_id, start, end)
-        events = self.store.feature_events.between(
-            map_id, ts(start), ts(end), kind="disappeared"
-        )
-        found = [self._event_change(e, ts(start)) for e in events]
+        events = self.store.feature_events.between(map_id, ts(start), ts(end))
+        found = [self._event_change(e, ts(start), ts(end)) for e in events]
         if method == "disappearance":
             return found
         if method != "fused":
@@ -264,10 +264,13 @@ class WorldQueries:
         used: set[int] = set()
         fused: list[Change] = []
         for change in graph:
-            if change.kind in ("disappeared", "moved") and change.before is not None:
+            side = change.after if change.kind == "appeared" else change.before
+            if side is not None:
+                went = change.kind != "appeared"
                 match = next(
                     (k for k, (e, c) in enumerate(zip(events, found, strict=True))
-                     if k not in used and _same_place(change, c, e)),
+                     if k not in used and (e.kind == "disappeared") == went
+                     and _same_place(change.instance_id, side, c, e)),
                     None,
                 )  # fmt: skip
                 if match is not None:
@@ -278,17 +281,21 @@ class WorldQueries:
             fused.append(change)
         return fused
 
-    def _event_change(self, event: FeatureEvent, before_t: float) -> Change:
-        """A feature-map event as a change: its instance's last sighting before the window
-        (none when its segments overlap no instance)."""
-        before = None
+    def _event_change(self, event: FeatureEvent, t0: float, t1: float) -> Change:
+        """A feature-map event as a change: a disappearance with its instance's last
+        sighting before the window, an appearance with its last in the window (none when
+        its segments overlap no instance)."""
+        seen = None
         cid = None
         if event.instance_id is not None:
-            before = self.sighting(self._stored_sighting(event.instance_id, before_t))
+            at = t0 if event.kind == "disappeared" else t1
+            seen = self.sighting(self._stored_sighting(event.instance_id, at))
             doc = self.store.instances.get(event.instance_id)
             cid = (doc or {}).get("class_id") or None
-        return Change(kind="disappeared", instance_id=event.instance_id, class_id=cid,
-                      before=before, method="disappearance", event_id=event.id)  # fmt: skip
+        went = event.kind == "disappeared"
+        return Change(kind=event.kind, instance_id=event.instance_id, class_id=cid,
+                      before=seen if went else None, after=None if went else seen,
+                      method="disappearance", event_id=event.id)  # fmt: skip
 
     def graph_changes(self, map_id: str, start: datetime, end: datetime) -> list[Change]:
         """Instances that appeared (first seen in [start, end), where a frame saw the place
@@ -326,7 +333,7 @@ class WorldQueries:
                 if iid in seen_in_window:
                     continue
             before = last if last["stamp"] < t0 else self._stored_sighting(iid, before_t0)
-            if before and any(_looks_at(v, before["position"]) for v in views):
+            if before and any(saw_empty(v, before["position"]) for v in views):
                 disappeared.append((doc, before))
         # the frames of as long a time before the window (for both tests below; a longer
         # look back would read every frame since an instance's last sighting)
@@ -334,7 +341,7 @@ class WorldQueries:
 
         def seen_empty_since(before: dict[str, Any]) -> bool:
             since = takewhile(lambda v: bool(v["stamp"] > before["stamp"]), earlier)
-            return any(_looks_at(v, before["position"]) for v in since)
+            return any(saw_empty(v, before["position"]) for v in since)
 
         # ... unless its place was seen empty already before the window
         disappeared = [(doc, before) for doc, before in disappeared
@@ -388,7 +395,7 @@ class WorldQueries:
             if new["_id"] in used:
                 continue
             if any(
-                _looks_at(v, after["position"], around_cells=APPEARED_AROUND_CELLS) for v in earlier
+                saw_empty(v, after["position"], around_cells=APPEARED_AROUND_CELLS) for v in earlier
             ):
                 changes.append(Change(kind="appeared", instance_id=int(new["_id"]),
                                       class_id=new.get("class_id") or None,
@@ -475,11 +482,12 @@ _END = object()
 FUSE_MATCH_M = 0.3
 
 
-def _same_place(change: Change, found: Change, event: FeatureEvent) -> bool:
-    if found.instance_id is not None and found.instance_id == change.instance_id:
+def _same_place(
+    instance_id: int | None, side: Sighting, found: Change, event: FeatureEvent
+) -> bool:
+    if found.instance_id is not None and found.instance_id == instance_id:
         return True
-    assert change.before is not None
-    p = change.before.position
+    p = side.position
     q = event.position
     return _dist({"x": p.x, "y": p.y, "z": p.z}, {"x": q.x, "y": q.y, "z": q.z}) <= FUSE_MATCH_M
 
@@ -488,64 +496,3 @@ def _dist(a: dict[str, float], b: dict[str, float]) -> float:
     return float(((a["x"] - b["x"]) ** 2 + (a["y"] - b["y"]) ** 2 + (a["z"] - b["z"]) ** 2) ** 0.5)
 
 
-#: a place is seen empty when the frame's depth there is at least this much beyond it
-EMPTY_BEYOND_M = 0.02
-#: "Appeared" needs the place seen empty before with every depth reading within this many
-#: grid cells of it beyond it too (16 px cells at 640x480: 2 cells are 13 cm at 2 m): with
-#: 3 cm / 1.5 deg localization error an earlier frame's projection of a small object's
-#: place often lands beside it, on the table behind, though the object stood there unseen
-#: (measured: docs/benchmarks.md, "Figures moved out of the code").
-APPEARED_AROUND_CELLS = 2
-
-
-def _looks_at(
-    view: dict[str, Any],
-    p: dict[str, float],
-    *,
-    max_range_m: float = 3.5,
-    around_cells: int = 0,
-) -> bool:
-    """Did a frame (pose + intrinsics) see the place ``p`` empty: inside its image, within
-    sensor range, and (frames with a depth grid, ``models.depth_grid``) with the
-    depth there at least EMPTY_BEYOND_M beyond ``p``, the object's centre? Where the object
-    still stands the reading is its front, nearer than its centre (it was only missed by
-    segmentation); behind something nearer or with no reading the place was not seen.
-    (Mason 2012 Sec. III: an object that should be seen but is not.) With
-    ``around_cells`` every reading within that many grid cells must lie beyond it too
-    (APPEARED_AROUND_CELLS)."""
-    pose, intr = view["pose"], view["intrinsics"]
-    q = pose["orientation"]
-    x, y, z, w = q["x"], q["y"], q["z"], q["w"]
-    # rotation matrix of the camera (map <- camera), then map -> camera = R^T (p - t)
-    r = [
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ]
-    d = [
-        p["x"] - pose["position"]["x"],
-        p["y"] - pose["position"]["y"],
-        p["z"] - pose["position"]["z"],
-    ]
-    cam = [sum(r[i][k] * d[i] for i in range(3)) for k in range(3)]
-    if not 0.3 < cam[2] <= max_range_m:
-        return False
-    u = intr["fx"] * cam[0] / cam[2] + intr["cx"]
-    v = intr["fy"] * cam[1] / cam[2] + intr["cy"]
-    margin = 0.05
-    inside = (
-        margin * intr["width"] <= u <= (1 - margin) * intr["width"]
-        and margin * intr["height"] <= v <= (1 - margin) * intr["height"]
-    )
-    grid = view.get("depth_grid")
-    if not inside or grid is None:
-        return inside
-    rows, cols = grid.shape
-    row = min(int(v / intr["height"] * rows), rows - 1)
-    col = min(int(u / intr["width"] * cols), cols - 1)
-    reading = float(grid[row, col]) / 1000.0
-    if not (reading > 0 and reading >= cam[2] + EMPTY_BEYOND_M):
-        return False
-    k = around_cells  # ... and so is every reading around it (cells with none do not count)
-    window = grid[max(row - k, 0) : row + k + 1, max(col - k, 0) : col + k + 1] / 1000.0
-    return bool((window[window > 0] >= cam[2] + EMPTY_BEYOND_M).all())

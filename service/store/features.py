@@ -120,11 +120,16 @@ class FeatureEventRepository:
         if event_ids:
             self._col.delete_many({"_id": {"$in": event_ids}})
 
-    def holding(self, map_id: str, cluster_ids: list[int]) -> list[FeatureEvent]:
-        """Events of the map that hold any of these clusters."""
+    def holding(
+        self, map_id: str, cluster_ids: list[int], *, kind: str | None = None
+    ) -> list[FeatureEvent]:
+        """Events of the map (of ``kind``) that hold any of these clusters."""
         if not cluster_ids:
             return []
-        cur = self._col.find({"map_id": map_id, "clusters": {"$in": cluster_ids}})
+        query: dict[str, Any] = {"map_id": map_id, "clusters": {"$in": cluster_ids}}
+        if kind:
+            query["kind"] = kind
+        cur = self._col.find(query)
         return [FeatureEvent.model_validate(d) for d in cur]
 
     def between(

@@ -1,7 +1,8 @@
 """Discovery by disappearance (Mason 2012, issue 26) through the API, the worker and the
 database: a textured box seen in one session and gone in the next, from the same views, is
 one ``disappeared`` event with the box's segments; the same box hidden behind another
-object, or its place out of view, gives none."""
+object, or its place out of view, gives none; a box put where the table was seen empty is
+one ``appeared`` event."""
 
 from __future__ import annotations
 
@@ -69,7 +70,7 @@ def test_a_box_taken_away_is_one_disappeared_event_with_its_segments(api, world)
     _session(api, world, {}, day=1)
     process_all(api)
     events = _events(api, 0)
-    assert len(events) == 1, events
+    assert [e["kind"] for e in events] == ["disappeared"], events
     event = events[0]
     assert event["kind"] == "disappeared" and event["method"] == "disappearance"
     assert event["noticed_frame"].startswith("d1_")
@@ -120,3 +121,22 @@ def test_a_place_out_of_view_is_no_event(api, world):
     _session(api, world, {}, day=1, target=(4.6, 3.8, 0.6))
     process_all(api)
     assert _events(api, 0) == []
+
+
+def test_a_box_put_where_the_table_was_seen_empty_is_one_appeared_event(api, world):
+    _settings(api)
+    _session(api, world, {}, day=0)
+    after = _session(api, world, {1: BOX_HERE}, day=1)
+    process_all(api)
+    events = _events(api, 0)
+    assert [e["kind"] for e in events] == ["appeared"], events
+    event = events[0]
+    assert event["noticed_frame"] in after
+    assert event["segments"] and {s["frame_id"] for s in event["segments"]} <= set(after)
+    for seg in event["segments"]:
+        i = after.index(seg["frame_id"])
+        truth = render(world, {1: BOX_HERE}, eye=EYES[i], seed=10 + i).rendered.object_ids
+        u0, v0, u1, v1 = seg["box"]
+        assert Counter(truth[v0:v1, u0:u1].reshape(-1).tolist()).most_common(1)[0][0] == 1
+    found = _changes(api, 1, "disappearance")
+    assert [(c["kind"], c["event_id"]) for c in found] == [("appeared", event["event_id"])]

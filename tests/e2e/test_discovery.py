@@ -371,7 +371,7 @@ def test_queries_on_instances_segments_and_maps(boxes):
 def test_a_removed_box_disappeared_and_a_hidden_one_did_not(api, monkeypatch, occlusion):
     """An hour later the same eye sees box 1's place empty, and box 2's place behind a green
     block put in front of it: box 1 disappeared, the block appeared, and box 2 is not said
-    to be gone, since the frame's depth there is the block's (``service.queries._looks_at``);
+    to be gone, since the frame's depth there is the block's (``models.depth_grid.saw_empty``);
     judged by the camera's field of view alone it would be. Another hour on, box 1 does not
     disappear again; the boxes, first seen in the map's first frames, never appeared; and
     a frame stamped at a window's start is in it, one at its end is not."""

@@ -1,5 +1,7 @@
 """``backtrack``: cut what disappeared out of the frames that had seen it (Mason 2012 Sec. VI)
-and record it as a ``disappeared`` event.
+and record it as a ``disappeared`` event; or, for clusters that entered the map where
+earlier frames had seen the place empty (``appeared``, the paper's future work), cut the
+new object out of the frames that see it now.
 
 Seeds are the feature clusters gone around a frame (``worker.jobs.feature_map``). In each
 stored frame that observed one, the seeds are moved into that frame's coordinates (ICP
@@ -12,12 +14,14 @@ instance (the most pixels win)."""
 from __future__ import annotations
 
 from collections import Counter
+from itertools import islice
 from typing import Any
 
 import numpy as np
 
-from models.clock import from_ts
+from models.clock import from_ts, ts
 from models.common import Vec3
+from models.depth_grid import APPEARED_AROUND_CELLS, saw_empty
 from models.poses import pose_matrix
 from models.world import FeatureEvent, FeatureSegment, MaskRle
 from service.errors import NotFound
@@ -33,6 +37,9 @@ from worker.registration import register
 
 #: the most recent frames looked back at per job
 MAX_FRAMES = 12
+#: an appearance: earlier frames looked at for the place seen empty, how far back, how many
+APPEAR_LOOKBACK_S = 7 * 86400.0
+APPEAR_VIEWS = 60
 #: share of a backtracked segment's pixels a pipeline segment must cover to lend its instance
 INSTANCE_OVERLAP = 0.5
 EVENT_LOCK_TTL_S = 60.0
@@ -41,13 +48,18 @@ EVENT_LOCK_TTL_S = 60.0
 def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
     store = ctx.store
     map_id, seeds = str(params["map_id"]), list(params["seeds"])
+    kind = str(params.get("kind", "disappeared"))
+    frame_ids = {f for s in seeds for f in s["frames"]}
+    if kind == "disappeared":  # cut out of the frames before the one that missed them
+        frame_ids -= {str(params["frame_id"])}
+    frames = [f for f in (store.frames.get(i) for i in sorted(frame_ids)) if f is not None]
+    if kind == "appeared":
+        seeds = _seen_empty_before(store, map_id, seeds, frames)
     if not seeds:
         return {"events": 0, "segments": 0, "frames": []}
     ids = np.array([int(s["id"]) for s in seeds], dtype=np.int64)
     points = np.array([s["point"] for s in seeds], dtype=np.float64).reshape(-1, 3)
     anchors = [str(s["anchor"]) for s in seeds]
-    frame_ids = {f for s in seeds for f in s["frames"]} - {str(params["frame_id"])}
-    frames = [f for f in (store.frames.get(i) for i in sorted(frame_ids)) if f is not None]
     frames = sorted(frames, key=lambda f: f.stamp, reverse=True)[:MAX_FRAMES]
     found: list[tuple[Any, BacktrackSegment, int | None]] = []
     for n, frame in enumerate(frames):
@@ -82,11 +94,40 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
     events = _events(map_id, params, found)
     with store.locks.hold(f"feature-events:{map_id}", f"{ctx.job.id}", ttl_s=EVENT_LOCK_TTL_S):
         for event in events:
-            old = store.feature_events.holding(map_id, event.clusters)
+            old = store.feature_events.holding(map_id, event.clusters, kind=event.kind)
             merged = _merge(event, old)
             store.feature_events.delete([e.id for e in old if e.id != merged.id])
             store.feature_events.save(merged)
     return {"events": len(events), "segments": len(found), "frames": [f.id for f in frames]}
+
+
+def _seen_empty_before(
+    store: Any, map_id: str, seeds: list[dict[str, Any]], frames: list[Any]
+) -> list[dict[str, Any]]:
+    """The seeds whose place a frame before their first observation saw empty (its depth
+    beyond it all around, ``models.depth_grid.saw_empty``), looking back APPEAR_LOOKBACK_S
+    and at most APPEAR_VIEWS frames: stably seen now, stably not there before (Mason 2012
+    Sec. X). A place never looked at before did not change."""
+    stamp_of = {f.id: ts(f.stamp) for f in frames}
+    firsts = [min((stamp_of[f] for f in s["frames"] if f in stamp_of), default=None)
+              for s in seeds]  # fmt: skip
+    known = [t for t in firsts if t is not None]
+    if not known:
+        return []
+    start = min(known)
+    views = list(islice(store.frames.views(map_id, start - APPEAR_LOOKBACK_S, start - 1e-6),
+                        APPEAR_VIEWS))  # fmt: skip
+    kept = []
+    for seed, first in zip(seeds, firsts, strict=True):
+        if first is None:
+            continue
+        place = dict(zip("xyz", seed["point"], strict=True))
+        if any(
+            v["stamp"] < first and saw_empty(v, place, around_cells=APPEARED_AROUND_CELLS)
+            for v in views
+        ):
+            kept.append(seed)
+    return kept
 
 
 def _instance_of(
@@ -143,10 +184,11 @@ def _event(
     segs = sorted(segs, key=lambda s: (s.stamp, s.frame_id))
     votes = Counter(s.instance_id for s in segs if s.instance_id is not None)
     centre = np.mean([[s.centroid.x, s.centroid.y, s.centroid.z] for s in segs], axis=0)
+    kind = str(params.get("kind", "disappeared"))
     return FeatureEvent.model_validate({
-        "_id": f"{map_id}:{clusters[0]}",
+        "_id": f"{map_id}:{'a' if kind == 'appeared' else ''}{clusters[0]}",
         "map_id": map_id,
-        "kind": "disappeared",
+        "kind": kind,
         "noticed_at": from_ts(float(params["stamp"])),
         "noticed_frame": str(params["frame_id"]),
         "last_seen": segs[-1].stamp,
@@ -166,6 +208,6 @@ def _merge(new: FeatureEvent, old: list[FeatureEvent]) -> FeatureEvent:
     segs = {(s.frame_id, s.box): s for e in [*old, new] for s in e.segments}
     clusters = sorted({c for e in [*old, new] for c in e.clusters})
     merged = _event(new.map_id, {"stamp": first.noticed_at.timestamp(),
-                                 "frame_id": first.noticed_frame},
+                                 "frame_id": first.noticed_frame, "kind": new.kind},
                     list(segs.values()), clusters)  # fmt: skip
     return merged.model_copy(update={"event_id": first.id})

@@ -1,5 +1,6 @@
 """The feature-map stage of ``process_frame`` (Mason 2012 Sec. V): the frame's ORB features
-folded into the clusters around it, and a ``backtrack`` job queued when clusters are gone.
+folded into the clusters around it, and ``backtrack`` jobs when clusters went (Sec. VI) or
+came (the paper's future work, Sec. X: stably seen now where earlier frames saw empty).
 
 Runs in the frame's FEATURES turn (``frame_order``), so a map's frames pass it in stamp
 order.
@@ -12,12 +13,12 @@ placing frame could not be aligned give no free-space evidence in this frame."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from models.clock import ts, utcnow
 from models.frames import FrameDoc
-from models.jobs import JobKind
 from models.world import MapSettings
 from service.queue.registry import JobContext
 from service.store.features import FeatureCell, cell_of
@@ -43,6 +44,9 @@ MIN_ANCHOR_CLUSTERS = 10
 BACKTRACK_WINDOW_S = 3600.0
 #: every n-th cluster's point gives ICP the region to align around
 CENTRE_STRIDE = 4
+#: clusters entering the map in one frame worth looking at for an appearance (the
+#: backtracking segmenter keeps regions holding at least three)
+MIN_APPEARED_CLUSTERS = 3
 
 
 @dataclass(frozen=True)
@@ -54,8 +58,12 @@ class FeatureStats:
     missed: int
     disappeared: int
     added: int
+    stabilised: int
     aligned: int
-    backtrack_job: str | None
+    #: backtrack jobs to queue, as (job id, params): what went, what came (queued by
+    #: ``process_frame`` once the frame's own segments are associated, so that an appeared
+    #: object's segments in this frame can lend their instance)
+    backtrack: list[tuple[str, dict[str, Any]]]
 
 
 def params_for(settings: MapSettings) -> FeatureMapParams:
@@ -218,9 +226,13 @@ def update(
     store.feature_cells.save(
         frame.map_id, _encode(after.take(keep), table, dirty), utcnow()
     )
-    job_id = None
+    jobs = []
     if result_map.disappeared.size:
-        job_id = _queue_backtrack(ctx, frame, after, table, stamp)
+        recent = (after.state == GONE) & (after.state_at >= stamp - BACKTRACK_WINDOW_S)
+        jobs.append(_backtrack(frame, "disappeared", after, recent, table, stamp))
+    if result_map.stabilised.size >= MIN_APPEARED_CLUSTERS:
+        new = np.isin(after.ids, result_map.stabilised)
+        jobs.append(_backtrack(frame, "appeared", after, new, table, stamp))
     store.frames.mark_features_done(frame.id)
     return FeatureStats(
         features=len(features.points),
@@ -230,16 +242,23 @@ def update(
         missed=int(result_map.missed.size),
         disappeared=int(result_map.disappeared.size),
         added=int(result_map.added.size),
+        stabilised=int(result_map.stabilised.size),
         aligned=runs,
-        backtrack_job=job_id,
+        backtrack=jobs,
     )
 
 
-def _queue_backtrack(
-    ctx: JobContext, frame: FrameDoc, clusters: FeatureClusters, table: _Table, stamp: float
-) -> str:
-    """A ``backtrack`` job seeded with every cluster around that went gone lately."""
-    recent = (clusters.state == GONE) & (clusters.state_at >= stamp - BACKTRACK_WINDOW_S)
+def _backtrack(
+    frame: FrameDoc,
+    kind: str,
+    clusters: FeatureClusters,
+    chosen: np.ndarray,
+    table: _Table,
+    stamp: float,
+) -> tuple[str, dict[str, Any]]:
+    """A ``backtrack`` job's id and params: ``disappeared`` seeded with every cluster around
+    that went lately, ``appeared`` with the clusters that entered the map in this frame
+    (the job keeps those whose place earlier frames saw empty)."""
     seeds = [
         {
             "id": int(clusters.ids[i]),
@@ -247,12 +266,9 @@ def _queue_backtrack(
             "anchor": table.ids[int(clusters.anchor[i])],
             "frames": [table.ids[int(k)] for k in clusters.frames[i] if k >= 0],
         }
-        for i in np.flatnonzero(recent)
+        for i in np.flatnonzero(chosen)
     ]
-    job = ctx.jobs.enqueue(
-        JobKind.BACKTRACK.value,
-        {"map_id": frame.map_id, "frame_id": frame.id, "stamp": stamp, "seeds": seeds},
-        job_id=f"backtrack-{frame.id}",
-    )
-    return job.id
-
+    params = {"map_id": frame.map_id, "frame_id": frame.id, "stamp": stamp, "kind": kind,
+              "seeds": seeds}  # fmt: skip
+    prefix = "backtrack" if kind == "disappeared" else "appeared"
+    return f"{prefix}-{frame.id}", params

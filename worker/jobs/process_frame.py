@@ -24,6 +24,7 @@ from models.clock import utcnow
 from models.common import Vec3
 from models.depth_grid import depth_grid
 from models.frames import FrameDoc, FrameState, FrameSummary
+from models.jobs import JobKind
 from models.poses import pose_matrix
 from models.world import MapSettings
 from service.errors import NotFound
@@ -238,6 +239,8 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
                     if segment_id(frame.id, d.index) not in attached
                 ]  # else done by an earlier attempt
             )
+    for job_id, job_params in found.backtrack if found else []:
+        ctx.jobs.enqueue(JobKind.BACKTRACK.value, job_params, job_id=job_id)
     stats = associator.stats
     valid = geom.valid_points
     box = bounding_box(valid)
@@ -269,7 +272,9 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
         "class_edges": stats.class_edges,
         "icp_runs": stats.icp_runs,
         "icp_cache_hits": stats.icp_cache_hits,
-        "features": asdict(found) if found else None,
+        "features": {**asdict(found), "backtrack": [j for j, _ in found.backtrack]}
+        if found
+        else None,
         "timings_ms": timer.ms,
     }
 

@@ -1,11 +1,12 @@
-"""The place tests behind the changes query (``service.queries._looks_at``) on a constructed
-view: a camera at the origin looking along +z, a 30 x 40 depth grid."""
+"""The place test behind the changes query and the feature map's appearances
+(``models.depth_grid.saw_empty``) on a constructed view: a camera at the origin looking
+along +z, a 30 x 40 depth grid."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from service.queries import _looks_at
+from models.depth_grid import saw_empty
 
 INTRINSICS = {"fx": 525.0, "fy": 525.0, "cx": 320.0, "cy": 240.0, "width": 640, "height": 480}
 POSE = {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
@@ -19,18 +20,18 @@ def view(grid: np.ndarray) -> dict:
 
 def test_a_place_is_seen_empty_where_the_depth_lies_beyond_it():
     wall = np.full((30, 40), 3000, np.uint16)  # mm
-    assert _looks_at(view(wall), PLACE)
+    assert saw_empty(view(wall), PLACE)
     front = wall.copy()
     front[15, 20] = 1950  # the object's front, nearer than its centre: still there
-    assert not _looks_at(view(front), PLACE)
+    assert not saw_empty(view(front), PLACE)
     close = wall.copy()
     close[15, 20] = 2010  # 1 cm beyond: within EMPTY_BEYOND_M
-    assert not _looks_at(view(close), PLACE)
+    assert not saw_empty(view(close), PLACE)
     blind = wall.copy()
     blind[15, 20] = 0  # no reading: not seen
-    assert not _looks_at(view(blind), PLACE)
-    assert not _looks_at(view(wall), {"x": 0.0, "y": 0.0, "z": -2.0})  # behind the camera
-    assert not _looks_at(view(wall), {"x": 3.0, "y": 0.0, "z": 2.0})  # outside the image
+    assert not saw_empty(view(blind), PLACE)
+    assert not saw_empty(view(wall), {"x": 0.0, "y": 0.0, "z": -2.0})  # behind the camera
+    assert not saw_empty(view(wall), {"x": 3.0, "y": 0.0, "z": 2.0})  # outside the image
 
 
 def test_appeared_needs_the_readings_around_the_place_beyond_it_too():
@@ -40,8 +41,8 @@ def test_appeared_needs_the_readings_around_the_place_beyond_it_too():
     grid = np.full((30, 40), 3000, np.uint16)
     grid[15, 22] = 1500
     grid[14, 19] = 0
-    assert _looks_at(view(grid), PLACE)
-    assert _looks_at(view(grid), PLACE, around_cells=1)
-    assert not _looks_at(view(grid), PLACE, around_cells=2)
+    assert saw_empty(view(grid), PLACE)
+    assert saw_empty(view(grid), PLACE, around_cells=1)
+    assert not saw_empty(view(grid), PLACE, around_cells=2)
     grid[15, 22] = 0
-    assert _looks_at(view(grid), PLACE, around_cells=2)
+    assert saw_empty(view(grid), PLACE, around_cells=2)
