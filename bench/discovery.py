@@ -303,8 +303,12 @@ def disappearance_segments(
     vanished: list[set[int]] = [set()] + [
         set(c["disappeared"]) | set(c["moved"]) for c in scenario.changes
     ]
-    jobs = [j for j in admin.list_jobs(kind="backtrack") if j.result]
-    events = admin.feature_events(map_id, start="2000-01-01T00:00:00Z").data
+    jobs = [
+        j for j in admin.list_jobs(kind="backtrack")
+        if j.result and j.params.get("kind", "disappeared") == "disappeared"
+    ]  # fmt: skip
+    every = admin.feature_events(map_id, start="2000-01-01T00:00:00Z").data
+    events = [e for e in every if e.kind == "disappeared"]
     cut: dict[str, list[tuple[int, int, int, int]]] = defaultdict(list)
     for e in events:
         for s in e.segments:
@@ -334,6 +338,7 @@ def disappearance_segments(
     return {
         "tracker": tracker_scores(admin, events, truths),
         "events": len(events),
+        "appeared_events": len(every) - len(events),
         "events_with_instance": sum(e.instance_id is not None for e in events),
         "frames_looked_at": len(looked),
         "segments": score.predicted,
@@ -577,11 +582,19 @@ def format_table(r: dict[str, Any]) -> str:
             ),
         ),
         (
+            "  by the disappearance method: found / right / true, by kind",
+            ", ".join(
+                f"{k} {v['found']}/{v['right']}/{v['true']}"
+                for k, v in r["changes_by_method"]["disappearance"]["by_kind"].items()
+            ),
+        ),
+        (
             "disappearance segments P / R (Mason 2012 Table I)",
             f"{r['disappearance']['precision']:.3f} / {r['disappearance']['recall']:.3f} "
             f"({r['disappearance']['segments']} cut, "
             f"{r['disappearance']['segments_on_a_vanished_object']} on a vanished object, "
-            f"{r['disappearance']['objects']} true, {r['disappearance']['events']} events)",
+            f"{r['disappearance']['objects']} true, {r['disappearance']['events']} events; "
+            f"{r['disappearance']['appeared_events']} appeared events)",
         ),
         (
             "disappearance tracker P / R, DP | K-means (Table II)",

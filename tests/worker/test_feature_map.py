@@ -201,3 +201,21 @@ def test_update_map_checks_its_inputs() -> None:
     seen = _features(np.array([[1.0, 0.0, 0.0]]), np.zeros((1, 32), np.uint8))
     with pytest.raises(ValueError, match="sight"):
         update_map(FeatureClusters.empty(p), seen, np.zeros(2, np.int8), 0, 0.0, _ids_from(1), p)
+
+
+def test_the_papers_rule_counts_a_miss_where_the_surface_is_still_there() -> None:
+    """``require_free_space=False``: Mason 2012's own test, any unoccluded miss counts."""
+    p = FeatureMapParams(stable_k=2, require_free_space=False)
+    seen = _features(np.array([[1.0, 0.0, 0.0]]), np.zeros((1, 32), np.uint8))
+    nothing = _features(np.zeros((0, 3)), np.zeros((0, 32), np.uint8))
+    new_ids = _ids_from(1)
+    clusters = FeatureClusters.empty(p)
+    for k in range(2):
+        clusters = update_map(clusters, seen, np.full(len(clusters), SURFACE, np.int8), k, k,
+                              new_ids, p).clusters  # fmt: skip
+    gone = []
+    for k in range(2, 4):
+        result = update_map(clusters, nothing, np.array([SURFACE], np.int8), k, k, new_ids, p)
+        clusters = result.clusters
+        gone += result.disappeared.tolist()
+    assert gone == [1]
