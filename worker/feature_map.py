@@ -46,12 +46,14 @@ class FeatureMapParams:
     #: object gone. False: the paper's test (any unoccluded miss counts).
     require_free_space: bool = True
     free_space_base_m: float = 0.02
-    #: localization error of a pose: a 2-D localizer (AMCL-class) errs in x, y and yaw by
-    #: a few cm and a degree or two, hardly in height. A cluster is seen through only if
-    #: the frame saw no surface within what two such errors (the pose that placed the
-    #: cluster, this frame's) can move it horizontally, and ``free_space_base_m`` plus
-    #: the noise vertically -- else a point on a silhouette, placed from one pose and seen
-    #: from another, lands beside its object, which is still there.
+    #: what is left of the error between the pose that placed a cluster and this frame's.
+    #: A 2-D localizer (AMCL-class) errs in x, y and yaw by a few cm and a degree or two,
+    #: hardly in height; the job first aligns the two frames with ICP
+    #: (``worker.jobs.feature_map``: median 7 mm, p90 3 cm left at the clusters on office),
+    #: and these bound the rest. A cluster is seen through only if the frame saw no surface
+    #: within what this error can move it horizontally (twice: two poses), and
+    #: ``free_space_base_m`` plus the noise vertically -- else a point on a silhouette,
+    #: placed from one pose and seen from another, lands beside its object, still there.
     pose_error_m: float = 0.015
     pose_error_deg: float = 0.5
 
