@@ -95,3 +95,51 @@ def saw_empty(
     k = around_cells  # ... and so is every reading around it (cells with none do not count)
     window = grid[max(row - k, 0) : row + k + 1, max(col - k, 0) : col + k + 1] / 1000.0
     return bool((window[window > 0] >= cam[2] + EMPTY_BEYOND_M).all())
+
+
+def saw_empty_many(
+    view: dict[str, Any],
+    points: np.ndarray,
+    *,
+    max_range_m: float = 3.5,
+    around_cells: int = 0,
+) -> np.ndarray:
+    """``saw_empty`` for many map points (N, 3) at once: one frame's verdict on each."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    pose, intr = view["pose"], view["intrinsics"]
+    q = pose["orientation"]
+    x, y, z, w = q["x"], q["y"], q["z"], q["w"]
+    rot = np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])  # fmt: skip
+    t = np.array([pose["position"]["x"], pose["position"]["y"], pose["position"]["z"]])
+    cam = (pts - t) @ rot
+    depth = cam[:, 2]
+    near = (depth > 0.3) & (depth <= max_range_m)
+    safe = np.where(near, depth, 1.0)
+    u = intr["fx"] * cam[:, 0] / safe + intr["cx"]
+    v = intr["fy"] * cam[:, 1] / safe + intr["cy"]
+    margin = 0.05
+    inside = near & (margin * intr["width"] <= u) & (u <= (1 - margin) * intr["width"])
+    inside &= (margin * intr["height"] <= v) & (v <= (1 - margin) * intr["height"])
+    grid = view.get("depth_grid")
+    if grid is None:
+        return inside
+    rows, cols = grid.shape
+    row = np.clip((v / intr["height"] * rows).astype(int), 0, rows - 1)
+    col = np.clip((u / intr["width"] * cols).astype(int), 0, cols - 1)
+    metres = grid.astype(np.float64) / 1000.0
+    reading = metres[row, col]
+    beyond = inside & (reading > 0) & (reading >= depth + EMPTY_BEYOND_M)
+    k = around_cells
+    if k and beyond.any():
+        # the nearest reading within k cells (cells with none do not count)
+        padded = np.pad(np.where(metres > 0, metres, np.inf), k, constant_values=np.inf)
+        nearest = np.full_like(metres, np.inf)
+        for dr in range(2 * k + 1):
+            for dc in range(2 * k + 1):
+                nearest = np.minimum(nearest, padded[dr : dr + rows, dc : dc + cols])
+        beyond &= nearest[row, col] >= depth + EMPTY_BEYOND_M
+    return beyond

@@ -46,3 +46,19 @@ def test_appeared_needs_the_readings_around_the_place_beyond_it_too():
     assert not saw_empty(view(grid), PLACE, around_cells=2)
     grid[15, 22] = 0
     assert saw_empty(view(grid), PLACE, around_cells=2)
+
+
+def test_many_points_at_once_agree_with_one_at_a_time() -> None:
+    from models.depth_grid import saw_empty_many
+
+    rng = np.random.default_rng(4)
+    grid = rng.integers(1500, 2600, size=(30, 40)).astype(np.uint16)
+    grid[rng.random((30, 40)) < 0.1] = 0
+    points = np.column_stack([rng.uniform(-1.2, 1.2, 300), rng.uniform(-0.9, 0.9, 300),
+                              rng.uniform(-0.5, 3.0, 300)])  # fmt: skip
+    for k in (0, 1, 2):
+        many = saw_empty_many(view(grid), points, around_cells=k)
+        one = [saw_empty(view(grid), dict(zip("xyz", p, strict=True)), around_cells=k)
+               for p in points]  # fmt: skip
+        assert many.tolist() == one
+        assert 0 < many.sum() < len(points)

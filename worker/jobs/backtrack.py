@@ -14,14 +14,12 @@ instance (the most pixels win)."""
 from __future__ import annotations
 
 from collections import Counter
-from itertools import islice
 from typing import Any
 
 import numpy as np
 
-from models.clock import from_ts, ts
+from models.clock import from_ts
 from models.common import Vec3
-from models.depth_grid import APPEARED_AROUND_CELLS, saw_empty
 from models.poses import pose_matrix
 from models.world import FeatureEvent, FeatureSegment, MaskRle
 from service.errors import NotFound
@@ -37,9 +35,6 @@ from worker.registration import register
 
 #: the most recent frames looked back at per job
 MAX_FRAMES = 12
-#: an appearance: earlier frames looked at for the place seen empty, how far back, how many
-APPEAR_LOOKBACK_S = 7 * 86400.0
-APPEAR_VIEWS = 60
 #: share of a backtracked segment's pixels a pipeline segment must cover to lend its instance
 INSTANCE_OVERLAP = 0.5
 EVENT_LOCK_TTL_S = 60.0
@@ -53,8 +48,6 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
     if kind == "disappeared":  # cut out of the frames before the one that missed them
         frame_ids -= {str(params["frame_id"])}
     frames = [f for f in (store.frames.get(i) for i in sorted(frame_ids)) if f is not None]
-    if kind == "appeared":
-        seeds = _seen_empty_before(store, map_id, seeds, frames)
     if not seeds:
         return {"events": 0, "segments": 0, "frames": []}
     ids = np.array([int(s["id"]) for s in seeds], dtype=np.int64)
@@ -99,35 +92,6 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
             store.feature_events.delete([e.id for e in old if e.id != merged.id])
             store.feature_events.save(merged)
     return {"events": len(events), "segments": len(found), "frames": [f.id for f in frames]}
-
-
-def _seen_empty_before(
-    store: Any, map_id: str, seeds: list[dict[str, Any]], frames: list[Any]
-) -> list[dict[str, Any]]:
-    """The seeds whose place a frame before their first observation saw empty (its depth
-    beyond it all around, ``models.depth_grid.saw_empty``), looking back APPEAR_LOOKBACK_S
-    and at most APPEAR_VIEWS frames: stably seen now, stably not there before (Mason 2012
-    Sec. X). A place never looked at before did not change."""
-    stamp_of = {f.id: ts(f.stamp) for f in frames}
-    firsts = [min((stamp_of[f] for f in s["frames"] if f in stamp_of), default=None)
-              for s in seeds]  # fmt: skip
-    known = [t for t in firsts if t is not None]
-    if not known:
-        return []
-    start = min(known)
-    views = list(islice(store.frames.views(map_id, start - APPEAR_LOOKBACK_S, start - 1e-6),
-                        APPEAR_VIEWS))  # fmt: skip
-    kept = []
-    for seed, first in zip(seeds, firsts, strict=True):
-        if first is None:
-            continue
-        place = dict(zip("xyz", seed["point"], strict=True))
-        if any(
-            v["stamp"] < first and saw_empty(v, place, around_cells=APPEARED_AROUND_CELLS)
-            for v in views
-        ):
-            kept.append(seed)
-    return kept
 
 
 def _instance_of(

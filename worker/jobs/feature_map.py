@@ -13,11 +13,13 @@ placing frame could not be aligned give no free-space evidence in this frame."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import islice
 from typing import Any
 
 import numpy as np
 
 from models.clock import ts, utcnow
+from models.depth_grid import APPEARED_AROUND_CELLS, saw_empty_many
 from models.frames import FrameDoc
 from models.world import MapSettings
 from service.queue.registry import JobContext
@@ -45,8 +47,11 @@ BACKTRACK_WINDOW_S = 3600.0
 #: every n-th cluster's point gives ICP the region to align around
 CENTRE_STRIDE = 4
 #: clusters entering the map in one frame worth looking at for an appearance (the
-#: backtracking segmenter keeps regions holding at least three)
+#: backtracking segmenter keeps regions holding at least three) ...
 MIN_APPEARED_CLUSTERS = 3
+#: ... whose place earlier frames saw empty: how far back, how many frames
+APPEAR_LOOKBACK_S = 7 * 86400.0
+APPEAR_VIEWS = 60
 
 
 @dataclass(frozen=True)
@@ -231,8 +236,12 @@ def update(
         recent = (after.state == GONE) & (after.state_at >= stamp - BACKTRACK_WINDOW_S)
         jobs.append(_backtrack(frame, "disappeared", after, recent, table, stamp))
     if result_map.stabilised.size >= MIN_APPEARED_CLUSTERS:
+        # a candidate's state_at is when it was first seen (until it enters the map)
+        first_seen = dict(zip(clusters.ids.tolist(), clusters.state_at.tolist(), strict=True))
         new = np.isin(after.ids, result_map.stabilised)
-        jobs.append(_backtrack(frame, "appeared", after, new, table, stamp))
+        came = _seen_empty_before(store, frame.map_id, after, new, first_seen, stamp)
+        if came.sum() >= MIN_APPEARED_CLUSTERS:
+            jobs.append(_backtrack(frame, "appeared", after, came, table, stamp))
     store.frames.mark_features_done(frame.id)
     return FeatureStats(
         features=len(features.points),
@@ -248,6 +257,32 @@ def update(
     )
 
 
+def _seen_empty_before(
+    store: Any,
+    map_id: str,
+    clusters: FeatureClusters,
+    chosen: np.ndarray,
+    first_seen: dict[int, float],
+    stamp: float,
+) -> np.ndarray:
+    """The chosen clusters whose place a frame before they were first seen saw empty (its
+    depth beyond them all around, ``models.depth_grid.saw_empty``), looking back
+    APPEAR_LOOKBACK_S and at most APPEAR_VIEWS frames: stably seen now, stably not there
+    before (Mason 2012 Sec. X). A place never looked at before did not change."""
+    idx = np.flatnonzero(chosen)
+    firsts = np.array([first_seen.get(int(clusters.ids[i]), stamp) for i in idx])
+    start = float(firsts.min())
+    views = store.frames.views(map_id, start - APPEAR_LOOKBACK_S, start - 1e-6)
+    hit = np.zeros(idx.size, bool)
+    for view in islice(views, APPEAR_VIEWS):
+        hit |= saw_empty_many(view, clusters.points[idx], around_cells=APPEARED_AROUND_CELLS)
+        if hit.all():
+            break
+    out = np.zeros(len(clusters), bool)
+    out[idx[hit]] = True
+    return out
+
+
 def _backtrack(
     frame: FrameDoc,
     kind: str,
@@ -258,7 +293,7 @@ def _backtrack(
 ) -> tuple[str, dict[str, Any]]:
     """A ``backtrack`` job's id and params: ``disappeared`` seeded with every cluster around
     that went lately, ``appeared`` with the clusters that entered the map in this frame
-    (the job keeps those whose place earlier frames saw empty)."""
+    where earlier frames had seen the place empty."""
     seeds = [
         {
             "id": int(clusters.ids[i]),
