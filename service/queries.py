@@ -246,7 +246,8 @@ class WorldQueries:
         self, map_id: str, start: datetime, end: datetime, method: str = "fused"
     ) -> list[Change]:
         """Changes in [start, end) found by ``method``: ``graph`` (``graph_changes``),
-        ``disappearance`` (the feature map's events, Mason 2012) or ``fused``: the graph's
+        ``disappearance`` (the feature map's events, Mason 2012; a disappearance and an
+        appearance of one class paired into a move, ``_moves``) or ``fused``: the graph's
         changes, each marked ``confirmed`` where a feature-map event of its kind (a move's
         disappearance) of the same instance, or within FUSE_MATCH_M of its place, agrees.
         Events no graph change explains are not added, and graph changes no event confirms
@@ -257,7 +258,7 @@ class WorldQueries:
         events = self.store.feature_events.between(map_id, ts(start), ts(end))
         found = [self._event_change(e, ts(start), ts(end)) for e in events]
         if method == "disappearance":
-            return found
+            return _moves(found, events)
         if method != "fused":
             raise ValueError(f"unknown method {method!r}")
         graph = self.graph_changes(map_id, start, end)
@@ -480,6 +481,40 @@ _END = object()
 #: a graph change and a feature-map event this close (event centre to the instance's last
 #: sighting) are one change, when neither names an instance the other does not
 FUSE_MATCH_M = 0.3
+
+
+def _moves(found: list[Change], events: list[FeatureEvent]) -> list[Change]:
+    """A disappearance and an appearance of one class in the window are one move, nearest
+    pairs first within MOVE_MATCH_M (as the graph's moves: Mason 2014's instance is an
+    object at a place, so a moved object is a new instance)."""
+    gone = [k for k, c in enumerate(found) if c.kind == "disappeared" and c.class_id]
+    came = [k for k, c in enumerate(found) if c.kind == "appeared" and c.class_id]
+    pairs = sorted(
+        (_dist(_xyz(events[g].position), _xyz(events[n].position)), g, n)
+        for g in gone
+        for n in came
+        if found[g].class_id == found[n].class_id and found[g].instance_id != found[n].instance_id
+    )
+    match: dict[int, int] = {}
+    taken: set[int] = set()
+    for d, g, n in pairs:
+        if d < MOVE_MATCH_M and g not in match and n not in taken:
+            match[g] = n
+            taken.add(n)
+    out = []
+    for k, c in enumerate(found):
+        if k in taken:
+            continue
+        if k in match:
+            new = found[match[k]]
+            c = c.model_copy(update={"kind": "moved", "after": new.after,
+                                     "new_instance_id": new.instance_id})  # fmt: skip
+        out.append(c)
+    return out
+
+
+def _xyz(v: Vec3) -> dict[str, float]:
+    return {"x": v.x, "y": v.y, "z": v.z}
 
 
 def _same_place(
