@@ -123,15 +123,28 @@ def objects_at(
     return ObjectsAtPublic(map_id=map_id, at=when, data=found, count=len(found))
 
 
+FromRequired = Annotated[
+    str, Query(alias="from", min_length=1, description="RFC 3339 or epoch seconds")
+]
+
+
+def _window(from_: str, to: str | None) -> tuple[datetime, datetime]:
+    """``[from, to)`` of a query; ``to`` defaults to now and may not be before ``from``."""
+    start = parse_time(from_, "from")
+    assert start is not None  # required, and not empty, by the schema
+    end = parse_time(to, "to") or datetime.now(UTC)
+    if end < start:
+        raise ValidationFailed("to is before from", field="to")
+    return start, end
+
+
 @router.get("/{map_id}/changes", response_model=ChangesPublic, responses=_ERRORS)
 def changes(
     map_id: MapPath,
     world: WorldDep,
     store: StoreDep,
     _: Operator,
-    from_: Annotated[
-        str, Query(alias="from", min_length=1, description="RFC 3339 or epoch seconds")
-    ],
+    from_: FromRequired,
     to: ToQuery = None,
     method: Annotated[
         Literal["fused", "graph", "disappearance"],
@@ -150,15 +163,11 @@ def changes(
     and a newly seen one of its class (or of a class whose views looked alike to it by
     colour and dimensions) are one move, the nearest pairs first. ``disappearance``:
     what the feature map saw go (features that should have been seen and were not, their
-    place seen through; Mason 2012), cut out of the frames that had seen it. ``fused``
-    (the default): the graph's changes, confirmed where an event agrees, and the events
-    no graph change explains."""
+    place seen through; Mason 2012) or come (seen now where frames had seen the place
+    empty), a disappearance and an appearance of one class paired into a move. ``fused``
+    (the default): the graph's changes, each ``confirmed`` where an event agrees."""
     _map(store, map_id)
-    start = parse_time(from_, "from")
-    assert start is not None  # required, and not empty, by the schema
-    end = parse_time(to, "to") or datetime.now(UTC)
-    if end < start:
-        raise ValidationFailed("to is before from", field="to")
+    start, end = _window(from_, to)
     found = world.changes(map_id, start, end, method)
     return ChangesPublic(map_id=map_id, **{"from": start}, to=end, data=found, count=len(found))
 
@@ -168,20 +177,13 @@ def feature_events(
     map_id: MapPath,
     store: StoreDep,
     _: Operator,
-    from_: Annotated[
-        str, Query(alias="from", min_length=1, description="RFC 3339 or epoch seconds")
-    ],
+    from_: FromRequired,
     to: ToQuery = None,
 ) -> FeatureEventsPublic:
-    """What the feature map saw go in ``[from, to)`` (by the time it was noticed), with the
-    segments the backtracking segmenter cut out of the frames that had seen it (Mason 2012
-    Sec. V-VI)."""
+    """What the feature map saw go or come in ``[from, to)`` (by the time it was noticed),
+    with the segments the backtracking segmenter cut for it (Mason 2012 Sec. V-VI)."""
     _map(store, map_id)
-    start = parse_time(from_, "from")
-    assert start is not None
-    end = parse_time(to, "to") or datetime.now(UTC)
-    if end < start:
-        raise ValidationFailed("to is before from", field="to")
+    start, end = _window(from_, to)
     found = store.feature_events.between(map_id, ts(start), ts(end))
     data = [e.to_public() for e in found]
     return FeatureEventsPublic(map_id=map_id, data=data, count=len(data))
