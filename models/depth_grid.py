@@ -8,6 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from models.poses import quaternion_to_matrix
+
 #: cells of a frame's depth grid (rows, columns): 16 px cells at 640 x 480
 DEPTH_GRID_SHAPE = (30, 40)
 
@@ -104,16 +106,13 @@ def saw_empty_many(
     max_range_m: float = 3.5,
     around_cells: int = 0,
 ) -> np.ndarray:
-    """``saw_empty`` for many map points (N, 3) at once: one frame's verdict on each."""
+    """``saw_empty`` for many map points (N, 3) at once: one frame's verdict on each.
+    (``saw_empty`` stays plain Python: the changes query asks it of one place at a time,
+    24 us a call against 215 us for this on one point.)"""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     pose, intr = view["pose"], view["intrinsics"]
     q = pose["orientation"]
-    x, y, z, w = q["x"], q["y"], q["z"], q["w"]
-    rot = np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])  # fmt: skip
+    rot = quaternion_to_matrix((q["x"], q["y"], q["z"], q["w"]))
     t = np.array([pose["position"]["x"], pose["position"]["y"], pose["position"]["z"]])
     cam = (pts - t) @ rot
     depth = cam[:, 2]
