@@ -43,6 +43,11 @@ def cell_of(x: float, y: float) -> tuple[int, int]:
     return int(np.floor(x / CELL_M)), int(np.floor(y / CELL_M))
 
 
+def cells_of(points: np.ndarray) -> np.ndarray:
+    """``cell_of`` of each map point (N, 3): (N, 2) int64."""
+    return np.floor(np.asarray(points, dtype=np.float64)[:, :2] / CELL_M).astype(np.int64)
+
+
 def _cell_id(map_id: str, cell: tuple[int, int]) -> str:
     return f"{map_id}|{cell[0]}|{cell[1]}"
 

@@ -12,7 +12,7 @@ placing frame could not be aligned give no free-space evidence in this frame."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from itertools import islice
 from typing import Any
 
@@ -23,7 +23,7 @@ from models.depth_grid import APPEARED_AROUND_CELLS, saw_empty_many
 from models.frames import FrameDoc
 from models.world import MapSettings
 from service.queue.registry import JobContext
-from service.store.features import FeatureCell, cell_of
+from service.store.features import FeatureCell, cell_of, cells_of
 from worker.feature_map import (
     CANDIDATE,
     GONE,
@@ -115,14 +115,16 @@ def _decode(cells: list[FeatureCell], table: _Table, params: FeatureMapParams) -
 
 
 def _encode(
-    clusters: FeatureClusters, table: _Table, cells: set[tuple[int, int]]
+    clusters: FeatureClusters, where: np.ndarray, table: _Table, cells: set[tuple[int, int]]
 ) -> list[FeatureCell]:
-    """The clusters split into their cells (``cells`` are also written when left empty)."""
-    where = [cell_of(float(x), float(y)) for x, y in clusters.points[:, :2]]
+    """The clusters split into their cells (``where``: each one's, ``cells_of``); ``cells``
+    are also written when left empty."""
+    rows: dict[tuple[int, int], list[int]] = {cell: [] for cell in cells}
+    for i, (cx, cy) in enumerate(where.tolist()):
+        rows.setdefault((cx, cy), []).append(i)
     out = []
-    for cell in sorted(cells | set(where)):
-        mine = np.array([w == cell for w in where], dtype=bool)
-        part = clusters.take(mine)
+    for cell in sorted(rows):
+        part = clusters.take(np.array(rows[cell], dtype=np.int64))
         used = np.unique(np.concatenate([part.frames.reshape(-1), part.anchor]))
         used = used[used >= 0]
         arrays = {
@@ -133,13 +135,6 @@ def _encode(
         arrays["anchor"] = _local(part.anchor, used)
         out.append(FeatureCell(cell, arrays, [table.ids[int(k)] for k in used]))
     return out
-
-
-def _cells_of(clusters: FeatureClusters) -> dict[int, tuple[int, int]]:
-    return {
-        int(i): cell_of(float(p[0]), float(p[1]))
-        for i, p in zip(clusters.ids.tolist(), clusters.points, strict=True)
-    }
 
 
 def _local(keys: np.ndarray, used: np.ndarray) -> np.ndarray:
@@ -205,8 +200,7 @@ def update(
             here[group] = clusters.points[group] @ back[:3, :3].T + back[:3, 3]
             aligned |= group
     aligned |= clusters.anchor == key
-    view = clusters.take(np.arange(len(clusters)))
-    view.points = here
+    view = replace(clusters, points=here)  # update_map copies what it changes
     # free-space evidence only where it was aligned, and where a miss can matter: a stable
     # cluster's (a candidate seen through is forgotten k looks later instead of at once)
     sight = should_see(here, pose, intrinsics, depth_m, params,
@@ -218,18 +212,19 @@ def update(
 
     result_map = update_map(view, features, sight, key, stamp, new_ids, params)
     after = result_map.clusters
-    # put back the stored coordinates of the old clusters (new ones are in this frame's)
-    original = dict(zip(clusters.ids.tolist(), clusters.points, strict=True))
-    after.points = np.array(
-        [original.get(int(i), p) for i, p in zip(after.ids.tolist(), after.points, strict=True)]
-    ).reshape(-1, 3)
-    # only the cells where something changed are written again
-    before_cell = _cells_of(clusters)
-    after_cell = _cells_of(after)
-    dirty = {before_cell.get(i) or after_cell[i] for i in result_map.touched.tolist()}
-    keep = np.array([after_cell[int(i)] in dirty for i in after.ids.tolist()], dtype=bool)
+    # put back the stored coordinates of the old clusters (new ones are in this frame's):
+    # update_map keeps their order and puts the new ones last
+    kept = np.isin(clusters.ids, after.ids)
+    after.points[: int(kept.sum())] = clusters.points[kept]
+    # only the cells where something changed are written again (a dropped cluster's cell
+    # is its stored one, a new cluster's its own)
+    where = cells_of(after.points)
+    touched = np.isin(clusters.ids, result_map.touched)
+    dirty = {(int(a), int(b)) for a, b in cells_of(clusters.points[touched])}
+    dirty |= {(int(a), int(b)) for a, b in where[np.isin(after.ids, result_map.added)]}
+    keep = np.array([(a, b) in dirty for a, b in where.tolist()], dtype=bool)
     store.feature_cells.save(
-        frame.map_id, _encode(after.take(keep), table, dirty), utcnow()
+        frame.map_id, _encode(after.take(keep), where[keep], table, dirty), utcnow()
     )
     jobs = []
     if result_map.disappeared.size:

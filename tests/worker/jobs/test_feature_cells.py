@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from service.store.features import cells_of
 from worker.feature_map import FeatureClusters, FeatureMapParams, Features, update_map
 from worker.jobs.feature_map import _cells_in_view, _decode, _encode, _Table
 
@@ -25,7 +26,7 @@ def _clusters() -> tuple[FeatureClusters, _Table]:
 
 def test_clusters_split_by_cell_read_back_the_same() -> None:
     clusters, table = _clusters()
-    cells = _encode(clusters, table, {(7, 7)})
+    cells = _encode(clusters, cells_of(clusters.points), table, {(7, 7)})
     assert sorted(c.cell for c in cells) == [(-1, 2), (0, 0), (1, 0), (7, 7)]
     assert [c.size for c in sorted(cells, key=lambda c: c.cell)] == [1, 1, 1, 0]
     again = _Table()
