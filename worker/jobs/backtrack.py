@@ -30,8 +30,8 @@ from worker.backtrack import BacktrackSegment, backtrack_segments
 from worker.descriptors import mask_rle, pixel_box, rle_to_mask
 from worker.geometry import depth_to_metres
 from worker.graph import UnionFind
+from worker.jobs.feature_map import into_frame
 from worker.jobs.process_frame import CLOUDS
-from worker.registration import register
 
 #: the most recent frames looked back at per job
 MAX_FRAMES = 12
@@ -72,10 +72,9 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
             target = CLOUDS.get(store, anchor)
             if mine is None or target is None:
                 continue
-            result = register(mine, target, CLOUDS.params, centres=points[sel][::4])
-            if result.accepted:
-                back = np.linalg.inv(result.transform)
-                here[sel] = points[sel] @ back[:3, :3].T + back[:3, 3]
+            moved = into_frame(mine, target, CLOUDS.params, points[sel], around=points[sel])
+            if moved is not None:
+                here[sel] = moved
         intr = frame.intrinsics
         segments = backtrack_segments(
             depth_m, (intr.fx, intr.fy, intr.cx, intr.cy), pose, here, ids, rng=0

@@ -35,7 +35,7 @@ from worker.feature_map import (
     update_map,
 )
 from worker.jobs.associate import FrameClouds
-from worker.registration import PreparedCloud, downsample, register
+from worker.registration import IcpParams, PreparedCloud, downsample, register
 
 #: placing frames aligned per new frame (the ones that placed most clusters in sight) ...
 ANCHORS_PER_FRAME = 2
@@ -73,6 +73,24 @@ class FeatureStats:
 
 def params_for(settings: MapSettings) -> FeatureMapParams:
     return FeatureMapParams(stable_k=settings.feature_stability_k)
+
+
+def into_frame(
+    mine: PreparedCloud,
+    placer: PreparedCloud,
+    params: IcpParams,
+    points: np.ndarray,
+    *,
+    around: np.ndarray,
+) -> np.ndarray | None:
+    """Points placed from the frame of ``placer``'s cloud, moved into the coordinates of
+    the frame of ``mine`` (ICP of the two around every CENTRE_STRIDE-th of ``around``);
+    None when ICP's correction is not accepted."""
+    result = register(mine, placer, params, centres=around[::CENTRE_STRIDE])
+    if not result.accepted:
+        return None
+    back = np.linalg.inv(result.transform)
+    return np.asarray(points @ back[:3, :3].T + back[:3, 3])
 
 
 def _cells_in_view(
@@ -189,16 +207,13 @@ def update(
                 continue
             if mine is None:
                 mine = PreparedCloud(downsample(points, clouds.params.voxel_m), clouds.params)
-            sel = in_sight & (clusters.anchor == anchor)
-            result = register(mine, target, clouds.params,
-                              centres=clusters.points[sel][::CENTRE_STRIDE])  # fmt: skip
-            runs += 1
-            if not result.accepted:
-                continue
-            back = np.linalg.inv(result.transform)
             group = clusters.anchor == anchor
-            here[group] = clusters.points[group] @ back[:3, :3].T + back[:3, 3]
-            aligned |= group
+            moved = into_frame(mine, target, clouds.params, clusters.points[group],
+                               around=clusters.points[in_sight & group])  # fmt: skip
+            runs += 1
+            if moved is not None:
+                here[group] = moved
+                aligned |= group
     aligned |= clusters.anchor == key
     view = replace(clusters, points=here)  # update_map copies what it changes
     # free-space evidence only where it was aligned, and where a miss can matter: a stable

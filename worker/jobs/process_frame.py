@@ -171,7 +171,8 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
         geom = frame_geometry(
             color, depth, frame.depth_scale, (intr.fx, intr.fy, intr.cx, intr.cy), pose, config
         )
-        grid = depth_grid(depth_to_metres(depth, frame.depth_scale))  # for "in sight?" later
+        depth_m = depth_to_metres(depth, frame.depth_scale)
+        grid = depth_grid(depth_m)  # for "in sight?" later
     ctx.progress(0.2, "planes")
     with timer.stage("planes"):
         observations = observe_planes(geom, config)
@@ -210,7 +211,6 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
             _wait_turn(ctx, frame, frame_order.FEATURES)
         with timer.stage("features"):
             gray = cv2.cvtColor(color, cv2.COLOR_RGB2GRAY)
-            depth_m = depth_to_metres(depth, frame.depth_scale)
             found = feature_map.update(
                 ctx, frame, gray, depth_m, pose, geom.valid_points, prepared, CLOUDS, settings
             )
