@@ -46,6 +46,21 @@ def _features(points: np.ndarray, desc: np.ndarray) -> Features:
     return Features(points, desc, np.zeros((len(points), 2), np.float32))
 
 
+POINT = np.array([[1.0, 0.0, 0.0]])
+DESC = np.zeros((1, 32), np.uint8)
+NOTHING = _features(np.zeros((0, 3)), np.zeros((0, 32), np.uint8))
+
+
+def _stable_after_k_looks(p: FeatureMapParams, new_ids) -> FeatureClusters:
+    """One cluster at POINT, observed k looks in a row (frames 0 .. k-1): in the map."""
+    clusters = FeatureClusters.empty(p)
+    for k in range(p.stable_k):
+        sight = np.full(len(clusters), SURFACE, np.int8)
+        clusters = update_map(clusters, _features(POINT, DESC), sight, k, k, new_ids, p).clusters
+    assert clusters.state.tolist() == [STABLE]
+    return clusters
+
+
 def test_hamming_min_is_the_least_distance_over_the_cluster_descriptors() -> None:
     rng = np.random.default_rng(0)
     cluster = rng.integers(0, 256, size=(5, 4, 32), dtype=np.uint8)
@@ -124,16 +139,9 @@ def test_a_feature_seen_k_looks_enters_the_map_and_goes_after_k_looks_through_it
 
 def test_a_miss_between_observations_resets_the_count_and_hidden_looks_do_not_count() -> None:
     p = FeatureMapParams(stable_k=3)
-    point = np.array([[1.0, 0.0, 0.0]])
-    desc = np.zeros((1, 32), np.uint8)
     new_ids = _ids_from(1)
-    clusters = FeatureClusters.empty(p)
-    seen = _features(point, desc)
-    nothing = _features(np.zeros((0, 3)), np.zeros((0, 32), np.uint8))
-    for k in range(3):
-        clusters = update_map(
-            clusters, seen, np.full(len(clusters), SURFACE, np.int8), k, k, new_ids, p
-        ).clusters
+    clusters = _stable_after_k_looks(p, new_ids)
+    seen, nothing = _features(POINT, DESC), NOTHING
     looks = [THROUGH, THROUGH, None, THROUGH, HIDDEN, THROUGH, THROUGH]  # None: observed
     gone_at = []
     for k, look in enumerate(looks, start=3):
@@ -206,16 +214,11 @@ def test_update_map_checks_its_inputs() -> None:
 def test_the_papers_rule_counts_a_miss_where_the_surface_is_still_there() -> None:
     """``require_free_space=False``: Mason 2012's own test, any unoccluded miss counts."""
     p = FeatureMapParams(stable_k=2, require_free_space=False)
-    seen = _features(np.array([[1.0, 0.0, 0.0]]), np.zeros((1, 32), np.uint8))
-    nothing = _features(np.zeros((0, 3)), np.zeros((0, 32), np.uint8))
     new_ids = _ids_from(1)
-    clusters = FeatureClusters.empty(p)
-    for k in range(2):
-        clusters = update_map(clusters, seen, np.full(len(clusters), SURFACE, np.int8), k, k,
-                              new_ids, p).clusters  # fmt: skip
+    clusters = _stable_after_k_looks(p, new_ids)
     gone = []
     for k in range(2, 4):
-        result = update_map(clusters, nothing, np.array([SURFACE], np.int8), k, k, new_ids, p)
+        result = update_map(clusters, NOTHING, np.array([SURFACE], np.int8), k, k, new_ids, p)
         clusters = result.clusters
         gone += result.disappeared.tolist()
     assert gone == [1]
