@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 from bson import Binary
-from pymongo import ASCENDING, DESCENDING
+from pymongo import ASCENDING
 from pymongo.database import Database
 
 from models.clock import ts
@@ -145,8 +145,4 @@ class FeatureEventRepository:
         if kind:
             query["kind"] = kind
         cur = self._col.find(query).sort([("noticed_at", ASCENDING), ("_id", ASCENDING)])
-        return [FeatureEvent.model_validate(d) for d in cur]
-
-    def latest(self, map_id: str, limit: int = 100) -> list[FeatureEvent]:
-        cur = self._col.find({"map_id": map_id}).sort("noticed_at", DESCENDING).limit(limit)
         return [FeatureEvent.model_validate(d) for d in cur]

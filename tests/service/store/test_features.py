@@ -83,5 +83,5 @@ def test_events_by_time_and_by_cluster(store):
     store.feature_events.save(_event("m:1", t, [1, 2, 3, 4]))  # saved again: replaced
     assert store.feature_events.holding("m", [4])[0].clusters == [1, 2, 3, 4]
     store.feature_events.delete(["m:1"])
-    assert [e.id for e in store.feature_events.latest("m")] == ["m:7"]
+    assert [e.id for e in store.feature_events.holding("m", [1, 2, 3, 7])] == ["m:7"]
     assert got[0].to_public().event_id == "m:1"
