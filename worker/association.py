@@ -84,17 +84,18 @@ INSIDE_FRACTION = 0.9
 PART_MIN_UNMEASURED = 0.6
 INSIDE_BELOW_TOP_M = 0.01
 INSIDE_MAX_AREA = 0.5
-#: Deviation from the paper: an instance edge also needs the two segments to reach about
-#: the same height above their plane (ratio at least this, or within HEIGHT_SLACK_M). The
-#: top above the supporting plane does not depend on the viewpoint, not even when the base
-#: is hidden, but another object put where the first one stood is often of another height.
-#: Measured on the office world (192 frames): of the instance pairs passing the voxel and
-#: histogram tests, 95% of same-object pairs have a ratio of at least 0.87; different
-#: objects linked this way had 0.36, 0.51, 0.53 and 0.75 (and 0.86-0.99: identical objects,
-#: which no appearance test tells apart).
-#: The tops may also simply be at the same height in the map frame (within HEIGHT_SLACK_M):
-#: two views of one object measured against different planes (a shelf board not yet found,
-#: so the board below was taken) disagree on the height but not on the top. Office world: a
+#: Deviation from the paper: an instance edge also needs the two segments to reach the
+#: same height above their plane, within this many standard errors of the difference
+#: (``worker.decisions.view_height``, ``consensus_height``). The top above the supporting
+#: plane does not depend on the viewpoint, not even when the base is hidden, but another
+#: object put where the first one stood is often of another height. The new view is
+#: compared with the height the candidate's instance's views agree on, so that an object
+#: put in a look-alike's place (generated worlds: a grey box where its 12 % shorter copy
+#: stood, a brown mug where a black sphere stood) does not join its instance, which a
+#: single noisy view or a ratio of 0.8 (this rule until the fourteenth stop) let through.
+#: The tops may also be at the same height in the map frame, within the same errors: two
+#: views of one object measured against different planes (a shelf board not yet found, so
+#: the board below was taken) disagree on the height but not on the top. Office world: a
 #: mug on a shelf was two instances, 0.51 m tall over the lower board in the first two
 #: sessions and 0.09 m over its own board later, tops both at 1.293 m.
 #: The test is skipped when the shorter segment's top is not seen (cut off by the image or
@@ -104,8 +105,7 @@ INSIDE_MAX_AREA = 0.5
 #: failed only this one: views under a shelf board or at the top of the image (0.157
 #: against 0.271 m, 0.478 against 0.620 m). With the skip intra-instance recall 0.952 ->
 #: 0.982, inter 0.865 -> 0.881, classwise precision 1.000 either way.
-INSTANCE_MIN_HEIGHT_RATIO = 0.8
-HEIGHT_SLACK_M = 0.02
+HEIGHT_SIGMAS = 3.0
 #: Deviation from the paper: a class pair is scored only if the two heights above the plane
 #: differ by at most this (width and depth keep the ratio V). Width and depth depend on how
 #: much of the object a view shows; the top above the plane does not, and is measured to a

@@ -26,6 +26,53 @@ from worker import association
 from worker.planes import depth_sigma_m
 from worker.sides import FLAT_SIDED_SPLIT, same_side_shape
 
+#: One view's height above its plane (``worker.descriptors.top_of``) has a standard error
+#: of this share of the sensor's axial noise at the view's range, and at least
+#: MIN_VIEW_HEIGHT_SIGMA_M: the top layer's mean averages most of the noise away, what is
+#: left comes from the layer's edge and the plane. Fitted on tuning worlds 100 and 102
+#: (1,186 views of 73 objects, 99th percentile of a view's distance from its object's
+#: median height / 2.6 per range bin: 0.9-1.7 mm up to 1.8 m, 1.5 mm at 2 m, 2.6 mm at
+#: 2.4 m, 3.6 mm at 3 m). See docs/benchmarks.md, fourteenth stop.
+VIEW_HEIGHT_NOISE_SHARE = 0.3
+MIN_VIEW_HEIGHT_SIGMA_M = 0.0015
+#: The error of a height agreed by several views is not below this (plane fits and the
+#: sensor's own distortions are common to the views).
+MIN_CONSENSUS_SIGMA_M = 0.001
+#: Views of an instance kept for its height (``consensus_height``), newest last.
+HEIGHT_VIEWS_KEPT = 16
+
+
+@dataclass(frozen=True)
+class Height:
+    """A height above the supporting plane (m) and its standard error."""
+
+    value: float
+    sigma: float
+
+
+def view_height(height_m: float, depth_m: float) -> Height:
+    """One view's height, with the error of a view at this range (VIEW_HEIGHT_NOISE_SHARE)."""
+    axial = float(depth_sigma_m(np.array([depth_m]))[0])
+    return Height(height_m, max(MIN_VIEW_HEIGHT_SIGMA_M, VIEW_HEIGHT_NOISE_SHARE * axial))
+
+
+def consensus_height(views: Iterable[tuple[float, float]]) -> Height | None:
+    """The height several views (height, view depth) agree on: their median, with the
+    median's standard error (1.25 sigma / sqrt(n) of the views' typical sigma, at least
+    MIN_CONSENSUS_SIGMA_M). None without views."""
+    heights = [view_height(h, d) for h, d in views]
+    if not heights:
+        return None
+    value = float(np.median([h.value for h in heights]))
+    typical = float(np.median([h.sigma for h in heights]))
+    sigma = typical if len(heights) == 1 else 1.25 * typical / np.sqrt(len(heights))
+    return Height(value, max(sigma, MIN_CONSENSUS_SIGMA_M))
+
+
+def heights_agree(a: Height, b: Height, sigmas: float) -> bool:
+    """Whether two heights differ by at most ``sigmas`` standard errors of their difference."""
+    return abs(a.value - b.value) <= sigmas * float(np.hypot(a.sigma, b.sigma))
+
 
 @dataclass(frozen=True)
 class InstanceRules:
@@ -38,8 +85,9 @@ class InstanceRules:
     max_histogram: float = association.INSTANCE_MAX_HISTOGRAM
     max_histogram_strong: float = association.INSTANCE_MAX_HISTOGRAM_STRONG
     strong_overlap: float = association.STRONG_OVERLAP
-    min_height_ratio: float = association.INSTANCE_MIN_HEIGHT_RATIO
-    height_slack_m: float = association.HEIGHT_SLACK_M
+    #: heights (and tops) more than this many standard errors of their difference apart
+    #: are two objects (``similar_height``)
+    height_sigmas: float = association.HEIGHT_SIGMAS
 
 
 @dataclass(frozen=True)
@@ -66,6 +114,9 @@ class ClassRules:
     #: two round segments' widths differ when more apart than this many standard errors
     #: of their difference (the sensor's depth noise and a pixel at each one's range)
     size_sigmas: float = 3.0
+    #: a pair passes only if the heights of the two objects (as their instances' views
+    #: agree on them, ``consensus_height``) are within this many standard errors
+    height_sigmas: float = association.HEIGHT_SIGMAS
 
     def accepts(self, scores: association.ClassScores) -> bool:
         """The pair passes H, V and F."""
@@ -90,28 +141,30 @@ def histogram_gate(shared_fraction: float, rules: InstanceRules) -> float:
 
 
 def similar_height(
-    a: float, b: float, top_a: float | None, top_b: float | None, rules: InstanceRules
+    a: Height, b: Height, top_a: float | None, top_b: float | None, rules: InstanceRules
 ) -> bool:
-    """Heights above the plane ``a``, ``b`` within the slack, tops in the map frame within
-    it, or their ratio at least ``min_height_ratio``."""
-    if abs(a - b) <= rules.height_slack_m:
+    """Heights above the plane that agree within their errors, or tops in the map frame
+    that do (two views measured against different planes: ``association.HEIGHT_SIGMAS``)."""
+    if heights_agree(a, b, rules.height_sigmas):
         return True
-    if top_a is not None and top_b is not None and abs(top_a - top_b) <= rules.height_slack_m:
-        return True
-    return min(a, b) >= rules.min_height_ratio * max(a, b)
+    if top_a is None or top_b is None:
+        return False
+    return abs(top_a - top_b) <= rules.height_sigmas * float(np.hypot(a.sigma, b.sigma))
 
 
 def same_instance(
     overlaps: bool,
     histogram: float,
     shared_fraction: float,
-    heights: tuple[float, float],
+    heights: tuple[Height, Height],
     tops: tuple[float | None, float | None],
     lower_top_hidden: bool,
     rules: InstanceRules,
 ) -> bool:
     """An instance edge: the voxels overlap after ICP, the two look alike, and they reach
-    the same height (unless the shorter one's top is hidden: then its height is a bound)."""
+    the same height (unless the shorter one's top is hidden: then its height is a bound).
+    ``heights``: the new view's, and the candidate's instance's as its views agree on it
+    (``consensus_height``; the candidate view's own without them)."""
     if not overlaps or histogram > histogram_gate(shared_fraction, rules):
         return False
     return lower_top_hidden or similar_height(*heights, *tops, rules)
@@ -171,6 +224,14 @@ def same_width(
     width is the side it shows: only V applies to it.)"""
     sigma = float(np.hypot(size_sigma_m(depth_a, fx), size_sigma_m(depth_b, fx)))
     return abs(width_a - width_b) <= rules.size_sigmas * sigma
+
+
+def same_class_height(a: Height | None, b: Height | None, rules: ClassRules) -> bool:
+    """Whether two objects' heights allow one class (True when one is not known: its top
+    was never seen). Two members of one class are one size: unlike a single pair's 1 cm
+    tolerance (``comparable``), this compares what each object's views agree on, so that
+    a class does not take in, pair by pair, a copy 10 % shorter (issue 21)."""
+    return a is None or b is None or heights_agree(a, b, rules.height_sigmas)
 
 
 def supported(votes: Iterable[bool], rules: ClassRules) -> bool:

@@ -88,13 +88,52 @@ class Dimensions:
     center_y: float
 
 
+#: Points of the top layer lie within this many of their own vertical standard deviations
+#: of the top (``top_of``).
+TOP_LAYER_SIGMAS = 2.5
+#: Vertical noise assumed at least this (the depth's 1 mm steps, a point seen edge-on).
+MIN_VERTICAL_SIGMA_M = 0.001
+
+
+def top_of(z: np.ndarray, sigma_z: np.ndarray | None = None, iterations: int = 4) -> float:
+    """Height of a segment's top: the highest point, or, with each point's vertical noise
+    ``sigma_z``, the noise-weighted mean of its top layer (points within TOP_LAYER_SIGMAS
+    of it, and every point above), found by iterating from the highest point (on a flat
+    top the iteration settles within 0.02 sigma of the surface wherever it starts; seen
+    edge-on, from the highest point, it keeps the highest row of pixels).
+
+    Why not the highest point: of n points on a flat top each seen with vertical noise
+    sigma, the highest lies about sqrt(2 ln n) sigma above it (+2.5 to +3.2 sigma for
+    50-1000 points), so a box's height depended on how steeply and from how far it was seen
+    (the Kinect's axial noise grows with the square of the range, Nguyen et al. 2012):
+    generated world 100, the same grey box measured 75 mm on a counter seen edge-on and 80
+    mm on a coffee table seen from above. The top layer's mean has no such bias on a flat
+    top; on a round one (a sphere's cap) it lies about 1.3 sigma low."""
+    z = np.asarray(z, dtype=np.float64)
+    if sigma_z is None:
+        return float(z.max())
+    sigma = np.maximum(np.asarray(sigma_z, dtype=np.float64), MIN_VERTICAL_SIGMA_M)
+    weight = 1.0 / sigma**2
+    top = float(z.max())
+    for _ in range(iterations):
+        layer = z >= top - TOP_LAYER_SIGMAS * sigma
+        top = float(np.sum(weight[layer] * z[layer]) / np.sum(weight[layer]))
+    return top
+
+
 def dimensions(
-    points: np.ndarray, plane_height: float, voxel_count: int, voxel_m: float = 0.01
+    points: np.ndarray,
+    plane_height: float,
+    voxel_count: int,
+    voxel_m: float = 0.01,
+    sigma_z: np.ndarray | None = None,
 ) -> Dimensions:
+    """``sigma_z``: each point's vertical noise (``top_of``); None: the height is the
+    highest point's."""
     (cx, cy), (a, b), angle = cv2.minAreaRect(points[:, :2].astype(np.float32))
     width, depth, yaw = (a, b, angle) if a >= b else (b, a, angle + 90.0)
     return Dimensions(
-        height=float(points[:, 2].max() - plane_height),
+        height=float(top_of(points[:, 2], sigma_z) - plane_height),
         width=float(width),
         depth=float(depth),
         volume=float(voxel_count * voxel_m**3),

@@ -35,6 +35,7 @@ from worker.normals import organized_normals
 from worker.planes import (
     PlaneObservation,
     PlaneState,
+    depth_sigma_m,
     detect_horizontal_planes,
     matching_planes,
     merge_observation,
@@ -352,6 +353,7 @@ class SegmentDescriptor:
     aabb_min: np.ndarray
     aabb_max: np.ndarray
     dims: Dimensions
+    top_z: float  # map frame: its plane's height there + dims.height (descriptors.top_of)
     view_depth_m: float
     voxels: np.ndarray
     hull: np.ndarray
@@ -372,6 +374,16 @@ class SegmentDescriptor:
     @property
     def dims_tuple(self) -> tuple[float, float, float]:
         return (self.dims.height, self.dims.width, self.dims.depth)
+
+
+def vertical_sigma(geom: FrameGeometry, pixels: np.ndarray) -> np.ndarray:
+    """Each pixel's vertical noise in the map: the sensor's axial noise at its depth
+    (``depth_sigma_m``), carried along its ray (a depth error dz moves the point by
+    dz / z_cam along the ray) onto the map's z axis."""
+    pts = geom.points.reshape(-1, 3)[pixels]
+    depth = geom.depth_m.reshape(-1)[pixels]
+    along = np.abs(pts[:, 2] - geom.viewpoint[2]) / np.maximum(depth, 1e-6)
+    return depth_sigma_m(depth) * along
 
 
 def describe_segment(
@@ -396,6 +408,9 @@ def describe_segment(
     cloud.colors = o3d.utility.Vector3dVector(rgb.astype(np.float64) / 255.0)
     sample = cloud.voxel_down_sample(config.ply_voxel_m)
     aabb_min, aabb_max = column_bounds(pts)
+    dims = dimensions(
+        pts, base, len(voxels), config.voxel_m, sigma_z=vertical_sigma(geom, mask.pixels)
+    )
     return SegmentDescriptor(
         index=index,
         plane_id=plane.id,
@@ -406,7 +421,8 @@ def describe_segment(
         centroid=pts.mean(axis=0),
         aabb_min=aabb_min,
         aabb_max=aabb_max,
-        dims=dimensions(pts, base, len(voxels), config.voxel_m),
+        dims=dims,
+        top_z=base + dims.height,
         view_depth_m=view_depth,
         voxels=voxels,
         hull=hull,

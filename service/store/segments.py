@@ -28,6 +28,7 @@ SELECTION_FIELDS = (
     "hull",
     "dims",
     "aabb_max",
+    "top_z",
     "view_depth_m",
     "pixels_per_metre",
     "flatness",

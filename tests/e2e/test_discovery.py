@@ -191,6 +191,30 @@ def test_a_lower_object_put_where_another_stood_is_a_new_instance(api):
     assert sorted(i["sightings"] for i in instances) == [2, 2]
 
 
+def test_a_copy_12_percent_smaller_put_where_the_box_stood_is_another_object(api):
+    """Generated world 100's confuser: a grey box 17.5 x 12.3 x 7.4 cm, then its copy 12 %
+    smaller (6.5 cm tall) in its place, same grey. Voxels overlap, histograms match, and
+    the heights (9 mm apart, a ratio of 0.88) passed the instance test of a 0.8 ratio or
+    2 cm; measured by their top layers (``worker.descriptors.top_of``) they are known to
+    about 1.5 mm a view, so the copy is another instance, and of another class."""
+    grey = {"shape": "box", "size": [0.175, 0.123, 0.074],
+            "appearance": {"kind": "solid", "colors": [[140, 140, 145]]}}  # fmt: skip
+    copy = {**grey, "size": [0.154, 0.108, 0.065]}
+    world = table_world({"grey": grey, "copy": copy})
+    post_views(api, world, {1: (0, 2.5, 2.0, 30.0)}, "g")
+    post_views(api, world, {2: (1, 2.5, 2.0, 30.0)}, "c", seed=9, seconds=60)
+    assert process_all(api) == 4
+    heights = {
+        f: get(api, f"/v1/frames/{f}/segments")["data"][0]["dims"]["height"]
+        for f in ("g_0", "g_1", "c_0", "c_1")
+    }
+    for f, h in heights.items():
+        assert h == pytest.approx(0.074 if f[0] == "g" else 0.065, abs=0.002), heights
+    instances = get(api, "/v1/instances", map_id="scene")["data"]
+    assert sorted(i["sightings"] for i in instances) == [2, 2], instances
+    assert len({i["class_id"] for i in instances}) == 2, instances
+
+
 def test_a_view_with_the_top_cut_off_is_still_the_same_instance(api):
     """The box seen whole, then from low and close with its top above the image: that view
     measures it 23.5 of its 30 cm (below the 0.8 height ratio, tops 6.5 cm apart), but the

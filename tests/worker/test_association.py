@@ -17,7 +17,7 @@ from worker.association import (
     voxel_overlap,
     with_gain,
 )
-from worker.decisions import ClassRules, InstanceRules, similar_height
+from worker.decisions import ClassRules, InstanceRules, similar_height, view_height
 from worker.descriptors import (
     decode_keys,
     encode_keys,
@@ -78,13 +78,19 @@ def test_voxel_overlap_tolerance_counts_match_brute_force(tolerance):
 
 def test_instance_height_test_uses_the_top_when_the_planes_disagree():
     r = InstanceRules()
-    assert similar_height(0.30, 0.29, None, None, r)  # within 2 cm
-    assert similar_height(0.10, 0.085, None, None, r)  # ratio 0.85
-    assert not similar_height(0.30, 0.12, None, None, r)  # a lower object where a tall one stood
+    at_1m = view_height(0.30, 1.0).sigma  # 1.5 mm: 3 sigma of a difference is 6.4 mm
+    assert similar_height(view_height(0.300, 1.0), view_height(0.295, 1.0), None, None, r)
+    # a copy 9 mm shorter put in its place (a ratio of 0.88, which the old rule took)
+    assert not similar_height(view_height(0.074, 1.0), view_height(0.065, 1.0), None, None, r)
+    # ... but at 3 m, where one view knows its height to 3.6 mm, 9 mm is within the noise
+    assert similar_height(view_height(0.074, 3.0), view_height(0.065, 3.0), None, None, r)
+    assert at_1m == pytest.approx(0.0015)
+    assert not similar_height(view_height(0.30, 1.0), view_height(0.12, 1.0), None, None, r)
     # one view measured over the board below (0.51 m), the other over its own board
-    assert not similar_height(0.51, 0.09, None, None, r)
-    assert similar_height(0.51, 0.09, 1.293, 1.288, r)
-    assert not similar_height(0.30, 0.12, 1.10, 0.92, r)  # same plane: the tops differ too
+    low, own = view_height(0.51, 1.0), view_height(0.09, 1.0)
+    assert not similar_height(low, own, None, None, r)
+    assert similar_height(low, own, 1.293, 1.290, r)
+    assert not similar_height(low, own, 1.293, 1.270, r)  # 23 mm: other tops too
 
 
 def _crop(color, w=40, h=30, pattern=False):

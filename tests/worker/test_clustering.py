@@ -86,6 +86,16 @@ def test_graph_rebuild_under_thresholds():
     assert len(set(cls)) == 4  # V too strict: only the instance edge joins
 
 
+def test_graph_rebuild_keeps_apart_pairs_whose_heights_disagreed():
+    # as the worker: a pair of objects of other heights fails whatever H, V and F allow
+    e = edges(4, [(0, 1)], [(0, 1), (2, 3)], [0.1, 0.1], [0.9, 0.9], [50, 50])
+    e = EdgeSet(e.n, e.instance, e.class_pairs, e.histogram, e.dimension_ratio, e.vfh,
+                np.array([True, False]))  # fmt: skip
+    _, cls = rebuild(e, histogram=0.5, dimension_ratio=0.5, vfh=500)
+    assert cls[0] == cls[1] and cls[2] != cls[3]
+    assert e.restricted(np.array([False, False, True, True])).heights_agree.tolist() == [False]
+
+
 def test_graph_rebuild_by_average_linkage_does_not_chain_classes():
     """Instances A = {0, 1}, B = {2}, C = {3, 4}: one passing pair A-B and one B-C, but the
     two pairs scored between A and C fail. Average linkage joins B to one of them and

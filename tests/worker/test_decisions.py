@@ -7,16 +7,21 @@ import numpy as np
 import pytest
 
 from worker.decisions import (
+    MIN_CONSENSUS_SIGMA_M,
     ClassRules,
     InstanceRules,
     average_linkage,
     choose_classes,
     comparable,
+    consensus_height,
+    same_class_height,
     same_instance,
     same_width,
     size_sigma_m,
     supported,
+    view_height,
 )
+from worker.descriptors import top_of
 
 RULES = ClassRules(min_support=0.5)  # average linkage
 
@@ -100,7 +105,8 @@ def test_the_same_mug_seen_from_two_sides_joins_one_class():
 @pytest.mark.parametrize(
     ("overlaps", "histogram", "shared", "heights", "hidden", "expected"),
     [
-        (True, 0.2, 0.2, (0.10, 0.11), False, True),
+        (True, 0.2, 0.2, (0.100, 0.104), False, True),
+        (True, 0.2, 0.2, (0.100, 0.110), False, False),  # 1 cm: another object at 1 m
         (False, 0.0, 0.9, (0.10, 0.10), False, False),  # no overlap: never
         (True, 0.42, 0.2, (0.10, 0.10), False, False),  # looks different, weak overlap
         (True, 0.42, 0.5, (0.10, 0.10), False, True),  # ... strong overlap: looser gate
@@ -109,9 +115,47 @@ def test_the_same_mug_seen_from_two_sides_joins_one_class():
     ],
 )
 def test_same_instance(overlaps, histogram, shared, heights, hidden, expected):
-    got = same_instance(overlaps, histogram, shared, heights, (None, None), hidden,
-                        InstanceRules())  # fmt: skip
+    seen = (view_height(heights[0], 1.0), view_height(heights[1], 1.0))
+    got = same_instance(overlaps, histogram, shared, seen, (None, None), hidden, InstanceRules())
     assert got == expected
+
+
+def test_the_height_views_agree_on_is_their_median_with_a_smaller_error():
+    one = view_height(0.0740, 2.0)
+    agreed = consensus_height([(0.0740, 2.0), (0.0742, 2.0), (0.0738, 2.0), (0.0900, 2.0)])
+    assert agreed is not None and agreed.value == pytest.approx(0.0741)
+    # 1.25 sigma / sqrt(4): the median of four views
+    assert agreed.sigma == pytest.approx(1.25 * one.sigma / 2)
+    assert consensus_height([]) is None
+    assert consensus_height([(0.07, 1.0)]) == view_height(0.07, 1.0)
+    # never below the floor common to all views (plane fits)
+    many = consensus_height([(0.07, 0.8)] * 16)
+    assert many is not None and many.sigma == pytest.approx(MIN_CONSENSUS_SIGMA_M)
+
+
+def test_a_class_takes_no_copy_of_another_height():
+    # a grey box (74 mm, as 16 views agree) and its copy 12 % smaller (65 mm): one pair of
+    # their views passes H, V and F and is 9 mm apart, within a pair's 1 cm tolerance
+    box = consensus_height([(0.074, 1.5)] * 16)
+    copy = consensus_height([(0.065, 1.5)] * 16)
+    assert comparable((0.074, 0.17, 0.12), 1.5, 0.8, (0.065, 0.15, 0.11), 1.5, 0.8, ClassRules())
+    assert not same_class_height(box, copy, ClassRules())
+    assert same_class_height(box, consensus_height([(0.0745, 2.5)]), ClassRules())
+    assert same_class_height(box, None, ClassRules())  # a top never seen: no evidence
+
+
+def test_a_box_top_is_its_top_layer_not_its_highest_noisy_point():
+    rng = np.random.default_rng(3)
+    sigma = 0.004  # a top seen from above at ~2 m
+    top = rng.normal(0.074, sigma, 400)
+    side = rng.uniform(0.0, 0.074, 300)
+    z = np.concatenate([top, side])
+    s = np.concatenate([np.full(400, sigma), np.full(300, 0.0005)])
+    assert top_of(z) > 0.074 + 2.5 * sigma  # the highest point: ~3 sigma too high
+    assert abs(top_of(z, s) - 0.074) < 0.001
+    # seen edge-on (a side's rows of pixels 4 mm apart, no vertical noise): the top row
+    rows = np.repeat(0.074 - 0.004 * np.arange(18), 20)
+    assert top_of(rows, np.zeros(len(rows))) == pytest.approx(0.074)
 
 
 def test_the_maps_class_rule_reaches_the_worker():

@@ -4,7 +4,8 @@
 Instances are the connected components of the instance edges that passed (voxel overlap
 after the cached ICP correction, plus the appearance gate); classes are the components of
 the instances joined by the class pairs whose stored scores pass the thresholds
-(histogram distance <= H, dimension ratio >= V, VFH chi-squared <= F): their connected
+(histogram distance <= H, dimension ratio >= V, VFH chi-squared <= F) and whose two
+objects' heights agreed when the worker scored them: their connected
 components, or, asked for, by average linkage (``worker.decisions``), by the same rule
 as the worker.
 
@@ -35,6 +36,10 @@ class EdgeSet:
     histogram: np.ndarray  # (m,) histogram distance (inf if not computed)
     dimension_ratio: np.ndarray  # (m,)
     vfh: np.ndarray  # (m,) chi-squared
+    #: (m,) the two objects' heights agreed when the pair was scored
+    #: (``worker.decisions.same_class_height``, which the thresholds do not change); None:
+    #: all did
+    heights_agree: np.ndarray | None = None
 
     def restricted(self, keep: np.ndarray) -> EdgeSet:
         """The edges among the segments ``keep`` (bool mask), re-indexed."""
@@ -50,6 +55,7 @@ class EdgeSet:
             self.histogram[mask],
             self.dimension_ratio[mask],
             self.vfh[mask],
+            None if self.heights_agree is None else self.heights_agree[mask],
         )
 
 
@@ -64,12 +70,14 @@ def components(n: int, pairs: np.ndarray) -> np.ndarray:
 
 
 def passing(edges: EdgeSet, histogram: float, dimension_ratio: float, vfh: float) -> np.ndarray:
-    """Mask of the class edges that pass (H, V, F) (Mason 2014 Sec. VI-B)."""
-    return (
+    """Mask of the class edges that pass (H, V, F) (Mason 2014 Sec. VI-B) and whose two
+    objects' heights agreed, as the worker requires."""
+    keep = (
         (edges.histogram <= histogram)
         & (edges.dimension_ratio >= dimension_ratio)
         & (edges.vfh <= vfh)
     )
+    return keep if edges.heights_agree is None else keep & edges.heights_agree
 
 
 def rebuild(

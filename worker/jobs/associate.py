@@ -477,6 +477,7 @@ class Associator:
     ) -> tuple[int, int]:
         instance_neighbours: set[int] = set()
         own_edges: list[dict[str, Any]] = []  # this segment's instance edges, as ``overlaps``
+        view = decisions.view_height(d.dims.height, d.view_depth_m)
         for c, same, a_in_b, b_in_a, a_voxels in overlaps:
             histogram = gain = None
             if same:  # ... and they must look alike (see INSTANCE_MAX_HISTOGRAM)
@@ -490,10 +491,11 @@ class Associator:
                     gain = exposure_gain(d.crop, c.crop)
                     if gain != 1.0:
                         histogram = min(histogram, self._gained_distance(seg_id, d, c, gain))
+                c_view = decisions.view_height(c.dims[0], c.view_depth_m)
                 same = decisions.same_instance(
                     True, histogram, shared,
-                    heights=(d.dims.height, c.dims[0]),
-                    tops=(float(d.aabb_max[2]), c.top_z),
+                    heights=(view, self._height_of(c) or c_view),
+                    tops=(d.top_z, c.top_z),
                     # the shorter one's top is not seen: its height is a lower bound
                     lower_top_hidden=d.top_hidden if d.dims.height < c.dims[0] else c.top_hidden,
                     rules=self.rules.instance,
@@ -548,6 +550,8 @@ class Associator:
         ]
         votes: dict[int, list[bool]] = {}  # live class id -> passed, per pair compared
         members: dict[int, list[Candidate]] = {}
+        own_view = None if d.top_hidden else (d.dims.height, d.view_depth_m)
+        mine = self._height_joined(instance_neighbours, own_view)
         for c in [] if found is not None else here + class_candidates:
             if c.instance_id in instance_neighbours:
                 continue
@@ -564,7 +568,9 @@ class Associator:
                 c.dims,
                 c.vfh,
             )
-            passed = self.rules.classes.accepts(scores)
+            theirs = self._height_of(c)
+            heights_agree = decisions.same_class_height(mine, theirs, self.rules.classes)
+            passed = self.rules.classes.accepts(scores) and heights_agree
             self.stats.class_pairs += 1
             self._edges.append(
                 {
@@ -577,6 +583,7 @@ class Associator:
                         "histogram": scores.histogram,
                         "dimension_ratio": scores.dimension_ratio,
                         "vfh": scores.vfh,
+                        "heights_agree": heights_agree,
                     },
                 }
             )
@@ -594,6 +601,7 @@ class Associator:
             self.store,
             map_id=self.frame.map_id,
             segment_id=seg_id,
+            height_view=None if found is not None else own_view,  # a part: not its height
             sighting=sighting(self.frame, d, seg_id, fused_position(d.voxels, matched)),
             instance_neighbours=instance_neighbours,
             class_neighbours=class_neighbours,
@@ -614,6 +622,29 @@ class Associator:
                 descriptor_candidate(seg_id, self.frame, d, attached.instance_id, attached.class_id)
             )
         return attached.instance_id, attached.class_id
+
+    def _height_of(self, c: Candidate) -> decisions.Height | None:
+        """The height of ``c``'s object as its instance's views agree on it
+        (``decisions.consensus_height``); without such views, ``c``'s own if its top was
+        seen, else None."""
+        found = self._graph.resolve("instances", int(c.instance_id)) if c.instance_id else None
+        agreed = decisions.consensus_height(found[1].get("height_views", [])) if found else None
+        if agreed is not None or c.top_hidden:
+            return agreed
+        return decisions.view_height(c.dims[0], c.view_depth_m)
+
+    def _height_joined(
+        self, instances: set[int], own: tuple[float, float] | None
+    ) -> decisions.Height | None:
+        """The new segment's object's height (``decisions.consensus_height``) from the views
+        of the instances it joins and its own (``own``: (height, view depth); None when its
+        top is hidden)."""
+        views: list[tuple[float, float]] = [] if own is None else [own]
+        for iid in sorted(instances):
+            found = self._graph.resolve("instances", iid)
+            if found is not None:
+                views += [tuple(v) for v in found[1].get("height_views", [])]  # type: ignore[misc]
+        return decisions.consensus_height(views)
 
     def _live_class(self, class_id: int | None) -> int | None:
         """The class id a (possibly merged) class id now goes by."""
@@ -683,7 +714,7 @@ class Associator:
                 views.setdefault(int(c.instance_id), []).append(
                     FootprintView(c.hull, c.top_z, self.correction(c.frame_id))
                 )
-        return part_of(d.voxels, float(d.aabb_max[2]), views)
+        return part_of(d.voxels, d.top_z, views)
 
     def _gained_distance(
         self, seg_id: str, d: SegmentDescriptor, c: Candidate, gain: float

@@ -55,6 +55,7 @@ def load_edges(store: Store, segments: MapSegments) -> EdgeSet:
     instance: list[tuple[int, int]] = []
     pairs: list[tuple[int, int]] = []
     scores: list[tuple[float, float, float]] = []
+    heights: list[bool] = []
     for e in store.edges.for_map(segments.map_id):
         a, b = index.get(e["a"]), index.get(e["b"])
         if a is None or b is None:
@@ -66,6 +67,7 @@ def load_edges(store: Store, segments: MapSegments) -> EdgeSet:
             s = e.get("scores") or {}
             h, v, f = s.get("histogram"), s.get("dimension_ratio"), s.get("vfh")
             pairs.append((a, b))
+            heights.append(bool(s.get("heights_agree", True)))  # older edges: not tested
             scores.append(
                 (
                     float("inf") if h is None else float(h),
@@ -81,6 +83,7 @@ def load_edges(store: Store, segments: MapSegments) -> EdgeSet:
         sc[:, 0],
         sc[:, 1],
         sc[:, 2],
+        np.array(heights, dtype=bool),
     )
 
 

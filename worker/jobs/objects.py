@@ -9,6 +9,7 @@ from typing import Any
 
 from service.store import Store
 from service.store.util import Write
+from worker.decisions import HEIGHT_VIEWS_KEPT
 from worker.graph import survivor
 
 
@@ -118,10 +119,14 @@ def attach_segment(
     instance_ids: IdPool,
     class_ids: IdPool,
     writes: GraphWrites | None = None,
+    height_view: tuple[float, float] | None = None,
 ) -> Attachment:
     """Give a segment its instance and class (Mason 2014 Sec. VI: components of the graph of
     instance edges, and of instance + class edges). With ``writes`` the graph writes wait
-    in it for the caller's flush; without, they are made before this returns."""
+    in it for the caller's flush; without, they are made before this returns.
+    ``height_view``: the segment's (height, view depth) when its top was seen; the
+    instance keeps the newest HEIGHT_VIEWS_KEPT of them (``height_views``), those of
+    instances merged into it included, for ``worker.decisions.consensus_height``."""
     own = writes is None
     w = writes or GraphWrites(store)
     instances: dict[int, dict[str, Any]] = {}
@@ -158,15 +163,21 @@ def attach_segment(
         store.segments.reassign_classes(merged_classes, class_id)
 
     seen = {**sighting, "instance_id": instance_id}
+    views = [list(v) for i in sorted(instances) for v in instances[i].get("height_views", [])]
+    if height_view is not None:
+        views.append([float(height_view[0]), float(height_view[1])])
+    views = views[-HEIGHT_VIEWS_KEPT:]
     if new_instance:
-        w.create("instances", instance_id, seen, map_id=map_id, class_id=class_id)
+        w.create(
+            "instances", instance_id, seen, map_id=map_id, class_id=class_id, height_views=views
+        )
     else:
         doc = store.instances.get(instance_id) if merged_instances else instances[instance_id]
         assert doc is not None
         if doc.get("class_id") != class_id and not merged_classes:
             w.direct()
             store.segments.set_class_of_instances([instance_id], class_id)
-        w.record_sighting("instances", doc, seen, class_id=class_id)
+        w.record_sighting("instances", doc, seen, class_id=class_id, height_views=views)
     if new_class:
         w.create("classes", class_id, seen)
     else:

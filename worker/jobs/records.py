@@ -125,6 +125,7 @@ def segment_doc(frame: FrameDoc, d: SegmentDescriptor) -> dict[str, Any]:
             "volume": d.dims.volume,
             "yaw_deg": d.dims.yaw_deg,
         },
+        "top_z": d.top_z,
         "view_depth_m": d.view_depth_m,
         "viewpoint": vec(np.asarray(frame.pose.position.as_tuple())),
         "voxels": Binary(encode_keys(d.voxels)),
@@ -157,7 +158,7 @@ class Candidate:
     class_id: int | None
     hull: np.ndarray
     dims: tuple[float, float, float]
-    top_z: float | None  # the highest point, map frame (None: a document without it)
+    top_z: float | None  # the top, map frame (SegmentDescriptor.top_z; None: unknown)
     view_depth_m: float
     pixels_per_metre: float
     flatness: float | None  # worker.sides.side_flatness (None: unmeasured or older)
@@ -190,6 +191,14 @@ class Candidate:
         return self.crop
 
 
+def _top_z(doc: dict[str, Any]) -> float | None:
+    """The top in the map frame; documents written before ``top_z`` have their highest
+    point instead."""
+    if doc.get("top_z") is not None:
+        return float(doc["top_z"])
+    return float(doc["aabb_max"]["z"]) if "aabb_max" in doc else None
+
+
 def candidate(doc: dict[str, Any], store: Store | None = None) -> Candidate:
     dims = doc["dims"]
     return Candidate(
@@ -200,7 +209,7 @@ def candidate(doc: dict[str, Any], store: Store | None = None) -> Candidate:
         class_id=doc.get("class_id") or None,
         hull=unpack_hull(doc["hull"]),
         dims=(float(dims["height"]), float(dims["width"]), float(dims["depth"])),
-        top_z=float(doc["aabb_max"]["z"]) if "aabb_max" in doc else None,
+        top_z=_top_z(doc),
         view_depth_m=float(doc["view_depth_m"]),
         pixels_per_metre=float(doc["pixels_per_metre"]),
         flatness=None if doc.get("flatness") is None else float(doc["flatness"]),
@@ -222,7 +231,7 @@ def descriptor_candidate(
         class_id=class_id,
         hull=d.hull,
         dims=d.dims_tuple,
-        top_z=float(d.aabb_max[2]),
+        top_z=d.top_z,
         view_depth_m=d.view_depth_m,
         pixels_per_metre=d.pixels_per_metre,
         flatness=d.flatness,
