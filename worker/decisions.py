@@ -26,15 +26,31 @@ from worker import association
 from worker.planes import depth_sigma_m
 from worker.sides import FLAT_SIDED_SPLIT, same_side_shape
 
-#: One view's height above its plane (``worker.descriptors.top_of``) has a standard error
-#: of this share of the sensor's axial noise at the view's range, and at least
-#: MIN_VIEW_HEIGHT_SIGMA_M: the top layer's mean averages most of the noise away, what is
-#: left comes from the layer's edge and the plane. Fitted on tuning worlds 100 and 102
-#: (1,186 views of 73 objects, 99th percentile of a view's distance from its object's
-#: median height / 2.6 per range bin: 0.9-1.7 mm up to 1.8 m, 1.5 mm at 2 m, 2.6 mm at
-#: 2.4 m, 3.6 mm at 3 m). See docs/benchmarks.md, fourteenth stop.
-VIEW_HEIGHT_NOISE_SHARE = 0.3
+#: One view's height above its plane (``worker.descriptors.top_of``) is the difference of
+#: two means, the top layer's and the plane's, and each keeps about one axial standard
+#: deviation of the sensor at the view's range (Nguyen et al. 2012): a structured-light
+#: sensor finds disparity by correlating windows of its pattern, so neighbouring points
+#: share their depth errors and averaging a layer does not remove them. Hence sqrt(2) axial sigmas,
+#: at least MIN_VIEW_HEIGHT_SIGMA_M. This is the error assumed of a view before its object
+#: has been seen often enough to measure its own (NOISE_SCALE_VIEWS).
 MIN_VIEW_HEIGHT_SIGMA_M = 0.0015
+#: With at least this many views the object's views show how far their heights scatter:
+#: the model's error is scaled by their robust spread (1.4826 MAD of the residuals over
+#: each one's model error), not below MIN_NOISE_SCALE. Measured: the real kitchen
+#: sequence's instances scatter 0.6-2.6 times the model, the simulator's objects 0.03-0.7
+#: times (median 0.1; its depth noise is independent per pixel, so a layer's mean does
+#: average it away) -- a factor of ten no fixed error fits both.
+NOISE_SCALE_VIEWS = 5
+#: ... the simulator's views have a heavy tail (at 2.2-2.6 m the 99th percentile of a
+#: view's distance from its object's height is 6.9 mm, 0.3 axial sigmas, where the MAD
+#: spread says 1.6 mm): this floor, 0.2 of the model (0.28 axial sigmas), keeps such
+#: views in their instance.
+MIN_NOISE_SCALE = 0.2
+#: The class test assumes this scale for an object seen fewer than NOISE_SCALE_VIEWS
+#: times (the least the model is scaled by): a class pair in doubt fails, since classes
+#: that should be one are joined by a later pair, once their views are enough to measure
+#: their noise, but classes joined wrongly are never split again.
+CLASS_PRIOR_SCALE = MIN_NOISE_SCALE
 #: The error of a height agreed by several views is not below this (plane fits and the
 #: sensor's own distortions are common to the views).
 MIN_CONSENSUS_SIGMA_M = 0.001
@@ -44,29 +60,62 @@ HEIGHT_VIEWS_KEPT = 16
 
 @dataclass(frozen=True)
 class Height:
-    """A height above the supporting plane (m) and its standard error."""
+    """A height above the supporting plane (m), its standard error, and the scale of the
+    views' error against the model's (``consensus_height``; 1: not measured)."""
 
     value: float
     sigma: float
+    scale: float = 1.0
 
 
-def view_height(height_m: float, depth_m: float) -> Height:
-    """One view's height, with the error of a view at this range (VIEW_HEIGHT_NOISE_SHARE)."""
+def view_height_sigma_m(depth_m: float, scale: float = 1.0) -> float:
+    """The error of one view's height at this range: sqrt(2) axial sigmas, times ``scale``
+    (the object's views' own, ``consensus_height``), at least MIN_VIEW_HEIGHT_SIGMA_M."""
     axial = float(depth_sigma_m(np.array([depth_m]))[0])
-    return Height(height_m, max(MIN_VIEW_HEIGHT_SIGMA_M, VIEW_HEIGHT_NOISE_SHARE * axial))
+    return max(MIN_VIEW_HEIGHT_SIGMA_M, scale * np.sqrt(2.0) * axial)
 
 
-def consensus_height(views: Iterable[tuple[float, float]]) -> Height | None:
+def view_height(height_m: float, depth_m: float, scale: float = 1.0) -> Height:
+    """One view's height, with the error of a view at this range (``view_height_sigma_m``)."""
+    return Height(height_m, view_height_sigma_m(depth_m, scale), scale)
+
+
+def consensus_height(
+    views: Iterable[tuple[float, float]], prior_scale: float = 1.0
+) -> Height | None:
     """The height several views (height, view depth) agree on: their median, with the
     median's standard error (1.25 sigma / sqrt(n) of the views' typical sigma, at least
-    MIN_CONSENSUS_SIGMA_M). None without views."""
-    heights = [view_height(h, d) for h, d in views]
-    if not heights:
+    MIN_CONSENSUS_SIGMA_M), the views' sigma scaled by their own scatter once there are
+    NOISE_SCALE_VIEWS of them, by ``prior_scale`` before (``noise_scale``). None without
+    views."""
+    rows = [(float(h), float(d)) for h, d in views]
+    if not rows:
         return None
-    value = float(np.median([h.value for h in heights]))
-    typical = float(np.median([h.sigma for h in heights]))
-    sigma = typical if len(heights) == 1 else 1.25 * typical / np.sqrt(len(heights))
-    return Height(value, max(sigma, MIN_CONSENSUS_SIGMA_M))
+    heights = np.array([h for h, _ in rows])
+    model = np.array([view_height_sigma_m(d) for _, d in rows])
+    value = float(np.median(heights))
+    scale = prior_scale
+    if len(rows) >= NOISE_SCALE_VIEWS:
+        spread = 1.4826 * float(np.median(np.abs(heights - value) / model))
+        scale = max(MIN_NOISE_SCALE, spread)
+    typical = max(MIN_VIEW_HEIGHT_SIGMA_M, scale * float(np.median(model)))
+    sigma = typical if len(rows) == 1 else 1.25 * typical / np.sqrt(len(rows))
+    return Height(value, max(sigma, MIN_CONSENSUS_SIGMA_M), scale)
+
+
+def noise_scale(instances: Iterable[Iterable[tuple[float, float]]]) -> float:
+    """The sensor's height noise against the model, as the objects already seen often
+    (NOISE_SCALE_VIEWS views or more) show it: the median of their scales; 1 (the model)
+    when none has. One sensor serves a map, so what its other objects' views scatter by is
+    the best guess for an object seen only once or twice."""
+    scales = []
+    for views in instances:
+        rows = list(views)
+        if len(rows) >= NOISE_SCALE_VIEWS:
+            agreed = consensus_height(rows)
+            if agreed is not None:
+                scales.append(agreed.scale)
+    return float(np.median(scales)) if scales else 1.0
 
 
 def heights_agree(a: Height, b: Height, sigmas: float) -> bool:

@@ -192,26 +192,28 @@ def test_a_lower_object_put_where_another_stood_is_a_new_instance(api):
 
 
 def test_a_copy_12_percent_smaller_put_where_the_box_stood_is_another_object(api):
-    """Generated world 100's confuser: a grey box 17.5 x 12.3 x 7.4 cm, then its copy 12 %
-    smaller (6.5 cm tall) in its place, same grey. Voxels overlap, histograms match, and
-    the heights (9 mm apart, a ratio of 0.88) passed the instance test of a 0.8 ratio or
-    2 cm; measured by their top layers (``worker.descriptors.top_of``) they are known to
-    about 1.5 mm a view, so the copy is another instance, and of another class."""
+    """Generated world 100's confuser: a grey box 17.5 x 12.3 x 7.4 cm seen six times,
+    then its copy 12 % smaller (6.5 cm tall) in its place, same grey. Voxels overlap,
+    histograms match, and the heights (9 mm apart, a ratio of 0.88) passed the instance
+    test of a 0.8 ratio or 2 cm. Measured by their top layers
+    (``worker.descriptors.top_of``), the box's six views agree within a millimetre, which
+    sets the noise its height is judged with (``decisions.consensus_height``): the copy
+    is another instance, and of another class."""
     grey = {"shape": "box", "size": [0.175, 0.123, 0.074],
             "appearance": {"kind": "solid", "colors": [[140, 140, 145]]}}  # fmt: skip
     copy = {**grey, "size": [0.154, 0.108, 0.065]}
     world = table_world({"grey": grey, "copy": copy})
-    post_views(api, world, {1: (0, 2.5, 2.0, 30.0)}, "g")
+    for k in range(3):
+        post_views(api, world, {1: (0, 2.5, 2.0, 30.0)}, f"g{k}", seed=2 * k, seconds=2 * k)
     post_views(api, world, {2: (1, 2.5, 2.0, 30.0)}, "c", seed=9, seconds=60)
-    assert process_all(api) == 4
-    heights = {
-        f: get(api, f"/v1/frames/{f}/segments")["data"][0]["dims"]["height"]
-        for f in ("g_0", "g_1", "c_0", "c_1")
-    }
+    assert process_all(api) == 8
+    frames = [f"g{k}_{i}" for k in range(3) for i in range(2)] + ["c_0", "c_1"]
+    heights = {f: get(api, f"/v1/frames/{f}/segments")["data"][0]["dims"]["height"]
+               for f in frames}  # fmt: skip
     for f, h in heights.items():
         assert h == pytest.approx(0.074 if f[0] == "g" else 0.065, abs=0.002), heights
     instances = get(api, "/v1/instances", map_id="scene")["data"]
-    assert sorted(i["sightings"] for i in instances) == [2, 2], instances
+    assert sorted(i["sightings"] for i in instances) == [2, 6], instances
     assert len({i["class_id"] for i in instances}) == 2, instances
 
 

@@ -17,7 +17,14 @@ from worker.association import (
     voxel_overlap,
     with_gain,
 )
-from worker.decisions import ClassRules, InstanceRules, similar_height, view_height
+from worker.decisions import (
+    MIN_NOISE_SCALE,
+    ClassRules,
+    InstanceRules,
+    consensus_height,
+    similar_height,
+    view_height,
+)
 from worker.descriptors import (
     decode_keys,
     encode_keys,
@@ -78,19 +85,21 @@ def test_voxel_overlap_tolerance_counts_match_brute_force(tolerance):
 
 def test_instance_height_test_uses_the_top_when_the_planes_disagree():
     r = InstanceRules()
-    at_1m = view_height(0.30, 1.0).sigma  # 1.5 mm: 3 sigma of a difference is 6.4 mm
-    assert similar_height(view_height(0.300, 1.0), view_height(0.295, 1.0), None, None, r)
-    # a copy 9 mm shorter put in its place (a ratio of 0.88, which the old rule took)
-    assert not similar_height(view_height(0.074, 1.0), view_height(0.065, 1.0), None, None, r)
-    # ... but at 3 m, where one view knows its height to 3.6 mm, 9 mm is within the noise
-    assert similar_height(view_height(0.074, 3.0), view_height(0.065, 3.0), None, None, r)
-    assert at_1m == pytest.approx(0.0015)
+    # before an object's views measure their own noise: sqrt(2) axial sigmas (2.7 mm at 1 m)
+    assert view_height(0.30, 1.0).sigma == pytest.approx(np.sqrt(2) * 0.001884, rel=1e-3)
+    assert similar_height(view_height(0.300, 1.0), view_height(0.292, 1.0), None, None, r)
     assert not similar_height(view_height(0.30, 1.0), view_height(0.12, 1.0), None, None, r)
+    # views that scatter a fifth of that (the simulator's): a copy 9 mm shorter is another
+    quiet = consensus_height([(0.074, 1.0), (0.0741, 1.2), (0.0739, 0.9), (0.0742, 1.1),
+                              (0.0738, 1.0), (0.0740, 1.3)])  # fmt: skip
+    assert quiet is not None and quiet.scale == MIN_NOISE_SCALE
+    assert not similar_height(view_height(0.065, 1.0, quiet.scale), quiet, None, None, r)
+    assert similar_height(view_height(0.0735, 1.0, quiet.scale), quiet, None, None, r)
     # one view measured over the board below (0.51 m), the other over its own board
     low, own = view_height(0.51, 1.0), view_height(0.09, 1.0)
     assert not similar_height(low, own, None, None, r)
     assert similar_height(low, own, 1.293, 1.290, r)
-    assert not similar_height(low, own, 1.293, 1.270, r)  # 23 mm: other tops too
+    assert not similar_height(low, own, 1.293, 1.25, r)  # 4 cm: other tops too
 
 
 def _crop(color, w=40, h=30, pattern=False):

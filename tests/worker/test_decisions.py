@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from worker.decisions import (
+    CLASS_PRIOR_SCALE,
     MIN_CONSENSUS_SIGMA_M,
     ClassRules,
     InstanceRules,
@@ -14,6 +15,7 @@ from worker.decisions import (
     choose_classes,
     comparable,
     consensus_height,
+    noise_scale,
     same_class_height,
     same_instance,
     same_width,
@@ -105,8 +107,8 @@ def test_the_same_mug_seen_from_two_sides_joins_one_class():
 @pytest.mark.parametrize(
     ("overlaps", "histogram", "shared", "heights", "hidden", "expected"),
     [
-        (True, 0.2, 0.2, (0.100, 0.104), False, True),
-        (True, 0.2, 0.2, (0.100, 0.110), False, False),  # 1 cm: another object at 1 m
+        (True, 0.2, 0.2, (0.100, 0.108), False, True),  # within the noise of two views
+        (True, 0.2, 0.2, (0.100, 0.115), False, False),  # 1.5 cm: another object at 1 m
         (False, 0.0, 0.9, (0.10, 0.10), False, False),  # no overlap: never
         (True, 0.42, 0.2, (0.10, 0.10), False, False),  # looks different, weak overlap
         (True, 0.42, 0.5, (0.10, 0.10), False, True),  # ... strong overlap: looser gate
@@ -124,13 +126,25 @@ def test_the_height_views_agree_on_is_their_median_with_a_smaller_error():
     one = view_height(0.0740, 2.0)
     agreed = consensus_height([(0.0740, 2.0), (0.0742, 2.0), (0.0738, 2.0), (0.0900, 2.0)])
     assert agreed is not None and agreed.value == pytest.approx(0.0741)
-    # 1.25 sigma / sqrt(4): the median of four views
-    assert agreed.sigma == pytest.approx(1.25 * one.sigma / 2)
+    # 1.25 sigma / sqrt(4): the median of four views, too few to measure their own noise
+    assert agreed.scale == 1.0 and agreed.sigma == pytest.approx(1.25 * one.sigma / 2)
     assert consensus_height([]) is None
     assert consensus_height([(0.07, 1.0)]) == view_height(0.07, 1.0)
+    assert consensus_height([(0.07, 1.0)], prior_scale=0.5) == view_height(0.07, 1.0, 0.5)
     # never below the floor common to all views (plane fits)
     many = consensus_height([(0.07, 0.8)] * 16)
     assert many is not None and many.sigma == pytest.approx(MIN_CONSENSUS_SIGMA_M)
+
+
+def test_views_that_scatter_more_than_the_model_widen_its_error():
+    # a real object's views (the kitchen's: 5-10 mm apart at 1.2 m) against the model
+    model = view_height(0.09, 1.2).sigma
+    rng = np.random.default_rng(0)
+    views = [(0.09 + float(e), 1.2) for e in rng.normal(0, 2 * model, 12)]
+    agreed = consensus_height(views)
+    assert agreed is not None and 1.3 < agreed.scale < 3.0
+    assert noise_scale([views, views[:3]]) == agreed.scale  # 3 views: too few to count
+    assert noise_scale([views[:3]]) == 1.0
 
 
 def test_a_class_takes_no_copy_of_another_height():
@@ -142,6 +156,11 @@ def test_a_class_takes_no_copy_of_another_height():
     assert not same_class_height(box, copy, ClassRules())
     assert same_class_height(box, consensus_height([(0.0745, 2.5)]), ClassRules())
     assert same_class_height(box, None, ClassRules())  # a top never seen: no evidence
+    # a copy seen once, held to the least noise the sensor shows: apart; at the model's
+    # full noise (4.9 mm a view at 1.5 m) it would have joined
+    once = consensus_height([(0.065, 1.5)], prior_scale=CLASS_PRIOR_SCALE)
+    assert not same_class_height(box, once, ClassRules())
+    assert same_class_height(box, consensus_height([(0.065, 1.5)]), ClassRules())
 
 
 def test_a_box_top_is_its_top_layer_not_its_highest_noisy_point():

@@ -228,6 +228,7 @@ class Associator:
         self._fusion: dict[str, list[dict[str, Any]]] = {}  # further views, for positions
         self._light: dict[str, dict[str, Any]] = {}  # light documents read for the frame
         self._graph = GraphWrites(store)  # the frame's graph writes, sent by flush
+        self._noise_scale = 1.0  # decisions.noise_scale of the instances around (associate_all)
 
     # -- ICP -------------------------------------------------------------------------------
     def correction(self, other_frame: str) -> np.ndarray:
@@ -462,6 +463,8 @@ class Associator:
         # the graph documents the segments may join, in two queries rather than two a segment
         known = everything + [c for cs in class_candidates.values() for c in cs]
         instances = self._graph.preload("instances", {int(c.instance_id or 0) for c in known})
+        # the sensor's height noise, as the views of the objects around show it
+        self._noise_scale = decisions.noise_scale(d.get("height_views", []) for d in instances)
         classes = {int(c.class_id or 0) for c in known}
         self._graph.preload("classes", classes | {int(d.get("class_id") or 0) for d in instances})
         for seg_id, d in items:
@@ -477,7 +480,6 @@ class Associator:
     ) -> tuple[int, int]:
         instance_neighbours: set[int] = set()
         own_edges: list[dict[str, Any]] = []  # this segment's instance edges, as ``overlaps``
-        view = decisions.view_height(d.dims.height, d.view_depth_m)
         for c, same, a_in_b, b_in_a, a_voxels in overlaps:
             histogram = gain = None
             if same:  # ... and they must look alike (see INSTANCE_MAX_HISTOGRAM)
@@ -491,10 +493,14 @@ class Associator:
                     gain = exposure_gain(d.crop, c.crop)
                     if gain != 1.0:
                         histogram = min(histogram, self._gained_distance(seg_id, d, c, gain))
-                c_view = decisions.view_height(c.dims[0], c.view_depth_m)
+                # the new view's error as the candidate's object's views scatter
+                theirs = self._height_of(c) or decisions.view_height(
+                    c.dims[0], c.view_depth_m, self._noise_scale
+                )
+                view = decisions.view_height(d.dims.height, d.view_depth_m, theirs.scale)
                 same = decisions.same_instance(
                     True, histogram, shared,
-                    heights=(view, self._height_of(c) or c_view),
+                    heights=(view, theirs),
                     tops=(d.top_z, c.top_z),
                     # the shorter one's top is not seen: its height is a lower bound
                     lower_top_hidden=d.top_hidden if d.dims.height < c.dims[0] else c.top_hidden,
@@ -551,7 +557,11 @@ class Associator:
         votes: dict[int, list[bool]] = {}  # live class id -> passed, per pair compared
         members: dict[int, list[Candidate]] = {}
         own_view = None if d.top_hidden else (d.dims.height, d.view_depth_m)
-        mine = self._height_joined(instance_neighbours, own_view)
+        # an object seen too few times to know its height's noise is held to the least
+        # noise the sensor shows (decisions.CLASS_PRIOR_SCALE): classes join later, never
+        # split, so a pair in doubt waits for more views
+        prior = decisions.CLASS_PRIOR_SCALE
+        mine = self._height_joined(instance_neighbours, own_view, prior)
         for c in [] if found is not None else here + class_candidates:
             if c.instance_id in instance_neighbours:
                 continue
@@ -568,8 +578,8 @@ class Associator:
                 c.dims,
                 c.vfh,
             )
-            theirs = self._height_of(c)
-            heights_agree = decisions.same_class_height(mine, theirs, self.rules.classes)
+            other = self._height_of(c, prior)
+            heights_agree = decisions.same_class_height(mine, other, self.rules.classes)
             passed = self.rules.classes.accepts(scores) and heights_agree
             self.stats.class_pairs += 1
             self._edges.append(
@@ -623,28 +633,31 @@ class Associator:
             )
         return attached.instance_id, attached.class_id
 
-    def _height_of(self, c: Candidate) -> decisions.Height | None:
+    def _height_of(self, c: Candidate, prior: float | None = None) -> decisions.Height | None:
         """The height of ``c``'s object as its instance's views agree on it
         (``decisions.consensus_height``); without such views, ``c``'s own if its top was
-        seen, else None."""
+        seen, else None. ``prior``: the noise scale of views too few to measure their
+        own (default: the sensor's, ``decisions.noise_scale``)."""
+        prior = self._noise_scale if prior is None else prior
         found = self._graph.resolve("instances", int(c.instance_id)) if c.instance_id else None
-        agreed = decisions.consensus_height(found[1].get("height_views", [])) if found else None
+        views = found[1].get("height_views", []) if found else []
+        agreed = decisions.consensus_height(views, prior)
         if agreed is not None or c.top_hidden:
             return agreed
-        return decisions.view_height(c.dims[0], c.view_depth_m)
+        return decisions.view_height(c.dims[0], c.view_depth_m, prior)
 
     def _height_joined(
-        self, instances: set[int], own: tuple[float, float] | None
+        self, instances: set[int], own: tuple[float, float] | None, prior: float
     ) -> decisions.Height | None:
-        """The new segment's object's height (``decisions.consensus_height``) from the views
-        of the instances it joins and its own (``own``: (height, view depth); None when its
-        top is hidden)."""
+        """The new segment's object's height (``decisions.consensus_height``, ``prior`` as
+        there) from the views of the instances it joins and its own (``own``: (height,
+        view depth); None when its top is hidden)."""
         views: list[tuple[float, float]] = [] if own is None else [own]
         for iid in sorted(instances):
             found = self._graph.resolve("instances", iid)
             if found is not None:
                 views += [tuple(v) for v in found[1].get("height_views", [])]  # type: ignore[misc]
-        return decisions.consensus_height(views)
+        return decisions.consensus_height(views, prior)
 
     def _live_class(self, class_id: int | None) -> int | None:
         """The class id a (possibly merged) class id now goes by."""
