@@ -5,6 +5,10 @@ pair passes, and which classes a new segment joins. ``worker.jobs.associate`` fe
 candidates, runs ICP and writes the graph; ``worker.clustering.graph`` applies the same
 class rule to stored edges.
 
+Both decisions also compare heights above the plane with their errors (``view_height``,
+``consensus_height``): an instance's views agree on its height, and the scatter of those
+views, not a fixed tolerance, says how far another view or object may lie from it.
+
 Classes join by single linkage, as in the paper: a segment joins every class one of its
 pairs passes with, joining those classes. ``ClassRules.min_support`` switches to average
 linkage (Sokal and Michener's UPGMA; the average-linkage agglomerative clustering of Duda,
