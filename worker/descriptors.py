@@ -106,8 +106,8 @@ def top_of(z: np.ndarray, sigma_z: np.ndarray | None = None, iterations: int = 4
     sigma, the highest lies about sqrt(2 ln n) sigma above it (+2.5 to +3.2 sigma for
     50-1000 points), so a box's height depended on how steeply and from how far it was seen
     (the Kinect's axial noise grows with the square of the range, Nguyen et al. 2012):
-    on generated world 100 two boxes of one class (74 mm) measured 75 mm on furniture at
-    eye height and 80 mm on a coffee table seen from above. The top layer's mean has no
+    on generated world 100 two boxes of one class (74 mm) measured 75 mm on furniture
+    0.94 m high and 80 mm on a coffee table seen from above. The top layer's mean has no
     such bias on a flat top; on a round one (a sphere's cap) it lies about 1.3 sigma low."""
     z = np.asarray(z, dtype=np.float64)
     if sigma_z is None:
