@@ -28,7 +28,8 @@ def fill(store: Store) -> tuple[list[str], list[int]]:
         docs.append({"_id": sid, "map_id": "m", "frame_id": sid.split(":")[0], "stamp": float(k),
                      "centroid": {"x": 0.01 * k, "y": 0.0, "z": 0.75}, "plane_id": 1,
                      "instance_id": iid, "class_id": iid, "instance_id_1": 0, "class_id_1": 0,
-                     "pixel_count": 100})  # fmt: skip
+                     "pixel_count": 100, "dims": {"height": 0.05 + 0.001 * k}, "view_depth_m": 1.0,
+                     "top_hidden": k == 1})  # fmt: skip
     store.db["segments"].insert_many(docs)
     for iid in sorted(set(inst)):
         seen = {"stamp": 0.0, "map_id": "m", "position": {"x": 0, "y": 0, "z": 0},
@@ -82,6 +83,11 @@ def test_readers_see_the_old_or_the_new_graph_never_a_mix(wire_db):
     view = store.current()
     assert view.instances.resolve(2) == (1, view.instances.get(1))
     assert view.instances.get(1)["sightings"] == 4
+    # ... and the heights its views agree on come from its segments whose top was seen, in
+    # time order, as the worker keeps them (segment 1's top was hidden)
+    heights = view.instances.get(1)["height_views"]
+    assert [h for h, _ in heights] == pytest.approx([0.050, 0.052, 0.053])
+    assert [d for _, d in heights] == [1.0, 1.0, 1.0]
 
 
 def test_incremental_association_waits_for_a_running_activation(wire_db, monkeypatch):

@@ -31,9 +31,12 @@ from service.store.graph import READER_GRACE_S, SLOTS, GraphState, Slot
 from service.store.locks import LockTimeout
 from service.store.segments import sighting_position
 from worker.clustering.stable_ids import IdMapping, restore_ids, stable_ids
+from worker.decisions import HEIGHT_VIEWS_KEPT
 
 ACTIVATION_TTL_S = 900.0
-ROW_FIELDS = ("stamp", "centroid", "position", "plane_id", "frame_id")
+ROW_FIELDS = (
+    "stamp", "centroid", "position", "plane_id", "frame_id", "dims", "view_depth_m", "top_hidden"
+)
 ACTIVATABLE = {ClusteringState.READY.value, ClusteringState.INACTIVE.value}
 
 
@@ -47,6 +50,15 @@ def _sighting(row: dict[str, Any], instance_id: int) -> dict[str, Any]:
         "segment_id": row["_id"],
         "instance_id": instance_id,
     }
+
+
+def _height_views(segs: list[dict[str, Any]]) -> list[list[float]]:
+    """The newest HEIGHT_VIEWS_KEPT (height, view depth) of an instance's segments whose top
+    was seen, as the worker keeps them (``worker.jobs.objects.attach_segment``)."""
+    seen = sorted((r for r in segs if not r.get("top_hidden") and r.get("dims")),
+                  key=lambda r: (r["stamp"], r["_id"]))  # fmt: skip
+    return [[float(r["dims"]["height"]), float(r["view_depth_m"])]
+            for r in seen[-HEIGHT_VIEWS_KEPT:]]  # fmt: skip
 
 
 def _majority(values: list[int]) -> int:
@@ -87,9 +99,10 @@ def _objects(
             "first_seen": _sighting(first, instances[first["_id"]]),
             "last_seen": _sighting(last, instances[last["_id"]]),
         }
-        if with_map:  # instances carry their map and class
+        if with_map:  # instances carry their map and class, and their views' heights
             doc["map_id"] = first["map_id"]
             doc["class_id"] = _majority([classes[r["_id"]] for r in segs])
+            doc["height_views"] = _height_views(segs)
         docs.append(doc)
     for oid, d in previous.items():
         if oid in members:
