@@ -61,6 +61,17 @@ def _stable_after_k_looks(p: FeatureMapParams, new_ids) -> FeatureClusters:
     return clusters
 
 
+def _looks_without_it(clusters, sight_code, frames, new_ids, p):
+    """The lone cluster looked at in ``frames`` (index = stamp), not found there, its place
+    seen as ``sight_code``: (clusters after, the ids reported gone)."""
+    gone = []
+    for k in frames:
+        result = update_map(clusters, NOTHING, np.array([sight_code], np.int8), k, k, new_ids, p)
+        clusters = result.clusters
+        gone += result.disappeared.tolist()
+    return clusters, gone
+
+
 def test_hamming_min_is_the_least_distance_over_the_cluster_descriptors() -> None:
     rng = np.random.default_rng(0)
     cluster = rng.integers(0, 256, size=(5, 4, 32), dtype=np.uint8)
@@ -118,18 +129,13 @@ def test_a_feature_seen_k_looks_enters_the_map_and_goes_after_k_looks_through_it
         assert clusters.state[0] == (STABLE if k == 2 else CANDIDATE)
     assert result.stabilised.tolist() == [1]
     assert clusters.frames[0, :3].tolist() == [2, 1, 0]
-    nothing = _features(np.zeros((0, 3)), np.zeros((0, 32), np.uint8))
     # looks where the surface is still there but the feature not found: no evidence
     for k in range(3, 8):
-        result = update_map(clusters, nothing, np.array([SURFACE], np.int8), k, k, new_ids, p)
+        result = update_map(clusters, NOTHING, np.array([SURFACE], np.int8), k, k, new_ids, p)
         clusters = result.clusters
         assert result.disappeared.size == 0 and clusters.state[0] == STABLE
     # looks through its place: gone at the k-th, reported once
-    reported = []
-    for k in range(8, 13):
-        result = update_map(clusters, nothing, np.array([THROUGH], np.int8), k, k, new_ids, p)
-        clusters = result.clusters
-        reported += result.disappeared.tolist()
+    clusters, reported = _looks_without_it(clusters, THROUGH, range(8, 13), new_ids, p)
     assert reported == [1]
     assert clusters.state[0] == GONE and clusters.state_at[0] == 10.0
     # seen again: back in the map
@@ -141,11 +147,11 @@ def test_a_miss_between_observations_resets_the_count_and_hidden_looks_do_not_co
     p = FeatureMapParams(stable_k=3)
     new_ids = _ids_from(1)
     clusters = _stable_after_k_looks(p, new_ids)
-    seen, nothing = _features(POINT, DESC), NOTHING
+    seen = _features(POINT, DESC)
     looks = [THROUGH, THROUGH, None, THROUGH, HIDDEN, THROUGH, THROUGH]  # None: observed
     gone_at = []
     for k, look in enumerate(looks, start=3):
-        frame = seen if look is None else nothing
+        frame = seen if look is None else NOTHING
         sight = np.array([SURFACE if look is None else look], np.int8)
         result = update_map(clusters, frame, sight, k, k, new_ids, p)
         clusters = result.clusters
@@ -157,10 +163,9 @@ def test_a_miss_between_observations_resets_the_count_and_hidden_looks_do_not_co
 def test_a_candidate_missed_once_is_forgotten() -> None:
     p = FeatureMapParams(stable_k=3)
     seen = _features(np.array([[1.0, 0.0, 0.0]]), np.zeros((1, 32), np.uint8))
-    nothing = _features(np.zeros((0, 3)), np.zeros((0, 32), np.uint8))
     clusters = update_map(FeatureClusters.empty(p), seen, np.zeros(0, np.int8), 0, 0.0,
                           _ids_from(1), p).clusters  # fmt: skip
-    result = update_map(clusters, nothing, np.array([THROUGH], np.int8), 1, 1.0, _ids_from(9), p)
+    result = update_map(clusters, NOTHING, np.array([THROUGH], np.int8), 1, 1.0, _ids_from(9), p)
     assert len(result.clusters) == 0 and result.dropped.tolist() == [1]
 
 
@@ -216,9 +221,5 @@ def test_the_papers_rule_counts_a_miss_where_the_surface_is_still_there() -> Non
     p = FeatureMapParams(stable_k=2, require_free_space=False)
     new_ids = _ids_from(1)
     clusters = _stable_after_k_looks(p, new_ids)
-    gone = []
-    for k in range(2, 4):
-        result = update_map(clusters, NOTHING, np.array([SURFACE], np.int8), k, k, new_ids, p)
-        clusters = result.clusters
-        gone += result.disappeared.tolist()
+    _, gone = _looks_without_it(clusters, SURFACE, range(2, 4), new_ids, p)
     assert gone == [1]
