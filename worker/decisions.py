@@ -79,6 +79,11 @@ def view_height_sigma_m(depth_m: float, scale: float = 1.0) -> float:
     return max(MIN_VIEW_HEIGHT_SIGMA_M, scale * np.sqrt(2.0) * axial)
 
 
+def _view_sigmas_m(depths_m: np.ndarray) -> np.ndarray:
+    """``view_height_sigma_m`` (scale 1) of many views at once."""
+    return np.maximum(MIN_VIEW_HEIGHT_SIGMA_M, np.sqrt(2.0) * depth_sigma_m(depths_m))
+
+
 def view_height(height_m: float, depth_m: float, scale: float = 1.0) -> Height:
     """One view's height, with the error of a view at this range (``view_height_sigma_m``)."""
     return Height(height_m, view_height_sigma_m(depth_m, scale), scale)
@@ -92,11 +97,11 @@ def consensus_height(
     MIN_CONSENSUS_SIGMA_M), the views' sigma scaled by their own scatter once there are
     NOISE_SCALE_VIEWS of them, by ``prior_scale`` before (``noise_scale``). None without
     views."""
-    rows = [(float(h), float(d)) for h, d in views]
-    if not rows:
+    rows = np.array([(float(h), float(d)) for h, d in views], dtype=np.float64).reshape(-1, 2)
+    if not len(rows):
         return None
-    heights = np.array([h for h, _ in rows])
-    model = np.array([view_height_sigma_m(d) for _, d in rows])
+    heights = rows[:, 0]
+    model = _view_sigmas_m(rows[:, 1])
     value = float(np.median(heights))
     scale = prior_scale
     if len(rows) >= NOISE_SCALE_VIEWS:
@@ -104,7 +109,7 @@ def consensus_height(
         scale = max(MIN_NOISE_SCALE, spread)
     typical = max(MIN_VIEW_HEIGHT_SIGMA_M, scale * float(np.median(model)))
     sigma = typical if len(rows) == 1 else 1.25 * typical / np.sqrt(len(rows))
-    return Height(value, max(sigma, MIN_CONSENSUS_SIGMA_M), scale)
+    return Height(value, float(max(sigma, MIN_CONSENSUS_SIGMA_M)), float(scale))
 
 
 def noise_scale(instances: Iterable[Iterable[tuple[float, float]]]) -> float:

@@ -229,6 +229,7 @@ class Associator:
         self._light: dict[str, dict[str, Any]] = {}  # light documents read for the frame
         self._graph = GraphWrites(store)  # the frame's graph writes, sent by flush
         self._noise_scale = 1.0  # decisions.noise_scale of the instances around (associate_all)
+        self._heights: dict[tuple[Any, float], decisions.Height | None] = {}  # _consensus
 
     # -- ICP -------------------------------------------------------------------------------
     def correction(self, other_frame: str) -> np.ndarray:
@@ -641,7 +642,7 @@ class Associator:
         prior = self._noise_scale if prior is None else prior
         found = self._graph.resolve("instances", int(c.instance_id)) if c.instance_id else None
         views = found[1].get("height_views", []) if found else []
-        agreed = decisions.consensus_height(views, prior)
+        agreed = self._consensus(views, prior)
         if agreed is not None or c.top_hidden:
             return agreed
         return decisions.view_height(c.dims[0], c.view_depth_m, prior)
@@ -657,7 +658,16 @@ class Associator:
             found = self._graph.resolve("instances", iid)
             if found is not None:
                 views += [tuple(v) for v in found[1].get("height_views", [])]  # type: ignore[misc]
-        return decisions.consensus_height(views, prior)
+        return self._consensus(views, prior)
+
+    def _consensus(self, views: list[Any], prior: float) -> decisions.Height | None:
+        """``decisions.consensus_height``, once per set of views and prior in the frame: an
+        instance's height is asked for each of its candidates, for each new segment
+        (0.13 ms a call)."""
+        key = (tuple((float(h), float(d)) for h, d in views), prior)
+        if key not in self._heights:
+            self._heights[key] = decisions.consensus_height(key[0], prior)
+        return self._heights[key]
 
     def _live_class(self, class_id: int | None) -> int | None:
         """The class id a (possibly merged) class id now goes by."""
