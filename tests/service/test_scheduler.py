@@ -9,7 +9,7 @@ from datetime import UTC, datetime
 import pytest
 
 from migrations.runner import apply_all
-from service.cron import Cron, CronError, next_run
+from service.cron import CronError, next_after, next_run
 from service.queue.manager import JobManager
 from service.scheduler import Scheduler
 from service.store import Store
@@ -27,22 +27,23 @@ T0 = datetime(2026, 12, 14, 10, 7, 30, tzinfo=UTC).timestamp()
         ("0 0 13 * 5", "2026-12-14T10:00:00", "2026-12-18T00:00:00"),  # Friday or the 13th
         ("5-10/5 1,2 * * *", "2026-12-14T01:07:00", "2026-12-14T01:10:00"),
         ("0 0 * * 7", "2026-12-14T10:00:00", "2026-12-20T00:00:00"),  # 7 is Sunday too
+        ("0 3 * * mon", "2026-12-14T10:00:00", "2026-12-21T03:00:00"),  # names
     ],
 )
 def test_cron_next_after(expr, after, expected):
     t = datetime.fromisoformat(after).replace(tzinfo=UTC)
-    assert Cron.parse(expr).next_after(t) == datetime.fromisoformat(expected).replace(tzinfo=UTC)
+    assert next_after(expr, t) == datetime.fromisoformat(expected).replace(tzinfo=UTC)
 
 
 @pytest.mark.parametrize(
     ("expr", "word"),
     [("* * * *", "5 fields"), ("61 * * * *", "minute"), ("* 24 * * *", "hour"),
      ("* * 0 * *", "day"), ("* * * 13 *", "month"), ("* * * * x", "weekday"),
-     ("*/0 * * * *", "step"), ("0 0 31 2 *", "no time")],
+     ("*/0 * * * *", "minute"), ("0 0 31 2 *", "day"), ("* * * * * *", "5 fields")],
 )  # fmt: skip
 def test_bad_cron_says_what_is_wrong(expr, word):
     with pytest.raises(CronError, match=word):
-        Cron.parse(expr).next_after(datetime(2026, 1, 1, tzinfo=UTC))
+        next_after(expr, datetime(2026, 1, 1, tzinfo=UTC))
 
 
 def test_interval_next_run():
@@ -173,7 +174,7 @@ def test_schedules_api(api):
     assert r.status_code == 201, r.text
     created = r.json()
     first = datetime.fromisoformat(created["next_run_at"].replace("Z", "+00:00"))
-    assert first == Cron.parse("0 3 * * *").next_after(datetime.now(UTC))
+    assert first == next_after("0 3 * * *", datetime.now(UTC))
     sid = created["schedule_id"]
     r = api.http.patch(
         f"/v1/schedules/{sid}", headers=h, json={"interval_s": 600, "enabled": False}
