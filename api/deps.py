@@ -12,7 +12,7 @@ from fastapi import Depends, Request, Security
 from fastapi.security import APIKeyHeader
 
 from api.errors import ApiError
-from api.middleware import RequestMetrics
+from api.metrics import RequestMetrics
 from models.keys import Role
 from service.ingest import IngestService
 from service.queries import WorldQueries

@@ -11,12 +11,8 @@ from fastapi_offline import FastAPIOffline
 
 from api.deps import AppContext
 from api.errors import install_error_handlers
-from api.middleware import (
-    BodyLimitMiddleware,
-    MetricsMiddleware,
-    RequestMetrics,
-    SameOriginMiddleware,
-)
+from api.metrics import RequestMetrics
+from api.middleware import BodyLimitMiddleware, MetricsMiddleware, SameOriginMiddleware
 from api.routes import (
     admin,
     classes,

@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import json
 import time
-from collections import Counter, defaultdict
 from typing import Any
 from urllib.parse import urlsplit
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from api.metrics import RequestMetrics
 
 
 class BodyTooLarge(Exception):
@@ -120,16 +121,6 @@ class SameOriginMiddleware:
         await self.app(scope, receive, send)
 
 
-class RequestMetrics:
-    """Counts and total seconds of requests by (method, route template, status)."""
-
-    def __init__(self) -> None:
-        self.count: Counter[tuple[str, str, int]] = Counter()
-        self.seconds: defaultdict[tuple[str, str, int], float] = defaultdict(float)
-        #: (monotonic time, lines) of the parts of /metrics read from the database, by part
-        self.cached: dict[str, tuple[float, list[str]]] = {}
-
-
 class MetricsMiddleware:
     def __init__(self, app: ASGIApp, metrics: RequestMetrics) -> None:
         self.app = app
@@ -153,6 +144,5 @@ class MetricsMiddleware:
         finally:
             route: Any = scope.get("route")
             template = getattr(route, "path", None) or "unmatched"
-            key = (scope.get("method", ""), template, status)
-            self.metrics.count[key] += 1
-            self.metrics.seconds[key] += time.perf_counter() - start
+            seconds = time.perf_counter() - start
+            self.metrics.observe(scope.get("method", ""), template, status, seconds)

@@ -33,6 +33,7 @@ from service.store.schedules import ScheduleRepository
 from service.store.segments import SegmentRepository
 from service.store.shapes import ShapeIndexRepository
 from service.store.stats import StatsRepository
+from service.store.usage import collection_bytes
 
 
 class Store:
@@ -89,3 +90,7 @@ class Store:
     def pending_migrations(self) -> list[str]:
         """Ids of the migrations not applied to this database yet."""
         return [m.id for m in pending(self.db)]
+
+    def usage(self) -> dict[str, dict[str, int]]:
+        """Documents and bytes per collection, GridFS included (``usage.collection_bytes``)."""
+        return collection_bytes(self.db)

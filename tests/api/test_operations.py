@@ -25,14 +25,21 @@ def test_metrics_counts_frames_jobs_and_latency(api):
             **f.multipart(f.meta(), f.color_png(seed=seed), f.depth_png()),
         )
     process_all(api)
-    text = api.http.get("/metrics").text
-    assert "objectworld_frames_received_total 2" in text
-    assert 'objectworld_frames{state="processed"} 2' in text
-    assert 'objectworld_jobs{state="done"} 2' in text
-    assert 'objectworld_jobs{state="queued"} 0' in text
-    assert "objectworld_frame_latency_seconds_count 2" in text
-    assert 'objectworld_frame_latency_seconds_bucket{le="+Inf"} 2' in text
-    assert 'route="/v1/frames",status="202"} 2' in text
+    response = api.http.get("/metrics")
+    assert response.headers["content-type"].startswith("text/plain; version=")
+    text = response.text
+    assert "objectworld_frames_received_total 2.0" in text
+    assert 'objectworld_frames{state="processed"} 2.0' in text
+    assert 'objectworld_jobs{state="done"} 2.0' in text
+    assert 'objectworld_jobs{state="queued"} 0.0' in text
+    assert "objectworld_frame_latency_seconds_count 2.0" in text
+    assert 'objectworld_frame_latency_seconds_bucket{le="+Inf"} 2.0' in text
+    # per-route latency histograms, and the process's own figures
+    post = 'method="POST",route="/v1/frames",status="202"'
+    assert f"objectworld_http_request_duration_seconds_count{{{post}}} 2.0" in text
+    assert f'objectworld_http_request_duration_seconds_bucket{{le="+Inf",{post}}} 2.0' in text
+    assert "process_resident_memory_bytes " in text and "python_gc_objects_collected_total" in text
+    assert "python_info{" in text
 
 
 def test_unknown_route_and_method_use_the_error_format(api):
