@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import re
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -25,6 +26,8 @@ from service.errors import (
 )
 
 log = logging.getLogger(__name__)
+
+HTTP_METHODS = {"GET", "POST", "PUT", "PATCH", "DELETE"}
 
 #: seconds a client is told to wait when the database does not answer
 DATABASE_RETRY_AFTER_S = 5
@@ -96,6 +99,21 @@ def _loc_to_field(loc: tuple[Any, ...]) -> str | None:
     return ".".join(parts) or None
 
 
+def allowed_methods(request: Request) -> list[str]:
+    """The methods the OpenAPI schema documents for this request's path (for ``Allow``;
+    Starlette's 405 names those of the first route of the path only)."""
+    templates = getattr(request.app.state, "path_templates", None)
+    if templates is None:
+        templates = []
+        for path, operations in request.app.openapi()["paths"].items():
+            regex = re.sub(r"\\\{[^}]+\\\}", "[^/]+", re.escape(path))
+            methods = sorted(m.upper() for m in operations if m.upper() in HTTP_METHODS)
+            templates.append((re.compile(f"^{regex}$"), methods))
+        request.app.state.path_templates = templates
+    path = request.url.path
+    return sorted({m for regex, methods in templates if regex.match(path) for m in methods})
+
+
 def install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(ApiError)
     async def _api_error(_: Request, exc: ApiError) -> JSONResponse:
@@ -126,7 +144,12 @@ def install_error_handlers(app: FastAPI) -> None:
     async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:
         found = exc.errors() or [{"loc": (), "msg": "invalid request"}]
         errors = [
-            {"field": _loc_to_field(tuple(e.get("loc", ()))), "message": str(e["msg"])}
+            {
+                "field": "body"
+                if e.get("type") == "json_invalid"
+                else _loc_to_field(tuple(e.get("loc", ()))),
+                "message": str(e["msg"]),
+            }
             for e in found
         ]
         field, msg = errors[0]["field"], str(errors[0]["message"])
@@ -134,10 +157,16 @@ def install_error_handlers(app: FastAPI) -> None:
         return error_response(422, "validation_error", message, field, errors=errors)
 
     @app.exception_handler(StarletteHTTPException)
-    async def _http(_: Request, exc: StarletteHTTPException) -> JSONResponse:
+    async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
         code = CODE_BY_STATUS.get(exc.status_code, "error")
         headers = dict(exc.headers) if exc.headers else None
-        return error_response(exc.status_code, code, str(exc.detail), None, headers)
+        field = None
+        if exc.status_code == 405:
+            # Starlette names the methods of the first route of the path only
+            headers = {**(headers or {}), "Allow": ", ".join(allowed_methods(request))}
+        elif exc.status_code == 400 and "parsing the body" in str(exc.detail):
+            field = "body"
+        return error_response(exc.status_code, code, str(exc.detail), field, headers)
 
     @app.exception_handler(Exception)
     async def _unexpected(_: Request, exc: Exception) -> JSONResponse:

@@ -69,6 +69,13 @@ COMMON_ERRORS: dict[int | str, dict[str, Any]] = {
 }
 
 
+#: what an operation with a request body answers when the body cannot be parsed
+UNREADABLE_BODY_SCHEMA: dict[str, Any] = {
+    "description": "the body cannot be parsed (not JSON, a broken multipart body)",
+    "content": {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorResponse"}}},
+}
+
+
 def create_app(settings: Settings | None = None, *, context: AppContext | None = None) -> FastAPI:
     """Build the app. With ``context`` (tests) it uses that database as is; otherwise the
     lifespan connects per ``settings``, applies migrations and bootstraps the admin key."""
@@ -107,4 +114,82 @@ def create_app(settings: Settings | None = None, *, context: AppContext | None =
         app.include_router(module.router, responses=COMMON_ERRORS)
     app.include_router(health.router)  # no key, no body: only what its routes declare
     app.include_router(ui.router)  # the operator page: static files, the key is typed in it
+    _finish_schema(app)
     return app
+
+
+#: OpenAPI links: what an answer's ids lead to, (method, path, status) of the creator ->
+#: [(link name, method, path, {parameter: where in the answer})]. A generated client (and
+#: schemathesis' stateful phase) follows them from a created resource to what reads it.
+LINKS: dict[tuple[str, str, str], list[tuple[str, str, str, dict[str, str]]]] = {
+    ("post", "/v1/frames", "202"): [
+        (name, method, path, {"frame_id": "$response.body#/frame_id"})
+        for name, method, path in (
+            ("frame", "get", "/v1/frames/{frame_id}"),
+            ("color", "get", "/v1/frames/{frame_id}/color"),
+            ("depth", "get", "/v1/frames/{frame_id}/depth"),
+            ("segments", "get", "/v1/frames/{frame_id}/segments"),
+            ("reprocess", "post", "/v1/frames/{frame_id}/reprocess"),
+        )
+    ]
+    + [("job", "get", "/v1/jobs/{job_id}", {"job_id": "$response.body#/job_id"})],
+    ("get", "/v1/frames/{frame_id}/segments", "200"): [
+        (name, "get", path, {"segment_id": "$response.body#/data/0/segment_id"})
+        for name, path in (
+            ("segment", "/v1/segments/{segment_id}"),
+            ("crop", "/v1/segments/{segment_id}/crop.png"),
+            ("points", "/v1/segments/{segment_id}/points.ply"),
+        )
+    ],
+    ("post", "/v1/maps/{map_id}/recluster", "202"): [
+        (name, method, path, {"clustering_id": "$response.body#/clustering_id"})
+        for name, method, path in (
+            ("clustering", "get", "/v1/clusterings/{clustering_id}"),
+            ("activate", "post", "/v1/clusterings/{clustering_id}/activate"),
+        )
+    ],
+    ("post", "/v1/maps/{map_id}/sweep", "202"): [
+        (name, method, path, {"parameter_set_id": "$response.body#/parameter_set_id"})
+        for name, method, path in (
+            ("parameter_set", "get", "/v1/parameter-sets/{parameter_set_id}"),
+            ("activate", "post", "/v1/parameter-sets/{parameter_set_id}/activate"),
+        )
+    ],
+    ("post", "/v1/schedules", "201"): [
+        (method, method, "/v1/schedules/{schedule_id}",
+         {"schedule_id": "$response.body#/schedule_id"})
+        for method in ("get", "patch", "delete")
+    ],  # fmt: skip
+    ("put", "/v1/maps/{map_id}/regions/{name}", "200"): [
+        ("delete", "delete", "/v1/maps/{map_id}/regions/{name}",
+         {"map_id": "$response.body#/map_id", "name": "$response.body#/name"}),
+    ],  # fmt: skip
+    ("post", "/v1/admin/keys", "201"): [
+        ("revoke", "delete", "/v1/admin/keys/{key_id}", {"key_id": "$response.body#/key_id"}),
+    ],
+}
+
+
+def _finish_schema(app: FastAPI) -> None:
+    """The schema's last touches: every operation with a request body may answer 400
+    (``UNREADABLE_BODY_SCHEMA``), and the creators link to what reads them (``LINKS``)."""
+    build = app.openapi
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is None:
+            schema = build()
+            paths = schema["paths"]
+            for operations in paths.values():
+                for op in operations.values():
+                    if "requestBody" in op:
+                        op["responses"].setdefault("400", UNREADABLE_BODY_SCHEMA)
+            for (method, path, status), links in LINKS.items():
+                answer = paths[path][method]["responses"][status]
+                answer["links"] = {
+                    name: {"operationId": paths[to][verb]["operationId"], "parameters": params}
+                    for name, verb, to, params in links
+                }
+            app.openapi_schema = schema
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]

@@ -7,9 +7,9 @@ from datetime import datetime
 from enum import StrEnum
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, Strict, model_validator
 
-from models.common import StrictModel
+from models.common import Flag, StrictModel
 
 
 class Algorithm(StrEnum):
@@ -31,21 +31,21 @@ class ClusteringState(StrEnum):
 class GraphParams(StrictModel):
     """``graph`` thresholds (Mason 2014 Sec. VI-B); unset ones come from the map settings."""
 
-    histogram: Annotated[float, Field(ge=0, le=1)] | None = None
-    dimension_ratio: Annotated[float, Field(ge=0, le=1)] | None = None
-    vfh: Annotated[float, Field(ge=0, le=10_000)] | None = None
+    histogram: Annotated[float, Strict(), Field(ge=0, le=1)] | None = None
+    dimension_ratio: Annotated[float, Strict(), Field(ge=0, le=1)] | None = None
+    vfh: Annotated[float, Strict(), Field(ge=0, le=10_000)] | None = None
     #: how instances join into classes (worker.decisions): "single", the paper's connected
     #: components; "average", two groups join when at least min_support of the class pairs
     #: scored between them pass; unset: as the map's class_min_support has the worker do
     linkage: Literal["single", "average"] | None = None
-    min_support: Annotated[float, Field(gt=0, le=1)] | None = None
+    min_support: Annotated[float, Strict(), Field(gt=0, le=1)] | None = None
 
 
 class DpWordsParams(StrictModel):
     """Mason 2012 Sec. VIII: alpha = 9, theta = 100, 5000 scans, W = 250 visual words."""
 
-    alpha: Annotated[float, Field(gt=0, le=1e6)] = 9.0
-    theta: Annotated[float, Field(gt=0, le=1e6)] = 100.0
+    alpha: Annotated[float, Strict(), Field(gt=0, le=1e6)] = 9.0
+    theta: Annotated[float, Strict(), Field(gt=0, le=1e6)] = 100.0
     n_scans: Annotated[int, Field(ge=1, le=100_000)] = 5000
     burn_in: Annotated[int, Field(ge=0)] | None = None
     words: Annotated[int, Field(ge=2, le=5000)] = 250
@@ -66,19 +66,45 @@ PARAMS_BY_ALGORITHM: dict[str, type[StrictModel]] = {
 }
 
 
+class RequestedAlgorithm(StrEnum):
+    """The algorithms a recluster request may name (``incremental`` is made on activation)."""
+
+    GRAPH = Algorithm.GRAPH.value
+    DP_WORDS = Algorithm.DP_WORDS.value
+    KMEANS_WORDS = Algorithm.KMEANS_WORDS.value
+
+
+def _params_by_algorithm(schema: dict[str, Any]) -> None:
+    """State in the schema what ``_check`` requires: ``params`` is the named algorithm's
+    parameter object (``graph`` when no algorithm is named)."""
+    branches: list[dict[str, Any]] = []
+    for name, model in PARAMS_BY_ALGORITHM.items():
+        params = model.model_json_schema()
+        named: dict[str, Any] = {
+            "properties": {"algorithm": {"const": name}, "params": params},
+            "required": ["algorithm", *(["params"] if params.get("required") else [])],
+        }
+        branches.append(named)
+        if name == RequestedAlgorithm.GRAPH.value:
+            branches.append({"not": {"required": ["algorithm"]}, "properties": {"params": params}})
+    schema["anyOf"] = branches
+
+
 class ReclusterIn(StrictModel):
     """``POST /v1/maps/{map}/recluster``."""
 
-    algorithm: Algorithm = Algorithm.GRAPH
-    params: dict[str, Any] = Field(default_factory=dict)
+    model_config = ConfigDict(json_schema_extra=_params_by_algorithm)
+
+    algorithm: RequestedAlgorithm = RequestedAlgorithm.GRAPH
+    params: dict[str, Any] = Field(
+        default_factory=dict, description="the algorithm's parameters (see anyOf)"
+    )
     start: datetime | None = Field(default=None, alias="from")
     end: datetime | None = Field(default=None, alias="to")
-    activate: bool = Field(default=False, description="activate the result when computed")
+    activate: Flag = Field(default=False, description="activate the result when computed")
 
     @model_validator(mode="after")
     def _check(self) -> ReclusterIn:
-        if self.algorithm == Algorithm.INCREMENTAL:
-            raise ValueError("algorithm 'incremental' is made by activation, not requested")
         self.params = PARAMS_BY_ALGORITHM[self.algorithm.value](**self.params).model_dump(
             exclude_none=True
         )
@@ -142,11 +168,11 @@ class SweepIn(StrictModel):
     """``POST /v1/maps/{map}/sweep``: grid steps (the paper's by default: H 0.01..0.55 by
     0.01, V 0.5..1 by 0.01, F 1..300 by 10) and the precision floor."""
 
-    histogram_step: Annotated[float, Field(gt=0, le=0.54)] = 0.01
-    dimension_ratio_step: Annotated[float, Field(gt=0, le=0.5)] = 0.01
-    vfh_step: Annotated[float, Field(gt=0, le=299)] = 10.0
-    min_precision: Annotated[float, Field(ge=0, le=1)] = 0.98
-    fifths: bool = Field(default=True, description="also train on the first 1..5 fifths")
+    histogram_step: Annotated[float, Strict(), Field(gt=0, le=0.54)] = 0.01
+    dimension_ratio_step: Annotated[float, Strict(), Field(gt=0, le=0.5)] = 0.01
+    vfh_step: Annotated[float, Strict(), Field(gt=0, le=299)] = 10.0
+    min_precision: Annotated[float, Strict(), Field(ge=0, le=1)] = 0.98
+    fifths: Flag = Field(default=True, description="also train on the first 1..5 fifths")
 
 
 class SweepAccepted(BaseModel):

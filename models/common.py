@@ -5,10 +5,12 @@ from __future__ import annotations
 import math
 from typing import Annotated, Generic, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, Strict, model_validator
 
-FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
-PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+FiniteFloat = Annotated[float, Strict(), Field(allow_inf_nan=False)]
+PositiveFloat = Annotated[float, Strict(), Field(gt=0, allow_inf_nan=False)]
+#: a JSON true/false, not "yes", 1 or "on" (the schema says boolean; nothing else passes)
+Flag = Annotated[bool, Strict()]
 
 #: Largest accepted deviation of a quaternion's norm from 1 (robots send float32 quaternions).
 UNIT_QUATERNION_TOL = 1e-3

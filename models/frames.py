@@ -7,7 +7,7 @@ from datetime import UTC, datetime
 from enum import StrEnum
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, Strict, field_validator
 
 from models.common import ClientId, FiniteFloat, Intrinsics, Pose, StrictModel, Vec3
 
@@ -53,7 +53,7 @@ class FrameMeta(StrictModel):
     )
     stamp: datetime = Field(description="UTC, RFC 3339 string or float seconds since the epoch")
     intrinsics: Intrinsics
-    depth_scale: Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False)] = Field(
+    depth_scale: Annotated[float, Strict(), Field(gt=0, le=1e6, allow_inf_nan=False)] = Field(
         default=1000.0, description="depth image units per metre (1000 = millimetres)"
     )
     pose: Pose

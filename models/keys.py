@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from enum import StrEnum
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from models.common import ClientId
 
@@ -17,6 +17,12 @@ class Role(StrEnum):
 
 
 class ApiKeyIn(BaseModel):
+    #: a robot_id binds robot keys only (as the admin route checks)
+    model_config = ConfigDict(json_schema_extra={"anyOf": [
+        {"properties": {"role": {"const": Role.ROBOT.value}}},
+        {"properties": {"robot_id": {"type": "null"}}},
+    ]})  # fmt: skip
+
     role: Role
     name: str = Field(default="", max_length=100)
     robot_id: ClientId | None = Field(

@@ -5,9 +5,9 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any
 
-from pydantic import BaseModel, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, Strict, model_validator
 
-from models.common import StrictModel
+from models.common import Flag, StrictModel
 from models.jobs import JobKind
 
 #: Job kinds a schedule may start (frames come from robots, activations from operators).
@@ -20,12 +20,22 @@ class ScheduleIn(StrictModel):
     ``POST /v1/maps/{map}/recluster`` plus ``map_id``; for ``sweep``, that of
     ``POST /v1/maps/{map}/sweep`` plus ``map_id``."""
 
+    model_config = ConfigDict(json_schema_extra={"anyOf": [
+        {"required": ["cron"], "properties": {"cron": {"type": "string"},
+                                              "interval_s": {"type": "null"}}},
+        {"required": ["interval_s"], "properties": {"interval_s": {"type": "number"},
+                                                    "cron": {"type": "null"}}},
+    ]})  # fmt: skip  (exactly one of cron and interval_s, as _one_timing checks)
+
     name: Annotated[str, Field(min_length=1, max_length=200)]
-    kind: Annotated[str, Field(description=f"one of {', '.join(SCHEDULABLE)}")]
+    kind: Annotated[
+        str, Field(description=f"one of {', '.join(SCHEDULABLE)}", json_schema_extra={
+            "enum": list(SCHEDULABLE)})
+    ]  # fmt: skip
     params: dict[str, Any] = Field(default_factory=dict)
     cron: Annotated[str, Field(max_length=200)] | None = None
-    interval_s: Annotated[float, Field(ge=1, le=366 * 86400)] | None = None
-    enabled: bool = True
+    interval_s: Annotated[float, Strict(), Field(ge=1, le=366 * 86400)] | None = None
+    enabled: Flag = True
 
     @model_validator(mode="after")
     def _one_timing(self) -> ScheduleIn:
@@ -40,8 +50,8 @@ class SchedulePatch(StrictModel):
     name: Annotated[str, Field(min_length=1, max_length=200)] | None = None
     params: dict[str, Any] | None = None
     cron: Annotated[str, Field(max_length=200)] | None = None
-    interval_s: Annotated[float, Field(ge=1, le=366 * 86400)] | None = None
-    enabled: bool | None = None
+    interval_s: Annotated[float, Strict(), Field(ge=1, le=366 * 86400)] | None = None
+    enabled: Flag | None = None
 
 
 class SchedulePublic(BaseModel):

@@ -6,9 +6,9 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, Field, field_validator
+from pydantic import BaseModel, Field, Strict
 
-from models.common import FiniteFloat, StrictModel, Vec3
+from models.common import FiniteFloat, Flag, StrictModel, Vec3
 
 
 class MaskRle(BaseModel):
@@ -122,17 +122,12 @@ class PlanePublic(BaseModel):
 class RegionIn(StrictModel):
     """A named region of a map: a polygon in the map frame's x-y plane, e.g. a table top."""
 
-    polygon: Annotated[list[list[FiniteFloat]], Field(min_length=3, max_length=1000)]
+    polygon: Annotated[
+        list[Annotated[list[FiniteFloat], Field(min_length=2, max_length=2)]],
+        Field(min_length=3, max_length=1000, description="[x, y] points in metres"),
+    ]
     z_min: FiniteFloat | None = None
     z_max: FiniteFloat | None = None
-
-    @field_validator("polygon")
-    @classmethod
-    def _points(cls, value: list[list[float]]) -> list[list[float]]:
-        for point in value:
-            if len(point) != 2:
-                raise ValueError("polygon points are [x, y] pairs")
-        return value
 
 
 class RegionPublic(BaseModel):
@@ -149,18 +144,18 @@ class MapSettings(StrictModel):
     floor_z_m: FiniteFloat | None = Field(
         default=0.0, description="height of the floor in the map frame; null: no floor"
     )
-    floor_tolerance_m: Annotated[float, Field(ge=0, le=1.0)] = 0.15
-    histogram_threshold: Annotated[float, Field(ge=0, le=1.0)] = 0.21
-    dimension_ratio_threshold: Annotated[float, Field(ge=0, le=1.0)] = 0.84
-    vfh_threshold: Annotated[float, Field(ge=0, le=1000.0)] = 121.0
-    side_flatness_split: Annotated[float, Field(ge=0, le=1.0)] | None = Field(
+    floor_tolerance_m: Annotated[float, Strict(), Field(ge=0, le=1.0)] = 0.15
+    histogram_threshold: Annotated[float, Strict(), Field(ge=0, le=1.0)] = 0.21
+    dimension_ratio_threshold: Annotated[float, Strict(), Field(ge=0, le=1.0)] = 0.84
+    vfh_threshold: Annotated[float, Strict(), Field(ge=0, le=1000.0)] = 121.0
+    side_flatness_split: Annotated[float, Strict(), Field(ge=0, le=1.0)] | None = Field(
         default=0.425,
         description=(
             "class pairs of a flat-sided and a round segment are not compared (side-normal "
             "directions, worker/sides.py; not in Mason 2014); null: the paper's three tests only"
         ),
     )
-    class_min_support: Annotated[float, Field(gt=0, le=1.0)] | None = Field(
+    class_min_support: Annotated[float, Strict(), Field(gt=0, le=1.0)] | None = Field(
         default=None,
         description=(
             "null: a segment joins every class one of its class pairs passes with (single "
@@ -178,12 +173,12 @@ class MapSettings(StrictModel):
             "(service/keyframe_rule.py); all: every frame is processed"
         ),
     )
-    keyframe_distance_m: Annotated[float, Field(ge=0, le=100.0)] = 0.05
-    keyframe_angle_deg: Annotated[float, Field(ge=0, le=180.0)] = 5.0
-    keyframe_interval_s: Annotated[float, Field(ge=0, le=86400.0)] = Field(
+    keyframe_distance_m: Annotated[float, Strict(), Field(ge=0, le=100.0)] = 0.05
+    keyframe_angle_deg: Annotated[float, Strict(), Field(ge=0, le=180.0)] = 5.0
+    keyframe_interval_s: Annotated[float, Strict(), Field(ge=0, le=86400.0)] = Field(
         default=10.0, description="a frame this long after its robot's last keyframe is one"
     )
-    keyframe_depth_share: Annotated[float, Field(ge=0, le=1.0)] = Field(
+    keyframe_depth_share: Annotated[float, Strict(), Field(ge=0, le=1.0)] = Field(
         default=0.001,
         description=(
             "share of the depth cells compared with the last keyframe that may disagree "
@@ -191,7 +186,7 @@ class MapSettings(StrictModel):
             "of 10 cm at 2 m, service/keyframe_rule.py)"
         ),
     )
-    disappearance: bool = Field(
+    disappearance: Flag = Field(
         default=True,
         description=(
             "keep the map's sparse feature map and find what went away with it (Mason 2012, "

@@ -5,8 +5,8 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from api.deps import Operator, WorldDep
-from api.pagination import CursorQuery, LimitQuery
-from api.routes.objects_common import add_object_routes, int_cursor
+from api.pagination import IntCursorQuery, LimitQuery, int_cursor
+from api.routes.objects_common import add_object_routes
 from models.common import Page
 from models.world import ClassPublic
 
@@ -15,7 +15,7 @@ router = APIRouter(prefix="/v1/classes", tags=["classes"])
 
 @router.get("", response_model=Page[ClassPublic])
 def list_classes(
-    world: WorldDep, _: Operator, limit: LimitQuery = 50, cursor: CursorQuery = None
+    world: WorldDep, _: Operator, limit: LimitQuery = 50, cursor: IntCursorQuery = None
 ) -> Page[ClassPublic]:
     """Live classes with their instances and exemplar segments."""
     found = world.classes(limit=limit, after=int_cursor(cursor))

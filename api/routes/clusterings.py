@@ -9,8 +9,8 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Path, Query, status
 
 from api.deps import JobsDep, Operator, StoreDep
-from api.pagination import CursorQuery, LimitQuery, next_cursor
-from api.routes.objects_common import IdPath, int_cursor
+from api.pagination import IntCursorQuery, LimitQuery, int_cursor, next_cursor
+from api.routes.objects_common import IdPath
 from models.clock import from_ts, ts
 from models.clustering import (
     ClusteringAccepted,
@@ -111,7 +111,7 @@ def list_clusterings(
     _: Operator,
     map_id: MapQuery = None,
     limit: LimitQuery = 50,
-    cursor: CursorQuery = None,
+    cursor: IntCursorQuery = None,
 ) -> Page[ClusteringPublic]:
     """Clustering versions, newest first."""
     docs = store.clusterings.page(map_id=map_id, limit=limit, after=int_cursor(cursor))
@@ -176,7 +176,7 @@ def list_parameter_sets(
     _: Operator,
     map_id: MapQuery = None,
     limit: LimitQuery = 50,
-    cursor: CursorQuery = None,
+    cursor: IntCursorQuery = None,
 ) -> Page[ParameterSetPublic]:
     docs = store.parameter_sets.page(map_id=map_id, limit=limit, after=int_cursor(cursor))
     return Page[ParameterSetPublic](

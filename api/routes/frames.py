@@ -11,8 +11,7 @@ from starlette.exceptions import HTTPException
 
 from api.deps import IngestDep, JobsDep, Operator, Robot, RobotOrOperator, StoreDep, WorldDep
 from api.errors import ApiError
-from api.pagination import CursorQuery, LimitQuery, next_cursor
-from api.routes.objects_common import history_cursor
+from api.pagination import LimitQuery, next_cursor
 from models.common import ErrorResponse, Page
 from models.frames import FrameAccepted, FramePublic, FrameState
 from models.keys import Role
@@ -33,6 +32,7 @@ _MULTIPART_BODY: dict[str, Any] = {
                 "schema": {
                     "type": "object",
                     "required": ["meta", "color", "depth"],
+                    "additionalProperties": False,
                     "properties": {
                         "meta": {
                             "type": "string",
@@ -56,7 +56,7 @@ _MULTIPART_BODY: dict[str, Any] = {
 }
 
 _ERRORS: dict[int | str, dict[str, Any]] = {
-    s: {"model": ErrorResponse} for s in (401, 403, 404, 409, 410, 413, 415, 422, 429)
+    s: {"model": ErrorResponse} for s in (400, 401, 403, 404, 409, 410, 413, 415, 422, 429)
 }
 
 
@@ -106,24 +106,31 @@ async def ingest_frame(request: Request, ingest: IngestDep, key: Robot) -> Frame
     return await run_in_threadpool(ingest.ingest, meta_raw=meta, color=color, depth=depth, key=key)
 
 
-@router.get("", response_model=Page[FramePublic])
+@router.get("", response_model=Page[FramePublic], responses={404: {"model": ErrorResponse}})
 def list_frames(
     store: StoreDep,
     _: Operator,
     map_id: Annotated[str | None, Query(max_length=128)] = None,
     state: FrameState | None = None,
     limit: LimitQuery = 50,
-    cursor: CursorQuery = None,
+    cursor: Annotated[
+        str | None,
+        Query(pattern=r"^([A-Za-z0-9][A-Za-z0-9._:\-]{0,127})?$",
+              description="next_cursor of the previous page: the last frame's id"),
+    ] = None,
     order: Annotated[
         Literal["id", "newest"], Query(description="id order, or newest stamp first")
     ] = "id",
 ) -> Page[FramePublic]:
     if order == "newest":
-        docs = store.frames.newest(
-            map_id=map_id, state=state, limit=limit, before=history_cursor(cursor)
-        )
-        last = docs[-1] if len(docs) == limit else None
-        nxt = f"{round(last.stamp.timestamp(), 3)}|{last.id}" if last else None
+        before = None
+        if cursor:  # the page after the cursor's frame, by (stamp, id) descending
+            after = store.frames.get(cursor)
+            if after is None:
+                raise NotFound(f"cursor: no frame {cursor!r}", field="cursor")
+            before = (round(after.stamp.timestamp(), 3), after.id)
+        docs = store.frames.newest(map_id=map_id, state=state, limit=limit, before=before)
+        nxt = next_cursor([d.id for d in docs], limit)
     else:
         docs = store.frames.page(map_id=map_id, state=state, limit=limit, after=cursor or None)
         nxt = next_cursor([d.id for d in docs], limit)

@@ -7,22 +7,22 @@ from typing import Annotated
 from fastapi import APIRouter, Query
 
 from api.deps import Operator, WorldDep
-from api.pagination import CursorQuery, LimitQuery
-from api.routes.objects_common import add_object_routes, int_cursor
-from models.common import Page
+from api.pagination import IntCursorQuery, LimitQuery, int_cursor
+from api.routes.objects_common import add_object_routes
+from models.common import ErrorResponse, Page
 from models.world import InstancePublic
 
 router = APIRouter(prefix="/v1/instances", tags=["instances"])
 
 
-@router.get("", response_model=Page[InstancePublic])
+@router.get("", response_model=Page[InstancePublic], responses={404: {"model": ErrorResponse}})
 def list_instances(
     world: WorldDep,
     _: Operator,
     map_id: Annotated[str | None, Query(max_length=128)] = None,
     class_id: Annotated[int | None, Query(ge=1, le=2**53)] = None,
     limit: LimitQuery = 50,
-    cursor: CursorQuery = None,
+    cursor: IntCursorQuery = None,
 ) -> Page[InstancePublic]:
     """Live instances, optionally of one map or class."""
     found = world.instances(map_id=map_id, class_id=class_id, limit=limit, after=int_cursor(cursor))

@@ -95,6 +95,12 @@ def delete_region(map_id: MapPath, name: NamePath, store: StoreDep, _: Operator)
         raise NotFound(f"region {name!r} not found in map {map_id!r}", field="name")
 
 
+_NUMBER = r"-?[0-9]{1,6}(\.[0-9]{1,6})?"
+#: four decimal numbers in metres (the schema's pattern; the minimum may not exceed the
+#: maximum, which only the route can check)
+BBOX_PATTERN = rf"^{_NUMBER}(,{_NUMBER}){{3}}$"
+
+
 def _bbox(value: str | None) -> tuple[float, float, float, float] | None:
     if value is None:
         return None
@@ -114,7 +120,9 @@ def objects_at(
     store: StoreDep,
     _: Operator,
     at: Annotated[str | None, Query(description="RFC 3339 or epoch seconds; default now")] = None,
-    bbox: Annotated[str | None, Query(description="min_x,min_y,max_x,max_y")] = None,
+    bbox: Annotated[
+        str | None, Query(pattern=BBOX_PATTERN, description="min_x,min_y,max_x,max_y in metres")
+    ] = None,
 ) -> ObjectsAtPublic:
     """Which instances were where at time ``at``, by their last sighting before it."""
     _map(store, map_id)

@@ -10,7 +10,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Path, Query
 
 from api.deps import Operator, WorldDep
-from api.pagination import CursorQuery, LimitQuery
+from api.pagination import LimitQuery, StampCursorQuery, stamp_cursor, stamp_next_cursor
 from models.common import ErrorResponse, Page
 from models.frames import parse_stamp
 from models.world import LastSeen, Sighting
@@ -37,24 +37,6 @@ def parse_time(value: str | None, field: str) -> datetime | None:
         return parse_stamp(number if number is not None else value)
     except ValueError as exc:
         raise ValidationFailed(f"{field}: {exc}", field=field) from exc
-
-
-def int_cursor(cursor: str | None) -> int | None:
-    if not cursor:  # empty: the first page, as the schema allows
-        return None
-    if not cursor.isdigit() or int(cursor) >= 2**63:  # beyond the database's integers
-        raise ValidationFailed("cursor is not one this API gave out", field="cursor")
-    return int(cursor)
-
-
-def history_cursor(cursor: str | None) -> tuple[float, str] | None:
-    if not cursor:
-        return None
-    stamp, _, segment = cursor.partition("|")
-    try:
-        return float(stamp), segment
-    except ValueError as exc:
-        raise ValidationFailed("cursor is not one this API gave out", field="cursor") from exc
 
 
 def add_object_routes(
@@ -88,7 +70,7 @@ def add_object_routes(
         from_: FromQuery = None,
         to: ToQuery = None,
         limit: LimitQuery = 100,
-        cursor: CursorQuery = None,
+        cursor: StampCursorQuery = None,
     ) -> Page[Sighting]:
         """Time-ordered sightings, optionally between ``from`` and ``to``."""
         _resolved, found = world.history(
@@ -97,10 +79,12 @@ def add_object_routes(
             start=parse_time(from_, "from"),
             end=parse_time(to, "to"),
             limit=limit,
-            after=history_cursor(cursor),
+            after=stamp_cursor(cursor),
         )
         last = found[-1] if found else None
         nxt = (
-            f"{last.stamp.timestamp()}|{last.segment_id}" if last and len(found) == limit else None
+            stamp_next_cursor(last.stamp.timestamp(), last.segment_id)
+            if last and len(found) == limit
+            else None
         )
         return Page[Sighting](data=found, count=len(found), next_cursor=nxt)

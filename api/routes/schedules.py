@@ -9,8 +9,8 @@ from typing import Any
 from fastapi import APIRouter, Response, status
 
 from api.deps import Admin, StoreDep
-from api.pagination import CursorQuery, LimitQuery, next_cursor
-from api.routes.objects_common import IdPath, int_cursor
+from api.pagination import IntCursorQuery, LimitQuery, int_cursor, next_cursor
+from api.routes.objects_common import IdPath
 from models.clock import from_ts
 from models.common import ErrorResponse, Page
 from models.schedules import ScheduleIn, SchedulePatch, SchedulePublic
@@ -78,7 +78,7 @@ def create_schedule(body: ScheduleIn, store: StoreDep, _: Admin) -> SchedulePubl
 
 @router.get("", response_model=Page[SchedulePublic], responses=_ERRORS)
 def list_schedules(
-    store: StoreDep, _: Admin, limit: LimitQuery = 50, cursor: CursorQuery = None
+    store: StoreDep, _: Admin, limit: LimitQuery = 50, cursor: IntCursorQuery = None
 ) -> Page[SchedulePublic]:
     docs = store.schedules.page(limit=limit, after=int_cursor(cursor))
     return Page[SchedulePublic](
