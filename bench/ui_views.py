@@ -60,8 +60,8 @@ class PatrolFiller(Filler):
                 sid = f"{frame_id}:{n % self.per_frame}"
                 if n % self.per_frame == 0:  # a frame as stored, depth grid included
                     f = random.choice(self.frame_templates)
-                    frames.append({**f, "_id": frame_id, "stamp": start + n,
-                                   "job_id": f"j_{frame_id}"})  # fmt: skip
+                    frames.append({**f, "_id": frame_id, "client_frame_id": frame_id,
+                                   "stamp": start + n, "job_id": f"j_{frame_id}"})  # fmt: skip
                 doc = {**t, "_id": sid, "frame_id": frame_id, "instance_id": iid,
                        "class_id": iid, "stamp": start + n, "cells": [],
                        "centroid": {**t["centroid"], "x": t["centroid"]["x"] + shift["x"],

@@ -49,7 +49,11 @@ class FrameMeta(StrictModel):
     robot_id: ClientId
     map_id: ClientId
     frame_id: ClientId | None = Field(
-        default=None, description="client idempotency key; kept as the frame's id"
+        default=None,
+        description=(
+            "the robot's own id of the frame: idempotency key, unique per robot, and the "
+            "frame's id in the service unless another robot had used it first"
+        ),
     )
     stamp: datetime = Field(description="UTC, RFC 3339 string or float seconds since the epoch")
     intrinsics: Intrinsics
@@ -92,7 +96,9 @@ class KeyframeDecision(BaseModel):
 class FrameAccepted(BaseModel):
     """``202`` answer of ``POST /v1/frames``."""
 
+    #: the service's id of the frame (``meta.frame_id`` unless another robot used it first)
     frame_id: str
+    client_frame_id: str | None = None
     #: null: the frame was skipped near a keyframe at ingest and needs no processing
     job_id: str | None
     state: FrameState = FrameState.QUEUED
@@ -128,6 +134,9 @@ class FramePublic(BaseModel):
 
     frame_id: str
     robot_id: str
+    #: the robot's own id of the frame (frame ids are unique per robot; ``frame_id`` is the
+    #: service's, the same unless another robot had used that id first)
+    client_frame_id: str | None = None
     map_id: str
     stamp: datetime
     received_at: datetime
@@ -148,6 +157,12 @@ class FramePublic(BaseModel):
     images_dropped_at: datetime | None = None
 
 
+def scoped_frame_id(client_frame_id: str, robot_id: str) -> str:
+    """The service's id of a robot's frame whose own id another robot used first: ``~`` is
+    outside the client id pattern, so this never equals a robot's own id."""
+    return f"{client_frame_id}~{robot_id}"
+
+
 class FrameDoc(BaseModel):
     """A ``frames`` document as stored."""
 
@@ -155,6 +170,9 @@ class FrameDoc(BaseModel):
 
     id: str = Field(alias="_id")
     robot_id: str
+    #: the robot's own id of the frame (unique with robot_id): ``id`` when that was free,
+    #: else ``scoped_frame_id``'s; the service's id when the robot gave none
+    client_frame_id: str | None = None
     map_id: str
     stamp: datetime
     received_at: datetime

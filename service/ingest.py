@@ -1,8 +1,9 @@
 """Frame ingest: strict validation of the whole frame contract before any write, then one
-idempotent store-and-enqueue keyed by the client's frame_id."""
+idempotent store-and-enqueue keyed by the robot's own frame_id (unique per robot)."""
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
@@ -23,6 +24,7 @@ from models.frames import (
     FrameState,
     ImageInfo,
     KeyframeDecision,
+    scoped_frame_id,
 )
 from models.jobs import JobKind
 from models.poses import pose_matrix
@@ -118,12 +120,11 @@ class IngestService:
         depth_info = _info(depth, "png", width, height)
         digest = content_hash(meta, color_info.sha256, depth_info.sha256)
 
-        if meta.frame_id is not None:
-            existing = self.store.frames.get(meta.frame_id)
+        if meta.frame_id is not None:  # frame ids are the robot's own: unique per robot
+            existing = self.store.frames.by_robot(meta.robot_id, meta.frame_id)
             if existing is not None:
                 return self._repeat(existing, digest)
-
-        frame_id = meta.frame_id or new_id("f")
+        frame_id = self._free_id(meta)
         decision, keyframe = self._keyframe(frame_id, meta, depth_img)  # + the queue check
         try:
             return self._store(meta, frame_id, digest, color, depth, color_info, depth_info,
@@ -161,6 +162,7 @@ class IngestService:
         doc = FrameDoc(
             _id=frame_id,
             robot_id=meta.robot_id,
+            client_frame_id=meta.frame_id or frame_id,
             map_id=meta.map_id,
             stamp=meta.stamp,
             received_at=utcnow(),
@@ -185,16 +187,19 @@ class IngestService:
             images_dropped_at=None if keep else utcnow(),
         )
         try:
-            self.store.frames.insert(doc)
-        except AlreadyExists:  # a concurrent request with the same frame_id won the insert
+            self._insert(doc, meta)
+        except AlreadyExists:  # a concurrent request of this robot with this frame_id won
             for blob in (color_blob, depth_blob):
                 if blob:
                     self.store.blobs.delete(blob)
-            existing = self.store.frames.get(frame_id)
-            assert existing is not None
+            existing = self.store.frames.by_robot(meta.robot_id, doc.client_frame_id or "")
+            if existing is None:
+                raise
             return self._repeat(existing, digest)
         if keyframe is not None:  # recorded once stored: a failed POST sent again is no repeat
             with self._robot_lock(meta.robot_id, meta.map_id):
+                if keyframe.frame_id != doc.id:  # scoped meanwhile (``_insert``)
+                    keyframe = dataclasses.replace(keyframe, frame_id=doc.id)
                 self.store.keyframes.put(meta.map_id, meta.robot_id, keyframe)
         if skipped:
             self.store.counters.next(SKIPPED_COUNTER)
@@ -204,10 +209,36 @@ class IngestService:
         with self._lock:
             self._queued += 0 if skipped else 1
             self.accepted_total += 1
-        log.debug("frame accepted", extra={"action": "ingest", "frame_id": frame_id})
+        log.debug("frame accepted", extra={"action": "ingest", "frame_id": doc.id})
         return FrameAccepted(
-            frame_id=frame_id, job_id=doc.job_id, state=doc.state, keyframe=decision
+            frame_id=doc.id,
+            client_frame_id=doc.client_frame_id,
+            job_id=doc.job_id,
+            state=doc.state,
+            keyframe=decision,
         )
+
+    def _free_id(self, meta: FrameMeta) -> str:
+        """The service's id for a new frame: the robot's own id when no other robot's frame
+        has it (so ids stay as given), else ``scoped_frame_id``; a new id when none given."""
+        if meta.frame_id is None:
+            return new_id("f")
+        if self.store.frames.get(meta.frame_id) is None:
+            return meta.frame_id
+        return scoped_frame_id(meta.frame_id, meta.robot_id)
+
+    def _insert(self, doc: FrameDoc, meta: FrameMeta) -> None:
+        """Insert ``doc``; when another robot's frame took its id meanwhile, under the
+        scoped id (AlreadyExists: this robot's own id is taken, a repeat)."""
+        try:
+            self.store.frames.insert(doc)
+            return
+        except AlreadyExists:
+            taken = self.store.frames.get(doc.id)
+            if meta.frame_id is None or taken is None or taken.robot_id == meta.robot_id:
+                raise
+        doc.id = scoped_frame_id(meta.frame_id, meta.robot_id)
+        self.store.frames.insert(doc)
 
     def _keyframe(
         self, frame_id: str, meta: FrameMeta, depth: np.ndarray
@@ -299,6 +330,7 @@ class IngestService:
             existing = self.store.frames.get(existing.id) or existing
         return FrameAccepted(
             frame_id=existing.id,
+            client_frame_id=existing.client_frame_id,
             job_id=existing.job_id,
             state=existing.state,
             keyframe=existing.keyframe,

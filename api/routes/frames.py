@@ -12,7 +12,7 @@ from starlette.exceptions import HTTPException
 from api.deps import IngestDep, JobsDep, Operator, Robot, RobotOrOperator, StoreDep, WorldDep
 from api.errors import ApiError
 from api.pagination import LimitQuery, next_cursor
-from models.common import ErrorResponse, Page
+from models.common import ID_PATTERN, ErrorResponse, Page
 from models.frames import FrameAccepted, FramePublic, FrameState
 from models.keys import Role
 from models.world import SegmentPublic
@@ -137,15 +137,28 @@ def list_frames(
     return Page[FramePublic](data=[d.to_public() for d in docs], count=len(docs), next_cursor=nxt)
 
 
-def _frame(store: Any, frame_id: str) -> Any:
-    doc = store.frames.get(frame_id)
+#: ``?robot_id=``: read ``frame_id`` as that robot's own id of its frame (frame ids are
+#: unique per robot; the service's id differs when another robot had used it first)
+RobotQuery = Annotated[
+    str | None,
+    Query(pattern=ID_PATTERN, max_length=128,
+          description="frame_id is this robot's own id of the frame"),
+]  # fmt: skip
+
+
+def _frame(store: Any, frame_id: str, robot_id: str | None = None) -> Any:
+    """A frame by the service's id, or by a robot's own id of it."""
+    if robot_id is not None:
+        doc = store.frames.by_robot(robot_id, frame_id)
+    else:
+        doc = store.frames.get(frame_id)
     if doc is None:
         raise NotFound(f"frame {frame_id!r} not found", field="frame_id")
     return doc
 
 
-def _kept_images(store: Any, frame_id: str) -> Any:
-    doc = _frame(store, frame_id)
+def _kept_images(store: Any, frame_id: str, robot_id: str | None) -> Any:
+    doc = _frame(store, frame_id, robot_id)
     if doc.images_dropped_at is not None:
         raise Gone(
             f"the images of frame {frame_id} were dropped at {doc.images_dropped_at.isoformat()} "
@@ -156,21 +169,31 @@ def _kept_images(store: Any, frame_id: str) -> Any:
 
 
 @router.post("/{frame_id}/reprocess", response_model=FramePublic, responses=_ERRORS)
-def reprocess_frame(frame_id: str, store: StoreDep, jobs: JobsDep, _: Operator) -> FramePublic:
+def reprocess_frame(
+    frame_id: str, store: StoreDep, jobs: JobsDep, _: Operator, robot_id: RobotQuery = None
+) -> FramePublic:
     """Queue a cancelled or failed frame's processing again (409 for other states)."""
-    frame_jobs.reprocess(store, jobs, frame_id)
-    return _frame(store, frame_id).to_public()
+    doc = _frame(store, frame_id, robot_id)
+    frame_jobs.reprocess(store, jobs, doc.id)
+    return _frame(store, doc.id).to_public()
 
 
 @router.get("/{frame_id}", response_model=FramePublic, responses=_ERRORS)
-def get_frame(frame_id: str, store: StoreDep, key: RobotOrOperator) -> FramePublic:
+def get_frame(
+    frame_id: str, store: StoreDep, key: RobotOrOperator, robot_id: RobotQuery = None
+) -> FramePublic:
     """Meta, stored image info and processing state of one frame. A robot key reads the
     frames it may post: a key bound to a robot, that robot's (so that a robot can wait
-    for its frames to be processed)."""
-    doc = _frame(store, frame_id)
-    if key.role == Role.ROBOT and key.robot_id is not None and doc.robot_id != key.robot_id:
-        raise NotFound(f"frame {frame_id!r} not found", field="frame_id")  # not its own
-    return doc.to_public()
+    for its frames to be processed), by the service's id or by its own."""
+    bound = key.robot_id if key.role == Role.ROBOT else None
+    if bound is not None:
+        if robot_id not in (None, bound):
+            raise NotFound(f"frame {frame_id!r} not found", field="frame_id")  # not its own
+        doc = store.frames.by_robot(bound, frame_id) or store.frames.get(frame_id)
+        if doc is None or doc.robot_id != bound:
+            raise NotFound(f"frame {frame_id!r} not found", field="frame_id")  # not its own
+        return doc.to_public()
+    return _frame(store, frame_id, robot_id).to_public()
 
 
 @router.get(
@@ -178,10 +201,12 @@ def get_frame(frame_id: str, store: StoreDep, key: RobotOrOperator) -> FramePubl
     responses={200: {"content": {"image/png": {}, "image/jpeg": {}}}, **_ERRORS},
     response_class=Response,
 )
-def get_color(frame_id: str, store: StoreDep, _: Operator) -> Response:
+def get_color(
+    frame_id: str, store: StoreDep, _: Operator, robot_id: RobotQuery = None
+) -> Response:
     """The colour image exactly as it was posted (410 once dropped: a skipped frame's, after
     its TTL)."""
-    doc = _kept_images(store, frame_id)
+    doc = _kept_images(store, frame_id, robot_id)
     return Response(store.blobs.get(doc.color_blob), media_type=f"image/{doc.color.format}")
 
 
@@ -190,14 +215,20 @@ def get_color(frame_id: str, store: StoreDep, _: Operator) -> Response:
     responses={200: {"content": {"image/png": {}}}, **_ERRORS},
     response_class=Response,
 )
-def get_depth(frame_id: str, store: StoreDep, _: Operator) -> Response:
+def get_depth(
+    frame_id: str, store: StoreDep, _: Operator, robot_id: RobotQuery = None
+) -> Response:
     """The 16-bit depth PNG exactly as it was posted (410 once dropped)."""
-    doc = _kept_images(store, frame_id)
+    doc = _kept_images(store, frame_id, robot_id)
     return Response(store.blobs.get(doc.depth_blob), media_type="image/png")
 
 
 @router.get("/{frame_id}/segments", response_model=Page[SegmentPublic], responses=_ERRORS)
-def get_frame_segments(frame_id: str, world: WorldDep, _: Operator) -> Page[SegmentPublic]:
+def get_frame_segments(
+    frame_id: str, world: WorldDep, store: StoreDep, _: Operator, robot_id: RobotQuery = None
+) -> Page[SegmentPublic]:
     """Segments found in the frame, with pixel boxes and run-length masks."""
+    if robot_id is not None:
+        frame_id = _frame(store, frame_id, robot_id).id
     found = world.frame_segments(frame_id)
     return Page[SegmentPublic](data=found, count=len(found))

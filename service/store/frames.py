@@ -53,11 +53,19 @@ class FrameRepository:
         self._col = db["frames"]
 
     def insert(self, doc: FrameDoc) -> None:
-        """Insert a new frame; raises AlreadyExists when the id is taken."""
+        """Insert a new frame; raises AlreadyExists when its id, or its robot's own id of it,
+        is taken."""
+        if doc.client_frame_id is None:  # unique with robot_id: never null
+            doc.client_frame_id = doc.id
         try:
             self._col.insert_one(encode(doc.to_mongo()))
         except DuplicateKeyError as exc:
             raise AlreadyExists(f"frame {doc.id} exists", field="meta.frame_id") from exc
+
+    def by_robot(self, robot_id: str, client_frame_id: str) -> FrameDoc | None:
+        """A robot's frame by the robot's own id of it."""
+        raw = self._col.find_one({"robot_id": robot_id, "client_frame_id": client_frame_id})
+        return FrameDoc.model_validate(raw) if raw is not None else None
 
     def get(self, frame_id: str) -> FrameDoc | None:
         raw = self._col.find_one({"_id": frame_id})

@@ -243,3 +243,40 @@ def test_a_robot_reads_and_waits_for_its_own_frames(api):
         run_worker(api)
         done = robot.wait_for_frames(["mine"], timeout_s=30)
     assert [d.state for d in done] == [FrameState.PROCESSED]
+
+
+def test_frame_ids_are_scoped_per_robot(api):
+    """Two robots may number their frames alike (issue 22): the second robot's frame gets
+    a service id of its own, each robot repeats idempotently and reads only its frame."""
+    admin = api.headers("admin")
+    keys = {}
+    for robot in ("r1", "r2"):
+        created = api.http.post("/v1/admin/keys", headers=admin,
+                                json={"role": "robot", "name": robot, "robot_id": robot})  # fmt: skip
+        keys[robot] = {"X-API-Key": created.json()["api_key"]}
+
+    def post(robot: str, seed: int):
+        parts = f.multipart(f.meta(robot_id=robot, frame_id="000001"), f.color_png(seed=seed),
+                            f.depth_png())  # fmt: skip
+        return api.http.post("/v1/frames", headers=keys[robot], **parts)
+
+    first, second = post("r1", 1), post("r2", 2)
+    assert first.status_code == 202 and second.status_code == 202, second.text
+    assert first.json()["frame_id"] == "000001"  # kept as given while free
+    assert second.json()["frame_id"] == "000001~r2"
+    assert second.json()["client_frame_id"] == "000001"
+    assert post("r2", 2).json() == second.json()  # a repeat: the first answer again
+    assert post("r2", 3).status_code == 409  # r2's own id with other content
+    op = api.headers("operator")
+    by_own = api.http.get("/v1/frames/000001", headers=op, params={"robot_id": "r2"}).json()
+    assert by_own["frame_id"] == "000001~r2" and by_own["robot_id"] == "r2"
+    assert api.http.get("/v1/frames/000001", headers=op).json()["robot_id"] == "r1"
+    # a robot key reads its own frame by its own id, never the other robot's
+    mine = api.http.get("/v1/frames/000001", headers=keys["r2"]).json()
+    assert mine["frame_id"] == "000001~r2"
+    assert api.http.get("/v1/frames/000001", headers=keys["r1"]).json()["robot_id"] == "r1"
+    assert api.http.get("/v1/frames/000001~r2", headers=keys["r1"]).status_code == 404
+    nothing = api.http.get("/v1/frames/000001", headers=op, params={"robot_id": "r9"})
+    assert nothing.status_code == 404
+    color = api.http.get("/v1/frames/000001/color", headers=op, params={"robot_id": "r2"})
+    assert color.content == f.color_png(seed=2)

@@ -34,3 +34,21 @@ def test_apply_all_is_idempotent(db):
     for migration in discover():  # even re-running a migration body changes nothing
         migration.up(db)
     assert {c: index_keys(db, c) for c in before} == before
+
+
+def test_0007_gives_existing_frames_their_own_ids_unique_per_robot(db):
+    import pymongo
+    import pytest
+
+    apply_all(db)
+    db["frames"].drop_indexes()  # as before 0007: frames stored without client_frame_id
+    db["frames"].insert_many([{"_id": "a", "robot_id": "r1"}, {"_id": "b", "robot_id": "r2"},
+                              {"_id": "c", "robot_id": "r1", "client_frame_id": "c"}])  # fmt: skip
+    (m,) = [m for m in discover() if m.id == "0007_frame_ids_per_robot"]
+    m.up(db)
+    got = {d["_id"]: d["client_frame_id"] for d in db["frames"].find()}
+    assert got == {"a": "a", "b": "b", "c": "c"}
+    assert ("robot_id", "client_frame_id") in index_keys(db, "frames")
+    db["frames"].insert_one({"_id": "a~r2", "robot_id": "r2", "client_frame_id": "a"})
+    with pytest.raises(pymongo.errors.DuplicateKeyError):  # r1's "a" is taken for r1 only
+        db["frames"].insert_one({"_id": "a2", "robot_id": "r1", "client_frame_id": "a"})
