@@ -251,8 +251,8 @@ def test_frame_ids_are_scoped_per_robot(api):
     admin = api.headers("admin")
     keys = {}
     for robot in ("r1", "r2"):
-        created = api.http.post("/v1/admin/keys", headers=admin,
-                                json={"role": "robot", "name": robot, "robot_id": robot})  # fmt: skip
+        body = {"role": "robot", "name": robot, "robot_id": robot}
+        created = api.http.post("/v1/admin/keys", headers=admin, json=body)
         keys[robot] = {"X-API-Key": created.json()["api_key"]}
 
     def post(robot: str, seed: int):
