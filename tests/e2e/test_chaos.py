@@ -25,6 +25,7 @@ from api.client import ApiError, Client
 from service.embedded import free_port
 from sim.robot import Upload, render_uploads
 from sim.world import load_world
+from tests.helpers.processes import children_of
 from tests.helpers.world_model import ROOT, build, world_model
 
 ADMIN_KEY = "chaos-admin-key-0123456789"
@@ -33,24 +34,6 @@ POSTING_S = 60.0
 CHILDREN = ("api", "worker", "scheduler", "database")
 
 pytestmark = pytest.mark.slow
-
-
-def _children_of(pid: int) -> dict[str, int]:
-    """{api|worker|scheduler: pid} of ``up``'s child processes, from /proc."""
-    found: dict[str, int] = {}
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            argv = (entry / "cmdline").read_bytes().split(b"\0")
-        except (OSError, IndexError, ValueError):
-            continue  # gone meanwhile
-        if ppid == pid and b"cli" in argv:
-            for name in ("api", "worker", "scheduler"):
-                if name.encode() in argv:
-                    found[name] = int(entry.name)
-    return found
 
 
 def _post_until_answered(client: Client, item: Upload, deadline: float) -> None:
@@ -80,7 +63,7 @@ class Killer(threading.Thread):
     def _pid(self, name: str) -> int | None:
         if name == "database":
             return int(json.loads((self.data_dir / "embedded.json").read_text())["pid"])
-        return _children_of(self.up_pid).get(name)
+        return children_of(self.up_pid).get(name)
 
     def run(self) -> None:
         for name, at in sorted(self.moments.items(), key=lambda kv: kv[1]):

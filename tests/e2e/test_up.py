@@ -188,3 +188,54 @@ def test_scheduler_in_up_fires_reclusters_and_the_cli_follows_one(up):
     assert "(graph, ready): 1 segments -> 1 instances, 1 classes" in cli.stdout
     assert "100%" in cli.stderr  # the progress bar reached the end
     assert up.stop() == 0
+
+
+def _png_bomb(width: int, height: int) -> bytes:
+    """A real 8-bit RGB PNG of zeros, width x height, built row by row (a few hundred KB
+    that would decode to width * height * 3 bytes)."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        crc = zlib.crc32(kind + body) & 0xFFFFFFFF
+        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", crc)
+
+    pack = zlib.compressobj(9)
+    row = b"\x00" * (1 + 3 * width)  # filter byte, then the pixels
+    data = b"".join(pack.compress(row) for _ in range(height)) + pack.flush()
+    header = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", data) + chunk(
+        b"IEND", b""
+    )
+
+
+def test_decompression_bombs_are_refused_before_decoding_in_bounded_memory(up):
+    """Issue 22: concurrent bombs (PNGs of 8192 x 8192 that decode to 192 MiB each, JPEGs
+    claiming 16000 x 16000) are 422s naming the part, and the API's memory does not grow
+    by 100 MiB."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from tests.helpers.processes import children_of, rss_bytes
+
+    up.start(workers=1)
+    assert up.proc is not None
+    api_pid = children_of(up.proc.pid)["api"]
+    png = _png_bomb(8192, 8192)
+    from tests.api.test_ingest_validation import _jpeg_claiming
+
+    jpeg = _jpeg_claiming(16000, 16000)
+    assert len(png) < 1_000_000
+    before = rss_bytes(api_pid)
+
+    def post(color: bytes) -> tuple[int, str | None]:
+        with Client(up.url, ADMIN_KEY) as client:
+            r = client._http.post("/v1/frames", **f.multipart(f.meta(), color, f.depth_png()))
+            return r.status_code, r.json()["error"]["field"]
+
+    with ThreadPoolExecutor(8) as pool:
+        answers = list(pool.map(post, [png, jpeg] * 8))
+    assert set(answers) == {(422, "color")}, answers
+    grown = rss_bytes(api_pid) - before
+    print(f"API RSS {before / 2**20:.0f} MiB, +{grown / 2**20:.1f} MiB after 16 bombs")
+    assert grown < 100 * 2**20, f"the API grew by {grown / 2**20:.0f} MiB"
+    assert up.stop() == 0
