@@ -398,7 +398,10 @@ def cmd_scheduler(args: argparse.Namespace, settings: Settings) -> int:
         jobs = JobManager(conn.db, lease_s=settings.job_lease_s,
                           default_max_attempts=settings.job_max_attempts)  # fmt: skip
         Scheduler(
-            Store(conn.db), jobs, compact_interval_s=settings.compact_interval_s
+            Store(conn.db),
+            jobs,
+            compact_interval_s=settings.compact_interval_s,
+            processed_images_keep_days=settings.processed_images_keep_days,
         ).run(stop)
     return 0
 

@@ -40,12 +40,19 @@ class Scheduler:
         lease_s: float = LEASE_S,
         clock: Callable[[], float] = time.time,
         compact_interval_s: float = 0.0,
+        processed_images_keep_days: float | None = None,
     ) -> None:
         self.store, self.jobs = store, jobs
         self.owner = owner or new_id("sched")
         self.lease_s = lease_s
         self.clock = clock
         self.compact_interval_s = compact_interval_s
+        #: the retention policy the compact jobs it queues apply (None: keep forever)
+        self.compact_params = (
+            {"processed_images_keep_days": processed_images_keep_days}
+            if processed_images_keep_days
+            else {}
+        )
 
     def tick(self) -> list[str]:
         """Fire every due schedule (if this replica holds the lease); returns job ids."""
@@ -78,7 +85,9 @@ class Scheduler:
             slot = int(now // self.compact_interval_s)
             job_id = f"compact-{slot}"
             if not self.jobs.existing_ids([job_id]):
-                self.jobs.enqueue(JobKind.COMPACT.value, {}, job_id=job_id, priority=-1)
+                self.jobs.enqueue(
+                    JobKind.COMPACT.value, self.compact_params, job_id=job_id, priority=-1
+                )
                 fired.append(job_id)
         return fired
 

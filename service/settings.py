@@ -65,6 +65,10 @@ class Settings(BaseSettings):
     #: arrived (the ``compact`` job); its meta, pose and keyframe decision stay; 0: they
     #: are never written
     skipped_images_ttl_s: float = Field(default=3600.0, ge=0)
+    #: days a processed frame keeps its raw images (the ``compact`` job drops them after;
+    #: crops, point clouds, ICP clouds and descriptors stay, so every query answers as
+    #: before); unset: forever
+    processed_images_keep_days: float | None = Field(default=None, gt=0)
     #: how often the scheduler queues the ``compact`` job (0: never)
     compact_interval_s: float = Field(default=300.0, ge=0)
     retry_base_delay_s: float = Field(default=2.0, ge=0)

@@ -148,6 +148,13 @@ class FrameRepository:
         cursor = self._col.find({"images_until": {"$lte": ts(now)}}).limit(limit)
         return [FrameDoc.model_validate(raw) for raw in cursor]
 
+    def processed_images_before(self, cutoff: datetime, *, limit: int = 500) -> list[FrameDoc]:
+        """Processed frames received before ``cutoff`` that still keep their raw images
+        (the days-to-keep policy; by the (state, received_at) index)."""
+        query = {"state": FrameState.PROCESSED.value, "received_at": {"$lt": ts(cutoff)},
+                 "images_dropped_at": None}  # fmt: skip
+        return [FrameDoc.model_validate(raw) for raw in self._col.find(query).limit(limit)]
+
     def mark_images_dropped(self, frame_ids: list[str], at: datetime) -> None:
         self._col.update_many(
             {"_id": {"$in": frame_ids}},

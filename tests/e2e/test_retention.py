@@ -14,6 +14,7 @@ from tests.helpers.scenes import BOX, post_shot, render, table_world
 EYE = (3.4, 2.8, 1.45)
 BOX_HERE = {1: (0, 2.2, 1.8, 10.0)}
 FRAMES = ("k0", "k1", "k2", "k3")  # keyframe, skipped, keyframe (box gone), skipped
+NOTHING = {"frames": 0, "processed_frames": 0, "image_bytes_dropped": 0}
 
 
 @pytest.fixture
@@ -85,7 +86,7 @@ def test_compaction_drops_skipped_images_and_no_answer_changes(api):
     sizes = sum(
         before[f"/v1/frames/{f}"][1][k]["bytes"] for f in ("k1", "k3") for k in ("color", "depth")
     )
-    assert result == {"frames": 2, "image_bytes_dropped": sizes}
+    assert result == {"frames": 2, "processed_frames": 0, "image_bytes_dropped": sizes}
     after = answers(api)
 
     for fid in ("k1", "k3"):
@@ -105,7 +106,7 @@ def test_compaction_drops_skipped_images_and_no_answer_changes(api):
 
     api.ctx.jobs.enqueue("compact", {}, job_id="compact-again")  # nothing left: a no-op
     assert process_all(api) == 1
-    assert api.ctx.jobs.get("compact-again").result == {"frames": 0, "image_bytes_dropped": 0}
+    assert api.ctx.jobs.get("compact-again").result == NOTHING
 
 
 @pytest.mark.parametrize("api", [0.0], indirect=True)
@@ -126,4 +127,54 @@ def test_with_no_ttl_skipped_images_are_never_written(api):
         assert r.status_code == 410
     api.ctx.jobs.enqueue("compact", {}, job_id="compact-none")
     assert process_all(api) == 1
-    assert api.ctx.jobs.get("compact-none").result == {"frames": 0, "image_bytes_dropped": 0}
+    assert api.ctx.jobs.get("compact-none").result == NOTHING
+
+
+def _without_dropped_images(out: dict[str, object], frames: tuple[str, ...]) -> None:
+    """``out`` with the dropped images' answers taken out and ``images_dropped_at`` cleared
+    (asserting they are 410 and set)."""
+    for fid in frames:
+        for image in ("color", "depth"):
+            status, body = out.pop(f"/v1/frames/{fid}/{image}")
+            assert status == 410 and body["error"]["code"] == "gone"  # type: ignore[index]
+        frame = out[f"/v1/frames/{fid}"][1]  # type: ignore[index]
+        assert frame["images_dropped_at"] is not None
+        frame["images_dropped_at"] = None
+    for f in out["/v1/frames"][1]["data"]:  # type: ignore[index]
+        f["images_dropped_at"] = None
+
+
+def test_processed_frames_images_go_after_their_days_and_no_answer_changes(api):
+    """``OBJECTWORLD_PROCESSED_IMAGES_KEEP_DAYS``: the scheduler's compact jobs carry it;
+    processed frames older than that lose their raw images, and every query answers as
+    before (segments keep their crops, points and descriptors)."""
+    from service.scheduler import Scheduler
+
+    post_scene(api)
+    assert process_all(api) == 2
+    api.ctx.jobs.enqueue("compact", {}, job_id="compact-skipped")  # the skipped ones first
+    assert process_all(api) == 1
+    before = answers(api)
+    scheduler = Scheduler(api.ctx.store, api.ctx.jobs, compact_interval_s=60,
+                          processed_images_keep_days=1e-9)  # fmt: skip
+    (job_id,) = scheduler.tick()
+    assert api.ctx.jobs.get(job_id).params == {"processed_images_keep_days": 1e-9}
+    assert process_all(api) == 1
+    result = api.ctx.jobs.get(job_id).result
+    sizes = sum(
+        before[f"/v1/frames/{f}"][1][k]["bytes"] for f in ("k0", "k2") for k in ("color", "depth")
+    )
+    assert result == {"frames": 2, "processed_frames": 2, "image_bytes_dropped": sizes}
+    after = answers(api)
+    _without_dropped_images(before, ("k1", "k3"))
+    _without_dropped_images(after, FRAMES)
+    for fid in ("k0", "k2"):
+        before.pop(f"/v1/frames/{fid}/color"), before.pop(f"/v1/frames/{fid}/depth")
+    assert after == before
+    from service.errors import NotFound
+
+    for fid in FRAMES:  # the images themselves are gone from the database
+        doc = api.ctx.store.frames.get(fid)
+        for blob in (doc.color_blob, doc.depth_blob):
+            with pytest.raises(NotFound):
+                api.ctx.store.blobs.get(blob)

@@ -57,8 +57,8 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
     found: list[tuple[Any, BacktrackSegment, int | None]] = []
     for n, frame in enumerate(frames):
         ctx.progress(n / max(len(frames), 1), f"frame {frame.id}")
-        if not frame.depth_blob:
-            continue  # its images were dropped
+        if not frame.depth_blob or frame.images_dropped_at is not None:
+            continue  # its images were dropped (never written, or by the retention policy)
         try:
             depth = decode_depth(store.blobs.get(frame.depth_blob))
         except NotFound:
