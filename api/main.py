@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import AsyncIterator
+from pathlib import Path
 from typing import Any
 
 from fastapi import FastAPI
@@ -40,9 +41,15 @@ from service.store import Store
 VERSION = "0.1.0"
 
 
-def build_context(settings: Settings, db: Any, metrics: RequestMetrics | None = None) -> AppContext:
-    """Repositories, queue and ingest service over one database."""
-    store = Store(db)
+def build_context(
+    settings: Settings,
+    db: Any,
+    metrics: RequestMetrics | None = None,
+    blob_dir: Path | None = None,
+) -> AppContext:
+    """Repositories, queue and ingest service over one database (``blob_dir``: where blobs
+    are files; by default ``settings.blob_dir``)."""
+    store = Store(db, blob_dir=blob_dir or settings.blob_dir)
     jobs_manager = JobManager(
         db, lease_s=settings.job_lease_s, default_max_attempts=settings.job_max_attempts
     )
@@ -91,7 +98,7 @@ def create_app(settings: Settings | None = None, *, context: AppContext | None =
             return
         with open_database(settings, appname="objectworld-api") as conn:
             prepare_database(conn.db, settings)
-            app.state.ctx = build_context(settings, conn.db, metrics)
+            app.state.ctx = build_context(settings, conn.db, metrics, settings.blob_files_dir)
             yield
             app.state.ctx = None
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -57,6 +58,8 @@ def cmd_worker(args: argparse.Namespace, settings: Settings) -> int:
     from worker.threads import limit_native_threads
 
     limit_native_threads(settings.worker_threads)  # before the perception code loads
+    if settings.worker_nice:
+        os.nice(settings.worker_nice)  # below the API's and the database's priority
     keep_freed_memory()
     from migrations.runner import pending
     from service.db import open_database
@@ -71,7 +74,7 @@ def cmd_worker(args: argparse.Namespace, settings: Settings) -> int:
             log.error("migrations pending (%s): run `objectworld migrate`", missing[0].id)
             return 2
         worker = Worker(
-            Store(conn.db),
+            Store(conn.db, blob_dir=settings.blob_files_dir),
             JobManager(
                 conn.db,
                 lease_s=settings.job_lease_s,
@@ -131,12 +134,13 @@ def cmd_db(args: argparse.Namespace, settings: Settings) -> int:
 
 
 def _db_usage(settings: Settings) -> int:
-    """Bytes per collection of the service's database (GridFS: fs.files + fs.chunks)."""
+    """Bytes per collection of the service's database (GridFS: fs.files + fs.chunks), and
+    of the blob files beside the embedded database."""
     from service.db import open_database
-    from service.store.usage import collection_bytes
+    from service.store import Store
 
     with open_database(settings, appname="objectworld-db-usage") as conn:
-        usage = collection_bytes(conn.db)
+        usage = Store(conn.db, blob_dir=settings.blob_files_dir).usage()
     print(f"{'collection':24s} {'documents':>10s} {'MB':>10s} {'stored MB':>10s} {'index MB':>9s}")
     for name, u in usage.items():
         print(f"{name:24s} {u['documents']:10d} {u['bytes'] / 1e6:10.1f} "

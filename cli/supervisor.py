@@ -99,6 +99,11 @@ class Supervisor:
     def _child_env(self) -> dict[str, str]:
         env = dict(os.environ)
         env["OBJECTWORLD_MONGODB_URI"] = self.uri
+        files = self.settings.blob_files_dir
+        if files is not None:
+            # the embedded database keeps binaries as base64 JSON text: images are files
+            # beside it in the data dir, shared by every child on this machine
+            env["OBJECTWORLD_BLOB_DIR"] = str(files.resolve())
         if self.config_file is not None:
             env["OBJECTWORLD_CONFIG"] = str(self.config_file)
         return env

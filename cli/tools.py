@@ -398,7 +398,7 @@ def cmd_scheduler(args: argparse.Namespace, settings: Settings) -> int:
         jobs = JobManager(conn.db, lease_s=settings.job_lease_s,
                           default_max_attempts=settings.job_max_attempts)  # fmt: skip
         Scheduler(
-            Store(conn.db),
+            Store(conn.db, blob_dir=settings.blob_files_dir),
             jobs,
             compact_interval_s=settings.compact_interval_s,
             processed_images_keep_days=settings.processed_images_keep_days,

@@ -120,11 +120,14 @@ class IngestService:
         depth_info = _info(depth, "png", width, height)
         digest = content_hash(meta, color_info.sha256, depth_info.sha256)
 
+        frame_id = new_id("f")
         if meta.frame_id is not None:  # frame ids are the robot's own: unique per robot
-            existing = self.store.frames.by_robot(meta.robot_id, meta.frame_id)
-            if existing is not None:
-                return self._repeat(existing, digest)
-        frame_id = self._free_id(meta)
+            mine, taken = self.store.frames.for_new_frame(meta.robot_id, meta.frame_id)
+            if mine is not None:
+                return self._repeat(mine, digest)
+            # the robot's own id, unless another robot's frame has it as its service id
+            free = taken is None
+            frame_id = meta.frame_id if free else scoped_frame_id(meta.frame_id, meta.robot_id)
         decision, keyframe = self._keyframe(frame_id, meta, depth_img)  # + the queue check
         try:
             return self._store(meta, frame_id, digest, color, depth, color_info, depth_info,
@@ -217,15 +220,6 @@ class IngestService:
             state=doc.state,
             keyframe=decision,
         )
-
-    def _free_id(self, meta: FrameMeta) -> str:
-        """The service's id for a new frame: the robot's own id when no other robot's frame
-        has it (so ids stay as given), else ``scoped_frame_id``; a new id when none given."""
-        if meta.frame_id is None:
-            return new_id("f")
-        if self.store.frames.get(meta.frame_id) is None:
-            return meta.frame_id
-        return scoped_frame_id(meta.frame_id, meta.robot_id)
 
     def _insert(self, doc: FrameDoc, meta: FrameMeta) -> None:
         """Insert ``doc``; when another robot's frame took its id meanwhile, under the

@@ -35,6 +35,10 @@ class Settings(BaseSettings):
     mongodb_uri: str = Field(default="", description="empty: start the embedded database")
     database: str = "objectworld"
     data_dir: Path = Path("objectworld-data")
+    #: where blobs (images, ICP clouds) are written as files, shared by every process of
+    #: the service; ``up`` with the embedded database sets it to ``<data_dir>/blobs``.
+    #: Unset: blobs are documents and GridFS in the database (several machines)
+    blob_dir: Path | None = None
     #: where CLI commands find the service (default: this host at ``port``)
     url: str | None = None
     host: str = "127.0.0.1"
@@ -50,6 +54,11 @@ class Settings(BaseSettings):
     #: jobs each worker runs at a time, one thread each (worker/main.py): one computes
     #: while another waits for the database
     worker_jobs: int = Field(default=1, ge=1, le=16)
+    #: the OS scheduling priority a worker lowers itself by (``nice``): on a machine it
+    #: shares with the API and the database, ingest keeps the CPU it needs to answer a
+    #: robot at camera rate and the workers take what is left (the queue absorbs bursts);
+    #: 0 keeps the worker's priority
+    worker_nice: int = Field(default=10, ge=0, le=19)
     max_body_bytes: int = Field(default=16 * 1024 * 1024, ge=1024)
     #: images with more pixels are refused from their header, before decoding (bombs)
     max_image_pixels: int = Field(default=MAX_IMAGE_PIXELS, ge=1)
@@ -103,6 +112,14 @@ class Settings(BaseSettings):
     @property
     def embedded(self) -> bool:
         return not self.mongodb_uri
+
+    @property
+    def blob_files_dir(self) -> Path | None:
+        """Where this process reads and writes blob files: ``blob_dir``, or with the
+        embedded database the data dir's ``blobs/`` (as ``up`` tells its children)."""
+        if self.blob_dir is not None:
+            return self.blob_dir
+        return self.data_dir / "blobs" if self.embedded else None
 
 
 def load_settings(config_file: Path | None = None, **overrides: object) -> Settings:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+from pathlib import Path
 from typing import Any
 
 from pymongo.database import Database
@@ -39,12 +40,12 @@ from service.store.usage import collection_bytes
 class Store:
     """All repositories over one database; build one per process after any fork."""
 
-    def __init__(self, db: Database[dict[str, Any]]) -> None:
+    def __init__(self, db: Database[dict[str, Any]], *, blob_dir: Path | None = None) -> None:
         self.db = db
         self.slot = 0
         self.graph = GraphStateRepository(db)
         self.artifacts = ArtifactRepository(db)
-        self.blobs = BlobStore(db)
+        self.blobs = BlobStore(db, blob_dir)
         self.cells = CellRepository(db)
         self.classes = ClassRepository(db)
         self.clusterings = ClusteringRepository(db)
@@ -92,5 +93,10 @@ class Store:
         return [m.id for m in pending(self.db)]
 
     def usage(self) -> dict[str, dict[str, int]]:
-        """Documents and bytes per collection, GridFS included (``usage.collection_bytes``)."""
-        return collection_bytes(self.db)
+        """Documents and bytes per collection, GridFS included (``usage.collection_bytes``),
+        and of the blob files as ``blob files`` when this store writes them."""
+        usage = collection_bytes(self.db)
+        files = self.blobs.files_usage()
+        if files is not None:
+            usage["blob files"] = {**files, "storage_bytes": files["bytes"], "index_bytes": 0}
+        return usage

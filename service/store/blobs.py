@@ -1,9 +1,15 @@
 """Binary blobs (images, voxel sets, point clouds).
 
-Blobs up to ``INLINE_MAX_BYTES`` are single documents with a binary field in ``blobs``;
-larger ones go to GridFS. Measured on nx-27017 0.8.1 (4 writer threads, 0.5 + 0.3 MB per
+With a files directory (``OBJECTWORLD_BLOB_DIR``; ``objectworld up`` sets it to the data
+dir's ``blobs/`` when it runs the embedded database) new blobs are files there: the
+embedded server stores a document as JSON text with binaries in base64, so a frame's two
+images cost it ~25 ms of CPU a frame as documents and well under 1 ms as files (ingest at
+camera rate, issue 23). Otherwise blobs up to ``INLINE_MAX_BYTES`` are single documents
+with a binary field in ``blobs`` and larger ones go to GridFS (real MongoDB, several
+machines). Measured on nx-27017 0.8.1 (4 writer threads, 0.5 + 0.3 MB per
 frame): 36 frames/s as binary documents against 28 frames/s through GridFS, and a binary
-document is one round trip on read. Ids say where a blob lives (``b_`` or ``g_``).
+document is one round trip on read. Ids say where a blob lives (``f_``, ``b_`` or
+``g_``), so a store reads every kind whatever it writes.
 
 A new blob is written with an upsert (``$setOnInsert`` on a fresh random id), which is an
 insert on every backend: nx-27017 0.8.1 formats the whole insert command into a debug
@@ -13,7 +19,11 @@ per 585 KB image; the update path does not (insert 20.9 ms vs upsert 11.9 ms per
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import os
+import re
+from pathlib import Path
 from typing import Any
 
 import gridfs
@@ -25,13 +35,23 @@ from models.clock import new_id, ts, utcnow
 from service.errors import NotFound
 
 INLINE_MAX_BYTES = 8 * 1024 * 1024
+#: a file blob's id (``new_id("f")``): nothing else may name a path
+FILE_ID = re.compile(r"^f_[0-9a-f]{8,64}$")
 
 
 class BlobStore:
-    def __init__(self, db: Database[dict[str, Any]]) -> None:
+    def __init__(self, db: Database[dict[str, Any]], files_dir: Path | None = None) -> None:
         self._col = db["blobs"]
         self._db = db
         self._fs: gridfs.GridFS | None = None
+        self.files_dir = files_dir
+
+    def _path(self, blob_id: str) -> Path:
+        if self.files_dir is None:
+            raise NotFound(f"blob {blob_id} is a file and this process has no OBJECTWORLD_BLOB_DIR")
+        if not FILE_ID.match(blob_id):
+            raise NotFound(f"blob {blob_id} not found")
+        return self.files_dir / blob_id[2:4] / blob_id
 
     @property
     def _gridfs(self) -> gridfs.GridFS:
@@ -41,6 +61,8 @@ class BlobStore:
 
     def put(self, data: bytes, *, content_type: str, sha256: str | None = None) -> str:
         """Store ``data`` (``sha256``: its digest, if the caller has it); returns the blob id."""
+        if self.files_dir is not None:
+            return self._put_file(data)
         if len(data) <= INLINE_MAX_BYTES:
             blob_id = new_id("b")
             fields = {
@@ -55,8 +77,24 @@ class BlobStore:
         oid = self._gridfs.put(data, content_type=content_type)
         return f"g_{oid}"
 
+    def _put_file(self, data: bytes) -> str:
+        """Write ``data`` to a new file, whole or not at all (a temporary name, then renamed)."""
+        blob_id = new_id("f")
+        path = self._path(blob_id)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        partial = path.with_name(path.name + ".partial")
+        with open(partial, "wb") as out:
+            out.write(data)
+        os.replace(partial, path)
+        return blob_id
+
     def get(self, blob_id: str) -> bytes:
         """The stored bytes; raises NotFound."""
+        if blob_id.startswith("f_"):
+            try:
+                return self._path(blob_id).read_bytes()
+            except FileNotFoundError as exc:
+                raise NotFound(f"blob {blob_id} not found") from exc
         if blob_id.startswith("g_"):
             try:
                 return bytes(self._gridfs.get(ObjectId(blob_id[2:])).read())
@@ -68,7 +106,10 @@ class BlobStore:
         return bytes(doc["data"])
 
     def delete(self, blob_id: str) -> None:
-        if blob_id.startswith("g_"):
+        if blob_id.startswith("f_"):
+            with contextlib.suppress(FileNotFoundError, NotFound):
+                self._path(blob_id).unlink()
+        elif blob_id.startswith("g_"):
             try:
                 self._gridfs.delete(ObjectId(blob_id[2:]))
             except InvalidId:
@@ -78,12 +119,23 @@ class BlobStore:
 
     def delete_many(self, blob_ids: list[str]) -> None:
         """Delete these blobs (unknown ids are no error): the inline ones in one command."""
-        inline = [b for b in blob_ids if b and not b.startswith("g_")]
+        inline = [b for b in blob_ids if b and not b.startswith(("g_", "f_"))]
         if inline:
             self._col.delete_many({"_id": {"$in": inline}})
         for blob_id in blob_ids:
-            if blob_id.startswith("g_"):
+            if blob_id.startswith(("g_", "f_")):
                 self.delete(blob_id)
+
+    def files_usage(self) -> dict[str, int] | None:
+        """{"documents", "bytes"} of the blob files (None: this store writes no files)."""
+        if self.files_dir is None:
+            return None
+        count = size = 0
+        for path in self.files_dir.glob("*/f_*"):
+            if not path.name.endswith(".partial"):
+                count += 1
+                size += path.stat().st_size
+        return {"documents": count, "bytes": size}
 
     def count(self) -> int:
         """Number of inline blobs (GridFS files cannot be counted on nx-27017)."""

@@ -13,7 +13,7 @@ from pymongo.database import Database
 from pymongo.errors import DuplicateKeyError
 
 from models.clock import from_ts, ts, utcnow
-from models.frames import FrameDoc, FrameState, FrameSummary
+from models.frames import FrameDoc, FrameState, FrameSummary, scoped_frame_id
 from service.errors import AlreadyExists
 from service.store.util import encode, newest_first
 
@@ -62,10 +62,26 @@ class FrameRepository:
         except DuplicateKeyError as exc:
             raise AlreadyExists(f"frame {doc.id} exists", field="meta.frame_id") from exc
 
+    def for_new_frame(
+        self, robot_id: str, client_frame_id: str
+    ) -> tuple[FrameDoc | None, FrameDoc | None]:
+        """For a frame a robot posts with its own id, in one round trip by ``_id`` (the
+        embedded server scans for anything else): (the robot's frame of that id, if any;
+        the frame whose service id it is, if any). A robot's frame has its own id as its
+        service id, or ``scoped_frame_id``'s."""
+        ids = [client_frame_id, scoped_frame_id(client_frame_id, robot_id)]
+        mine = taken = None
+        for raw in self._col.find({"_id": {"$in": ids}}):
+            doc = FrameDoc.model_validate(raw)
+            if doc.robot_id == robot_id and doc.client_frame_id in (client_frame_id, None):
+                mine = doc  # None: a frame stored before migration 0007 ran
+            if doc.id == client_frame_id:
+                taken = doc
+        return mine, taken
+
     def by_robot(self, robot_id: str, client_frame_id: str) -> FrameDoc | None:
         """A robot's frame by the robot's own id of it."""
-        raw = self._col.find_one({"robot_id": robot_id, "client_frame_id": client_frame_id})
-        return FrameDoc.model_validate(raw) if raw is not None else None
+        return self.for_new_frame(robot_id, client_frame_id)[0]
 
     def get(self, frame_id: str) -> FrameDoc | None:
         raw = self._col.find_one({"_id": frame_id})
