@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -58,8 +57,6 @@ def cmd_worker(args: argparse.Namespace, settings: Settings) -> int:
     from worker.threads import limit_native_threads
 
     limit_native_threads(settings.worker_threads)  # before the perception code loads
-    if settings.worker_nice:
-        os.nice(settings.worker_nice)  # below the API's and the database's priority
     keep_freed_memory()
     from migrations.runner import pending
     from service.db import open_database

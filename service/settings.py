@@ -54,11 +54,6 @@ class Settings(BaseSettings):
     #: jobs each worker runs at a time, one thread each (worker/main.py): one computes
     #: while another waits for the database
     worker_jobs: int = Field(default=1, ge=1, le=16)
-    #: the OS scheduling priority a worker lowers itself by (``nice``): on a machine it
-    #: shares with the API and the database, ingest keeps the CPU it needs to answer a
-    #: robot at camera rate and the workers take what is left (the queue absorbs bursts);
-    #: 0 keeps the worker's priority
-    worker_nice: int = Field(default=10, ge=0, le=19)
     max_body_bytes: int = Field(default=16 * 1024 * 1024, ge=1024)
     #: images with more pixels are refused from their header, before decoding (bombs)
     max_image_pixels: int = Field(default=MAX_IMAGE_PIXELS, ge=1)
