@@ -32,6 +32,7 @@ from bench.discovery import score_map
 from bench.runner import RunningService, running_service
 from models.clock import from_ts
 from service.embedded import discover
+from service.store.blobs import BlobStore
 from service.store.usage import collection_bytes
 from sim.robot import Upload, render_uploads
 from sim.scenario import build_scenario
@@ -68,9 +69,11 @@ def disk_bytes(data_dir: Path) -> int:
     return sum(p.stat().st_size for p in data_dir.rglob("*") if p.is_file())
 
 
-def stored_bytes(db: Any) -> int:
-    """Data bytes of every collection (what the database holds, freed space not counted)."""
-    return sum(u["bytes"] for u in collection_bytes(db).values())
+def stored_bytes(db: Any, data_dir: Path) -> int:
+    """Data bytes of every collection (what the database holds, freed space not counted)
+    and of the blob files beside it (``up`` keeps images in ``<data_dir>/blobs``)."""
+    files = BlobStore(db, data_dir / "blobs").files_usage() or {"bytes": 0}
+    return sum(u["bytes"] for u in collection_bytes(db).values()) + files["bytes"]
 
 
 def stream(
@@ -136,7 +139,7 @@ def stream(
                 counts = admin.job_counts()
                 t = time.monotonic() - start
                 depth.append((t, counts.get("queued", 0)))
-                disk.append((t, disk_bytes(service.data_dir), stored_bytes(db)))
+                disk.append((t, disk_bytes(service.data_dir), stored_bytes(db, service.data_dir)))
 
     watcher = threading.Thread(target=monitor, daemon=True)
     watcher.start()
