@@ -21,6 +21,10 @@ from service.errors import Gone, NotFound, ValidationFailed
 
 router = APIRouter(prefix="/v1/frames", tags=["frames"])
 
+#: a frame's service id (a robot's own id, or ``<own id>~<robot id>``), or empty: the first
+#: page
+FRAME_CURSOR_PATTERN = f"^({ID_PATTERN[1:-1]}(~{ID_PATTERN[1:-1]})?)?$"
+
 #: Largest ``meta`` part (JSON text) accepted.
 MAX_META_BYTES = 64 * 1024
 
@@ -115,7 +119,7 @@ def list_frames(
     limit: LimitQuery = 50,
     cursor: Annotated[
         str | None,
-        Query(pattern=r"^([A-Za-z0-9][A-Za-z0-9._:\-]{0,127})?$",
+        Query(pattern=FRAME_CURSOR_PATTERN,
               description="next_cursor of the previous page: the last frame's id"),
     ] = None,
     order: Annotated[

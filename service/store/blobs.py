@@ -78,13 +78,17 @@ class BlobStore:
         return f"g_{oid}"
 
     def _put_file(self, data: bytes) -> str:
-        """Write ``data`` to a new file, whole or not at all (a temporary name, then renamed)."""
+        """Write ``data`` to a new file, whole or not at all (a temporary name, then renamed),
+        and on the disk before the id is returned: the frame that names it is written after
+        (fsync ~1.5 ms for a 585 KB image here, waiting on the disk, not the CPU)."""
         blob_id = new_id("f")
         path = self._path(blob_id)
         path.parent.mkdir(parents=True, exist_ok=True)
         partial = path.with_name(path.name + ".partial")
         with open(partial, "wb") as out:
             out.write(data)
+            out.flush()
+            os.fsync(out.fileno())
         os.replace(partial, path)
         return blob_id
 

@@ -280,3 +280,13 @@ def test_frame_ids_are_scoped_per_robot(api):
     assert nothing.status_code == 404
     color = api.http.get("/v1/frames/000001/color", headers=op, params={"robot_id": "r2"})
     assert color.content == f.color_png(seed=2)
+    for order in ("id", "newest"):  # a scoped id is a cursor like any other
+        seen, cursor = [], None
+        while True:
+            params = {"order": order, "limit": 1, **({"cursor": cursor} if cursor else {})}
+            page = api.http.get("/v1/frames", headers=op, params=params)
+            assert page.status_code == 200, page.text
+            seen += [d["frame_id"] for d in page.json()["data"]]
+            if not (cursor := page.json()["next_cursor"]):
+                break
+        assert sorted(seen) == ["000001", "000001~r2"], order
