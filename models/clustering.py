@@ -9,6 +9,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, Strict, model_validator
 
+from models.clock import from_ts
 from models.common import Flag, StrictModel
 
 
@@ -193,3 +194,116 @@ class ParameterSetPublic(BaseModel):
     created_at: datetime
     computed_at: datetime | None = None
     activated_at: datetime | None = None
+
+
+def _at(value: Any) -> datetime | None:
+    return from_ts(float(value)) if value else None
+
+
+class ClusteringDoc(BaseModel):
+    """A ``clusterings`` document as the repository reads it (``service/store/
+    clusterings.py``): times in epoch seconds, ``input`` the window in epoch seconds and
+    the segment count."""
+
+    id: int
+    map_id: str
+    algorithm: str
+    params: dict[str, Any] = Field(default_factory=dict)
+    state: ClusteringState
+    input: dict[str, Any] = Field(default_factory=dict)
+    metrics: dict[str, Any] = Field(default_factory=dict)
+    diff: dict[str, Any] = Field(default_factory=dict)
+    job_id: str | None = None
+    error: str | None = None
+    created_at: float
+    computed_at: float | None = None
+    activated_at: float | None = None
+    #: the segment -> (instance, class) labels it computed, and those it had when it was
+    #: last active ("ids": the labels are the ids themselves)
+    assignment_blob: str | None = None
+    activated_blob: str | None = None
+    label_kind: str | None = None
+
+    @classmethod
+    def from_mongo(cls, doc: dict[str, Any]) -> ClusteringDoc:
+        fields = {k: v for k, v in doc.items() if k in cls.model_fields and v is not None}
+        return cls(id=int(doc["_id"]), **fields)
+
+    def to_public(self) -> ClusteringPublic:
+        window = dict(self.input)
+        for key in ("from", "to"):
+            if window.get(key) is not None:
+                window[key] = from_ts(window[key]).isoformat()
+        return ClusteringPublic(
+            clustering_id=self.id,
+            map_id=self.map_id,
+            algorithm=self.algorithm,
+            params=self.params,
+            state=self.state,
+            input=window,
+            metrics=self.metrics,
+            diff=self.diff,
+            job_id=self.job_id,
+            error=self.error,
+            created_at=from_ts(self.created_at),
+            computed_at=_at(self.computed_at),
+            activated_at=_at(self.activated_at),
+        )
+
+
+class ParameterSetDoc(BaseModel):
+    """A ``parameter_sets`` document as the repository reads it; ``request`` the sweep's
+    body."""
+
+    id: int
+    map_id: str
+    state: str  # queued, computing, ready, active, inactive, failed, no_solution
+    histogram: float | None = None
+    dimension_ratio: float | None = None
+    vfh: float | None = None
+    metrics: dict[str, Any] = Field(default_factory=dict)
+    request: dict[str, Any] = Field(default_factory=dict)
+    job_id: str | None = None
+    error: str | None = None
+    created_at: float
+    computed_at: float | None = None
+    activated_at: float | None = None
+
+    @classmethod
+    def from_mongo(cls, doc: dict[str, Any]) -> ParameterSetDoc:
+        fields = {k: v for k, v in doc.items() if k in cls.model_fields and v is not None}
+        return cls(id=int(doc["_id"]), **fields)
+
+    def to_public(self) -> ParameterSetPublic:
+        return ParameterSetPublic(
+            parameter_set_id=self.id,
+            map_id=self.map_id,
+            state=self.state,
+            histogram=self.histogram,
+            dimension_ratio=self.dimension_ratio,
+            vfh=self.vfh,
+            metrics=self.metrics,
+            job_id=self.job_id,
+            error=self.error,
+            created_at=from_ts(self.created_at),
+            computed_at=_at(self.computed_at),
+            activated_at=_at(self.activated_at),
+        )
+
+
+class ArtifactDoc(BaseModel):
+    """An ``artifacts`` document: a batch job's versioned product (``kind`` "vocabulary")
+    stored as a blob, with the fields its maker gave."""
+
+    model_config = ConfigDict(extra="allow")
+
+    id: int
+    kind: str
+    blob: str
+    size: int
+    created_at: float
+
+    @classmethod
+    def from_mongo(cls, doc: dict[str, Any]) -> ArtifactDoc:
+        fields = {k: v for k, v in doc.items() if k not in ("_id", "seq")}
+        return cls(id=int(doc["_id"]), **fields)

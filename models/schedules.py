@@ -7,6 +7,7 @@ from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, Strict, model_validator
 
+from models.clock import from_ts
 from models.common import Flag, StrictModel
 from models.jobs import JobKind
 
@@ -67,3 +68,57 @@ class SchedulePublic(BaseModel):
     last_job_id: str | None = None
     runs: int
     created_at: datetime
+
+
+class ScheduleDoc(BaseModel):
+    """A ``schedules`` document as the repository reads it: the stored epoch seconds, 0 and
+    "" for "never" and "none", decoded (``service/store/schedules.py``)."""
+
+    id: int
+    name: str
+    kind: str
+    params: dict[str, Any]
+    cron: str | None
+    interval_s: float | None
+    enabled: bool
+    next_run_at: float | None  # epoch seconds
+    last_run_at: float | None
+    last_job_id: str | None
+    runs: int
+    created_at: float
+
+    @classmethod
+    def from_mongo(cls, doc: dict[str, Any]) -> ScheduleDoc:
+        return cls(
+            id=int(doc["_id"]),
+            name=doc["name"],
+            kind=doc["kind"],
+            params=doc.get("params") or {},
+            cron=doc.get("cron") or None,
+            interval_s=doc.get("interval_s") or None,
+            enabled=bool(doc.get("enabled")),
+            next_run_at=doc.get("next_run_at") or None,
+            last_run_at=doc.get("last_run_at") or None,
+            last_job_id=doc.get("last_job_id") or None,
+            runs=int(doc.get("runs", 0)),
+            created_at=float(doc["created_at"]),
+        )
+
+    def to_public(self) -> SchedulePublic:
+        def t(value: float | None) -> datetime | None:
+            return from_ts(value) if value else None
+
+        return SchedulePublic(
+            schedule_id=self.id,
+            name=self.name,
+            kind=self.kind,
+            params=self.params,
+            cron=self.cron,
+            interval_s=self.interval_s,
+            enabled=self.enabled,
+            next_run_at=t(self.next_run_at),
+            last_run_at=t(self.last_run_at),
+            last_job_id=self.last_job_id,
+            runs=self.runs,
+            created_at=from_ts(self.created_at),
+        )

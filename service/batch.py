@@ -77,9 +77,9 @@ def start_activation(store: Store, jobs: JobManager, clustering_id: int) -> str:
     doc = store.clusterings.get(clustering_id)
     if doc is None:
         raise NotFound(f"clustering {clustering_id} not found", field="clustering_id")
-    if doc["state"] not in ACTIVATABLE:
+    if doc.state not in ACTIVATABLE:
         raise Conflict(
-            f"clustering {clustering_id} is {doc['state']}; only ready or inactive versions "
+            f"clustering {clustering_id} is {doc.state.value}; only ready or inactive versions "
             "can be activated",
             field="clustering_id",
         )
@@ -96,24 +96,22 @@ def start_parameter_set(
     doc = store.parameter_sets.get(parameter_set_id)
     if doc is None:
         raise NotFound(f"parameter set {parameter_set_id} not found", field="parameter_set_id")
-    if doc["state"] not in ("ready", "active", "inactive"):
-        raise Conflict(
-            f"parameter set {parameter_set_id} is {doc['state']}", field="parameter_set_id"
-        )
-    map_id = str(doc["map_id"])
+    if doc.state not in ("ready", "active", "inactive"):
+        raise Conflict(f"parameter set {parameter_set_id} is {doc.state}", field="parameter_set_id")
+    map_id = doc.map_id
     settings = store.maps.settings(map_id).model_copy(
         update={
-            "histogram_threshold": doc["histogram"],
-            "dimension_ratio_threshold": doc["dimension_ratio"],
-            "vfh_threshold": doc["vfh"],
+            "histogram_threshold": doc.histogram,
+            "dimension_ratio_threshold": doc.dimension_ratio,
+            "vfh_threshold": doc.vfh,
         }
     )
     store.maps.put_settings(map_id, settings)
     for other in store.parameter_sets.with_state("active"):
-        if other.get("map_id") == map_id:
-            store.parameter_sets.update(int(other["_id"]), state="inactive")
+        if other.map_id == map_id:
+            store.parameter_sets.update(other.id, state="inactive")
     store.parameter_sets.update(parameter_set_id, state="active", activated_at=ts(utcnow()))
-    params = {k: doc[k] for k in ("histogram", "dimension_ratio", "vfh")}
+    params = {"histogram": doc.histogram, "dimension_ratio": doc.dimension_ratio, "vfh": doc.vfh}
     return start_recluster(store, jobs, map_id, Algorithm.GRAPH.value, params, activate=True)
 
 

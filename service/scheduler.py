@@ -61,9 +61,9 @@ class Scheduler:
         now = self.clock()
         fired = []
         for doc in self.store.schedules.due(now):
-            sid, slot = int(doc["_id"]), float(doc["next_run_at"])
+            sid, slot = doc.id, float(doc.next_run_at or 0.0)
             try:
-                following = next_run(doc.get("cron") or None, doc.get("interval_s"), now)
+                following = next_run(doc.cron, doc.interval_s, now)
             except CronError as exc:  # validated on write; a bad document is skipped
                 log.error("schedule %s: %s", sid, exc)
                 continue
@@ -71,7 +71,7 @@ class Scheduler:
                 continue  # another replica fired this slot
             try:
                 job_id = start_scheduled(
-                    self.store, self.jobs, str(doc["kind"]), dict(doc.get("params") or {}),
+                    self.store, self.jobs, doc.kind, dict(doc.params),
                     job_id=f"s{sid}-{int(slot)}",
                 )  # fmt: skip
             except ServiceError as exc:  # e.g. its map is gone: the slot is spent, say why
@@ -79,7 +79,7 @@ class Scheduler:
                 self.store.schedules.record_job(sid, f"error: {exc}")
                 continue
             self.store.schedules.record_job(sid, job_id)
-            log.info("schedule %s fired job %s (%s)", sid, job_id, doc["kind"])
+            log.info("schedule %s fired job %s (%s)", sid, job_id, doc.kind)
             fired.append(job_id)
         if self.compact_interval_s > 0:  # retention: one job a slot (the id makes it so)
             slot = int(now // self.compact_interval_s)

@@ -11,11 +11,12 @@ from fastapi import APIRouter, Path, Query, status
 from api.deps import JobsDep, Operator, StoreDep
 from api.pagination import IntCursorQuery, LimitQuery, int_cursor, next_cursor
 from api.routes.objects_common import IdPath
-from models.clock import from_ts, ts
+from models.clock import ts
 from models.clustering import (
     ClusteringAccepted,
+    ClusteringDoc,
     ClusteringPublic,
-    ClusteringState,
+    ParameterSetDoc,
     ParameterSetPublic,
     ReclusterIn,
     SweepAccepted,
@@ -32,50 +33,6 @@ _ERRORS: dict[int | str, dict[str, Any]] = {
 }
 MapPath = Annotated[str, Path(pattern=ID_PATTERN, max_length=128)]
 MapQuery = Annotated[str | None, Query(pattern=ID_PATTERN, max_length=128)]
-
-
-def _time(doc: dict[str, Any], key: str) -> Any:
-    value = doc.get(key)
-    return from_ts(value) if value else None
-
-
-def clustering_public(doc: dict[str, Any]) -> ClusteringPublic:
-    window = dict(doc.get("input") or {})
-    for key in ("from", "to"):
-        if window.get(key) is not None:
-            window[key] = from_ts(window[key]).isoformat()
-    return ClusteringPublic(
-        clustering_id=int(doc["_id"]),
-        map_id=doc["map_id"],
-        algorithm=doc["algorithm"],
-        params=doc.get("params") or {},
-        state=ClusteringState(doc["state"]),
-        input=window,
-        metrics=doc.get("metrics") or {},
-        diff=doc.get("diff") or {},
-        job_id=doc.get("job_id"),
-        error=doc.get("error"),
-        created_at=from_ts(doc["created_at"]),
-        computed_at=_time(doc, "computed_at"),
-        activated_at=_time(doc, "activated_at"),
-    )
-
-
-def parameter_set_public(doc: dict[str, Any]) -> ParameterSetPublic:
-    return ParameterSetPublic(
-        parameter_set_id=int(doc["_id"]),
-        map_id=doc["map_id"],
-        state=doc["state"],
-        histogram=doc.get("histogram"),
-        dimension_ratio=doc.get("dimension_ratio"),
-        vfh=doc.get("vfh"),
-        metrics=doc.get("metrics") or {},
-        job_id=doc.get("job_id"),
-        error=doc.get("error"),
-        created_at=from_ts(doc["created_at"]),
-        computed_at=_time(doc, "computed_at"),
-        activated_at=_time(doc, "activated_at"),
-    )
 
 
 @router.post(
@@ -116,13 +73,13 @@ def list_clusterings(
     """Clustering versions, newest first."""
     docs = store.clusterings.page(map_id=map_id, limit=limit, after=int_cursor(cursor))
     return Page[ClusteringPublic](
-        data=[clustering_public(d) for d in docs],
+        data=[d.to_public() for d in docs],
         count=len(docs),
-        next_cursor=next_cursor([str(d["_id"]) for d in docs], limit),
+        next_cursor=next_cursor([str(d.id) for d in docs], limit),
     )
 
 
-def _clustering(store: Store, clustering_id: int) -> dict[str, Any]:
+def _clustering(store: Store, clustering_id: int) -> ClusteringDoc:
     doc = store.clusterings.get(clustering_id)
     if doc is None:
         raise NotFound(f"clustering {clustering_id} not found", field="clustering_id")
@@ -133,7 +90,7 @@ def _clustering(store: Store, clustering_id: int) -> dict[str, Any]:
 def get_clustering(clustering_id: IdPath, store: StoreDep, _: Operator) -> ClusteringPublic:
     """One version: algorithm, parameters, metrics, and its diff against the version that
     was active when it was computed (clusters split, merged, created, retired)."""
-    return clustering_public(_clustering(store, clustering_id))
+    return _clustering(store, clustering_id).to_public()
 
 
 @router.post(
@@ -180,13 +137,13 @@ def list_parameter_sets(
 ) -> Page[ParameterSetPublic]:
     docs = store.parameter_sets.page(map_id=map_id, limit=limit, after=int_cursor(cursor))
     return Page[ParameterSetPublic](
-        data=[parameter_set_public(d) for d in docs],
+        data=[d.to_public() for d in docs],
         count=len(docs),
-        next_cursor=next_cursor([str(d["_id"]) for d in docs], limit),
+        next_cursor=next_cursor([str(d.id) for d in docs], limit),
     )
 
 
-def _parameter_set(store: Store, pid: int) -> dict[str, Any]:
+def _parameter_set(store: Store, pid: int) -> ParameterSetDoc:
     doc = store.parameter_sets.get(pid)
     if doc is None:
         raise NotFound(f"parameter set {pid} not found", field="parameter_set_id")
@@ -197,7 +154,7 @@ def _parameter_set(store: Store, pid: int) -> dict[str, Any]:
     "/v1/parameter-sets/{parameter_set_id}", response_model=ParameterSetPublic, responses=_ERRORS
 )
 def get_parameter_set(parameter_set_id: IdPath, store: StoreDep, _: Operator) -> ParameterSetPublic:
-    return parameter_set_public(_parameter_set(store, parameter_set_id))
+    return _parameter_set(store, parameter_set_id).to_public()
 
 
 @router.post(

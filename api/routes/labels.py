@@ -9,7 +9,6 @@ from fastapi import APIRouter, Query
 
 from api.deps import Operator, StoreDep
 from api.pagination import CursorQuery, LimitQuery, next_cursor
-from models.clock import from_ts
 from models.clustering import LabelPublic, LabelsIn, LabelsStored
 from models.common import ID_PATTERN, ErrorResponse, Page
 from service.errors import NotFound, ValidationFailed
@@ -43,12 +42,7 @@ def list_labels(
     limit: LimitQuery = 50,
     cursor: CursorQuery = None,
 ) -> Page[LabelPublic]:
-    docs = store.labels.page(map_id=map_id, limit=limit, after=cursor or None)
-    data = [
-        LabelPublic(segment_id=d["_id"], map_id=d["map_id"], object=d["object"],
-                    **{"class": d["class"]}, labelled_at=from_ts(d["labelled_at"]))
-        for d in docs
-    ]  # fmt: skip
+    data = store.labels.page(map_id=map_id, limit=limit, after=cursor or None)
     return Page[LabelPublic](
-        data=data, count=len(data), next_cursor=next_cursor([d["_id"] for d in docs], limit)
+        data=data, count=len(data), next_cursor=next_cursor([d.segment_id for d in data], limit)
     )

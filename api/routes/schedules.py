@@ -11,9 +11,8 @@ from fastapi import APIRouter, Response, status
 from api.deps import Admin, StoreDep
 from api.pagination import IntCursorQuery, LimitQuery, int_cursor, next_cursor
 from api.routes.objects_common import IdPath
-from models.clock import from_ts
 from models.common import ErrorResponse, Page
-from models.schedules import ScheduleIn, SchedulePatch, SchedulePublic
+from models.schedules import ScheduleDoc, ScheduleIn, SchedulePatch, SchedulePublic
 from service.batch import scheduled_request
 from service.cron import CronError, next_run
 from service.errors import NotFound, ValidationFailed
@@ -25,26 +24,6 @@ _ERRORS: dict[int | str, dict[str, Any]] = {
 }
 
 
-def _public(doc: dict[str, Any]) -> SchedulePublic:
-    def t(key: str) -> Any:
-        return from_ts(doc[key]) if doc.get(key) else None
-
-    return SchedulePublic(
-        schedule_id=int(doc["_id"]),
-        name=doc["name"],
-        kind=doc["kind"],
-        params=doc.get("params") or {},
-        cron=doc.get("cron") or None,
-        interval_s=doc.get("interval_s") or None,
-        enabled=bool(doc.get("enabled")),
-        next_run_at=t("next_run_at"),
-        last_run_at=t("last_run_at"),
-        last_job_id=doc.get("last_job_id") or None,
-        runs=int(doc.get("runs", 0)),
-        created_at=from_ts(doc["created_at"]),
-    )
-
-
 def _first_run(cron: str | None, interval_s: float | None) -> float:
     try:
         return next_run(cron, interval_s, time.time())
@@ -52,7 +31,7 @@ def _first_run(cron: str | None, interval_s: float | None) -> float:
         raise ValidationFailed(str(exc), field="cron" if cron else "interval_s") from exc
 
 
-def _get(store: Store, schedule_id: int) -> dict[str, Any]:
+def _get(store: Store, schedule_id: int) -> ScheduleDoc:
     doc = store.schedules.get(schedule_id)
     if doc is None:
         raise NotFound(f"schedule {schedule_id} not found", field="schedule_id")
@@ -73,7 +52,7 @@ def create_schedule(body: ScheduleIn, store: StoreDep, _: Admin) -> SchedulePubl
         "enabled": 1 if body.enabled else 0,
         "next_run_at": _first_run(body.cron, body.interval_s),
     }
-    return _public(_get(store, store.schedules.create(fields)))
+    return _get(store, store.schedules.create(fields)).to_public()
 
 
 @router.get("", response_model=Page[SchedulePublic], responses=_ERRORS)
@@ -82,15 +61,15 @@ def list_schedules(
 ) -> Page[SchedulePublic]:
     docs = store.schedules.page(limit=limit, after=int_cursor(cursor))
     return Page[SchedulePublic](
-        data=[_public(d) for d in docs],
+        data=[d.to_public() for d in docs],
         count=len(docs),
-        next_cursor=next_cursor([str(d["_id"]) for d in docs], limit),
+        next_cursor=next_cursor([str(d.id) for d in docs], limit),
     )
 
 
 @router.get("/{schedule_id}", response_model=SchedulePublic, responses=_ERRORS)
 def get_schedule(schedule_id: IdPath, store: StoreDep, _: Admin) -> SchedulePublic:
-    return _public(_get(store, schedule_id))
+    return _get(store, schedule_id).to_public()
 
 
 @router.patch("/{schedule_id}", response_model=SchedulePublic, responses=_ERRORS)
@@ -103,7 +82,7 @@ def patch_schedule(
     if body.name is not None:
         fields["name"] = body.name
     if body.params is not None:
-        scheduled_request(doc["kind"], body.params)
+        scheduled_request(doc.kind, body.params)
         fields["params"] = body.params
     if body.cron is not None or body.interval_s is not None:
         if body.cron is not None and body.interval_s is not None:
@@ -115,7 +94,7 @@ def patch_schedule(
         fields["enabled"] = 1 if body.enabled else 0
     if fields:
         store.schedules.update(schedule_id, fields)
-    return _public(_get(store, schedule_id))
+    return _get(store, schedule_id).to_public()
 
 
 @router.delete("/{schedule_id}", status_code=status.HTTP_204_NO_CONTENT, responses=_ERRORS)

@@ -15,14 +15,18 @@ from __future__ import annotations
 
 import json
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 from pymongo.database import Database
 
 from models.clock import ts, utcnow
+from models.clustering import ArtifactDoc, ClusteringDoc, ParameterSetDoc
 from service.store.blobs import BlobStore
 from service.store.counters import CounterRepository
+
+D = TypeVar("D")
 
 ACTIVE = "active"
 INACTIVE = "inactive"
@@ -47,11 +51,17 @@ class Assignment:
         return cls(body["segments"], body["instance"], body["class"])
 
 
-class _Versions:
-    def __init__(self, db: Database[dict[str, Any]], name: str, counter: str) -> None:
+class _Versions(Generic[D]):
+    """Integer-numbered versions in one collection, read as ``decode``'s models."""
+
+    def __init__(
+        self, db: Database[dict[str, Any]], name: str, counter: str,
+        decode: Callable[[dict[str, Any]], D],
+    ) -> None:  # fmt: skip
         self._col = db[name]
         self._counters = CounterRepository(db)
         self._counter = counter
+        self._decode = decode
 
     def create(self, **fields: Any) -> int:
         obj_id = self._counters.next(self._counter)
@@ -59,28 +69,29 @@ class _Versions:
         self._col.insert_one({"_id": obj_id, "seq": obj_id, "created_at": now, **fields})
         return obj_id
 
-    def get(self, obj_id: int) -> dict[str, Any] | None:
-        return self._col.find_one({"_id": obj_id})
+    def get(self, obj_id: int) -> D | None:
+        doc = self._col.find_one({"_id": obj_id})
+        return self._decode(doc) if doc is not None else None
 
     def update(self, obj_id: int, **fields: Any) -> None:
         self._col.update_one({"_id": obj_id}, {"$set": fields})
 
-    def page(self, *, map_id: str | None, limit: int, after: int | None) -> list[dict[str, Any]]:
+    def page(self, *, map_id: str | None, limit: int, after: int | None) -> list[D]:
         """Newest first."""
         query: dict[str, Any] = {}
         if map_id is not None:
             query["map_id"] = map_id
         if after is not None:
             query["seq"] = {"$lt": after}
-        return list(self._col.find(query).sort("seq", -1).limit(limit))
+        return [self._decode(d) for d in self._col.find(query).sort("seq", -1).limit(limit)]
 
-    def with_state(self, state: str) -> list[dict[str, Any]]:
-        return list(self._col.find({"state": state}))
+    def with_state(self, state: str) -> list[D]:
+        return [self._decode(d) for d in self._col.find({"state": state})]
 
 
-class ClusteringRepository(_Versions):
+class ClusteringRepository(_Versions[ClusteringDoc]):
     def __init__(self, db: Database[dict[str, Any]]) -> None:
-        super().__init__(db, "clusterings", "clustering")
+        super().__init__(db, "clusterings", "clustering", ClusteringDoc.from_mongo)
         self._blobs = BlobStore(db)
 
     def save_assignment(self, clustering_id: int, a: Assignment, *, field: str) -> str:
@@ -88,12 +99,17 @@ class ClusteringRepository(_Versions):
         self.update(clustering_id, **{field: blob})
         return blob
 
-    def assignment(self, doc: dict[str, Any], field: str = "assignment_blob") -> Assignment:
-        return Assignment.decode(self._blobs.get(str(doc[field])))
+    def assignment(self, doc: ClusteringDoc, field: str = "assignment_blob") -> Assignment:
+        """The labels a version stored in ``field`` (``assignment_blob``, ``activated_blob``)."""
+        blob = getattr(doc, field)
+        if not blob:
+            raise KeyError(f"clustering {doc.id} has no {field}")
+        return Assignment.decode(self._blobs.get(str(blob)))
 
-    def snapshot_of(self, map_id: str) -> dict[str, Any] | None:
+    def snapshot_of(self, map_id: str) -> ClusteringDoc | None:
         """The snapshot of a map's incremental graph, taken at its first activation."""
-        return self._col.find_one({"map_id": map_id, "algorithm": "incremental"})
+        doc = self._col.find_one({"map_id": map_id, "algorithm": "incremental"})
+        return ClusteringDoc.from_mongo(doc) if doc is not None else None
 
     def mark_active(self, clustering_id: int, map_id: str) -> None:
         """``clustering_id`` is the map's active version; the one before is inactive."""
@@ -104,16 +120,16 @@ class ClusteringRepository(_Versions):
         self.update(clustering_id, state=ACTIVE, activated_at=now)
 
 
-class ParameterSetRepository(_Versions):
+class ParameterSetRepository(_Versions[ParameterSetDoc]):
     def __init__(self, db: Database[dict[str, Any]]) -> None:
-        super().__init__(db, "parameter_sets", "parameter_set")
+        super().__init__(db, "parameter_sets", "parameter_set", ParameterSetDoc.from_mongo)
 
 
-class ArtifactRepository(_Versions):
+class ArtifactRepository(_Versions[ArtifactDoc]):
     """Versioned artifacts of batch jobs (``kind`` "vocabulary": a visual vocabulary)."""
 
     def __init__(self, db: Database[dict[str, Any]]) -> None:
-        super().__init__(db, "artifacts", "artifact")
+        super().__init__(db, "artifacts", "artifact", ArtifactDoc.from_mongo)
         self._blobs = BlobStore(db)
 
     def put(self, kind: str, data: bytes, **fields: Any) -> int:
@@ -124,4 +140,4 @@ class ArtifactRepository(_Versions):
         doc = self.get(artifact_id)
         if doc is None:
             raise KeyError(artifact_id)
-        return self._blobs.get(str(doc["blob"]))
+        return self._blobs.get(doc.blob)

@@ -9,7 +9,8 @@ from typing import Any
 from pymongo import UpdateOne
 from pymongo.database import Database
 
-from models.clock import ts, utcnow
+from models.clock import from_ts, ts, utcnow
+from models.clustering import LabelPublic
 
 
 class LabelRepository:
@@ -32,13 +33,20 @@ class LabelRepository:
             self._col.bulk_write(ops[k : k + 1000], ordered=False)
         return len(ops)
 
-    def for_map(self, map_id: str) -> list[dict[str, Any]]:
-        return list(self._col.find({"map_id": map_id}))
+    def for_map(self, map_id: str) -> list[LabelPublic]:
+        return [_label(d) for d in self._col.find({"map_id": map_id})]
 
-    def page(self, *, map_id: str | None, limit: int, after: str | None) -> list[dict[str, Any]]:
+    def page(self, *, map_id: str | None, limit: int, after: str | None) -> list[LabelPublic]:
         query: dict[str, Any] = {}
         if map_id is not None:
             query["map_id"] = map_id
         if after is not None:
             query["_id"] = {"$gt": after}
-        return list(self._col.find(query).sort("_id", 1).limit(limit))
+        return [_label(d) for d in self._col.find(query).sort("_id", 1).limit(limit)]
+
+
+def _label(doc: dict[str, Any]) -> LabelPublic:
+    return LabelPublic.model_validate({
+        "segment_id": doc["_id"], "map_id": doc["map_id"], "object": doc["object"],
+        "class": doc["class"], "labelled_at": from_ts(doc["labelled_at"]),
+    })  # fmt: skip

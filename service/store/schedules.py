@@ -15,6 +15,7 @@ from pymongo import ReturnDocument
 from pymongo.database import Database
 
 from models.clock import ts, utcnow
+from models.schedules import ScheduleDoc
 from service.store.counters import CounterRepository
 
 
@@ -39,8 +40,9 @@ class ScheduleRepository:
         self._col.insert_one(doc)
         return sid
 
-    def get(self, sid: int) -> dict[str, Any] | None:
-        return self._col.find_one({"_id": sid})
+    def get(self, sid: int) -> ScheduleDoc | None:
+        doc = self._col.find_one({"_id": sid})
+        return ScheduleDoc.from_mongo(doc) if doc is not None else None
 
     def update(self, sid: int, fields: dict[str, Any]) -> bool:
         result = self._col.update_one(
@@ -51,14 +53,15 @@ class ScheduleRepository:
     def delete(self, sid: int) -> bool:
         return self._col.delete_one({"_id": sid}).deleted_count == 1
 
-    def page(self, *, limit: int, after: int | None) -> list[dict[str, Any]]:
+    def page(self, *, limit: int, after: int | None) -> list[ScheduleDoc]:
         query: dict[str, Any] = {} if after is None else {"seq": {"$gt": after}}
-        return list(self._col.find(query).sort("seq", 1).limit(limit))
+        found = self._col.find(query).sort("seq", 1).limit(limit)
+        return [ScheduleDoc.from_mongo(d) for d in found]
 
-    def due(self, now: float) -> list[dict[str, Any]]:
+    def due(self, now: float) -> list[ScheduleDoc]:
         """Enabled schedules whose next run is at or before ``now``."""
         docs = self._col.find({"next_run_at": {"$lte": now}})
-        return [d for d in docs if d.get("enabled")]
+        return [ScheduleDoc.from_mongo(d) for d in docs if d.get("enabled")]
 
     def claim(self, sid: int, expected_next: float, next_run_at: float, now: float) -> bool:
         """Fire slot ``expected_next`` of schedule ``sid``: True for exactly one caller."""

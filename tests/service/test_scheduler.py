@@ -85,7 +85,7 @@ def test_two_schedulers_fire_each_slot_once(wire_db):
     jobs = recluster_jobs(wire_db)
     assert len(jobs) == 6
     assert len(list(wire_db["clusterings"].find({}))) == 6  # each firing made one version
-    assert store.schedules.get(sid)["runs"] == 6
+    assert store.schedules.get(sid).runs == 6
 
 
 def test_the_leader_queues_one_compact_job_a_slot(wire_db):
@@ -136,7 +136,7 @@ def test_a_missed_slot_fires_once_after_downtime(wire_db):
     s = Scheduler(store, JobManager(wire_db), owner="a", clock=clock)
     assert len(s.tick()) == 1
     assert s.tick() == []
-    assert store.schedules.get(sid)["next_run_at"] == T0 + 60
+    assert store.schedules.get(sid).next_run_at == T0 + 60
     clock.t += 61
     assert len(s.tick()) == 1
 

@@ -22,7 +22,7 @@ from collections import Counter, defaultdict
 from typing import Any
 
 from models.clock import ts, utcnow
-from models.clustering import ClusteringState
+from models.clustering import ClusteringDoc, ClusteringState
 from service.queue.jobs import PermanentJobError
 from service.queue.registry import JobContext
 from service.store import Store
@@ -157,9 +157,9 @@ def _mapping(
     return stable_ids(labels, current, new_id=new_id, still_used=still)
 
 
-def _apply(store: Store, doc: dict[str, Any], state: GraphState, owner: str) -> dict[str, Any]:
+def _apply(store: Store, doc: ClusteringDoc, state: GraphState, owner: str) -> dict[str, Any]:
     started = time.perf_counter()
-    cid, map_id = int(doc["_id"]), str(doc["map_id"])
+    cid, map_id = doc.id, doc.map_id
     src, dst = SLOTS[state.slot], SLOTS[1 - state.slot]
     rows_list = store.segments.graph_rows(ROW_FIELDS)
     rows = {r["_id"]: r for r in rows_list}
@@ -167,8 +167,8 @@ def _apply(store: Store, doc: dict[str, Any], state: GraphState, owner: str) -> 
     if state.clustering_id == 0 and store.clusterings.snapshot_of(map_id) is None:
         snapshot = _snapshot(store, map_id, rows_list, src)
 
-    restore = bool(doc.get("activated_blob")) or doc.get("label_kind") == "ids"
-    field = "activated_blob" if doc.get("activated_blob") else "assignment_blob"
+    restore = bool(doc.activated_blob) or doc.label_kind == "ids"
+    field = "activated_blob" if doc.activated_blob else "assignment_blob"
     a = store.clusterings.assignment(doc, field)
     keep = [k for k, s in enumerate(a.segments) if s in rows]
     covered = [a.segments[k] for k in keep]
@@ -226,11 +226,11 @@ def activate(store: Store, clustering_id: int, *, owner: str) -> dict[str, Any]:
     if doc is None:
         raise PermanentJobError(f"clustering {clustering_id} not found")
     state = store.graph.active()
-    if doc.get("state") == ClusteringState.ACTIVE.value and state.clustering_id == clustering_id:
+    if doc.state == ClusteringState.ACTIVE and state.clustering_id == clustering_id:
         return {"clustering_id": clustering_id, "skipped": "already active"}
-    if doc.get("state") not in ACTIVATABLE | {ClusteringState.ACTIVE.value}:
+    if doc.state not in ACTIVATABLE | {ClusteringState.ACTIVE.value}:
         raise PermanentJobError(
-            f"clustering {clustering_id} is {doc.get('state')}, not ready to activate"
+            f"clustering {clustering_id} is {doc.state.value}, not ready to activate"
         )
     if not store.graph.begin_activation(owner, ACTIVATION_TTL_S):
         raise LockTimeout("another clustering activation is running")
@@ -241,7 +241,7 @@ def activate(store: Store, clustering_id: int, *, owner: str) -> dict[str, Any]:
         if wait > 0:  # readers of the slot about to be rewritten finish first
             time.sleep(wait)
         with contextlib.ExitStack() as stack:
-            _lock_maps(store, stack, [*store.maps.ids(), str(doc["map_id"])], owner)
+            _lock_maps(store, stack, [*store.maps.ids(), doc.map_id], owner)
             result = _apply(store, doc, state, owner)
             flipped = True
         return result

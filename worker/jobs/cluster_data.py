@@ -91,7 +91,7 @@ def load_labels(store: Store, segments: MapSegments) -> tuple[Labels, dict[str, 
     """Operator labels of ``segments`` as codes, and the code books (objects, classes)."""
     index = segments.index
     found = store.labels.for_map(segments.map_id)
-    rows = [(index[d["_id"]], d["object"], d["class"]) for d in found if d["_id"] in index]
+    rows = [(index[d.segment_id], d.object, d.class_) for d in found if d.segment_id in index]
     rows.sort()
     objects = sorted({r[1] for r in rows})
     classes = sorted({r[2] for r in rows})

@@ -196,20 +196,20 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
     doc = store.clusterings.get(cid)
     if doc is None:
         raise PermanentJobError(f"clustering {cid} not found")
-    algorithm = str(doc["algorithm"])
+    algorithm = doc.algorithm
     if algorithm not in ALGORITHMS:
         raise PermanentJobError(f"unknown algorithm {algorithm!r}")
     store.clusterings.update(cid, state=ClusteringState.COMPUTING.value, job_id=ctx.job.id)
     started = time.perf_counter()
-    window = doc.get("input") or {}
-    seg = load_segments(store, doc["map_id"], window.get("from"), window.get("to"))
+    window = doc.input
+    seg = load_segments(store, doc.map_id, window.get("from"), window.get("to"))
     if not seg.ids:
-        raise PermanentJobError(f"map {doc['map_id']!r} has no segments in the window")
+        raise PermanentJobError(f"map {doc.map_id!r} has no segments in the window")
 
     def progress(fraction: float, stage: str) -> None:
         ctx.progress(min(0.05 + 0.85 * fraction, 0.9), stage)
 
-    inst, cls, info = ALGORITHMS[algorithm](store, seg, dict(doc.get("params") or {}), progress)
+    inst, cls, info = ALGORITHMS[algorithm](store, seg, dict(doc.params), progress)
     ctx.progress(0.92, "scoring")
     metrics = {**quality(store, seg, inst, cls), **info,
                "seconds": round(time.perf_counter() - started, 2)}  # fmt: skip

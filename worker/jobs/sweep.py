@@ -127,7 +127,7 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
     if doc is None:
         raise PermanentJobError(f"parameter set {pid} not found")
     store.parameter_sets.update(pid, state="computing", job_id=ctx.job.id)
-    found = sweep_map(store, str(doc["map_id"]), dict(doc.get("request") or {}), ctx.progress)
+    found = sweep_map(store, doc.map_id, dict(doc.request), ctx.progress)
     chosen = found.get("chosen")
     store.parameter_sets.update(
         pid,
