@@ -66,7 +66,8 @@ class FrameRepository:
         self, robot_id: str, client_frame_id: str
     ) -> tuple[FrameDoc | None, FrameDoc | None]:
         """For a frame a robot posts with its own id, in one round trip by ``_id`` (the
-        embedded server scans for anything else): (the robot's frame of that id, if any;
+        embedded server scans for a compound key or an ``$or``; the compound unique index
+        only keeps the pair unique): (the robot's frame of that id, if any;
         the frame whose service id it is, if any). A robot's frame has its own id as its
         service id, or ``scoped_frame_id``'s."""
         ids = [client_frame_id, scoped_frame_id(client_frame_id, robot_id)]
