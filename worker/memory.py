@@ -1,17 +1,11 @@
 """Keep a worker's freed memory for its next frame instead of handing it back to the kernel.
 
-A frame's arrays are large and short-lived (a point image, its normals, masks, the
-temporaries of every step), and a job slot's thread allocates from an arena of its own.
-With glibc's defaults those blocks went back to the kernel when freed, and each frame
-faulted in and zeroed the same pages again: making one frame's geometry in a thread
-took about 3,700 page faults, 15 with the thresholds below (tests/worker/test_memory.py).
-On the office world with three slots the worker's system time went from 2.7 to 1.9 s
-(two runs each); its peak resident size from 599-605 to 611-634 MiB
-(docs/benchmarks.md, eighth stop).
-
-Also here: the objects alive once the worker's code is loaded are frozen out of the
-garbage collector's full collections (``freeze_startup_objects``; ninth stop).
-"""
+A frame's arrays are large and short-lived, and a job slot's thread allocates from an
+arena of its own. With glibc's defaults those blocks went back to the kernel when freed,
+and each frame faulted in and zeroed the same pages again (tests/worker/test_memory.py
+counts the faults). Also here: the objects alive once the worker's code is loaded are
+frozen out of the garbage collector's full collections (``freeze_startup_objects``). The
+measurements are in docs/benchmarks.md ("Figures moved out of the code")."""
 
 from __future__ import annotations
 

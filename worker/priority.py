@@ -4,13 +4,9 @@ With several slots on one core, the job holding a map's lock should run whenever
 every other job of the map waits for it. Python's GIL gives two CPU-bound threads turns of
 5 ms each whatever their OS priority, but a thread the kernel rarely schedules rarely asks
 for the GIL back. So the slot threads run at a higher nice value (``BACKGROUND_NICE``) and
-a job inside ``urgent()`` at the process's own; waiting for the database it still yields
-the core to the others. Measured on the office world (192 frames, one worker pinned to one
-core, two slots): 3.28 frames/s without priorities, 3.46 with (docs/benchmarks.md).
-
-Raising a thread's nice value is always allowed; lowering it back needs CAP_SYS_NICE (root
-in a container has it). Without it the first ``urgent()`` leaves the slots as they are
-and turns priorities off for the process."""
+a job inside ``urgent()`` at the process's own. Lowering a nice value needs CAP_SYS_NICE:
+without it the first ``urgent()`` turns priorities off for the process. Measured in
+docs/benchmarks.md ("Figures moved out of the code")."""
 
 from __future__ import annotations
 

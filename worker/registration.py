@@ -2,27 +2,12 @@
 localization poses (both clouds are already in the map frame), as in Mason 2014 Sec. VI-A.
 Results are cached per frame pair and parameter hash by the caller (``icp_cache``).
 
-Simplification, measured on the simulator (tiny world, 12 same-session pairs, localization
-error 3 cm / 1.5 deg, residual error at the table corners): Mason aligns whole frames with
-PCL's point-to-point ICP. Whole frames from different sides of a room share few surfaces,
-and point-to-point ICP slid along the dominant planes (median residual 4.5 cm from 7.4 cm).
-We align only the region within ``crop_radius_m`` of the new frame's segments,
-point-to-plane with a Tukey robust loss on a 3 cm grid: median residual 0.95 cm, 0.05 s a
-pair (two stages, 4 cm then 2 cm: 0.85 cm, 0.09 s; not worth the time).
-
-On the office world (5 sessions, relative pose errors between frames up to ~30 cm at the
-objects) that single stage (3 cm grid, 10 cm correspondences, corrections over 15 cm
-refused) left more than 5 cm of error at some segment of the frame in 43 of 200 sampled
-pairs (p90 12 cm, median 8.6 mm, 57 ms a pair): it cannot reach errors beyond its
-correspondence distance. Now a coarse stage (6 cm grid, 25 cm correspondences, Tukey
-k 10 cm) then a fine one (3 cm, 6 cm, k 3 cm) on a 0.8 m region, corrections up to 40 cm:
-17 of 200 above 5 cm, p90 3.9 cm, median 6.0 mm, 28 ms a pair; stopping each stage at a
-relative change of 1e-4: 18, 3.8 cm, 6.2 mm, 22 ms. The fine stage takes at most about
-3,000 points of the new frame's region, every n-th (the target keeps all of its points):
-on the same 200 pairs, 15.7 -> 10.8 ms a pair alone, 20 pairs above 5 cm (18 before),
-median 6.4 mm, p90 4.6 cm (2,000 points: 9.6 ms, 17 pairs, 6.8 mm; 1,600: 9.0 ms, 19,
-7.3 mm; every point of both at a 4 cm grid was worse). A small region keeps every point.
-"""
+Simplification: Mason aligns whole frames with PCL's point-to-point ICP; frames from
+different sides of a room share few surfaces, and point-to-point ICP slides along the
+dominant planes. We align only the region near the new frame's segments, point-to-plane
+with a Tukey robust loss, a coarse stage then a fine one, the fine stage on at most about
+3,000 points of the new frame. The measurements behind each choice are in
+docs/benchmarks.md ("Figures moved out of the code")."""
 
 from __future__ import annotations
 

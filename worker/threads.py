@@ -3,16 +3,10 @@
 A worker is meant to take one core (its job slots, worker/main.py, take turns on it):
 scale out with more workers, not more native threads. Left alone, OpenBLAS, OpenMP and
 OpenCV each start a thread per core, and on a small machine shared with the API and the
-database those threads wait on each other: a (76,800 x 3) @ (3 x 3) product took 3.0 ms
-with two BLAS threads and 1.5 ms with one while another process kept the second core busy
-(this 2-core machine, docs/benchmarks.md, fifth stop).
-
-Open3D 0.20 runs its parallel loops (normals, among others) on oneTBB, which reads no
-environment variable: it sizes its pool from the cores the process may use when it
-starts. So the pool is started while the process is allowed ``threads`` cores, and the
-process gets all of them back at once. Before, a worker's normals took a second core
-(200 estimations of 4,400 normals: 3.9 s wall, 6.9 s CPU over two threads; one thread:
-6.6 s CPU), which the database and the API were to have."""
+database those threads wait on each other. Open3D's oneTBB pool reads no environment
+variable: it is sized from the cores the process may use when it starts, so it is started
+while the process is allowed ``threads`` cores. The measurements are in
+docs/benchmarks.md ("Figures moved out of the code")."""
 
 from __future__ import annotations
 

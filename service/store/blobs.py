@@ -1,21 +1,13 @@
-"""Binary blobs (images, voxel sets, point clouds).
+"""Binary blobs (images, voxel sets, point clouds). An id says where its blob lives, so a
+store reads every kind whatever it writes:
 
-With a files directory (``OBJECTWORLD_BLOB_DIR``; ``objectworld up`` sets it to the data
-dir's ``blobs/`` when it runs the embedded database) new blobs are files there: the
-embedded server stores a document as JSON text with binaries in base64, so a frame's two
-images cost it ~25 ms of CPU a frame as documents and well under 1 ms as files (ingest at
-camera rate, issue 23). Otherwise blobs up to ``INLINE_MAX_BYTES`` are single documents
-with a binary field in ``blobs`` and larger ones go to GridFS (real MongoDB, several
-machines). Measured on nx-27017 0.8.1 (4 writer threads, 0.5 + 0.3 MB per
-frame): 36 frames/s as binary documents against 28 frames/s through GridFS, and a binary
-document is one round trip on read. Ids say where a blob lives (``f_``, ``b_`` or
-``g_``), so a store reads every kind whatever it writes.
+- ``f_``: a file under ``OBJECTWORLD_BLOB_DIR`` (``up`` sets it to ``<data_dir>/blobs``
+  with the embedded database, which keeps binaries as base64 JSON text: issue 23);
+- ``b_``: a document with a binary field in ``blobs`` (up to ``INLINE_MAX_BYTES``),
+  written with an upsert (nx-27017 0.8.1 formats every insert into a debug string);
+- ``g_``: GridFS, for larger blobs.
 
-A new blob is written with an upsert (``$setOnInsert`` on a fresh random id), which is an
-insert on every backend: nx-27017 0.8.1 formats the whole insert command into a debug
-f-string (``repr`` of the payload) before it looks at the log level, which costs ~10 ms
-per 585 KB image; the update path does not (insert 20.9 ms vs upsert 11.9 ms per image).
-"""
+The measurements behind each are in docs/benchmarks.md ("Figures moved out of the code")."""
 
 from __future__ import annotations
 

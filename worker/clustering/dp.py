@@ -1,34 +1,8 @@
 """The Dirichlet-process tracker of Mason 2012 Sec. VIII: a DP mixture of multinomials over
 visual words, clustered at the level of segments by collapsed Gibbs sampling (Neal 2000,
 Algorithm 3, with the paper's change that all words of a segment come from one component).
-
-Flipping segment m assigns it to an existing cluster c with probability proportional to
-
-    W_{-m,c} * p(s_m | words of the other segments in c)
-
-and to a new cluster with probability proportional to ``alpha * p(s_m | prior)``, where p is
-the Dirichlet-multinomial predictive of the segment's bag of words,
-
-    p(x | N) = Gamma(A) / Gamma(A + n) * prod_w Gamma(N_w + b + x_w) / Gamma(N_w + b),
-
-with b = theta / W per word, A = sum_w (N_w + b), n = sum_w x_w (the multinomial
-coefficient is the same for every choice and cancels). The paper weights a cluster by the
-number of visual words on its other segments (``prior_weight="words"``, the default);
-Neal's Algorithm 3 by the number of segments (``"segments"``). theta is read as the total
-mass of the symmetric Dirichlet base measure (b = theta / W = 0.4 per word for the paper's
-theta = 100, W = 250): the paper does not say which reading it used, and with b = 100 per
-word every cluster's predictive is close to uniform, so words could not separate objects.
-
-Initial sample (1, 2, ..., M) as in the paper; each scan flips every segment in turn; each
-segment ends in its modal cluster over the samples after burn-in. Cluster names are never
-reused, so "the same cluster" means the same across samples (the paper's argument for the
-per-segment mode). The mode is kept with a Misra-Gries summary of 8 counters per segment,
-exact whenever the modal cluster holds more than 1/9 of the segment's samples.
-
-Speed: every Gamma ratio with an integer offset is a difference of two entries of a table
-of lgamma(k + b) (and of lgamma(k + W b)), so a flip costs K x nnz table reads for K live
-clusters and a segment with nnz distinct words; the kernel is compiled with numba.
-"""
+``DPMultinomialMixture`` says how a flip is drawn, how theta is read and how each segment's
+modal cluster is kept; the kernel is compiled with numba."""
 
 from __future__ import annotations
 
@@ -204,7 +178,35 @@ def _csr(x: object) -> csr_matrix:
 
 class DPMultinomialMixture:
     """Mason 2012's DP tracker: ``fit(X)`` on bags of words (segments x words counts, dense
-    or sparse), then ``labels_`` (0..k-1, in order of first appearance)."""
+    or sparse), then ``labels_`` (0..k-1, in order of first appearance).
+
+    Flipping segment m assigns it to an existing cluster c with probability proportional to
+
+        W_{-m,c} * p(s_m | words of the other segments in c)
+
+    and to a new cluster with probability proportional to ``alpha * p(s_m | prior)``, where p is
+    the Dirichlet-multinomial predictive of the segment's bag of words,
+
+        p(x | N) = Gamma(A) / Gamma(A + n) * prod_w Gamma(N_w + b + x_w) / Gamma(N_w + b),
+
+    with b = theta / W per word, A = sum_w (N_w + b), n = sum_w x_w (the multinomial
+    coefficient is the same for every choice and cancels). The paper weights a cluster by the
+    number of visual words on its other segments (``prior_weight="words"``, the default);
+    Neal's Algorithm 3 by the number of segments (``"segments"``). theta is read as the total
+    mass of the symmetric Dirichlet base measure (b = theta / W = 0.4 per word for the paper's
+    theta = 100, W = 250): the paper does not say which reading it used, and with b = 100 per
+    word every cluster's predictive is close to uniform, so words could not separate objects.
+
+    Initial sample (1, 2, ..., M) as in the paper; each scan flips every segment in turn; each
+    segment ends in its modal cluster over the samples after burn-in. Cluster names are never
+    reused, so "the same cluster" means the same across samples (the paper's argument for the
+    per-segment mode). The mode is kept with a Misra-Gries summary of 8 counters per segment,
+    exact whenever the modal cluster holds more than 1/9 of the segment's samples.
+
+    Speed: every Gamma ratio with an integer offset is a difference of two entries of a table
+    of lgamma(k + b) (and of lgamma(k + W b)), so a flip costs K x nnz table reads for K live
+    clusters and a segment with nnz distinct words; the kernel is compiled with numba.
+    """
 
     def __init__(
         self,
