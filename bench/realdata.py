@@ -38,7 +38,7 @@ def service(url: str | None, api_key: str | None, workers: int) -> Iterator[tupl
         yield running.url, running.admin_key
 
 
-def _spread(points: list[tuple[float, float, float]]) -> float:
+def _largest_distance(points: list[tuple[float, float, float]]) -> float:
     """Largest distance between two sightings of one instance."""
     return max((math.dist(a, b) for a, b in itertools.combinations(points, 2)), default=0.0)
 
@@ -83,8 +83,8 @@ def run_kitchen(directory: Path, *, url: str | None = None, api_key: str | None 
             rows.append({
                 "instance_id": inst.instance_id, "class_id": inst.class_id,
                 "sightings": len(sightings), "position": list(np.mean(points, axis=0).round(3)),
-                "spread_m": round(_spread(points), 3),
-                "centroid_spread_m": round(_spread(centroids), 3),
+                "spread_m": round(_largest_distance(points), 3),
+                "centroid_spread_m": round(_largest_distance(centroids), 3),
                 "width_m": round(max(widths, default=0.0), 3),
                 "exemplar": sightings[len(sightings) // 2].segment_id if sightings else None,
             })  # fmt: skip

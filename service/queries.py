@@ -165,7 +165,7 @@ class WorldQueries:
         _, doc, resolved_from = self._resolve("instance", instance_id)
         return self.instance_public(doc, resolved_from)
 
-    def klass(self, class_id: int) -> ClassPublic:
+    def class_(self, class_id: int) -> ClassPublic:
         _, doc, resolved_from = self._resolve("class", class_id)
         return self.class_public(doc, resolved_from)
 

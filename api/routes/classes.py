@@ -23,4 +23,4 @@ def list_classes(
     return Page[ClassPublic](data=found, count=len(found), next_cursor=nxt)
 
 
-add_object_routes(router, "class", ClassPublic, lambda world, i: world.klass(i))
+add_object_routes(router, "class", ClassPublic, lambda world, i: world.class_(i))

@@ -39,10 +39,10 @@ class Assignment:
 
     segments: list[str]
     instance: list[Any]
-    klass: list[Any]
+    class_labels: list[Any]
 
     def encode(self) -> bytes:
-        body = {"segments": self.segments, "instance": self.instance, "class": self.klass}
+        body = {"segments": self.segments, "instance": self.instance, "class": self.class_labels}
         return zlib.compress(json.dumps(body, separators=(",", ":")).encode(), 6)
 
     @classmethod

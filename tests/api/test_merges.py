@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from worker.jobs.objects import GraphWrites, IdPool, attach_segment
+from worker.jobs.graph_updates import GraphWrites, IdPool, attach_segment
 
 
 def _segment(api, sid, stamp):

@@ -343,8 +343,8 @@ def test_queries_on_instances_segments_and_maps(boxes):
     assert page["count"] == 1 and page["next_cursor"]
     rest = get(api, f"/v1/instances/{iid}/history", limit=5, cursor=page["next_cursor"])
     assert [h["frame_id"] for h in page["data"] + rest["data"]] == [h["frame_id"] for h in history]
-    klass = get(api, f"/v1/classes/{cid}")
-    assert iid in klass["instance_ids"] and klass["exemplar_segment_ids"]
+    found_class = get(api, f"/v1/classes/{cid}")
+    assert iid in found_class["instance_ids"] and found_class["exemplar_segment_ids"]
     assert get(api, f"/v1/classes/{cid}/last-seen")["class_id"] == cid
     assert len(get(api, f"/v1/classes/{cid}/history")["data"]) == 2 * len(EYES)
 

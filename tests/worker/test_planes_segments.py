@@ -10,7 +10,7 @@ import pytest
 
 from models.poses import pose_matrix
 from tests.helpers.scenes import BOX, TABLE, TABLE_HEIGHT, render, table_world
-from worker.jobs.records import plane_doc, plane_from_doc
+from worker.jobs.documents import plane_doc, plane_from_doc
 from worker.pipeline import (
     PipelineConfig,
     PlaneUpdate,

@@ -54,7 +54,7 @@ def _sighting(row: dict[str, Any], instance_id: int) -> dict[str, Any]:
 
 def _height_views(segs: list[dict[str, Any]]) -> list[list[float]]:
     """The newest HEIGHT_VIEWS_KEPT (height, view depth) of an instance's segments whose top
-    was seen, as the worker keeps them (``worker.jobs.objects.attach_segment``)."""
+    was seen, as the worker keeps them (``worker.jobs.graph_updates.attach_segment``)."""
     seen = sorted((r for r in segs if not r.get("top_hidden") and r.get("dims")),
                   key=lambda r: (r["stamp"], r["_id"]))  # fmt: skip
     return [[float(r["dims"]["height"]), float(r["view_depth_m"])]
@@ -180,12 +180,12 @@ def _apply(store: Store, doc: ClusteringDoc, state: GraphState, owner: str) -> d
 
     imap = _mapping([a.instance[k] for k in keep], [cur_i[s] for s in covered], still_i, restore,
                     lambda: store.counters.next("instance"))  # fmt: skip
-    cmap = _mapping([a.klass[k] for k in keep], [cur_c[s] for s in covered], still_c, restore,
-                    lambda: store.counters.next("class"))  # fmt: skip
+    cmap = _mapping([a.class_labels[k] for k in keep], [cur_c[s] for s in covered], still_c,
+                    restore, lambda: store.counters.next("class"))  # fmt: skip
     new_i, new_c = dict(cur_i), dict(cur_c)
     for k, s in zip(keep, covered, strict=True):
         new_i[s] = imap.ids[int(a.instance[k]) if restore else a.instance[k]]
-        new_c[s] = cmap.ids[int(a.klass[k]) if restore else a.klass[k]]
+        new_c[s] = cmap.ids[int(a.class_labels[k]) if restore else a.class_labels[k]]
 
     src_instances = store.at_slot(src.index).instances.all_docs()
     src_classes = store.at_slot(src.index).classes.all_docs()

@@ -34,8 +34,8 @@ from worker.association import (
     with_gain,
 )
 from worker.descriptors import transform_keys
-from worker.jobs.objects import GraphWrites, IdPool, attach_segment
-from worker.jobs.records import Candidate, candidate, descriptor_candidate, sighting
+from worker.jobs.documents import Candidate, candidate, descriptor_candidate, sighting
+from worker.jobs.graph_updates import GraphWrites, IdPool, attach_segment
 from worker.pipeline import SegmentDescriptor
 from worker.polygons import expand_hull, hulls_overlap
 from worker.registration import IcpParams, PreparedCloud, register
@@ -64,7 +64,7 @@ FUSION_VIEWS_PER_INSTANCE = 12
 _IDENTITY = np.eye(4)
 
 
-def _spread(docs: list[dict[str, Any]], n: int) -> list[dict[str, Any]]:
+def _evenly_spaced(docs: list[dict[str, Any]], n: int) -> list[dict[str, Any]]:
     """At most ``n`` of the documents, evenly spaced through the list."""
     if len(docs) <= n:
         return docs
@@ -226,7 +226,8 @@ class Associator:
         self._shapes: dict[str, ShapeEntry] = {}
         self._attached: list[Candidate] = []  # this frame's segments, once attached
         self._fusion: dict[str, list[dict[str, Any]]] = {}  # further views, for positions
-        self._light: dict[str, dict[str, Any]] = {}  # light documents read for the frame
+        #: the candidates' documents (SELECTION_FIELDS) read for the frame
+        self._selection_docs: dict[str, dict[str, Any]] = {}
         self._graph = GraphWrites(store)  # the frame's graph writes, sent by flush
         self._noise_scale = 1.0  # decisions.noise_scale of the instances around (associate_all)
         self._heights: dict[tuple[Any, float], decisions.Height | None] = {}  # _consensus
@@ -298,7 +299,7 @@ class Associator:
         mine = self.frame.id + ":"
         all_ids = {i for ids in by_cell.values() for i in ids if not i.startswith(mine)}
         light = {d["_id"]: d for d in self.store.segments.many(sorted(all_ids), SELECTION_FIELDS)}
-        self._light = light
+        self._selection_docs = light
         chosen: dict[str, list[dict[str, Any]]] = {}
         for seg_id, d in items:
             ids = {i for c in d.cells for i in by_cell.get(c, ()) if i in light}
@@ -321,7 +322,7 @@ class Associator:
                     rest.setdefault(iid, []).append(c)
             chosen[seg_id] = picked
             self._fusion[seg_id] = [
-                c for cs in rest.values() for c in _spread(cs, FUSION_VIEWS_PER_INSTANCE)
+                c for cs in rest.values() for c in _evenly_spaced(cs, FUSION_VIEWS_PER_INSTANCE)
             ]
         # the crop too: it is needed for every pair that passes the voxel test, and the
         # embedded database's cost is per document, not per field
@@ -380,7 +381,7 @@ class Associator:
         all_ids = {i for found in ids.values() for i in found if not i.startswith(mine)}
         # those the instance candidates read are read again only if not yet (no segment is
         # attached between the two, so they are as they would be read now)
-        light = dict(self._light)
+        light = dict(self._selection_docs)
         unread = sorted(all_ids - light.keys())
         light.update((d["_id"], d) for d in self.store.segments.many(unread, SELECTION_FIELDS))
         chosen: dict[str, list[dict[str, Any]]] = {}

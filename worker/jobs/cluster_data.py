@@ -22,7 +22,7 @@ class MapSegments:
     ids: list[str]
     stamps: np.ndarray
     instance: list[int]  # current ids (active slot)
-    klass: list[int]
+    class_labels: list[int]
 
     @property
     def index(self) -> dict[str, int]:

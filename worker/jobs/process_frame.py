@@ -40,7 +40,7 @@ from worker.decisions import AssociationRules, ClassRules
 from worker.geometry import depth_to_metres
 from worker.jobs import feature_map, frame_order
 from worker.jobs.associate import Associator, DescriptorCache, FrameClouds, encode_cloud
-from worker.jobs.records import plane_doc, plane_from_doc, segment_doc, segment_id
+from worker.jobs.documents import plane_doc, plane_from_doc, segment_doc, segment_id
 from worker.pipeline import (
     PipelineConfig,
     describe_segment,

@@ -103,7 +103,7 @@ def _with_wordless(seg: MapSegments, has_words: np.ndarray, labels: np.ndarray) 
     cls: list[Any] = []
     it = iter(labels)
     for k, ok in enumerate(has_words):
-        cls.append(int(next(it)) if ok else f"c{seg.klass[k]}")
+        cls.append(int(next(it)) if ok else f"c{seg.class_labels[k]}")
     return cls
 
 
@@ -186,7 +186,7 @@ def preview_diff(seg: MapSegments, inst: list[Any], cls: list[Any]) -> dict[str,
     fresh = iter(range(-1, -(10**9), -1))
     return {
         "instances": stable_ids(inst, seg.instance, new_id=lambda: next(fresh)).diff,
-        "classes": stable_ids(cls, seg.klass, new_id=lambda: next(fresh)).diff,
+        "classes": stable_ids(cls, seg.class_labels, new_id=lambda: next(fresh)).diff,
     }
 
 
