@@ -43,6 +43,7 @@ from worker.jobs.associate import Associator, DescriptorCache, FrameClouds, enco
 from worker.jobs.documents import plane_doc, plane_from_doc, segment_doc, segment_id
 from worker.pipeline import (
     PipelineConfig,
+    SegmentDescriptor,
     describe_segment,
     find_segments,
     frame_geometry,
@@ -148,6 +149,9 @@ def _wait_turn(ctx: JobContext, frame: FrameDoc, stage: str) -> None:
 
 
 def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
+    """Process one frame: decode, geometry, planes (merged into the map's, in frame order),
+    segments and their descriptors, stored; the sparse feature map; association into the
+    instance and class graph (in frame order); the frame's summary."""
     store = ctx.store
     frame = load_frame(store, str(params["frame_id"]))
     if frame.state == FrameState.PROCESSED and frame.summary is not None:
@@ -159,7 +163,6 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
     timer = Timer()
     settings = store.maps.settings(frame.map_id)
     config, rules = pipeline_config(settings)
-    lock = f"map:{frame.map_id}"
     owner = f"{ctx.job.id}:{ctx.job.attempts}"
 
     with timer.stage("decode"):
@@ -174,6 +177,52 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
         depth_m = depth_to_metres(depth, frame.depth_scale)
         grid = depth_grid(depth_m)  # for "in sight?" later
     ctx.progress(0.2, "planes")
+    observations, update = _merge_planes(ctx, frame, geom, config, owner, timer)
+    ctx.progress(0.4, "segments")
+    descriptors, prepared, centres, docs = _store_segments(
+        store, frame, geom, config, observations, update, timer
+    )
+    found = None
+    if settings.disappearance:  # Mason 2012 Sec. V, in the map's frame order
+        with timer.stage("wait"):
+            _wait_turn(ctx, frame, frame_order.FEATURES)
+        with timer.stage("features"):
+            gray = cv2.cvtColor(color, cv2.COLOR_RGB2GRAY)
+            found = feature_map.update(
+                ctx, frame, gray, depth_m, pose, geom.valid_points, prepared, CLOUDS, settings
+            )
+    ctx.progress(0.6, "association")
+    stats = _associate(
+        ctx, frame, geom, config, rules, descriptors, prepared, centres, owner, timer
+    )
+    for job_id, job_params in found.backtrack if found else []:
+        ctx.jobs.enqueue(JobKind.BACKTRACK.value, job_params, job_id=job_id)
+    summary = _finish(store, frame, geom, update, docs, stats, grid, timer, cpu_start)
+    return {
+        "frame_id": frame.id,
+        "point_count": summary.point_count,
+        "planes": update.observed,
+        "segments": len(docs),
+        "new_instances": stats.new_instances,
+        "new_classes": stats.new_classes,
+        "instance_edges": stats.instance_edges,
+        "class_edges": stats.class_edges,
+        "icp_runs": stats.icp_runs,
+        "icp_cache_hits": stats.icp_cache_hits,
+        "features": {**asdict(found), "backtrack": [j for j, _ in found.backtrack]}
+        if found
+        else None,
+        "timings_ms": timer.ms,
+    }
+
+
+def _merge_planes(
+    ctx: JobContext, frame: FrameDoc, geom: Any, config: PipelineConfig, owner: str,
+    timer: Timer,
+) -> tuple[list[Any], Any]:  # fmt: skip
+    """The frame's horizontal planes, merged into the map's plane state in frame order
+    (Mason 2014 Sec. IV): (this frame's observations, the update)."""
+    store = ctx.store
     with timer.stage("planes"):
         observations = observe_planes(geom, config)
     with timer.stage("wait"):
@@ -187,7 +236,15 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
             changed = [plane_doc(p) for p in update.planes if p.id in update.changed]
             store.planes.save(frame.map_id, changed, update.merged)
             store.frames.mark_planes_done(frame.id)
-    ctx.progress(0.4, "segments")
+    return observations, update
+
+
+def _store_segments(
+    store: Store, frame: FrameDoc, geom: Any, config: PipelineConfig, observations: list[Any],
+    update: Any, timer: Timer,
+) -> tuple[list[SegmentDescriptor], Any, np.ndarray, list[dict[str, Any]]]:  # fmt: skip
+    """The segments above the planes, their descriptors, and the frame's ICP cloud, stored:
+    (descriptors, the prepared ICP cloud or None, segment centroids, segment documents)."""
     with timer.stage("segments"):
         seen = [(pid, o.hull) for pid, o in zip(update.observed, observations, strict=True)]
         planes_here = planes_as_seen(update, observations, config)
@@ -205,20 +262,21 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
             store.frames.set_icp_cloud(frame.id, blob)
         docs = [segment_doc(frame, d) for d in descriptors]
         store.segments.upsert_many(docs)
-    found = None
-    if settings.disappearance:  # Mason 2012 Sec. V, in the map's frame order
-        with timer.stage("wait"):
-            _wait_turn(ctx, frame, frame_order.FEATURES)
-        with timer.stage("features"):
-            gray = cv2.cvtColor(color, cv2.COLOR_RGB2GRAY)
-            found = feature_map.update(
-                ctx, frame, gray, depth_m, pose, geom.valid_points, prepared, CLOUDS, settings
-            )
-    ctx.progress(0.6, "association")
+    return descriptors, prepared, centres, docs
+
+
+def _associate(
+    ctx: JobContext, frame: FrameDoc, geom: Any, config: PipelineConfig,
+    rules: AssociationRules, descriptors: list[SegmentDescriptor], prepared: Any,
+    centres: np.ndarray, owner: str, timer: Timer,
+) -> Any:  # fmt: skip
+    """Instance and class association of the frame's segments (Mason 2014 Sec. VI), in the
+    map's frame order, under the map's graph lock; the associator's statistics."""
     with timer.stage("wait"):
         _wait_turn(ctx, frame, frame_order.GRAPH)
     with timer.stage("association"):
-        with graph_lock(store, lock, owner) as graph, priority.urgent():  # others wait on it
+        lock = f"map:{frame.map_id}"
+        with graph_lock(ctx.store, lock, owner) as graph, priority.urgent():  # others wait
             associator = Associator(
                 graph,
                 frame,
@@ -239,9 +297,15 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
                     if segment_id(frame.id, d.index) not in attached
                 ]  # else done by an earlier attempt
             )
-    for job_id, job_params in found.backtrack if found else []:
-        ctx.jobs.enqueue(JobKind.BACKTRACK.value, job_params, job_id=job_id)
-    stats = associator.stats
+    return associator.stats
+
+
+def _finish(
+    store: Store, frame: FrameDoc, geom: Any, update: Any, docs: list[dict[str, Any]],
+    stats: Any, grid: Any, timer: Timer, cpu_start: float,
+) -> FrameSummary:  # fmt: skip
+    """The frame's summary, stored with the frame marked processed, and the latency
+    statistics."""
     valid = geom.valid_points
     box = bounding_box(valid)
     summary = FrameSummary(
@@ -261,22 +325,7 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
         {"frame_latency": max((processed_at - frame.received_at).total_seconds(), 0.0)},
         {"icp_runs": stats.icp_runs, "icp_cache_hits": stats.icp_cache_hits},
     )
-    return {
-        "frame_id": frame.id,
-        "point_count": summary.point_count,
-        "planes": update.observed,
-        "segments": len(docs),
-        "new_instances": stats.new_instances,
-        "new_classes": stats.new_classes,
-        "instance_edges": stats.instance_edges,
-        "class_edges": stats.class_edges,
-        "icp_runs": stats.icp_runs,
-        "icp_cache_hits": stats.icp_cache_hits,
-        "features": {**asdict(found), "backtrack": [j for j, _ in found.backtrack]}
-        if found
-        else None,
-        "timings_ms": timer.ms,
-    }
+    return summary
 
 
 def on_dead(store: Store, job: Job) -> None:
