@@ -1,10 +1,10 @@
 """The discovered world: segments, planes, instances, classes, sightings, regions, map
-settings. Public (wire) schemas; the stored forms live in the repositories."""
+settings. Public (wire) schemas, and the stored plane as its repository reads it."""
 
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, Field, Strict
 
@@ -117,6 +117,41 @@ class PlanePublic(BaseModel):
     area: float
     is_floor: bool
     observations: int
+
+
+class PlaneDoc(BaseModel):
+    """A ``planes`` document as the repository reads and writes it (``service/store/
+    planes.py``): ``support`` is the number of points that voted for it, ``hull`` its
+    convex hull in the map's x-y plane."""
+
+    id: int
+    height: float
+    anchor: list[float] | None = None
+    normal: list[float]
+    hull: list[list[float]]
+    area: float
+    support: int
+    observations: int = 1
+    is_floor: bool = False
+
+    @classmethod
+    def from_mongo(cls, doc: dict[str, Any]) -> PlaneDoc:
+        fields = {k: v for k, v in doc.items() if k in cls.model_fields and v is not None}
+        return cls(**{**fields, "id": int(doc["_id"]), "is_floor": bool(doc.get("is_floor"))})
+
+    def to_public(self, map_id: str) -> PlanePublic:
+        x, y, z = self.normal
+        return PlanePublic(
+            plane_id=self.id,
+            map_id=map_id,
+            height=self.height,
+            anchor=self.anchor,
+            normal=Vec3(x=x, y=y, z=z),
+            hull=self.hull,
+            area=self.area,
+            is_floor=self.is_floor,
+            observations=self.observations,
+        )
 
 
 class RegionIn(StrictModel):

@@ -427,17 +427,16 @@ class WorldQueries:
             ids = {d["_id"] for d in mine}
             for frame_id in sorted({d["frame_id"] for d in mine}):
                 for e in self.store.edges.for_frame(frame_id):
-                    sc = e.get("scores") or {}
-                    h, v = sc.get("histogram"), sc.get("dimension_ratio")
+                    h, v = e.scores.get("histogram"), e.scores.get("dimension_ratio")
                     if (
-                        e["kind"] == "class"
-                        and e["a"] in ids
+                        e.kind == "class"
+                        and e.a in ids
                         and h is not None
                         and v is not None
                         and h <= settings.histogram_threshold
                         and v >= settings.dimension_ratio_threshold
                     ):
-                        found.setdefault(iid, set()).add(e["b"])
+                        found.setdefault(iid, set()).add(e.b)
         others = {b for bs in found.values() for b in bs}
         owner: dict[str, int] = {
             d["_id"]: int(d["instance_id"])

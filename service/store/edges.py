@@ -10,6 +10,7 @@ from typing import Any
 
 from pymongo.database import Database
 
+from models.association import EdgeDoc
 from models.clock import ts, utcnow
 
 INSTANCE = "instance"
@@ -29,13 +30,14 @@ class EdgeRepository:
             upsert=True,
         )
 
-    def for_map(self, map_id: str, kind: str | None = None) -> Iterator[dict[str, Any]]:
+    def for_map(self, map_id: str, kind: str | None = None) -> Iterator[EdgeDoc]:
         """Every evaluated pair of a map (``map_id`` is indexed)."""
         for doc in self._col.find({"map_id": map_id}, {"edges": 1}):
             for e in doc.get("edges") or []:
                 if kind is None or e["kind"] == kind:
-                    yield {**e, "map_id": map_id}
+                    yield EdgeDoc.from_mongo(e)
 
-    def for_frame(self, frame_id: str) -> list[dict[str, Any]]:
+    def for_frame(self, frame_id: str) -> list[EdgeDoc]:
+        """The pairs evaluated while associating the frame."""
         doc = self._col.find_one({"_id": frame_id}, {"edges": 1})
-        return list(doc.get("edges") or []) if doc else []
+        return [EdgeDoc.from_mongo(e) for e in doc.get("edges") or []] if doc else []

@@ -7,6 +7,7 @@ from typing import Any
 
 from pymongo.database import Database
 
+from models.association import IcpAlignmentDoc
 from models.clock import ts, utcnow
 from service.store.util import Write, apply_all, find_ids
 
@@ -46,18 +47,21 @@ class IcpCacheRepository:
     def __init__(self, db: Database[dict[str, Any]]) -> None:
         self._col = db["icp_cache"]
 
-    def get(self, frame_a: str, frame_b: str, params_key: str) -> dict[str, Any] | None:
-        """The cached alignment of the pair: ``{source, target, transform (16 floats,
-        source -> target), fitness, rmse, accepted}``; the caller inverts it when it asked
-        for the other direction."""
-        return self._col.find_one({"_id": cache_key(frame_a, frame_b, params_key)})
+    def get(self, frame_a: str, frame_b: str, params_key: str) -> IcpAlignmentDoc | None:
+        """The cached alignment of the pair, whichever way it was computed; the caller
+        inverts it when it asked for the other direction."""
+        doc = self._col.find_one({"_id": cache_key(frame_a, frame_b, params_key)})
+        return IcpAlignmentDoc.from_mongo(doc) if doc else None
 
-    def get_many(self, frame: str, others: list[str], params_key: str) -> dict[str, dict[str, Any]]:
+    def get_many(
+        self, frame: str, others: list[str], params_key: str
+    ) -> dict[str, IcpAlignmentDoc]:
         """``get`` for the pairs (frame, other) of several others in one query, by other."""
         keys = {cache_key(frame, o, params_key): o for o in others}
         if not keys:
             return {}
-        return {keys[d["_id"]]: d for d in find_ids(self._col, list(keys))}
+        found = find_ids(self._col, list(keys))
+        return {keys[d["_id"]]: IcpAlignmentDoc.from_mongo(d) for d in found}
 
     def put_many(self, entries: list[dict[str, Any]]) -> None:
         """Store alignments made by ``entry`` in one write (first writer wins)."""

@@ -11,8 +11,7 @@ from pymongo import UpdateOne
 from pymongo.database import Database
 
 from models.clock import ts, utcnow
-from models.common import Vec3
-from models.world import PlanePublic
+from models.world import PlaneDoc, PlanePublic
 
 PLANE_FIELDS = (
     "height",
@@ -30,24 +29,26 @@ class PlaneRepository:
     def __init__(self, db: Database[dict[str, Any]]) -> None:
         self._col = db["planes"]
 
-    def for_map(self, map_id: str) -> list[dict[str, Any]]:
+    def for_map(self, map_id: str) -> list[PlaneDoc]:
         """Live planes (not merged into another) of a map, by id."""
         docs = self._col.find({"map_id": map_id, "merged_into": 0})
-        return sorted(docs, key=lambda d: int(d["_id"]))  # not sort("_id"): text order on nx
+        # not sort("_id"): text order on nx
+        return sorted((PlaneDoc.from_mongo(d) for d in docs), key=lambda p: p.id)
 
-    def save(self, map_id: str, planes: list[dict[str, Any]], merged: dict[int, int]) -> None:
-        """Write new or grown planes (documents with ``_id`` and PLANE_FIELDS) and record
-        merges (``merged[old] = survivor``) in one bulk write."""
+    def save(self, map_id: str, planes: list[PlaneDoc], merged: dict[int, int]) -> None:
+        """Write new or grown planes and record merges (``merged[old] = survivor``) in one
+        bulk write."""
         now = ts(utcnow())
         ops = [
             UpdateOne(
-                {"_id": p["_id"]},
+                {"_id": p.id},
                 {
                     "$set": {
                         "map_id": map_id,
                         "merged_into": 0,
                         "updated_at": now,
-                        **{k: p.get(k) for k in PLANE_FIELDS},
+                        **{k: getattr(p, k) for k in PLANE_FIELDS},
+                        "is_floor": 1 if p.is_floor else 0,
                     },
                     "$setOnInsert": {"created_at": now},
                 },
@@ -72,17 +73,4 @@ class PlaneRepository:
         return plane_id
 
     def public(self, map_id: str) -> list[PlanePublic]:
-        return [
-            PlanePublic(
-                plane_id=doc["_id"],
-                map_id=map_id,
-                height=doc["height"],
-                anchor=doc.get("anchor"),
-                normal=Vec3(x=doc["normal"][0], y=doc["normal"][1], z=doc["normal"][2]),
-                hull=doc["hull"],
-                area=doc["area"],
-                is_floor=bool(doc.get("is_floor")),
-                observations=doc.get("observations", 1),
-            )
-            for doc in self.for_map(map_id)
-        ]
+        return [p.to_public(map_id) for p in self.for_map(map_id)]

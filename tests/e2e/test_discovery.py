@@ -170,9 +170,9 @@ def test_a_patch_seen_inside_an_object_is_part_of_it(api, monkeypatch, inside_fr
         edges = [
             e
             for e in api.ctx.store.edges.for_map("scene", "instance")
-            if e["a"] == segment["segment_id"] and e["passed"]
+            if e.a == segment["segment_id"] and e.passed
         ]
-        [scores] = [e["scores"] for e in edges]
+        [scores] = [e.scores for e in edges]
         assert scores["inside"] >= 0.9 and scores["b_in_a"] < 0.1 * scores["b_voxels"], scores
     else:
         assert sorted(i["sightings"] for i in instances) == [1, 3], instances

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from models.association import IcpAlignmentDoc
 from models.frames import FrameDoc
 from service.store import Store
 from service.store.edges import CLASS, INSTANCE
@@ -216,7 +217,7 @@ class Associator:
         self.matcher = matcher or HistogramMatcher()
         self.tolerance = tolerance
         self._transforms: dict[str, np.ndarray] = {}
-        self._icp_cached: dict[str, dict[str, Any]] = {}  # read ahead by plan_icp ...
+        self._icp_cached: dict[str, IcpAlignmentDoc] = {}  # read ahead by plan_icp ...
         self._icp_looked: set[str] = set()  # ... for these frames
         self._icp_new: list[dict[str, Any]] = []  # results to cache, written by plan_icp
         self._aligned = 0
@@ -244,10 +245,10 @@ class Associator:
             cached = self.store.icp_cache.get(self.frame.id, other_frame, key)
         if cached is not None:
             self.stats.icp_cache_hits += 1
-            transform: np.ndarray = np.asarray(cached["transform"], np.float64).reshape(4, 4)
-            if cached["source"] != self.frame.id:
+            transform: np.ndarray = np.asarray(cached.transform, np.float64).reshape(4, 4)
+            if cached.source != self.frame.id:
                 transform = np.linalg.inv(transform)
-            if not cached.get("accepted"):
+            if not cached.accepted:
                 transform = np.eye(4)
             else:
                 self._registered.add(other_frame)

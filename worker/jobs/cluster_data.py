@@ -57,14 +57,14 @@ def load_edges(store: Store, segments: MapSegments) -> EdgeSet:
     scores: list[tuple[float, float, float]] = []
     heights: list[bool] = []
     for e in store.edges.for_map(segments.map_id):
-        a, b = index.get(e["a"]), index.get(e["b"])
+        a, b = index.get(e.a), index.get(e.b)
         if a is None or b is None:
             continue
-        if e["kind"] == INSTANCE:
-            if e.get("passed"):
+        if e.kind == INSTANCE:
+            if e.passed:
                 instance.append((a, b))
-        elif e["kind"] == CLASS:
-            s = e.get("scores") or {}
+        elif e.kind == CLASS:
+            s = e.scores
             h, v, f = s.get("histogram"), s.get("dimension_ratio"), s.get("vfh")
             pairs.append((a, b))
             heights.append(bool(s.get("heights_agree", True)))  # older edges: not tested

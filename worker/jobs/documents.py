@@ -12,6 +12,7 @@ import numpy as np
 from bson import Binary
 
 from models.frames import FrameDoc
+from models.world import PlaneDoc
 from service.store import Store
 from service.store.segments import pack_hull, pack_mask, unpack_hull
 from worker.descriptors import decode_keys, encode_keys
@@ -19,32 +20,32 @@ from worker.pipeline import SegmentDescriptor
 from worker.planes import PlaneState
 
 
-def plane_from_doc(doc: dict[str, Any]) -> PlaneState:
+def plane_from_doc(doc: PlaneDoc) -> PlaneState:
     return PlaneState(
-        id=int(doc["_id"]),
-        height=float(doc["height"]),
-        normal=np.asarray(doc["normal"], dtype=np.float64),
-        hull=np.asarray(doc["hull"], dtype=np.float64),
-        area=float(doc["area"]),
-        support=int(doc["support"]),
-        observations=int(doc.get("observations", 1)),
-        is_floor=bool(doc.get("is_floor")),
-        anchor=np.asarray(doc["anchor"], dtype=np.float64) if doc.get("anchor") else None,
+        id=doc.id,
+        height=doc.height,
+        normal=np.asarray(doc.normal, dtype=np.float64),
+        hull=np.asarray(doc.hull, dtype=np.float64),
+        area=doc.area,
+        support=doc.support,
+        observations=doc.observations,
+        is_floor=doc.is_floor,
+        anchor=np.asarray(doc.anchor, dtype=np.float64) if doc.anchor else None,
     )
 
 
-def plane_doc(p: PlaneState) -> dict[str, Any]:
-    return {
-        "_id": p.id,
-        "height": p.height,
-        "normal": p.normal.tolist(),
-        "hull": p.hull.tolist(),
-        "area": p.area,
-        "support": p.support,
-        "observations": p.observations,
-        "is_floor": 1 if p.is_floor else 0,
-        "anchor": None if p.anchor is None else [float(v) for v in p.anchor],
-    }
+def plane_doc(p: PlaneState) -> PlaneDoc:
+    return PlaneDoc(
+        id=p.id,
+        height=p.height,
+        normal=p.normal.tolist(),
+        hull=p.hull.tolist(),
+        area=p.area,
+        support=p.support,
+        observations=p.observations,
+        is_floor=p.is_floor,
+        anchor=None if p.anchor is None else [float(v) for v in p.anchor],
+    )
 
 
 def vec(v: np.ndarray) -> dict[str, float]:

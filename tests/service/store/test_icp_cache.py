@@ -27,11 +27,11 @@ def test_icp_cache_reads_and_writes_many_pairs_at_once_and_the_first_writer_wins
     store.icp_cache.put_many([{**made[0], "fitness": 0.5}])
     got = store.icp_cache.get_many("f3", ["f1", "f2", "f9"], "p")
     assert sorted(got) == ["f1", "f2"]
-    assert got["f1"]["fitness"] == 0.9 and got["f1"]["accepted"] == 1
-    assert got["f1"]["transform"][3] == pytest.approx(0.02)
-    assert got["f2"]["accepted"] == 0
+    assert got["f1"].fitness == 0.9 and got["f1"].accepted is True
+    assert got["f1"].transform[3] == pytest.approx(0.02)
+    assert got["f2"].accepted is False
     # the pair is unordered, the parameters are not
-    assert store.icp_cache.get("f1", "f3", "p")["source"] == "f3"
+    assert store.icp_cache.get("f1", "f3", "p").source == "f3"
     assert store.icp_cache.get_many("f3", ["f1"], "q") == {}
     assert store.icp_cache.get_many("f3", [], "p") == {}
     assert store.icp_cache.count() == 2

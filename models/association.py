@@ -1,0 +1,50 @@
+"""The association graph's stored records as their repositories read them: the evaluated
+pairs (``edges``, Mason 2014 Sec. VI: every scored pair is kept, so reclustering with new
+thresholds reuses the scores) and the cached ICP alignments (Sec. IV)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, Field
+
+
+class EdgeDoc(BaseModel):
+    """One evaluated pair: segments ``a`` (the newer) and ``b``, ``kind`` instance or class,
+    whether it passed, and the scores the decision used."""
+
+    kind: str
+    a: str
+    b: str
+    passed: bool
+    scores: dict[str, Any] = Field(default_factory=dict)
+
+    @classmethod
+    def from_mongo(cls, doc: dict[str, Any]) -> EdgeDoc:
+        return cls(
+            kind=doc["kind"],
+            a=doc["a"],
+            b=doc["b"],
+            passed=bool(doc.get("passed")),
+            scores=doc.get("scores") or {},
+        )
+
+
+class IcpAlignmentDoc(BaseModel):
+    """The alignment of frame ``source`` onto ``target`` under the parameters ``params``:
+    ``transform`` is the row-major 4x4 moving source's map-frame points onto target's."""
+
+    source: str
+    target: str
+    params: str
+    transform: list[float]
+    fitness: float
+    rmse: float
+    accepted: bool
+    seconds: float = 0.0
+    computed_at: float | None = None
+
+    @classmethod
+    def from_mongo(cls, doc: dict[str, Any]) -> IcpAlignmentDoc:
+        fields = {k: v for k, v in doc.items() if k in cls.model_fields and v is not None}
+        return cls(**{**fields, "accepted": bool(doc.get("accepted"))})
