@@ -121,7 +121,6 @@ def run(
     camera: CameraSpec = world.camera.scaled(*resolution) if resolution else world.camera
     scenario = build_scenario(world)
     total = min(len(plan_views(world)), limit or 10**9)
-    truths: dict[str, FrameTruth] = {}
     with _service(url, api_key, workers, worker_jobs, worker_cores) as (base, admin_key, service):
         with Client(base, admin_key) as admin:
             map_id = f"{world.name}-{int(time.time())}" if url else world.name
@@ -131,33 +130,10 @@ def run(
             admin.put_map_settings(
                 map_id, MapSettings(keyframes="all", disappearance=disappearance)
             )
-            job_ids: list[str] = []
-            with Client(base, robot_key) as robot:
-                posted: Iterator[tuple[FrameTruth, FrameAccepted]]
-                if render_first:
-                    uploads = deque(
-                        tqdm(
-                            render_uploads(world, map_id=map_id, camera=camera, limit=limit,
-                                           scenario=scenario),
-                            total=total, desc="render", unit="frame", disable=not show_progress,
-                        )
-                    )  # fmt: skip
-                    posted = ((u.truth, post_upload(robot, u)) for u in _drain(uploads))
-                else:
-                    posted = (
-                        (frame_truth(frame), accepted)
-                        for frame, accepted in patrol(world, robot, map_id=map_id, camera=camera,
-                                                      limit=limit, scenario=scenario)
-                    )  # fmt: skip
-                start = time.monotonic()  # the generators post nothing before they are read
-                desc = "post" if render_first else "patrol"
-                bar = tqdm(total=total, desc=desc, unit="frame", disable=not show_progress)
-                for truth, accepted in posted:
-                    truths[accepted.frame_id] = truth
-                    if accepted.job_id:  # else skipped at ingest (not with keyframes: all)
-                        job_ids.append(accepted.job_id)
-                    bar.update(1)
-            bar.close()
+            truths, job_ids, start = _post_patrol(
+                base, robot_key, world, map_id, camera, scenario, limit=limit, total=total,
+                render_first=render_first, show_progress=show_progress,
+            )  # fmt: skip
             patrol_done = datetime.now(UTC)
             jobs = _wait(admin, job_ids, show_progress)
             admin.wait_idle(timeout_s=3600.0)  # the backtrack jobs the frames queued
@@ -168,19 +144,6 @@ def run(
             after = then(admin, map_id, labelled) if then else None
     runs = sum(s.icp_runs for s in summaries if s)
     hits = sum(s.icp_cache_hits for s in summaries if s)
-    spans = [(j.started_at, j.finished_at) for j in jobs if j.finished_at and j.started_at]
-    durations = [(f - b).total_seconds() for b, f in spans]
-    # jobs begun after the last POST: the worker no longer shares the cores with the API's
-    # uploads (nor, rendering live, with the simulator), only with the database serving it
-    alone = [(f - b).total_seconds() for b, f in spans if b >= patrol_done]
-    cpu = [s.cpu_ms / 1000 for s in summaries if s and s.cpu_ms is not None]
-    # the workers' throughput while they had frames: from the first job begun to the last
-    # done (with several job slots a job's own time is its latency, not the throughput)
-    busy = (max(f for _, f in spans) - min(b for b, _ in spans)).total_seconds() if spans else 0
-    stages: dict[str, list[float]] = defaultdict(list)
-    for s in summaries:
-        for k, v in (s.timings_ms if s else {}).items():
-            stages[k].append(v)
     return {
         "world": world.name,
         "resolution": f"{camera.width}x{camera.height}",
@@ -195,17 +158,74 @@ def run(
         },
         "throughput": {
             "frames_per_s_end_to_end": len(truths) / elapsed if elapsed else 0.0,
-            "worker_frames_per_s": len(spans) / busy if busy else 0.0,
+            **_throughput(jobs, summaries, patrol_done),
             "worker_jobs": worker_jobs,
             "worker_cores": sorted(worker_cores) if worker_cores else None,
-            "worker_s_per_frame_median": statistics.median(durations) if durations else 0.0,
-            "worker_s_per_frame_median_after_patrol": statistics.median(alone) if alone else 0.0,
-            "jobs_after_patrol": len(alone),
-            "stage_ms_median": {k: statistics.median(v) for k, v in sorted(stages.items())},
-            "worker_cpu_s_per_frame_median": statistics.median(cpu) if cpu else 0.0,
         },
         "peak_memory_mb": memory,
         **({"then": after} if then else {}),
+    }
+
+
+def _post_patrol(
+    base: str, robot_key: str, world: World, map_id: str, camera: CameraSpec, scenario: Any,
+    *, limit: int | None, total: int, render_first: bool, show_progress: bool,
+) -> tuple[dict[str, FrameTruth], list[str], float]:  # fmt: skip
+    """POST the patrol's frames as the robot: (truth by frame id, the jobs queued, the
+    monotonic time the first POST began)."""
+    truths: dict[str, FrameTruth] = {}
+    job_ids: list[str] = []
+    with Client(base, robot_key) as robot:
+        posted: Iterator[tuple[FrameTruth, FrameAccepted]]
+        if render_first:
+            uploads = deque(
+                tqdm(
+                    render_uploads(world, map_id=map_id, camera=camera, limit=limit,
+                                   scenario=scenario),
+                    total=total, desc="render", unit="frame", disable=not show_progress,
+                )
+            )  # fmt: skip
+            posted = ((u.truth, post_upload(robot, u)) for u in _drain(uploads))
+        else:
+            posted = (
+                (frame_truth(frame), accepted)
+                for frame, accepted in patrol(world, robot, map_id=map_id, camera=camera,
+                                              limit=limit, scenario=scenario)
+            )  # fmt: skip
+        start = time.monotonic()  # the generators post nothing before they are read
+        desc = "post" if render_first else "patrol"
+        bar = tqdm(total=total, desc=desc, unit="frame", disable=not show_progress)
+        for truth, accepted in posted:
+            truths[accepted.frame_id] = truth
+            if accepted.job_id:  # else skipped at ingest (not with keyframes: all)
+                job_ids.append(accepted.job_id)
+            bar.update(1)
+    bar.close()
+    return truths, job_ids, start
+
+
+def _throughput(jobs: list[Any], summaries: list[Any], patrol_done: datetime) -> dict[str, Any]:
+    """The workers' speed from the jobs' spans and the frames' summaries."""
+    spans = [(j.started_at, j.finished_at) for j in jobs if j.finished_at and j.started_at]
+    durations = [(f - b).total_seconds() for b, f in spans]
+    # jobs begun after the last POST: the worker no longer shares the cores with the API's
+    # uploads (nor, rendering live, with the simulator), only with the database serving it
+    alone = [(f - b).total_seconds() for b, f in spans if b >= patrol_done]
+    cpu = [s.cpu_ms / 1000 for s in summaries if s and s.cpu_ms is not None]
+    # the workers' throughput while they had frames: from the first job begun to the last
+    # done (with several job slots a job's own time is its latency, not the throughput)
+    busy = (max(f for _, f in spans) - min(b for b, _ in spans)).total_seconds() if spans else 0
+    stages: dict[str, list[float]] = defaultdict(list)
+    for s in summaries:
+        for k, v in (s.timings_ms if s else {}).items():
+            stages[k].append(v)
+    return {
+        "worker_frames_per_s": len(spans) / busy if busy else 0.0,
+        "worker_s_per_frame_median": statistics.median(durations) if durations else 0.0,
+        "worker_s_per_frame_median_after_patrol": statistics.median(alone) if alone else 0.0,
+        "jobs_after_patrol": len(alone),
+        "stage_ms_median": {k: statistics.median(v) for k, v in sorted(stages.items())},
+        "worker_cpu_s_per_frame_median": statistics.median(cpu) if cpu else 0.0,
     }
 
 

@@ -1,5 +1,6 @@
 """The discovered world: segments, planes, instances, classes, sightings, regions, map
-settings. Public (wire) schemas, and the stored plane as its repository reads it."""
+settings. Public (wire) schemas, and the stored planes, instances and classes as their
+repositories read them."""
 
 from __future__ import annotations
 
@@ -117,6 +118,35 @@ class PlanePublic(BaseModel):
     area: float
     is_floor: bool
     observations: int
+
+
+class ObjectDoc(BaseModel):
+    """An ``instances`` or ``classes`` document as its repository reads it (``service/
+    store/objects.py``): ``alias_of`` is 0 on a live id, else the id it was merged into;
+    ``first_seen`` / ``last_seen`` are stored sightings (stamps in epoch seconds). Only
+    instances carry ``map_id``, ``class_id`` and their views' ``height_views`` ((height,
+    view depth) pairs, ``worker.decisions.consensus_height``)."""
+
+    id: int
+    seq: int
+    alias_of: int = 0
+    created_at: float
+    sightings: int = 0
+    first_seen: dict[str, Any]
+    last_seen: dict[str, Any]
+    map_id: str | None = None
+    class_id: int | None = None
+    height_views: list[list[float]] | None = None
+    merged_at: float | None = None
+
+    @classmethod
+    def from_mongo(cls, doc: dict[str, Any]) -> ObjectDoc:
+        fields = {k: v for k, v in doc.items() if k in cls.model_fields and v is not None}
+        return cls(**{"seq": doc["_id"], **fields, "id": int(doc["_id"])})
+
+    def to_mongo(self) -> dict[str, Any]:
+        """The stored document (fields an object of this kind does not have left out)."""
+        return {"_id": self.id, **self.model_dump(exclude={"id"}, exclude_none=True)}
 
 
 class PlaneDoc(BaseModel):

@@ -21,6 +21,7 @@ from models.world import (
     LastSeen,
     MaskRle,
     ObjectAt,
+    ObjectDoc,
     Position,
     SegmentPublic,
     Sighting,
@@ -28,6 +29,9 @@ from models.world import (
 from service.errors import NotFound
 from service.store import Store
 from service.store.segments import sighting_position, unpack_mask
+
+#: An instance with the sighting a change test is about.
+_Seen = tuple[ObjectDoc, dict[str, Any]]
 
 #: A disappeared and an appeared instance of one class closer than this are one move.
 MOVE_MATCH_M = 10.0
@@ -123,7 +127,7 @@ class WorldQueries:
         return [self.segment_public(d) for d in self.store.segments.by_frame(frame_id)]
 
     # -- instances and classes -------------------------------------------------------------
-    def _resolve(self, kind: str, obj_id: int) -> tuple[int, dict[str, Any], int | None]:
+    def _resolve(self, kind: str, obj_id: int) -> tuple[int, ObjectDoc, int | None]:
         repo = self.store.instances if kind == "instance" else self.store.classes
         found = repo.resolve(obj_id)
         if found is None:
@@ -132,31 +136,31 @@ class WorldQueries:
         return live, doc, (obj_id if live != obj_id else None)
 
     def instance_public(
-        self, doc: dict[str, Any], resolved_from: int | None = None
+        self, doc: ObjectDoc, resolved_from: int | None = None
     ) -> InstancePublic:  # noqa: E501
-        iid = int(doc["_id"])
+        iid = doc.id
         return InstancePublic(
             instance_id=iid,
-            map_id=doc["map_id"],
-            class_id=doc.get("class_id") or None,
-            sightings=int(doc.get("sightings", 0)),
-            first_seen=self.sighting(doc.get("first_seen")),
-            last_seen=self.sighting(doc.get("last_seen")),
+            map_id=doc.map_id or "",
+            class_id=doc.class_id or None,
+            sightings=doc.sightings,
+            first_seen=self.sighting(doc.first_seen),
+            last_seen=self.sighting(doc.last_seen),
             aliases=self.store.instances.aliases(iid),
             resolved_from=resolved_from,
         )
 
-    def class_public(self, doc: dict[str, Any], resolved_from: int | None = None) -> ClassPublic:
-        cid = int(doc["_id"])
+    def class_public(self, doc: ObjectDoc, resolved_from: int | None = None) -> ClassPublic:
+        cid = doc.id
         instances = self.store.instances.live_ids_of_class(cid)
         return ClassPublic(
             class_id=cid,
             instance_ids=instances,
             instance_count=len(instances),
-            sightings=int(doc.get("sightings", 0)),
+            sightings=doc.sightings,
             exemplar_segment_ids=self.store.segments.exemplars("class_id", cid),
-            first_seen=self.sighting(doc.get("first_seen")),
-            last_seen=self.sighting(doc.get("last_seen")),
+            first_seen=self.sighting(doc.first_seen),
+            last_seen=self.sighting(doc.last_seen),
             aliases=self.store.classes.aliases(cid),
             resolved_from=resolved_from,
         )
@@ -185,10 +189,10 @@ class WorldQueries:
 
     def last_seen(self, kind: str, obj_id: int) -> LastSeen:
         live, doc, resolved_from = self._resolve(kind, obj_id)
-        s = self.sighting(doc.get("last_seen"))
+        s = self.sighting(doc.last_seen)
         if s is None:
             raise NotFound(f"{kind} {obj_id} has no sighting", field=f"{kind}_id")
-        class_id = live if kind == "class" else (doc.get("class_id") or None)
+        class_id = live if kind == "class" else (doc.class_id or None)
         if kind == "instance" and class_id:
             class_id = self._resolve("class", class_id)[0]
         return LastSeen(**s.model_dump(), class_id=class_id, resolved_from=resolved_from)
@@ -222,24 +226,22 @@ class WorldQueries:
         t = ts(at)
         out = []
         docs = [d for d in self.store.instances.live_in_map(map_id)
-                if d.get("first_seen") and d["first_seen"]["stamp"] <= t]  # fmt: skip
+                if d.first_seen and d.first_seen["stamp"] <= t]  # fmt: skip
         # seen again after t: their last segment at or before t, read in one backward scan
-        later = {int(d["_id"]) for d in docs
-                 if not d.get("last_seen") or d["last_seen"]["stamp"] > t}  # fmt: skip
+        later = {d.id for d in docs if not d.last_seen or d.last_seen["stamp"] > t}
         before_t = self.store.segments.last_before_each(map_id, later, t) if later else {}
         for doc in docs:
-            if int(doc["_id"]) in later:
-                seg = before_t.get(int(doc["_id"]))
+            if doc.id in later:
+                seg = before_t.get(doc.id)
                 s = self._segment_sighting(seg) if seg else None
             else:
-                s = self.sighting(doc["last_seen"])
+                s = self.sighting(doc.last_seen)
             if s is None:
                 continue
             p = s.position
             if bbox and not (bbox[0] <= p.x <= bbox[2] and bbox[1] <= p.y <= bbox[3]):
                 continue
-            out.append(ObjectAt(instance_id=int(doc["_id"]), class_id=doc.get("class_id") or None,
-                                sighting=s))  # fmt: skip
+            out.append(ObjectAt(instance_id=doc.id, class_id=doc.class_id or None, sighting=s))
         return out
 
     def changes(
@@ -292,7 +294,7 @@ class WorldQueries:
             at = t0 if event.kind == "disappeared" else t1
             seen = self.sighting(self._stored_sighting(event.instance_id, at))
             doc = self.store.instances.get(event.instance_id)
-            cid = (doc or {}).get("class_id") or None
+            cid = (doc.class_id or None) if doc else None
         went = event.kind == "disappeared"
         return Change(kind=event.kind, instance_id=event.instance_id, class_id=cid,
                       before=seen if went else None, after=None if went else seen,
@@ -308,19 +310,67 @@ class WorldQueries:
         an object at a place, so a moved object is a new instance). Why each test is there,
         measured: docs/benchmarks.md, "Figures moved out of the code"."""
         t0, t1 = ts(start), ts(end)
-        appeared, disappeared = [], []
         # the window is [start, end): windows laid end to end share no frame, and a frame
         # stamped at ``start`` is in the window (a session's first frame at its start)
         before_t0, before_t1 = t0 - 1e-6, t1 - 1e-6
+        appeared, disappeared = self._first_seen_and_missed(map_id, t0, t1)
+        # the frames of as long a time before the window (for both tests below; a longer
+        # look back would read every frame since an instance's last sighting)
+        earlier = _Kept(self.store.frames.views(map_id, t0 - (t1 - t0), before_t0))
+
+        def seen_empty_since(before: dict[str, Any]) -> bool:
+            since = takewhile(lambda v: bool(v["stamp"] > before["stamp"]), earlier)
+            return any(saw_empty(v, before["position"]) for v in since)
+
+        # ... unless its place was seen empty already before the window
+        disappeared = [(doc, before) for doc, before in disappeared
+                       if not seen_empty_since(before)]  # fmt: skip
+        match = self._moves(map_id, disappeared, appeared, t0, before_t1)
+        changes: list[Change] = []
+        for gi, (gone, before) in enumerate(disappeared):
+            cid = gone.class_id or None
+            if gi in match:
+                new, after = appeared[match[gi]]
+                changes.append(Change(
+                    kind="moved", instance_id=gone.id, class_id=cid,
+                    before=self.sighting(before), after=self.sighting(after),
+                    new_instance_id=new.id,
+                ))  # fmt: skip
+            else:
+                changes.append(Change(kind="disappeared", instance_id=gone.id,
+                                      class_id=cid, before=self.sighting(before)))  # fmt: skip
+        # ... and an instance first seen in the window appeared only if its place was seen
+        # empty before it, within the window's length before the window (else it was there,
+        # unseen: the robot had not looked, or the view was blocked)
+        used = {appeared[ni][0].id for ni in match.values()}
+        for new, after in appeared:
+            if new.id in used:
+                continue
+            if any(
+                saw_empty(v, after["position"], around_cells=APPEARED_AROUND_CELLS) for v in earlier
+            ):
+                changes.append(Change(kind="appeared", instance_id=new.id,
+                                      class_id=new.class_id or None,
+                                      after=self.sighting(after)))  # fmt: skip
+        return changes
+
+    def _first_seen_and_missed(
+        self, map_id: str, t0: float, t1: float
+    ) -> tuple[list[_Seen], list[_Seen]]:
+        """The live instances of the map first seen in [t0, t1) (with that sighting), and
+        those seen before t0 and not in [t0, t1) whose place a frame of [t0, t1) saw empty
+        (with their last sighting before t0)."""
+        appeared: list[_Seen] = []
+        disappeared: list[_Seen] = []
         # frames read newest first, as far as a test needs them (each test stops at the
         # first frame that answers it)
-        views = _Kept(self.store.frames.views(map_id, t0, before_t1))
+        views = _Kept(self.store.frames.views(map_id, t0, t1 - 1e-6))
         seen_in_window: set[int] | None = None  # read once, when first needed
         for doc in self.store.instances.live_in_map(map_id):
-            first, last = doc.get("first_seen"), doc.get("last_seen")
+            first, last = doc.first_seen, doc.last_seen
             if not first or not last:
                 continue
-            iid = int(doc["_id"])
+            iid = doc.id
             if t0 <= first["stamp"] < t1:
                 appeared.append((doc, first))
                 continue
@@ -333,23 +383,18 @@ class WorldQueries:
                     seen_in_window = self.store.segments.instances_between(map_id, t0, t1)
                 if iid in seen_in_window:
                     continue
-            before = last if last["stamp"] < t0 else self._stored_sighting(iid, before_t0)
+            before = last if last["stamp"] < t0 else self._stored_sighting(iid, t0 - 1e-6)
             if before and any(saw_empty(v, before["position"]) for v in views):
                 disappeared.append((doc, before))
-        # the frames of as long a time before the window (for both tests below; a longer
-        # look back would read every frame since an instance's last sighting)
-        earlier = _Kept(self.store.frames.views(map_id, t0 - (t1 - t0), before_t0))
+        return appeared, disappeared
 
-        def seen_empty_since(before: dict[str, Any]) -> bool:
-            since = takewhile(lambda v: bool(v["stamp"] > before["stamp"]), earlier)
-            return any(saw_empty(v, before["position"]) for v in since)
-
-        # ... unless its place was seen empty already before the window
-        disappeared = [(doc, before) for doc, before in disappeared
-                       if not seen_empty_since(before)]  # fmt: skip
-        changes: list[Change] = []
-        # moves: the nearest (disappeared, newly seen) pairs first, of one class, then of
-        # two classes whose segments were compared and looked alike (``_alike``)
+    def _moves(
+        self, map_id: str, disappeared: list[_Seen], appeared: list[_Seen], t0: float,
+        t1: float,
+    ) -> dict[int, int]:  # fmt: skip
+        """{index in ``disappeared``: index in ``appeared``} of the moves: the nearest
+        (disappeared, newly seen) pairs first, of one class, then of two classes whose
+        segments were compared in [t0, t1] and looked alike (``_alike``)."""
         near = [
             (gi, ni, d)
             for gi, (_, before) in enumerate(disappeared)
@@ -358,17 +403,17 @@ class WorldQueries:
         ]
 
         def same_class(gi: int, ni: int) -> bool:
-            a, b = disappeared[gi][0].get("class_id"), appeared[ni][0].get("class_id")
+            a, b = disappeared[gi][0].class_id, appeared[ni][0].class_id
             return (a or None) == (b or None)
 
         # only newly seen instances that could pair with another class are looked at
         other = sorted({ni for gi, ni, _ in near if not same_class(gi, ni)})
-        alike = self._alike(map_id, [appeared[ni] for ni in other], t0, before_t1)
+        alike = self._alike(map_id, [appeared[ni] for ni in other], t0, t1)
         pairs = [
             (not same_class(gi, ni), d, gi, ni)
             for gi, ni, d in near
             if same_class(gi, ni)
-            or int(disappeared[gi][0]["_id"]) in alike.get(int(appeared[ni][0]["_id"]), set())
+            or disappeared[gi][0].id in alike.get(appeared[ni][0].id, set())
         ]
         match: dict[int, int] = {}
         taken: set[int] = set()
@@ -376,35 +421,10 @@ class WorldQueries:
             if gi not in match and ni not in taken:
                 match[gi] = ni
                 taken.add(ni)
-        used = {int(appeared[ni][0]["_id"]) for ni in taken}
-        for gi, (gone, before) in enumerate(disappeared):
-            cid = gone.get("class_id") or None
-            if gi in match:
-                new, after = appeared[match[gi]]
-                changes.append(Change(
-                    kind="moved", instance_id=int(gone["_id"]), class_id=cid,
-                    before=self.sighting(before), after=self.sighting(after),
-                    new_instance_id=int(new["_id"]),
-                ))  # fmt: skip
-            else:
-                changes.append(Change(kind="disappeared", instance_id=int(gone["_id"]),
-                                      class_id=cid, before=self.sighting(before)))  # fmt: skip
-        # ... and an instance first seen in the window appeared only if its place was seen
-        # empty before it, within the window's length before the window (else it was there,
-        # unseen: the robot had not looked, or the view was blocked)
-        for new, after in appeared:
-            if new["_id"] in used:
-                continue
-            if any(
-                saw_empty(v, after["position"], around_cells=APPEARED_AROUND_CELLS) for v in earlier
-            ):
-                changes.append(Change(kind="appeared", instance_id=int(new["_id"]),
-                                      class_id=new.get("class_id") or None,
-                                      after=self.sighting(after)))  # fmt: skip
-        return changes
+        return match
 
     def _alike(
-        self, map_id: str, appeared: list[tuple[dict[str, Any], dict[str, Any]]], t0: float,
+        self, map_id: str, appeared: list[_Seen], t0: float,
         t1: float,
     ) -> dict[int, set[int]]:  # fmt: skip
         """{newly seen instance: the instances whose segments its first MOVE_LOOKS segments
@@ -420,7 +440,7 @@ class WorldQueries:
         settings = self.store.maps.settings(map_id)
         found: dict[int, set[str]] = {}
         for new, _ in appeared:
-            iid = int(new["_id"])
+            iid = new.id
             mine = self.store.segments.history(
                 field="instance_id", value=iid, start=t0, end=t1, limit=MOVE_LOOKS
             )

@@ -279,9 +279,32 @@ def load_world(source: str | Path) -> World:
 
 
 def parse_world(raw: dict[str, Any]) -> World:
+    """A world from its parsed TOML, checked field by field (``WorldError`` names the
+    field)."""
     name = _get(raw, "name", "world", str)
+    rooms = _rooms(_get(raw, "rooms", "world", list))
+    furniture = _furniture(_get(raw, "furniture", "world", list), {r.name for r in rooms})
+    classes = _classes(_get(raw, "classes", "world", list))
+    world = World(
+        name=name,
+        seed=_get(raw, "seed", "world", int, 0),
+        sessions=_get(raw, "sessions", "world", int, 2),
+        rooms=rooms,
+        furniture=furniture,
+        classes=classes,
+        dynamics=Dynamics(**{k: float(v) for k, v in raw.get("dynamics", {}).items()}),
+        camera=CameraSpec(**raw.get("camera", {})),
+        robot=_robot(raw.get("robot", {})),
+        start=str(raw.get("start", "2026-11-02T09:00:00Z")),
+        session_spacing_h=float(raw.get("session_spacing_h", 24.0)),
+    )
+    arrangements = parse_arrangements(raw.get("arrangements", []), world)
+    return replace(world, arrangements=arrangements) if arrangements else world
+
+
+def _rooms(raw: list[Any]) -> tuple[Room, ...]:
     rooms = []
-    for i, r in enumerate(_get(raw, "rooms", "world", list)):
+    for i, r in enumerate(raw):
         w = f"rooms[{i}]"
         rooms.append(
             Room(
@@ -295,9 +318,12 @@ def parse_world(raw: dict[str, Any]) -> World:
                 wall_color=_color(r.get("wall_color", [225, 222, 210]), f"{w}.wall_color"),
             )
         )
-    room_names = {r.name for r in rooms}
+    return tuple(rooms)
+
+
+def _furniture(raw: list[Any], room_names: set[str]) -> tuple[Furniture, ...]:
     furniture = []
-    for i, f in enumerate(_get(raw, "furniture", "world", list)):
+    for i, f in enumerate(raw):
         w = f"furniture[{i}]"
         kind = _get(f, "kind", w, str)
         if kind not in FURNITURE:
@@ -325,8 +351,12 @@ def parse_world(raw: dict[str, Any]) -> World:
                 color=_color(f.get("color", [150, 110, 70]), f"{w}.color"),
             )
         )
+    return tuple(furniture)
+
+
+def _classes(raw: list[Any]) -> tuple[ObjectClass, ...]:
     classes = []
-    for i, c in enumerate(_get(raw, "classes", "world", list)):
+    for i, c in enumerate(raw):
         w = f"classes[{i}]"
         shape = _get(c, "shape", w, str)
         if shape not in SHAPES:
@@ -349,31 +379,18 @@ def parse_world(raw: dict[str, Any]) -> World:
         )
     if len({c.name for c in classes}) != len(classes):
         raise WorldError("classes", "class names must be unique")
-    dyn = raw.get("dynamics", {})
-    cam = raw.get("camera", {})
-    rob = raw.get("robot", {})
-    world = World(
-        name=name,
-        seed=_get(raw, "seed", "world", int, 0),
-        sessions=_get(raw, "sessions", "world", int, 2),
-        rooms=tuple(rooms),
-        furniture=tuple(furniture),
-        classes=tuple(classes),
-        dynamics=Dynamics(**{k: float(v) for k, v in dyn.items()}),
-        camera=CameraSpec(**cam),
-        robot=RobotSpec(
-            position_noise_m=float(rob.get("position_noise_m", 0.03)),
-            yaw_noise_deg=float(rob.get("yaw_noise_deg", 1.5)),
-            camera_height_m=_pair(rob.get("camera_height_m", [1.1, 1.5]), "robot.camera_height_m"),
-            distance_m=_pair(rob.get("distance_m", [0.8, 3.0]), "robot.distance_m"),
-            views_per_surface=tuple(int(v) for v in rob.get("views_per_surface", [2, 4])),  # type: ignore[arg-type]
-            frame_interval_s=float(rob.get("frame_interval_s", 1.0)),
-        ),
-        start=str(raw.get("start", "2026-11-02T09:00:00Z")),
-        session_spacing_h=float(raw.get("session_spacing_h", 24.0)),
+    return tuple(classes)
+
+
+def _robot(rob: dict[str, Any]) -> RobotSpec:
+    return RobotSpec(
+        position_noise_m=float(rob.get("position_noise_m", 0.03)),
+        yaw_noise_deg=float(rob.get("yaw_noise_deg", 1.5)),
+        camera_height_m=_pair(rob.get("camera_height_m", [1.1, 1.5]), "robot.camera_height_m"),
+        distance_m=_pair(rob.get("distance_m", [0.8, 3.0]), "robot.distance_m"),
+        views_per_surface=tuple(int(v) for v in rob.get("views_per_surface", [2, 4])),  # type: ignore[arg-type]
+        frame_interval_s=float(rob.get("frame_interval_s", 1.0)),
     )
-    arrangements = parse_arrangements(raw.get("arrangements", []), world)
-    return replace(world, arrangements=arrangements) if arrangements else world
 
 
 def parse_arrangements(raw: Any, world: World) -> tuple[Arrangement, ...]:

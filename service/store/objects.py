@@ -15,6 +15,7 @@ from typing import Any
 from pymongo.database import Database
 
 from models.clock import ts, utcnow
+from models.world import ObjectDoc
 from service.store.graph import SLOTS, Slot
 from service.store.util import Write, apply_all, find_ids, update_matching
 
@@ -35,7 +36,7 @@ class _Aggregate:
 
     def create_op(
         self, obj_id: int, sighting: dict[str, Any], **fields: Any
-    ) -> tuple[Write, dict[str, Any]]:
+    ) -> tuple[Write, ObjectDoc]:
         """The write creating the object (a no-op if it exists), and its document."""
         doc = {
             **fields,
@@ -46,22 +47,24 @@ class _Aggregate:
             "first_seen": sighting,
             "last_seen": sighting,
         }
-        return Write({"_id": obj_id}, {"$setOnInsert": doc}, upsert=True), {"_id": obj_id, **doc}
+        made = ObjectDoc.from_mongo({"_id": obj_id, **doc})
+        return Write({"_id": obj_id}, {"$setOnInsert": doc}, upsert=True), made
 
     def bulk(self, writes: list[Write]) -> None:
         """Writes made by ``create_op`` and ``sighting_op``, in order, in one command."""
         apply_all(self._col, writes)
 
-    def get(self, obj_id: int) -> dict[str, Any] | None:
-        return self._col.find_one({"_id": obj_id})
+    def get(self, obj_id: int) -> ObjectDoc | None:
+        doc = self._col.find_one({"_id": obj_id})
+        return ObjectDoc.from_mongo(doc) if doc else None
 
-    def many(self, obj_ids: list[int]) -> list[dict[str, Any]]:
+    def many(self, obj_ids: list[int]) -> list[ObjectDoc]:
         """The documents of these ids (aliases as they are), in one query."""
-        return find_ids(self._col, obj_ids)
+        return [ObjectDoc.from_mongo(d) for d in find_ids(self._col, obj_ids)]
 
     def resolve(
-        self, obj_id: int, get: Callable[[int], dict[str, Any] | None] | None = None
-    ) -> tuple[int, dict[str, Any]] | None:
+        self, obj_id: int, get: Callable[[int], ObjectDoc | None] | None = None
+    ) -> tuple[int, ObjectDoc] | None:
         """(live id, its document) for an id or one of its aliases; None if unknown.
         ``get`` reads one document (default: from the database)."""
         get = get or self.get
@@ -69,30 +72,30 @@ class _Aggregate:
             doc = get(obj_id)
             if doc is None:
                 return None
-            if not doc.get("alias_of"):
+            if not doc.alias_of:
                 return obj_id, doc
-            obj_id = int(doc["alias_of"])
+            obj_id = doc.alias_of
         return None
 
     def aliases(self, obj_id: int) -> list[int]:
         return sorted(int(d["_id"]) for d in self._col.find({"alias_of": obj_id}, {"_id": 1}))
 
     def sighting_op(
-        self, doc: dict[str, Any], sighting: dict[str, Any], **fields: Any
-    ) -> tuple[Write, dict[str, Any]]:
+        self, doc: ObjectDoc, sighting: dict[str, Any], **fields: Any
+    ) -> tuple[Write, ObjectDoc]:
         """The write of one more sighting of the object ``doc`` (as just read), and ``doc``
         as it will be after it: the caller holds the map's lock, so read-modify-write is
         safe and saves two round trips."""
         update: dict[str, Any] = dict(fields)
-        if sighting["stamp"] > doc["last_seen"]["stamp"]:
+        if sighting["stamp"] > doc.last_seen["stamp"]:
             update["last_seen"] = sighting
-        if sighting["stamp"] < doc["first_seen"]["stamp"]:
+        if sighting["stamp"] < doc.first_seen["stamp"]:
             update["first_seen"] = sighting
         ops: dict[str, Any] = {"$inc": {"sightings": 1}}
         if update:
             ops["$set"] = update
-        after = {**doc, **update, "sightings": int(doc.get("sightings", 0)) + 1}
-        return Write({"_id": doc["_id"]}, ops), after
+        after = doc.model_copy(update={**update, "sightings": doc.sightings + 1})
+        return Write({"_id": doc.id}, ops), after
 
     def add_sighting(self, obj_id: int, sighting: dict[str, Any], *, count: int = 1) -> None:
         """One more sighting; first/last seen move only when the stamp is earlier/later."""
@@ -122,26 +125,26 @@ class _Aggregate:
         # their own aliases point at the survivor directly
         update_matching(self._col, "alias_of", others, {"$set": {"alias_of": survivor}})
 
-    def page(self, query: dict[str, Any], *, limit: int, after: int | None) -> list[dict[str, Any]]:
+    def page(self, query: dict[str, Any], *, limit: int, after: int | None) -> list[ObjectDoc]:
         """Live objects in id order. Sorted by ``seq`` (a copy of the id): nx-27017 0.8.1
         sorts integer ``_id`` values as text (1, 10, 100, 11, 2...)."""
         q = {**query, "alias_of": LIVE}
         if after is not None:
             q["seq"] = {"$gt": after}
-        return list(self._col.find(q).sort("seq", 1).limit(limit))
+        return [ObjectDoc.from_mongo(d) for d in self._col.find(q).sort("seq", 1).limit(limit)]
 
     def count(self, **query: Any) -> int:
         return self._col.count_documents(query)
 
-    def all_docs(self, fields: tuple[str, ...] | None = None) -> list[dict[str, Any]]:
-        projection = dict.fromkeys(fields, 1) if fields else None
-        return list(self._col.find({}, projection))
+    def all_docs(self) -> list[ObjectDoc]:
+        """Every document, aliases included."""
+        return [ObjectDoc.from_mongo(d) for d in self._col.find({})]
 
-    def replace_all(self, docs: list[dict[str, Any]], batch: int = 1000) -> None:
+    def replace_all(self, docs: list[ObjectDoc], batch: int = 1000) -> None:
         """Rewrite the whole collection (activation of a clustering, on an inactive slot)."""
         self._col.delete_many({})
         for k in range(0, len(docs), batch):
-            self._col.insert_many(docs[k : k + batch], ordered=False)
+            self._col.insert_many([d.to_mongo() for d in docs[k : k + batch]], ordered=False)
 
 
 class InstanceRepository(_Aggregate):
@@ -160,8 +163,9 @@ class InstanceRepository(_Aggregate):
             for d in self._col.find({"class_id": class_id, "alias_of": LIVE}, {"_id": 1})
         )
 
-    def live_in_map(self, map_id: str) -> list[dict[str, Any]]:
-        return list(self._col.find({"map_id": map_id, "alias_of": LIVE}).sort("seq", 1))
+    def live_in_map(self, map_id: str) -> list[ObjectDoc]:
+        docs = self._col.find({"map_id": map_id, "alias_of": LIVE}).sort("seq", 1)
+        return [ObjectDoc.from_mongo(d) for d in docs]
 
 
 class ClassRepository(_Aggregate):

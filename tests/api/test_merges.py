@@ -105,8 +105,8 @@ def test_a_frames_graph_writes_wait_for_the_flush_and_its_reads_see_them(api):
     assert store.segments.get("f1:0")["instance_id"] == 0
     writes.flush()
     inst = store.instances.get(a.instance_id)
-    assert inst["sightings"] == 2 and inst["last_seen"]["segment_id"] == "f1:1"
-    assert store.classes.get(a.class_id)["sightings"] == 2
+    assert inst.sightings == 2 and inst.last_seen["segment_id"] == "f1:1"
+    assert store.classes.get(a.class_id).sightings == 2
     assert store.segments.get("f1:0")["instance_id"] == a.instance_id
     assert store.segments.get("f1:1")["class_id"] == a.class_id
     # a merge goes to the database at once, after what was pending
@@ -116,7 +116,7 @@ def test_a_frames_graph_writes_wait_for_the_flush_and_its_reads_see_them(api):
     assert store.segments.get("f2:0")["instance_id"] == a.instance_id  # reassigned
     writes.flush()
     inst = store.instances.get(a.instance_id)
-    assert inst["sightings"] == 4
-    assert inst["first_seen"]["segment_id"] == "f2:1"
-    assert inst["last_seen"]["segment_id"] == "f2:0"
+    assert inst.sightings == 4
+    assert inst.first_seen["segment_id"] == "f2:1"
+    assert inst.last_seen["segment_id"] == "f2:0"
     assert store.instances.resolve(c.instance_id)[0] == a.instance_id

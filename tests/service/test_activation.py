@@ -82,10 +82,10 @@ def test_readers_see_the_old_or_the_new_graph_never_a_mix(wire_db):
     # the merge kept the older id of each pair, the other is an alias
     view = store.current()
     assert view.instances.resolve(2) == (1, view.instances.get(1))
-    assert view.instances.get(1)["sightings"] == 4
+    assert view.instances.get(1).sightings == 4
     # ... and the heights its views agree on come from its segments whose top was seen, in
     # time order, as the worker keeps them (segment 1's top was hidden)
-    heights = view.instances.get(1)["height_views"]
+    heights = view.instances.get(1).height_views
     assert [h for h, _ in heights] == pytest.approx([0.050, 0.052, 0.053])
     assert [d for _, d in heights] == [1.0, 1.0, 1.0]
 

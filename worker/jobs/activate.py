@@ -23,6 +23,7 @@ from typing import Any
 
 from models.clock import ts, utcnow
 from models.clustering import ClusteringDoc, ClusteringState
+from models.world import ObjectDoc
 from service.queue.jobs import PermanentJobError
 from service.queue.registry import JobContext
 from service.store import Store
@@ -74,41 +75,41 @@ def _objects(
     ids: dict[str, int],
     classes: dict[str, int],
     instances: dict[str, int],
-    old: list[dict[str, Any]],
+    old: list[ObjectDoc],
     aliases: dict[int, int],
     *,
     with_map: bool,
-) -> list[dict[str, Any]]:
+) -> list[ObjectDoc]:
     """The documents of one collection (instances or classes) after activation."""
     now = ts(utcnow())
     members: dict[int, list[dict[str, Any]]] = defaultdict(list)
     for sid, oid in ids.items():
         if oid:
             members[oid].append(rows[sid])
-    previous = {int(d["_id"]): d for d in old}
+    previous = {d.id: d for d in old}
     docs = []
     for oid, segs in members.items():
         first = min(segs, key=lambda r: (r["stamp"], r["_id"]))
         last = max(segs, key=lambda r: (r["stamp"], r["_id"]))
-        doc: dict[str, Any] = {
-            "_id": oid,
-            "seq": oid,
-            "alias_of": 0,
-            "created_at": previous.get(oid, {}).get("created_at", now),
-            "sightings": len(segs),
-            "first_seen": _sighting(first, instances[first["_id"]]),
-            "last_seen": _sighting(last, instances[last["_id"]]),
-        }
+        doc = ObjectDoc(
+            id=oid,
+            seq=oid,
+            alias_of=0,
+            created_at=previous[oid].created_at if oid in previous else now,
+            sightings=len(segs),
+            first_seen=_sighting(first, instances[first["_id"]]),
+            last_seen=_sighting(last, instances[last["_id"]]),
+        )
         if with_map:  # instances carry their map and class, and their views' heights
-            doc["map_id"] = first["map_id"]
-            doc["class_id"] = _majority([classes[r["_id"]] for r in segs])
-            doc["height_views"] = _height_views(segs)
+            doc.map_id = first["map_id"]
+            doc.class_id = _majority([classes[r["_id"]] for r in segs])
+            doc.height_views = _height_views(segs)
         docs.append(doc)
     for oid, d in previous.items():
         if oid in members:
             continue
         if oid in aliases:
-            d = {**d, "alias_of": aliases[oid], "merged_at": now}
+            d = d.model_copy(update={"alias_of": aliases[oid], "merged_at": now})
         docs.append(d)  # an alias stays one; an id with no segments stays as it was
     return docs
 

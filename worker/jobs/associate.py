@@ -467,9 +467,11 @@ class Associator:
         known = everything + [c for cs in class_candidates.values() for c in cs]
         instances = self._graph.preload("instances", {int(c.instance_id or 0) for c in known})
         # the sensor's height noise, as the views of the objects around show it
-        self._noise_scale = decisions.noise_scale(d.get("height_views", []) for d in instances)
+        self._noise_scale = decisions.noise_scale(
+            [(h, depth) for h, depth in d.height_views or []] for d in instances
+        )
         classes = {int(c.class_id or 0) for c in known}
-        self._graph.preload("classes", classes | {int(d.get("class_id") or 0) for d in instances})
+        self._graph.preload("classes", classes | {d.class_id or 0 for d in instances})
         for seg_id, d in items:
             self._associate(seg_id, d, overlaps[seg_id], class_candidates[seg_id])
         self.flush()
@@ -481,6 +483,55 @@ class Associator:
         overlaps: list[tuple[Candidate, bool, int, int, int]],
         class_candidates: list[Candidate],
     ) -> tuple[int, int]:
+        instance_neighbours, found = self._instance_edges(seg_id, d, overlaps)
+        # the object's views here: every candidate of an instance this segment joins
+        matched = [
+            (c.voxels, self.correction(c.frame_id))
+            for c, *_ in overlaps
+            if c.instance_id in instance_neighbours
+        ] + self._fusion_views(seg_id, instance_neighbours)
+        own_view = None if d.top_hidden else (d.dims.height, d.view_depth_m)
+        votes: dict[int, list[bool]] = {}  # live class id -> passed, per pair compared
+        members: dict[int, list[Candidate]] = {}
+        if found is None:  # a part makes no class edges
+            votes, members = self._class_pairs(
+                seg_id, d, class_candidates, instance_neighbours, own_view
+            )
+        own = [c for c, *_ in overlaps if c.instance_id in instance_neighbours]
+        class_neighbours = self._classes_joined(votes, members, own)
+        attached = attach_segment(
+            self.store,
+            map_id=self.frame.map_id,
+            segment_id=seg_id,
+            height_view=None if found is not None else own_view,  # a part: not its height
+            sighting=sighting(self.frame, d, seg_id, fused_position(d.voxels, matched)),
+            instance_neighbours=instance_neighbours,
+            class_neighbours=class_neighbours,
+            instance_ids=self._instance_ids,
+            class_ids=self._class_ids,
+            writes=self._graph,
+        )
+        self.stats.new_instances += int(attached.new_instance)
+        self.stats.new_classes += int(attached.new_class)
+        self.stats.merged_instances += attached.merged_instances
+        self.stats.merged_classes += attached.merged_classes
+        if found is None:
+            self._cells[seg_id] = d.cells
+            self._shapes[seg_id] = ShapeEntry(
+                seg_id, d.dims_tuple, d.view_depth_m, self.frame.stamp.timestamp()
+            )
+            self._attached.append(
+                descriptor_candidate(seg_id, self.frame, d, attached.instance_id, attached.class_id)
+            )
+        return attached.instance_id, attached.class_id
+
+    def _instance_edges(
+        self, seg_id: str, d: SegmentDescriptor,
+        overlaps: list[tuple[Candidate, bool, int, int, int]],
+    ) -> tuple[set[int], tuple[int, float] | None]:  # fmt: skip
+        """The new segment's instance edges with its candidates (Mason 2014 Sec. VI-A:
+        voxel overlap after ICP, then appearance and height), recorded: (the instances it
+        joins, (instance, inside fraction) when it is a part of one, else None)."""
         instance_neighbours: set[int] = set()
         own_edges: list[dict[str, Any]] = []  # this segment's instance edges, as ``overlaps``
         for c, same, a_in_b, b_in_a, a_voxels in overlaps:
@@ -548,24 +599,26 @@ class Associator:
             instance_neighbours.add(instance)
             self.stats.instance_edges += 1
         self._edges.extend(own_edges)
-        # the object's views here: every candidate of an instance this segment joins
-        matched = [
-            (c.voxels, self.correction(c.frame_id))
-            for c, *_ in overlaps
-            if c.instance_id in instance_neighbours
-        ] + self._fusion_views(seg_id, instance_neighbours)
+        return instance_neighbours, found
+
+    def _class_pairs(
+        self, seg_id: str, d: SegmentDescriptor, class_candidates: list[Candidate],
+        instance_neighbours: set[int], own_view: tuple[float, float] | None,
+    ) -> tuple[dict[int, list[bool]], dict[int, list[Candidate]]]:  # fmt: skip
+        """The new segment's class pairs (Mason 2014 Sec. VI-B: histogram, dimensions, VFH,
+        and heights) with this frame's earlier segments and ``class_candidates``, recorded:
+        per live class, whether each pair passed, and the candidates compared."""
         here = [
             c for c in self._attached if self._comparable(c.dims, c.view_depth_m, d, c.flatness)
         ]
         votes: dict[int, list[bool]] = {}  # live class id -> passed, per pair compared
         members: dict[int, list[Candidate]] = {}
-        own_view = None if d.top_hidden else (d.dims.height, d.view_depth_m)
         # an object seen too few times to know its height's noise is held to the least
         # noise the sensor shows (decisions.CLASS_PRIOR_SCALE): classes join later, never
         # split, so a pair in doubt waits for more views
         prior = decisions.CLASS_PRIOR_SCALE
         mine = self._height_joined(instance_neighbours, own_view, prior)
-        for c in [] if found is not None else here + class_candidates:
+        for c in here + class_candidates:
             if c.instance_id in instance_neighbours:
                 continue
             scores = class_scores(
@@ -608,33 +661,7 @@ class Associator:
             if live is not None:
                 votes.setdefault(live, []).append(passed)
                 members.setdefault(live, []).append(c)
-        own = [c for c, *_ in overlaps if c.instance_id in instance_neighbours]
-        class_neighbours = self._classes_joined(votes, members, own)
-        attached = attach_segment(
-            self.store,
-            map_id=self.frame.map_id,
-            segment_id=seg_id,
-            height_view=None if found is not None else own_view,  # a part: not its height
-            sighting=sighting(self.frame, d, seg_id, fused_position(d.voxels, matched)),
-            instance_neighbours=instance_neighbours,
-            class_neighbours=class_neighbours,
-            instance_ids=self._instance_ids,
-            class_ids=self._class_ids,
-            writes=self._graph,
-        )
-        self.stats.new_instances += int(attached.new_instance)
-        self.stats.new_classes += int(attached.new_class)
-        self.stats.merged_instances += attached.merged_instances
-        self.stats.merged_classes += attached.merged_classes
-        if found is None:
-            self._cells[seg_id] = d.cells
-            self._shapes[seg_id] = ShapeEntry(
-                seg_id, d.dims_tuple, d.view_depth_m, self.frame.stamp.timestamp()
-            )
-            self._attached.append(
-                descriptor_candidate(seg_id, self.frame, d, attached.instance_id, attached.class_id)
-            )
-        return attached.instance_id, attached.class_id
+        return votes, members
 
     def _height_of(self, c: Candidate, prior: float | None = None) -> decisions.Height | None:
         """The height of ``c``'s object as its instance's views agree on it
@@ -643,7 +670,7 @@ class Associator:
         own (default: the sensor's, ``decisions.noise_scale``)."""
         prior = self._noise_scale if prior is None else prior
         found = self._graph.resolve("instances", int(c.instance_id)) if c.instance_id else None
-        views = found[1].get("height_views", []) if found else []
+        views = (found[1].height_views or []) if found else []
         agreed = self._consensus(views, prior)
         if agreed is not None or c.top_hidden:
             return agreed
@@ -659,7 +686,7 @@ class Associator:
         for iid in sorted(instances):
             found = self._graph.resolve("instances", iid)
             if found is not None:
-                views += [tuple(v) for v in found[1].get("height_views", [])]  # type: ignore[misc]
+                views += [tuple(v) for v in found[1].height_views or []]  # type: ignore[misc]
         return self._consensus(views, prior)
 
     def _consensus(self, views: list[Any], prior: float) -> decisions.Height | None:

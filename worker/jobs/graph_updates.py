@@ -7,6 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from models.world import ObjectDoc
 from service.store import Store
 from service.store.util import Write
 from worker.decisions import HEIGHT_VIEWS_KEPT
@@ -39,24 +40,26 @@ class GraphWrites:
 
     def __init__(self, store: Store) -> None:
         self.store = store
-        self._docs: dict[str, dict[int, dict[str, Any]]] = {"instances": {}, "classes": {}}
+        self._docs: dict[str, dict[int, ObjectDoc]] = {"instances": {}, "classes": {}}
         self._writes: dict[str, list[Write]] = {"instances": [], "classes": [], "segments": []}
 
     def _repo(self, kind: str) -> Any:
         return self.store.instances if kind == "instances" else self.store.classes
 
-    def preload(self, kind: str, obj_ids: set[int]) -> list[dict[str, Any]]:
+    def preload(self, kind: str, obj_ids: set[int]) -> list[ObjectDoc]:
         """Read these documents in one query (those not in memory yet); returns them."""
         docs = self._docs[kind]
-        read = self._repo(kind).many(sorted(i for i in obj_ids if i and i not in docs))
+        read: list[ObjectDoc] = self._repo(kind).many(
+            sorted(i for i in obj_ids if i and i not in docs)
+        )
         for doc in read:
-            docs[int(doc["_id"])] = doc
-        return read  # type: ignore[no-any-return]
+            docs[doc.id] = doc
+        return read
 
-    def resolve(self, kind: str, obj_id: int) -> tuple[int, dict[str, Any]] | None:
+    def resolve(self, kind: str, obj_id: int) -> tuple[int, ObjectDoc] | None:
         docs = self._docs[kind]
 
-        def get(i: int) -> dict[str, Any] | None:
+        def get(i: int) -> ObjectDoc | None:
             if i not in docs:
                 doc = self._repo(kind).get(i)
                 if doc is None:
@@ -72,11 +75,11 @@ class GraphWrites:
         self._docs[kind][obj_id] = doc
 
     def record_sighting(
-        self, kind: str, doc: dict[str, Any], sighting: dict[str, Any], **fields: Any
+        self, kind: str, doc: ObjectDoc, sighting: dict[str, Any], **fields: Any
     ) -> None:
         write, after = self._repo(kind).sighting_op(doc, sighting, **fields)
         self._writes[kind].append(write)
-        self._docs[kind][int(doc["_id"])] = after
+        self._docs[kind][doc.id] = after
 
     def set_graph(self, segment_id: str, instance_id: int, class_id: int, position: Any) -> None:
         self._writes["segments"].append(
@@ -129,13 +132,13 @@ def attach_segment(
     instances merged into it included, for ``worker.decisions.consensus_height``."""
     own = writes is None
     w = writes or GraphWrites(store)
-    instances: dict[int, dict[str, Any]] = {}
+    instances: dict[int, ObjectDoc] = {}
     for iid in instance_neighbours:
         found = w.resolve("instances", iid)
         if found is not None:
             instances[found[0]] = found[1]
-    class_docs: dict[int, dict[str, Any]] = {}
-    wanted = {d["class_id"] for d in instances.values() if d.get("class_id")} | class_neighbours
+    class_docs: dict[int, ObjectDoc] = {}
+    wanted = {d.class_id for d in instances.values() if d.class_id} | class_neighbours
     for cid in wanted:
         found = w.resolve("classes", cid)
         if found is not None:
@@ -163,7 +166,7 @@ def attach_segment(
         store.segments.reassign_classes(merged_classes, class_id)
 
     seen = {**sighting, "instance_id": instance_id}
-    views = [list(v) for i in sorted(instances) for v in instances[i].get("height_views", [])]
+    views = [list(v) for i in sorted(instances) for v in instances[i].height_views or []]
     if height_view is not None:
         views.append([float(height_view[0]), float(height_view[1])])
     views = views[-HEIGHT_VIEWS_KEPT:]
@@ -174,7 +177,7 @@ def attach_segment(
     else:
         doc = store.instances.get(instance_id) if merged_instances else instances[instance_id]
         assert doc is not None
-        if doc.get("class_id") != class_id and not merged_classes:
+        if doc.class_id != class_id and not merged_classes:
             w.direct()
             store.segments.set_class_of_instances([instance_id], class_id)
         w.record_sighting("instances", doc, seen, class_id=class_id, height_views=views)
