@@ -379,25 +379,27 @@ def tracker_scores(
     per_segment: list[np.ndarray] = []
     truth_of: list[int] = []
     colors: dict[str, np.ndarray] = {}
-    for e in events:
-        for seg in e.segments:
-            truth = truths.get(seg.frame_id)
-            if truth is None:
-                continue
-            h, w = truth.object_ids.shape
-            mask = rle_to_mask(seg.mask.model_dump(), w, h)
-            values = truth.object_ids[mask]
-            values = values[values > 0]
-            if values.size == 0:
-                continue  # invalid: on no object
-            if seg.frame_id not in colors:
-                colors[seg.frame_id] = decode_color(admin.get_frame_color(seg.frame_id))[0]
-            _, desc = orb_features(colors[seg.frame_id], np.flatnonzero(mask.reshape(-1)),
-                                   tuple(seg.box))  # type: ignore[arg-type]  # fmt: skip
-            if len(desc) == 0:
-                continue
-            per_segment.append(desc)
-            truth_of.append(int(Counter(values.tolist()).most_common(1)[0][0]))
+    # in a fixed order: the tracker's result depends on its input's order, and the events'
+    # segments come in the order the backtrack jobs happened to end in
+    ordered = sorted((s for e in events for s in e.segments), key=lambda s: (s.frame_id, s.box))
+    for seg in ordered:
+        truth = truths.get(seg.frame_id)
+        if truth is None:
+            continue
+        h, w = truth.object_ids.shape
+        mask = rle_to_mask(seg.mask.model_dump(), w, h)
+        values = truth.object_ids[mask]
+        values = values[values > 0]
+        if values.size == 0:
+            continue  # invalid: on no object
+        if seg.frame_id not in colors:
+            colors[seg.frame_id] = decode_color(admin.get_frame_color(seg.frame_id))[0]
+        _, desc = orb_features(colors[seg.frame_id], np.flatnonzero(mask.reshape(-1)),
+                               tuple(seg.box))  # type: ignore[arg-type]  # fmt: skip
+        if len(desc) == 0:
+            continue
+        per_segment.append(desc)
+        truth_of.append(int(Counter(values.tolist()).most_common(1)[0][0]))
     out: dict[str, Any] = {"segments": len(per_segment), "objects": len(set(truth_of))}
     if len(per_segment) < 2:
         return out

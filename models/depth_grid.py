@@ -4,11 +4,26 @@ compared by ``service.keyframe_rule``)."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 
 from models.poses import quaternion_to_matrix
+
+
+class FrameView(TypedDict, total=False):
+    """What ``saw_empty`` needs of a frame, as ``service/store/frames.py::views`` reads it:
+    its id, pose and intrinsics (as in ``models.common``), stamp (epoch seconds), map,
+    state, and its depth grid decoded (None for frames stored without one)."""
+
+    id: str
+    pose: dict[str, Any]
+    intrinsics: dict[str, Any]
+    stamp: float
+    map_id: str
+    state: str
+    depth_grid: np.ndarray | None
+
 
 #: cells of a frame's depth grid (rows, columns): 16 px cells at 640 x 480
 DEPTH_GRID_SHAPE = (30, 40)
@@ -47,7 +62,7 @@ APPEARED_AROUND_CELLS = 2
 
 
 def saw_empty(
-    view: dict[str, Any],
+    view: FrameView,
     p: dict[str, float],
     *,
     max_range_m: float = 3.5,
@@ -100,7 +115,7 @@ def saw_empty(
 
 
 def saw_empty_many(
-    view: dict[str, Any],
+    view: FrameView,
     points: np.ndarray,
     *,
     max_range_m: float = 3.5,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from datetime import UTC, datetime
 from enum import StrEnum
-from typing import Annotated, Any
+from typing import Annotated, Any, NamedTuple
 
 from pydantic import BaseModel, ConfigDict, Field, Strict, field_validator
 
@@ -207,3 +207,12 @@ class FrameDoc(BaseModel):
             }
         )
         return FramePublic(frame_id=self.id, **data)
+
+
+class UnfinishedFrame(NamedTuple):
+    """A queued or processing frame another frame of its map waits for (``service/store/
+    frames.py::unfinished_before``): its id, its job and its stamp (epoch seconds)."""
+
+    id: str
+    job_id: str
+    stamp: float

@@ -12,14 +12,13 @@ from typing import Any
 from models.clock import from_ts, ts
 from models.common import Vec3
 from models.depth_grid import APPEARED_AROUND_CELLS, saw_empty
+from models.segments import SegmentDoc
 from models.world import (
     Change,
     ClassPublic,
-    Dims,
     FeatureEvent,
     InstancePublic,
     LastSeen,
-    MaskRle,
     ObjectAt,
     ObjectDoc,
     Position,
@@ -28,7 +27,6 @@ from models.world import (
 )
 from service.errors import NotFound
 from service.store import Store
-from service.store.segments import sighting_position, unpack_mask
 
 #: An instance with the sighting a change test is about.
 _Seen = tuple[ObjectDoc, dict[str, Any]]
@@ -71,49 +69,22 @@ class WorldQueries:
             instance_id=s.get("instance_id") or None,
         )
 
-    def _segment_sighting(self, doc: dict[str, Any]) -> Sighting:
+    def _segment_sighting(self, doc: SegmentDoc) -> Sighting:
+        position = doc.sighting_position()
         return Sighting(
-            stamp=from_ts(doc["stamp"]),
-            map_id=doc["map_id"],
-            position=_position(sighting_position(doc)),
-            plane_id=doc.get("plane_id"),
-            region=self.region(doc["map_id"], sighting_position(doc)),
-            frame_id=doc["frame_id"],
-            segment_id=doc["_id"],
-            instance_id=doc.get("instance_id") or None,
+            stamp=from_ts(doc.stamp),
+            map_id=doc.map_id,
+            position=_position(position),
+            plane_id=doc.plane_id,
+            region=self.region(doc.map_id, position),
+            frame_id=doc.frame_id,
+            segment_id=doc.id,
+            instance_id=doc.instance_id or None,
         )
 
     # -- segments --------------------------------------------------------------------------
-    def segment_public(self, doc: dict[str, Any]) -> SegmentPublic:
-        v = lambda key: Vec3(**doc[key])  # noqa: E731
-        d = doc["dims"]
-        return SegmentPublic(
-            segment_id=doc["_id"],
-            frame_id=doc["frame_id"],
-            map_id=doc["map_id"],
-            stamp=from_ts(doc["stamp"]),
-            plane_id=doc["plane_id"],
-            pixel_box=doc["pixel_box"],
-            pixel_count=doc["pixel_count"],
-            mask=MaskRle(**unpack_mask(doc["mask"])),
-            centroid=v("centroid"),
-            position=Vec3(**sighting_position(doc)),
-            aabb_min=v("aabb_min"),
-            aabb_max=v("aabb_max"),
-            dims=Dims(
-                height=d["height"],
-                width=d["width"],
-                depth=d["depth"],
-                volume=d["volume"],
-                yaw_deg=d["yaw_deg"],
-            ),
-            view_depth_m=doc["view_depth_m"],
-            voxel_count=doc["voxel_count"],
-            flatness=doc.get("flatness"),
-            instance_id=doc.get("instance_id") or None,
-            class_id=doc.get("class_id") or None,
-            region=self.region(doc["map_id"], doc["centroid"]),
-        )
+    def segment_public(self, doc: SegmentDoc) -> SegmentPublic:
+        return doc.to_public(self.region(doc.map_id, doc.centroid))
 
     def segment(self, segment_id: str) -> SegmentPublic:
         doc = self.store.segments.get(segment_id, public=True)
@@ -444,8 +415,8 @@ class WorldQueries:
             mine = self.store.segments.history(
                 field="instance_id", value=iid, start=t0, end=t1, limit=MOVE_LOOKS
             )
-            ids = {d["_id"] for d in mine}
-            for frame_id in sorted({d["frame_id"] for d in mine}):
+            ids = {d.id for d in mine}
+            for frame_id in sorted({d.frame_id for d in mine}):
                 for e in self.store.edges.for_frame(frame_id):
                     h, v = e.scores.get("histogram"), e.scores.get("dimension_ratio")
                     if (
@@ -459,9 +430,9 @@ class WorldQueries:
                         found.setdefault(iid, set()).add(e.b)
         others = {b for bs in found.values() for b in bs}
         owner: dict[str, int] = {
-            d["_id"]: int(d["instance_id"])
+            d.id: d.instance_id
             for d in self.store.segments.many(sorted(others), ("instance_id",))
-            if d.get("instance_id")
+            if d.instance_id
         }
         return {iid: {owner[b] for b in bs if b in owner} for iid, bs in found.items()}
 
@@ -469,9 +440,7 @@ class WorldQueries:
         seg = self.store.segments.last_before(instance_id, before)
         if seg is None:
             return None
-        return {"stamp": seg["stamp"], "map_id": seg["map_id"], "position": sighting_position(seg),
-                "plane_id": seg.get("plane_id"), "frame_id": seg["frame_id"],
-                "segment_id": seg["_id"], "instance_id": instance_id}  # fmt: skip
+        return seg.sighting(instance_id)
 
 
 class _Kept:

@@ -26,7 +26,7 @@ def post_labels(body: LabelsIn, store: StoreDep, _: Operator) -> LabelsStored:
     ids = [label.segment_id for label in body.labels]
     if len(set(ids)) != len(ids):
         raise ValidationFailed("a segment is labelled twice in one request", field="labels")
-    found = {d["_id"]: d["map_id"] for d in store.segments.many(ids, ("map_id",))}
+    found = {d.id: d.map_id for d in store.segments.many(ids, ("map_id",))}
     for k, sid in enumerate(ids):
         if sid not in found:
             raise NotFound(f"segment {sid!r} not found", field=f"labels[{k}].segment_id")

@@ -13,7 +13,8 @@ from pymongo.database import Database
 from pymongo.errors import DuplicateKeyError
 
 from models.clock import from_ts, ts, utcnow
-from models.frames import FrameDoc, FrameState, FrameSummary, scoped_frame_id
+from models.depth_grid import FrameView
+from models.frames import FrameDoc, FrameState, FrameSummary, UnfinishedFrame, scoped_frame_id
 from service.errors import AlreadyExists
 from service.store.util import encode, newest_first
 
@@ -21,8 +22,6 @@ from service.store.util import encode, newest_first
 #: many to count by their state on the embedded database
 SKIPPED_COUNTER = "frames_skipped"
 
-#: a frame's view as ``views`` yields it: pose, intrinsics, stamp, map, state, depth grid
-View = dict[str, Any]
 
 
 def encode_depth_grid(grid: np.ndarray) -> dict[str, Any]:
@@ -140,8 +139,8 @@ class FrameRepository:
         *,
         planes_pending: bool = False,
         features_pending: bool = False,
-    ) -> list[dict[str, Any]]:
-        """Id, job id and stamp of the map's queued or processing frames ordered before
+    ) -> list[UnfinishedFrame]:
+        """The map's queued or processing frames ordered before
         (``stamp``, ``frame_id``); with ``planes_pending`` only those whose planes are not in
         the map's state yet (``mark_planes_done``), with ``features_pending`` those not in
         its feature map yet (``mark_features_done``). One query per state (the embedded
@@ -157,8 +156,8 @@ class FrameRepository:
                     features_pending and d.get("features_done")
                 )
                 if (d["stamp"], d["_id"]) < mine and not passed:
-                    found.append(d)
-        return sorted(found, key=lambda d: (d["stamp"], d["_id"]))
+                    found.append(UnfinishedFrame(d["_id"], str(d.get("job_id")), d["stamp"]))
+        return sorted(found, key=lambda f: (f.stamp, f.id))
 
     def images_due(self, now: datetime, *, limit: int = 500) -> list[FrameDoc]:
         """Frames whose raw images are due to be dropped (``images_until`` passed)."""
@@ -246,7 +245,9 @@ class FrameRepository:
             ends.append(from_ts(doc["stamp"]))
         return ends[0], ends[1]
 
-    def views(self, map_id: str, start: float, end: float, *, page: int = 256) -> Iterator[View]:
+    def views(
+        self, map_id: str, start: float, end: float, *, page: int = 256
+    ) -> Iterator[FrameView]:
         """Pose, intrinsics and depth grid (decoded; None for frames stored without one) of
         the processed frames of a map in [start, end], newest first, read a page at a time
         as the caller iterates (``newest_first``; the map is filtered here): a caller that
@@ -256,7 +257,11 @@ class FrameRepository:
         for docs in newest_first(self._col, {}, fields, upper=end, lower=start, page=page):
             for d in docs:
                 if d["map_id"] == map_id and d["state"] == FrameState.PROCESSED.value:
-                    yield {**d, "depth_grid": decode_depth_grid(d.get("depth_grid"))}
+                    yield FrameView(
+                        id=d["_id"], pose=d["pose"], intrinsics=d["intrinsics"], stamp=d["stamp"],
+                        map_id=d["map_id"], state=d["state"],
+                        depth_grid=decode_depth_grid(d.get("depth_grid")),
+                    )  # fmt: skip
 
     def count(self, **query: Any) -> int:
         return self._col.count_documents(query)

@@ -16,6 +16,7 @@ from bson import Binary
 from pymongo import UpdateOne
 from pymongo.database import Database
 
+from models.segments import SegmentDoc, unpack_hull, unpack_mask  # noqa: F401 (re-exported)
 from service.store.graph import SLOTS, Slot
 from service.store.util import Write, apply_all, find_ids, newest_first, update_matching
 
@@ -77,34 +78,10 @@ def pack_mask(rle: dict[str, Any]) -> dict[str, Any]:
     return {"box": list(rle["box"]), "counts": Binary(np.asarray(rle["counts"], "<u4").tobytes())}
 
 
-def unpack_mask(stored: dict[str, Any]) -> dict[str, Any]:
-    """``pack_mask`` undone; a list of runs (documents written before it) is taken as is."""
-    counts = stored["counts"]
-    if isinstance(counts, bytes | bytearray):
-        counts = np.frombuffer(counts, dtype="<u4").tolist()
-    return {"box": [int(x) for x in stored["box"]], "counts": [int(x) for x in counts]}
-
-
 def pack_hull(hull: np.ndarray) -> Binary:
     """The stored form of a segment's 2-D hull: (N, 2) little-endian float64 (see
     ``pack_mask`` for why not a list)."""
     return Binary(np.ascontiguousarray(hull, dtype="<f8").tobytes())
-
-
-def unpack_hull(stored: Any) -> np.ndarray:
-    """``pack_hull`` undone, as an (N, 2) float64 array; a list of points (documents written
-    before it) is taken as is."""
-    if isinstance(stored, bytes | bytearray):
-        return np.frombuffer(stored, dtype="<f8").reshape(-1, 2).astype(np.float64)
-    return np.asarray(stored, dtype=np.float64).reshape(-1, 2)
-
-
-def sighting_position(doc: dict[str, Any]) -> dict[str, float]:
-    """Where a segment's sighting puts its object: the fused position recorded when it was
-    associated (``worker.association.fused_position``), else (segments stored before it
-    was recorded) the segment's centroid."""
-    position: dict[str, float] = doc.get("position") or doc["centroid"]
-    return position
 
 
 #: Every slot's graph fields, 0 (unassigned) on a new segment.
@@ -129,15 +106,15 @@ class SegmentRepository:
             return fields
         return {self._f(k): v for k, v in dict(fields).items()}
 
-    def _out(self, doc: dict[str, Any] | None) -> Any:
-        if doc is None or self.slot.index == 0:
-            return doc
-        for name, stored in self._names.items():
-            if stored in doc:
-                doc[name] = doc.pop(stored)
-            else:
-                doc.pop(name, None)
-        return doc
+    def _out(self, doc: dict[str, Any]) -> SegmentDoc:
+        """The model of a stored document, its graph fields those of this slot."""
+        if self.slot.index != 0:
+            for name, stored in self._names.items():
+                if stored in doc:
+                    doc[name] = doc.pop(stored)
+                else:
+                    doc.pop(name, None)
+        return SegmentDoc.from_mongo(doc)
 
     def upsert_many(self, docs: list[dict[str, Any]]) -> None:
         """Write segments by id; re-running a frame rewrites the same documents, keeping any
@@ -168,25 +145,30 @@ class SegmentRepository:
         if ops:
             self._col.bulk_write(ops, ordered=True)
 
-    def get(self, segment_id: str, *, public: bool = False) -> dict[str, Any] | None:
+    def get(self, segment_id: str, *, public: bool = False) -> SegmentDoc | None:
         """A segment; with its descriptors unless ``public``."""
-        doc = self._out(self._col.find_one({"_id": segment_id}, PUBLIC_EXCLUDE if public else None))
-        if doc is None or public:
-            return doc  # type: ignore[no-any-return]
-        return {**(self._descriptors.find_one({"_id": segment_id}) or {}), **doc}
+        doc = self._col.find_one({"_id": segment_id}, PUBLIC_EXCLUDE if public else None)
+        if doc is None:
+            return None
+        if not public:
+            doc = {**(self._descriptors.find_one({"_id": segment_id}) or {}), **doc}
+        return self._out(doc)
 
     def descriptor(self, segment_id: str, field: str) -> Any:
+        """One descriptor field of a segment, encoded as stored (None if absent)."""
         doc = self._descriptors.find_one({"_id": segment_id}, {field: 1})
         return None if doc is None else doc.get(field)
 
-    def descriptors(self, ids: list[str], fields: tuple[str, ...]) -> dict[str, dict[str, Any]]:
-        """{segment id: its ``fields``} from the descriptor documents, for segments whose
-        light fields were already read (the embedded database's cost is per document)."""
+    def descriptors(self, ids: list[str], fields: tuple[str, ...]) -> dict[str, SegmentDoc]:
+        """{segment id: a model holding only its ``fields``} from the descriptor documents,
+        for segments whose light fields were already read (the embedded database's cost is
+        per document)."""
         if not ids or not fields:
             return {}
-        return {d["_id"]: d for d in find_ids(self._descriptors, ids, dict.fromkeys(fields, 1))}
+        found = find_ids(self._descriptors, ids, dict.fromkeys(fields, 1))
+        return {d["_id"]: SegmentDoc.from_mongo(d) for d in found}
 
-    def by_frame(self, frame_id: str, *, public: bool = True) -> list[dict[str, Any]]:
+    def by_frame(self, frame_id: str, *, public: bool = True) -> list[SegmentDoc]:
         projection = PUBLIC_EXCLUDE if public else None
         return [
             self._out(d)
@@ -195,18 +177,19 @@ class SegmentRepository:
 
     def many(
         self, ids: list[str], fields: tuple[str, ...] = ASSOCIATION_FIELDS
-    ) -> list[dict[str, Any]]:
+    ) -> list[SegmentDoc]:
         """Segments by id with ``fields`` (descriptor fields joined in when asked for)."""
         if not ids:
             return []
         # the light documents whole: nx-27017 projects by copying each whole document, so
         # a projection made these reads slower there (100 documents: 24 against 18 ms)
-        docs = [self._out(d) for d in find_ids(self._col, ids)]
+        docs = find_ids(self._col, ids)
         heavy = tuple(f for f in fields if f in DESCRIPTOR_FIELDS)
         if heavy and docs:
-            extra = self.descriptors([d["_id"] for d in docs], heavy)
+            found = find_ids(self._descriptors, [d["_id"] for d in docs], dict.fromkeys(heavy, 1))
+            extra = {d["_id"]: d for d in found}
             docs = [{**extra.get(d["_id"], {}), **d} for d in docs]
-        return docs
+        return [self._out(d) for d in docs]
 
     def graph_op(
         self,
@@ -252,7 +235,7 @@ class SegmentRepository:
         end: float | None,
         limit: int,
         after: tuple[float, str] | None = None,
-    ) -> list[dict[str, Any]]:
+    ) -> list[SegmentDoc]:
         """Sightings of an instance or class (``field`` instance_id/class_id), time-ordered."""
         query: dict[str, Any] = {self._f(field): value}
         stamp: dict[str, float] = {}
@@ -271,7 +254,7 @@ class SegmentRepository:
             .limit(limit + 50)
         ]
         if after is not None:
-            docs = [d for d in docs if (d["stamp"], d["_id"]) > after]
+            docs = [d for d in docs if (d.stamp, d.id) > after]
         return docs[:limit]
 
     def exemplars(self, field: str, value: int, n: int = 5) -> list[str]:
@@ -281,7 +264,7 @@ class SegmentRepository:
         )
         return [d["_id"] for d in cursor]
 
-    def last_before(self, instance_id: int, before: float) -> dict[str, Any] | None:
+    def last_before(self, instance_id: int, before: float) -> SegmentDoc | None:
         """An instance's last segment at or before ``before``."""
         cursor = (
             self._col.find(
@@ -291,11 +274,12 @@ class SegmentRepository:
             .sort("stamp", -1)
             .limit(1)
         )
-        return self._out(next(iter(cursor), None))  # type: ignore[no-any-return]
+        doc = next(iter(cursor), None)
+        return None if doc is None else self._out(doc)
 
     def last_before_each(
         self, map_id: str, instance_ids: set[int], before: float, *, batch: int | None = None
-    ) -> dict[int, dict[str, Any]]:
+    ) -> dict[int, SegmentDoc]:
         """The last segment at or before ``before`` of each of these instances of a map.
 
         Pages of ``batch`` segments (default: four per instance, 32 to 256) read backwards
@@ -303,7 +287,7 @@ class SegmentRepository:
         while a page finds at least ``batch // 8`` missing instances (a segment in a page
         costs about an eighth of one ``last_before`` query on the embedded database); the
         instances not found by then get a query each."""
-        found: dict[int, dict[str, Any]] = {}
+        found: dict[int, SegmentDoc] = {}
         missing = set(instance_ids)
         batch = batch or min(256, max(32, 4 * len(missing)))
         field = self.slot.instance_field
@@ -332,7 +316,8 @@ class SegmentRepository:
         query = {"map_id": map_id, "stamp": {"$gte": start, "$lt": end}}
         return {int(v) for v in self._col.distinct(self.slot.instance_field, query) if v}
 
-    def for_map(self, map_id: str, fields: tuple[str, ...]) -> list[dict[str, Any]]:
+    def for_map(self, map_id: str, fields: tuple[str, ...]) -> list[SegmentDoc]:
+        """The map's segments by id, with ``fields``."""
         cursor = self._col.find({"map_id": map_id}, self._proj(dict.fromkeys(fields, 1)))
         return [self._out(d) for d in cursor.sort("_id", 1)]
 
@@ -344,11 +329,18 @@ class SegmentRepository:
         return self._col.find_one({"map_id": map_id}, {"_id": 1}) is not None
 
     # -- batch reclustering: raw access to both slots -------------------------------------
-    def graph_rows(self, fields: tuple[str, ...]) -> list[dict[str, Any]]:
-        """Every segment of every map with ``fields`` and both slots' graph fields, as
-        stored (activation rewrites the inactive slot from these)."""
+    def graph_rows(self, fields: tuple[str, ...]) -> list[SegmentDoc]:
+        """Every segment of every map with ``fields`` and, in ``slots``, both slots'
+        (instance, class) as stored (activation rewrites the inactive slot from these)."""
         projection = dict.fromkeys((*fields, "map_id", *GRAPH_FIELDS), 1)
-        return list(self._col.find({}, projection))
+        rows = []
+        for doc in self._col.find({}, projection):
+            slots = tuple(
+                (int(doc.pop(s.instance_field, 0) or 0), int(doc.pop(s.class_field, 0) or 0))
+                for s in SLOTS
+            )
+            rows.append(SegmentDoc.from_mongo({**doc, "slots": slots}))
+        return rows
 
     def write_slot(self, slot: Slot, rows: list[tuple[str, int, int]], batch: int = 1000) -> int:
         """Set ``slot``'s instance/class of the given segments, by id in bulk."""

@@ -102,18 +102,18 @@ def test_a_frames_graph_writes_wait_for_the_flush_and_its_reads_see_them(api):
     # ... but the frame's next segment joins it as if it were
     b = _attach(api, "f1:1", 150.0, instances=[a.instance_id], writes=writes)
     assert (b.instance_id, b.class_id, b.new_instance) == (a.instance_id, a.class_id, False)
-    assert store.segments.get("f1:0")["instance_id"] == 0
+    assert store.segments.get("f1:0").instance_id == 0
     writes.flush()
     inst = store.instances.get(a.instance_id)
     assert inst.sightings == 2 and inst.last_seen["segment_id"] == "f1:1"
     assert store.classes.get(a.class_id).sightings == 2
-    assert store.segments.get("f1:0")["instance_id"] == a.instance_id
-    assert store.segments.get("f1:1")["class_id"] == a.class_id
+    assert store.segments.get("f1:0").instance_id == a.instance_id
+    assert store.segments.get("f1:1").class_id == a.class_id
     # a merge goes to the database at once, after what was pending
     c = _attach(api, "f2:0", 200.0, writes=writes)  # a new instance and class, pending
     d = _attach(api, "f2:1", 50.0, instances=[c.instance_id, a.instance_id], writes=writes)
     assert d.instance_id == a.instance_id and d.merged_instances == [c.instance_id]
-    assert store.segments.get("f2:0")["instance_id"] == a.instance_id  # reassigned
+    assert store.segments.get("f2:0").instance_id == a.instance_id  # reassigned
     writes.flush()
     inst = store.instances.get(a.instance_id)
     assert inst.sightings == 4

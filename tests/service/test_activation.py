@@ -44,7 +44,7 @@ def fill(store: Store) -> tuple[list[str], list[int]]:
 def snapshot(store: Store) -> tuple[int, ...]:
     """One reader's view: every segment's instance id, in one request's slot."""
     view = store.current()
-    return tuple(d["instance_id"] for d in view.segments.for_map("m", ("instance_id",)))
+    return tuple(d.instance_id for d in view.segments.for_map("m", ("instance_id",)))
 
 
 def test_readers_see_the_old_or_the_new_graph_never_a_mix(wire_db):

@@ -334,6 +334,7 @@ def test_summed_area_tables_hold_each_bins_weight_above_and_left_of_each_pixel()
 
 
 def test_descriptor_cache_reads_each_document_once_and_keeps_within_its_bound():
+    from models.segments import SegmentDoc
     from worker.jobs.associate import DescriptorCache
 
     class Segments:
@@ -342,7 +343,10 @@ def test_descriptor_cache_reads_each_document_once_and_keeps_within_its_bound():
 
         def descriptors(self, ids, fields):
             self.reads += ids
-            return {i: {f: f"{i}-{f}".encode() for f in fields} for i in ids}
+            return {
+                i: SegmentDoc.from_mongo({"_id": i, **{f: f"{i}-{f}".encode() for f in fields}})
+                for i in ids
+            }
 
     class Store:
         segments = Segments()

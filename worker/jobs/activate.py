@@ -23,6 +23,7 @@ from typing import Any
 
 from models.clock import ts, utcnow
 from models.clustering import ClusteringDoc, ClusteringState
+from models.segments import SegmentDoc
 from models.world import ObjectDoc
 from service.queue.jobs import PermanentJobError
 from service.queue.registry import JobContext
@@ -30,7 +31,6 @@ from service.store import Store
 from service.store.clusterings import Assignment
 from service.store.graph import READER_GRACE_S, SLOTS, GraphState, Slot
 from service.store.locks import LockTimeout
-from service.store.segments import sighting_position
 from worker.clustering.stable_ids import IdMapping, restore_ids, stable_ids
 from worker.decisions import HEIGHT_VIEWS_KEPT
 
@@ -41,24 +41,18 @@ ROW_FIELDS = (
 ACTIVATABLE = {ClusteringState.READY.value, ClusteringState.INACTIVE.value}
 
 
-def _sighting(row: dict[str, Any], instance_id: int) -> dict[str, Any]:
-    return {
-        "stamp": row["stamp"],
-        "map_id": row["map_id"],
-        "position": sighting_position(row),
-        "plane_id": row.get("plane_id"),
-        "frame_id": row["frame_id"],
-        "segment_id": row["_id"],
-        "instance_id": instance_id,
-    }
+def _labels(row: SegmentDoc, slot: Slot) -> tuple[int, int]:
+    """A graph row's (instance, class) in ``slot`` (``SegmentRepository.graph_rows``)."""
+    assert row.slots is not None
+    return row.slots[slot.index]
 
 
-def _height_views(segs: list[dict[str, Any]]) -> list[list[float]]:
+def _height_views(segs: list[SegmentDoc]) -> list[list[float]]:
     """The newest HEIGHT_VIEWS_KEPT (height, view depth) of an instance's segments whose top
     was seen, as the worker keeps them (``worker.jobs.graph_updates.attach_segment``)."""
-    seen = sorted((r for r in segs if not r.get("top_hidden") and r.get("dims")),
-                  key=lambda r: (r["stamp"], r["_id"]))  # fmt: skip
-    return [[float(r["dims"]["height"]), float(r["view_depth_m"])]
+    seen = sorted((r for r in segs if not r.top_hidden and r.has("dims")),
+                  key=lambda r: (r.stamp, r.id))  # fmt: skip
+    return [[float(r.dims["height"]), float(r.view_depth_m)]
             for r in seen[-HEIGHT_VIEWS_KEPT:]]  # fmt: skip
 
 
@@ -71,7 +65,7 @@ def _majority(values: list[int]) -> int:
 
 
 def _objects(
-    rows: dict[str, dict[str, Any]],
+    rows: dict[str, SegmentDoc],
     ids: dict[str, int],
     classes: dict[str, int],
     instances: dict[str, int],
@@ -82,27 +76,27 @@ def _objects(
 ) -> list[ObjectDoc]:
     """The documents of one collection (instances or classes) after activation."""
     now = ts(utcnow())
-    members: dict[int, list[dict[str, Any]]] = defaultdict(list)
+    members: dict[int, list[SegmentDoc]] = defaultdict(list)
     for sid, oid in ids.items():
         if oid:
             members[oid].append(rows[sid])
     previous = {d.id: d for d in old}
     docs = []
     for oid, segs in members.items():
-        first = min(segs, key=lambda r: (r["stamp"], r["_id"]))
-        last = max(segs, key=lambda r: (r["stamp"], r["_id"]))
+        first = min(segs, key=lambda r: (r.stamp, r.id))
+        last = max(segs, key=lambda r: (r.stamp, r.id))
         doc = ObjectDoc(
             id=oid,
             seq=oid,
             alias_of=0,
             created_at=previous[oid].created_at if oid in previous else now,
             sightings=len(segs),
-            first_seen=_sighting(first, instances[first["_id"]]),
-            last_seen=_sighting(last, instances[last["_id"]]),
+            first_seen=first.sighting(instances[first.id]),
+            last_seen=last.sighting(instances[last.id]),
         )
         if with_map:  # instances carry their map and class, and their views' heights
-            doc.map_id = first["map_id"]
-            doc.class_id = _majority([classes[r["_id"]] for r in segs])
+            doc.map_id = first.map_id
+            doc.class_id = _majority([classes[r.id] for r in segs])
             doc.height_views = _height_views(segs)
         docs.append(doc)
     for oid, d in previous.items():
@@ -121,9 +115,9 @@ def _lock_maps(store: Store, stack: contextlib.ExitStack, maps: list[str], owner
         )
 
 
-def _snapshot(store: Store, map_id: str, rows: list[dict[str, Any]], src: Slot) -> int:
+def _snapshot(store: Store, map_id: str, rows: list[SegmentDoc], src: Slot) -> int:
     """Record a map's incremental graph as a clustering version (rollback target)."""
-    mine = [r for r in rows if r["map_id"] == map_id and r.get(src.instance_field)]
+    mine = [r for r in rows if r.map_id == map_id and _labels(r, src)[0]]
     now = ts(utcnow())
     sid = store.clusterings.create(
         map_id=map_id,
@@ -133,8 +127,8 @@ def _snapshot(store: Store, map_id: str, rows: list[dict[str, Any]], src: Slot) 
         input={"segments": len(mine)},
         metrics={
             "segments": len(mine),
-            "instances": len({r[src.instance_field] for r in mine}),
-            "classes": len({r[src.class_field] for r in mine}),
+            "instances": len({_labels(r, src)[0] for r in mine}),
+            "classes": len({_labels(r, src)[1] for r in mine}),
         },
         diff={},
         label_kind="ids",
@@ -142,9 +136,9 @@ def _snapshot(store: Store, map_id: str, rows: list[dict[str, Any]], src: Slot) 
         activated_at=now,
     )
     a = Assignment(
-        [r["_id"] for r in mine],
-        [int(r[src.instance_field]) for r in mine],
-        [int(r[src.class_field]) for r in mine],
+        [r.id for r in mine],
+        [_labels(r, src)[0] for r in mine],
+        [_labels(r, src)[1] for r in mine],
     )
     store.clusterings.save_assignment(sid, a, field="assignment_blob")
     return sid
@@ -163,7 +157,7 @@ def _apply(store: Store, doc: ClusteringDoc, state: GraphState, owner: str) -> d
     cid, map_id = doc.id, doc.map_id
     src, dst = SLOTS[state.slot], SLOTS[1 - state.slot]
     rows_list = store.segments.graph_rows(ROW_FIELDS)
-    rows = {r["_id"]: r for r in rows_list}
+    rows = {r.id: r for r in rows_list}
     snapshot = None
     if state.clustering_id == 0 and store.clusterings.snapshot_of(map_id) is None:
         snapshot = _snapshot(store, map_id, rows_list, src)
@@ -174,8 +168,8 @@ def _apply(store: Store, doc: ClusteringDoc, state: GraphState, owner: str) -> d
     keep = [k for k, s in enumerate(a.segments) if s in rows]
     covered = [a.segments[k] for k in keep]
     covered_set = set(covered)
-    cur_i = {s: int(r.get(src.instance_field) or 0) for s, r in rows.items()}
-    cur_c = {s: int(r.get(src.class_field) or 0) for s, r in rows.items()}
+    cur_i = {s: _labels(r, src)[0] for s, r in rows.items()}
+    cur_c = {s: _labels(r, src)[1] for s, r in rows.items()}
     still_i = {v for s, v in cur_i.items() if v and s not in covered_set}
     still_c = {v for s, v in cur_c.items() if v and s not in covered_set}
 
@@ -196,8 +190,7 @@ def _apply(store: Store, doc: ClusteringDoc, state: GraphState, owner: str) -> d
     changed = [
         (s, new_i[s], new_c[s])
         for s, r in rows.items()
-        if (int(r.get(dst.instance_field) or 0), int(r.get(dst.class_field) or 0))
-        != (new_i[s], new_c[s])
+        if _labels(r, dst) != (new_i[s], new_c[s])
     ]
     written = store.segments.write_slot(dst, changed)
     store.at_slot(dst.index).instances.replace_all(instance_docs)

@@ -16,10 +16,11 @@ import numpy as np
 
 from models.association import IcpAlignmentDoc
 from models.frames import FrameDoc
+from models.segments import SegmentDoc
 from service.store import Store
 from service.store.edges import CLASS, INSTANCE
 from service.store.icp_cache import entry as icp_entry
-from service.store.segments import SELECTION_FIELDS, unpack_hull
+from service.store.segments import SELECTION_FIELDS
 from service.store.shapes import ShapeEntry
 from worker import decisions
 from worker.association import (
@@ -65,7 +66,7 @@ FUSION_VIEWS_PER_INSTANCE = 12
 _IDENTITY = np.eye(4)
 
 
-def _evenly_spaced(docs: list[dict[str, Any]], n: int) -> list[dict[str, Any]]:
+def _evenly_spaced(docs: list[SegmentDoc], n: int) -> list[SegmentDoc]:
     """At most ``n`` of the documents, evenly spaced through the list."""
     if len(docs) <= n:
         return docs
@@ -162,7 +163,7 @@ class DescriptorCache:
             for i, doc in read:
                 entry = dict(self._items.pop(i, {}))
                 self._bytes -= sum(len(v) for v in entry.values())
-                entry.update({f: bytes(doc[f]) for f in fields if f in doc})
+                entry.update({f: bytes(getattr(doc, f)) for f in fields if doc.has(f)})
                 self._items[i] = out[i] = entry
                 self._bytes += sum(len(v) for v in entry.values())
             while self._bytes > self.max_bytes and self._items:
@@ -226,9 +227,9 @@ class Associator:
         self._cells: dict[str, list[int]] = {}
         self._shapes: dict[str, ShapeEntry] = {}
         self._attached: list[Candidate] = []  # this frame's segments, once attached
-        self._fusion: dict[str, list[dict[str, Any]]] = {}  # further views, for positions
+        self._fusion: dict[str, list[SegmentDoc]] = {}  # further views, for positions
         #: the candidates' documents (SELECTION_FIELDS) read for the frame
-        self._selection_docs: dict[str, dict[str, Any]] = {}
+        self._selection_docs: dict[str, SegmentDoc] = {}
         self._graph = GraphWrites(store)  # the frame's graph writes, sent by flush
         self._noise_scale = 1.0  # decisions.noise_scale of the instances around (associate_all)
         self._heights: dict[tuple[Any, float], decisions.Height | None] = {}  # _consensus
@@ -281,13 +282,13 @@ class Associator:
 
     # -- candidates (batched over the frame) ----------------------------------------------
     def _candidates(
-        self, light: list[dict[str, Any]], fields: tuple[str, ...]
+        self, light: list[SegmentDoc], fields: tuple[str, ...]
     ) -> dict[str, Candidate]:
         """Candidates for the chosen light documents (read with SELECTION_FIELDS), with the
         descriptor ``fields`` joined in from one more query."""
-        docs = {d["_id"]: d for d in light}
+        docs = {d.id: d for d in light}
         heavy = self.descriptors.fetch(self.store, sorted(docs), fields)
-        return {i: candidate({**heavy.get(i, {}), **d}, self.store) for i, d in docs.items()}
+        return {i: candidate(d, self.store, heavy.get(i, {})) for i, d in docs.items()}
 
     def _instance_candidates(
         self, items: list[tuple[str, SegmentDescriptor]]
@@ -299,23 +300,22 @@ class Associator:
         by_cell = self.store.cells.segments_by_cell(self.frame.map_id, cells)
         mine = self.frame.id + ":"
         all_ids = {i for ids in by_cell.values() for i in ids if not i.startswith(mine)}
-        light = {d["_id"]: d for d in self.store.segments.many(sorted(all_ids), SELECTION_FIELDS)}
+        light = {d.id: d for d in self.store.segments.many(sorted(all_ids), SELECTION_FIELDS)}
         self._selection_docs = light
-        chosen: dict[str, list[dict[str, Any]]] = {}
+        chosen: dict[str, list[SegmentDoc]] = {}
         for seg_id, d in items:
             ids = {i for c in d.cells for i in by_cell.get(c, ()) if i in light}
             grown = expand_hull(d.hull, HULL_SLACK_M)
             near = [
                 light[i]
                 for i in ids
-                if light[i].get("instance_id")
-                and hulls_overlap(grown, unpack_hull(light[i]["hull"]))
+                if light[i].instance_id and hulls_overlap(grown, light[i].hull)
             ]
             per: dict[int, int] = {}
-            picked: list[dict[str, Any]] = []
-            rest: dict[int, list[dict[str, Any]]] = {}
-            for c in sorted(near, key=lambda c: -c["stamp"]):
-                iid = int(c["instance_id"])
+            picked: list[SegmentDoc] = []
+            rest: dict[int, list[SegmentDoc]] = {}
+            for c in sorted(near, key=lambda c: -c.stamp):
+                iid = c.instance_id
                 if per.get(iid, 0) < CANDIDATES_PER_INSTANCE:
                     per[iid] = per.get(iid, 0) + 1
                     picked.append(c)
@@ -328,16 +328,14 @@ class Associator:
         # the crop too: it is needed for every pair that passes the voxel test, and the
         # embedded database's cost is per document, not per field
         loaded = self._candidates([c for cs in chosen.values() for c in cs], ("voxels", "crop"))
-        return {
-            sid: [loaded[c["_id"]] for c in cs if c["_id"] in loaded] for sid, cs in chosen.items()
-        }
+        return {sid: [loaded[c.id] for c in cs if c.id in loaded] for sid, cs in chosen.items()}
 
     def _fusion_views(
         self, seg_id: str, instances: set[int]
     ) -> list[tuple[np.ndarray, np.ndarray]]:
         """(voxels, correction) of the further views of ``instances`` kept for the new
         segment's position; frames not aligned for this one are taken as they are."""
-        light = [c for c in self._fusion.get(seg_id, []) if int(c["instance_id"]) in instances]
+        light = [c for c in self._fusion.get(seg_id, []) if c.instance_id in instances]
         if not light:
             return []
         loaded = self._candidates(light, ("voxels",))
@@ -384,17 +382,16 @@ class Associator:
         # attached between the two, so they are as they would be read now)
         light = dict(self._selection_docs)
         unread = sorted(all_ids - light.keys())
-        light.update((d["_id"], d) for d in self.store.segments.many(unread, SELECTION_FIELDS))
-        chosen: dict[str, list[dict[str, Any]]] = {}
+        light.update((d.id, d) for d in self.store.segments.many(unread, SELECTION_FIELDS))
+        chosen: dict[str, list[SegmentDoc]] = {}
         for seg_id, d in items:
             per: dict[int, int] = {}
-            picked: list[dict[str, Any]] = []
-            docs = sorted((light[i] for i in ids[seg_id] if i in light), key=lambda c: -c["stamp"])
+            picked: list[SegmentDoc] = []
+            docs = sorted((light[i] for i in ids[seg_id] if i in light), key=lambda c: -c.stamp)
             for c in docs:
-                iid = c.get("instance_id")
-                dims = (c["dims"]["height"], c["dims"]["width"], c["dims"]["depth"])
-                flatness = c.get("flatness")
-                if not iid or not self._comparable(dims, float(c["view_depth_m"]), d, flatness):
+                iid = c.instance_id
+                dims = (c.dims["height"], c.dims["width"], c.dims["depth"])
+                if not iid or not self._comparable(dims, float(c.view_depth_m), d, c.flatness):
                     continue
                 if (
                     per.get(iid, 0) >= CLASS_CANDIDATES_PER_INSTANCE
@@ -405,9 +402,7 @@ class Associator:
                 picked.append(c)
             chosen[seg_id] = picked
         loaded = self._candidates([c for cs in chosen.values() for c in cs], ("crop", "vfh"))
-        return {
-            sid: [loaded[c["_id"]] for c in cs if c["_id"] in loaded] for sid, cs in chosen.items()
-        }
+        return {sid: [loaded[c.id] for c in cs if c.id in loaded] for sid, cs in chosen.items()}
 
     def plan_icp(self, candidates: list[Candidate]) -> None:
         """Align with at most MAX_ICP_FRAMES earlier frames per new frame: those holding

@@ -21,11 +21,11 @@ import numpy as np
 from models.clock import from_ts
 from models.common import Vec3
 from models.poses import pose_matrix
+from models.segments import SegmentDoc
 from models.world import FeatureEvent, FeatureSegment, MaskRle
 from service.errors import NotFound
 from service.images import decode_depth
 from service.queue.registry import JobContext
-from service.store.segments import unpack_mask
 from worker.backtrack import BacktrackSegment, backtrack_segments
 from worker.descriptors import mask_rle, pixel_box, rle_to_mask
 from worker.geometry import depth_to_metres
@@ -94,18 +94,18 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
 
 
 def _instance_of(
-    seg: BacktrackSegment, pipeline: list[dict[str, Any]], width: int, height: int
+    seg: BacktrackSegment, pipeline: list[SegmentDoc], width: int, height: int
 ) -> int | None:
     mine = np.zeros(width * height, bool)
     mine[seg.pixels] = True
     best, best_overlap = None, 0
     for doc in pipeline:
-        if not doc.get("instance_id") or not doc.get("mask"):
+        if not doc.instance_id or not doc.has("mask"):
             continue
-        mask = rle_to_mask(unpack_mask(doc["mask"]), width, height).reshape(-1)
+        mask = rle_to_mask(doc.rle(), width, height).reshape(-1)
         overlap = int((mask & mine).sum())
         if overlap > best_overlap:
-            best, best_overlap = int(doc["instance_id"]), overlap
+            best, best_overlap = doc.instance_id, overlap
     return best if best_overlap >= INSTANCE_OVERLAP * len(seg.pixels) else None
 
 

@@ -37,15 +37,15 @@ def load_segments(
     docs = [
         d
         for d in docs
-        if (start is None or d["stamp"] >= start) and (end is None or d["stamp"] <= end)
+        if (start is None or d.stamp >= start) and (end is None or d.stamp <= end)
     ]
-    docs.sort(key=lambda d: (d["stamp"], d["_id"]))
+    docs.sort(key=lambda d: (d.stamp, d.id))
     return MapSegments(
         map_id,
-        [d["_id"] for d in docs],
-        np.array([float(d["stamp"]) for d in docs]),
-        [int(d.get("instance_id") or 0) for d in docs],
-        [int(d.get("class_id") or 0) for d in docs],
+        [d.id for d in docs],
+        np.array([float(d.stamp) for d in docs]),
+        [d.instance_id for d in docs],
+        [d.class_id for d in docs],
     )
 
 
@@ -111,8 +111,8 @@ def load_orb(store: Store, segment_ids: list[str]) -> list[np.ndarray]:
     for k in range(0, len(segment_ids), DESCRIPTOR_BATCH):
         chunk = segment_ids[k : k + DESCRIPTOR_BATCH]
         for doc in store.segments.many(chunk, ("orb",)):
-            raw = doc.get("orb")
-            out[doc["_id"]] = (
+            raw = doc.orb if doc.has("orb") else None
+            out[doc.id] = (
                 np.frombuffer(bytes(raw), dtype=np.uint8).reshape(-1, 32)
                 if raw
                 else np.zeros((0, 32), np.uint8)

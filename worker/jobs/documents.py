@@ -12,9 +12,10 @@ import numpy as np
 from bson import Binary
 
 from models.frames import FrameDoc
+from models.segments import SegmentDoc
 from models.world import PlaneDoc
 from service.store import Store
-from service.store.segments import pack_hull, pack_mask, unpack_hull
+from service.store.segments import DESCRIPTOR_FIELDS, pack_hull, pack_mask
 from worker.descriptors import decode_keys, encode_keys
 from worker.pipeline import SegmentDescriptor
 from worker.planes import PlaneState
@@ -164,14 +165,15 @@ class Candidate:
     pixels_per_metre: float
     flatness: float | None  # worker.sides.side_flatness (None: unmeasured or older)
     top_hidden: bool  # worker.segmentation.top_hidden (False for older documents)
-    raw: dict[str, Any] = field(repr=False)
+    #: descriptor fields read with it, encoded as stored (``SegmentDoc``)
+    blobs: dict[str, bytes] = field(repr=False)
     store: Store | None = field(default=None, repr=False)
 
     def _field(self, name: str) -> bytes:
-        if name not in self.raw:  # not fetched with the candidate: load it now
+        if name not in self.blobs:  # not fetched with the candidate: load it now
             assert self.store is not None
-            self.raw[name] = self.store.segments.descriptor(self.id, name)
-        return bytes(self.raw[name])
+            self.blobs[name] = self.store.segments.descriptor(self.id, name)
+        return bytes(self.blobs[name])
 
     @cached_property
     def voxels(self) -> np.ndarray:
@@ -192,30 +194,35 @@ class Candidate:
         return self.crop
 
 
-def _top_z(doc: dict[str, Any]) -> float | None:
+def _top_z(doc: SegmentDoc) -> float | None:
     """The top in the map frame; documents written before ``top_z`` have their highest
     point instead."""
-    if doc.get("top_z") is not None:
-        return float(doc["top_z"])
-    return float(doc["aabb_max"]["z"]) if "aabb_max" in doc else None
+    if doc.top_z is not None:
+        return float(doc.top_z)
+    return float(doc.aabb_max["z"]) if doc.has("aabb_max") else None
 
 
-def candidate(doc: dict[str, Any], store: Store | None = None) -> Candidate:
-    dims = doc["dims"]
+def candidate(
+    doc: SegmentDoc, store: Store | None = None, blobs: dict[str, bytes] | None = None
+) -> Candidate:
+    """An earlier segment as a candidate; ``blobs``: descriptor fields read apart from it
+    (those read with it are taken too)."""
+    dims = doc.dims
+    held = {f: getattr(doc, f) for f in DESCRIPTOR_FIELDS if doc.has(f)}
     return Candidate(
-        id=doc["_id"],
-        frame_id=doc["frame_id"],
-        stamp=float(doc["stamp"]),
-        instance_id=doc.get("instance_id") or None,
-        class_id=doc.get("class_id") or None,
-        hull=unpack_hull(doc["hull"]),
+        id=doc.id,
+        frame_id=doc.frame_id,
+        stamp=float(doc.stamp),
+        instance_id=doc.instance_id or None,
+        class_id=doc.class_id or None,
+        hull=doc.hull,
         dims=(float(dims["height"]), float(dims["width"]), float(dims["depth"])),
         top_z=_top_z(doc),
-        view_depth_m=float(doc["view_depth_m"]),
-        pixels_per_metre=float(doc["pixels_per_metre"]),
-        flatness=None if doc.get("flatness") is None else float(doc["flatness"]),
-        top_hidden=bool(doc.get("top_hidden")),
-        raw=doc,
+        view_depth_m=float(doc.view_depth_m),
+        pixels_per_metre=float(doc.pixels_per_metre),
+        flatness=None if doc.flatness is None else float(doc.flatness),
+        top_hidden=bool(doc.top_hidden),
+        blobs={**(blobs or {}), **held},
         store=store,
     )
 
@@ -237,7 +244,7 @@ def descriptor_candidate(
         pixels_per_metre=d.pixels_per_metre,
         flatness=d.flatness,
         top_hidden=d.top_hidden,
-        raw={},
+        blobs={},
     )
     c.__dict__.update(voxels=d.voxels, vfh=d.vfh, crop=d.crop)  # fill the cached properties
     return c

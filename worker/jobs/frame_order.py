@@ -55,10 +55,10 @@ def wait_turn(ctx: JobContext, frame: FrameDoc, stage: str) -> float:
         )  # fmt: skip
         if not earlier:
             return time.monotonic() - start
-        states = ctx.jobs.states(sorted({str(d["job_id"]) for d in earlier}))
+        states = ctx.jobs.states(sorted({f.job_id for f in earlier}))
         live = [
             (job_id, *states[job_id])  # (id, state, due at), oldest frame first
-            for job_id in (str(d["job_id"]) for d in earlier)
+            for job_id in (f.job_id for f in earlier)
             if job_id in states and states[job_id][0] in (JobState.QUEUED, JobState.RUNNING)
         ]
         if not live:

@@ -289,7 +289,7 @@ def _associate(
                 matcher=_MATCHER,
                 fx=geom.fx,
             )
-            attached = {s["_id"] for s in graph.segments.by_frame(frame.id) if s.get("instance_id")}
+            attached = {s.id for s in graph.segments.by_frame(frame.id) if s.instance_id}
             associator.associate_all(
                 [
                     (segment_id(frame.id, d.index), d)

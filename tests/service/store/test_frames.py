@@ -103,11 +103,11 @@ def test_views_newest_first_in_pages_with_shared_stamps(store, page):
                                       state=FrameState.PROCESSED))  # fmt: skip
     store.frames.insert(frame_doc("u", stamp=base + timedelta(seconds=2)))  # queued
     t = base.timestamp()
-    got = [(v["_id"], v["stamp"] - t) for v in store.frames.views("m1", t + 1, t + 3, page=page)]
+    got = [(v["id"], v["stamp"] - t) for v in store.frames.views("m1", t + 1, t + 3, page=page)]
     assert sorted(i for i, _ in got) == ["b", "c", "d", "f", "g", "h", "q"]  # each once
     assert [s for _, s in got] == sorted((s for _, s in got), reverse=True)
     views = store.frames.views("m1", t, t + 9, page=page)
-    assert next(views)["_id"] == "z"  # read lazily: the first page answers the first frame
+    assert next(views)["id"] == "z"  # read lazily: the first page answers the first frame
 
 
 def test_unfinished_before_orders_by_stamp_then_id(store):
@@ -131,7 +131,7 @@ def test_unfinished_before_orders_by_stamp_then_id(store):
 
     def ids(fid, seconds, **kw):
         found = store.frames.unfinished_before("m1", t0 + timedelta(seconds=seconds), fid, **kw)
-        return [d["_id"] for d in found]
+        return [f.id for f in found]
 
     assert ids("c2", 2) == ["b", "c"]
     assert ids("c", 2) == ["b"]

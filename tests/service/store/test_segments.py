@@ -7,7 +7,7 @@ import pytest
 
 
 def test_segment_masks_and_hulls_are_stored_as_binary_and_old_lists_still_read(store, db):
-    from service.store.segments import pack_hull, pack_mask, unpack_hull, unpack_mask
+    from service.store.segments import pack_hull, pack_mask, unpack_mask
 
     rle = {"box": [3, 4, 9, 7], "counts": [0, 5, 2, 11]}
     hull = np.array([[1.25, 2.0], [1.5, 2.0], [1.5, 2.375]])
@@ -20,9 +20,9 @@ def test_segment_masks_and_hulls_are_stored_as_binary_and_old_lists_still_read(s
     stored = db["segments"].find_one({"_id": "new:0"})
     assert isinstance(stored["mask"]["counts"], bytes) and isinstance(stored["hull"], bytes)
     for doc in store.segments.many(["new:0", "old:0"], ("hull",)):
-        assert unpack_mask(doc["mask"]) == rle
-        got = unpack_hull(doc["hull"])
-        assert got.dtype == np.float64 and np.array_equal(got, hull)
+        assert doc.rle() == rle  # the repository's model decodes both forms
+        assert doc.hull.dtype == np.float64 and np.array_equal(doc.hull, hull)
+        assert unpack_mask(doc.mask) == rle
 
 
 def _sighting_segments(db, rows):
@@ -53,7 +53,7 @@ def test_last_before_each_is_last_before_for_every_instance(store, db, batch):
             mine = [r for r in rows if r[1] == iid and r[2] <= before]
             if mine:
                 expected[iid] = max(mine, key=lambda r: r[2])[0]
-        assert {k: v["_id"] for k, v in got.items()} == expected, before
+        assert {k: v.id for k, v in got.items()} == expected, before
         for iid, doc in got.items():
             one = store.segments.last_before(iid, before)
-            assert one is not None and one["stamp"] == doc["stamp"]
+            assert one is not None and one.stamp == doc.stamp
