@@ -5,15 +5,8 @@ processes a patrol's views, not a video. A frame is processed when the camera mo
 turned enough since the robot's last keyframe, or when its depth disagrees with what that
 keyframe predicts for the new pose (something appeared, went or moved while the robot
 stood still); otherwise it is skipped as near that keyframe. Decided at ingest
-(``service.ingest``), so that a skipped frame costs no job: pure numpy, no I/O.
-
-The depth test compares reduced-resolution depth grids (``models.depth_grid``):
-the keyframe's readings are moved into the new camera and z-buffered; a cell disagrees
-when no prediction in its 3x3 neighbourhood is within four standard deviations of the
-Kinect's axial noise at that range (Nguyen, Izadi & Lovell 2012: 1.2 mm + 1.9 mm (z -
-0.4 m)^2; both readings are noisy, so their difference has sqrt(2) of it), so the
-half-cell shifts of a small motion at depth edges do not count.
-"""
+(``service.ingest``), so that a skipped frame costs no job: pure numpy, no I/O. The depth
+test compares the frames' depth grids (``models.depth_grid``; ``predict``, ``disagreement``)."""
 
 from __future__ import annotations
 
@@ -101,7 +94,10 @@ def predict(keyframe: View, pose: np.ndarray, shape: tuple[int, int]) -> np.ndar
 def disagreement(grid: np.ndarray, predicted: np.ndarray) -> tuple[float, float]:
     """(share of the compared cells that disagree, share of the frame's readings that were
     compared): a cell with a reading and a prediction nearby disagrees when every
-    prediction in its 3x3 neighbourhood is off by more than NOISE_DEVIATIONS deviations."""
+    prediction in its 3x3 neighbourhood is off by more than NOISE_DEVIATIONS deviations
+    of the Kinect's axial noise at that range (Nguyen, Izadi & Lovell 2012: 1.2 mm + 1.9 mm
+    (z - 0.4 m)^2; both readings are noisy, so their difference has sqrt(2) of it), so the
+    half-cell shifts of a small motion at depth edges do not count."""
     z = grid.astype(np.float64) / 1000.0
     read = z > 0
     padded = np.pad(predicted, 1)

@@ -3,19 +3,7 @@
 into small patches, classify each adjacency between patches as convex or concave from the
 patches' centroids and normals (Sec. 3.1-3.2), and join patches across convex adjacencies
 only (Sec. 3.3). Objects that touch meet at concave creases (a box on a box, a can against
-a can); each object is mostly convex.
-
-Departures from the paper (measured in docs/benchmarks.md):
-- patches are made on the image grid of the organized cloud, by k-means in position and
-  normal from seeds on a lattice (the idea of VCCS, Papon et al., CVPR 2013), and their
-  size follows the sensor's noise at the range (``patch_size_m``) instead of one size;
-- the concavity tolerance grows with the uncertainty of the two patches' normals, and a
-  concave adjacency that continues a smooth bend on both sides (a bowl's inside) is not a
-  crease (``convex_edges``);
-- the extended convexity criterion (Sec. 3.1) is left out: on the labelled mOSD scenes it
-  cut 27% of the adjacencies inside objects against 17% without it;
-- a piece narrower than ``min_patches_across`` patches is not cut: a crease is measured
-  by two patches on either side of the one it crosses."""
+a can); each object is mostly convex. Departures from the paper: ``split_concave``."""
 
 from __future__ import annotations
 
@@ -382,7 +370,18 @@ def split_concave(
     min_part_pixels : parts smaller than this join a neighbour (``convex_groups``)
     min_patches_across : pieces narrower or shorter in the image than this many patches
         are kept whole (two patches each side of the one a crease crosses)
-    """
+
+    Departures from the paper (measured in docs/benchmarks.md):
+    - patches are made on the image grid of the organized cloud, by k-means in position and
+      normal from seeds on a lattice (the idea of VCCS, Papon et al., CVPR 2013), and their
+      size follows the sensor's noise at the range (``patch_size_m``) instead of one size;
+    - the concavity tolerance grows with the uncertainty of the two patches' normals, and a
+      concave adjacency that continues a smooth bend on both sides (a bowl's inside) is not a
+      crease (``convex_edges``);
+    - the extended convexity criterion (Sec. 3.1) is left out: on the labelled mOSD scenes it
+      cut 27% of the adjacencies inside objects against 17% without it;
+    - a piece narrower than ``min_patches_across`` patches is not cut: a crease is measured
+      by two patches on either side of the one it crosses."""
     h, w, _ = points.shape
     depth = depth_m.reshape(-1)
     batches: dict[int, tuple[float, list[int]]] = {}

@@ -7,16 +7,7 @@ class rule to stored edges.
 
 Both decisions also compare heights above the plane with their errors (``view_height``,
 ``consensus_height``): an instance's views agree on its height, and the scatter of those
-views, not a fixed tolerance, says how far another view or object may lie from it.
-
-Classes join by single linkage, as in the paper: a segment joins every class one of its
-pairs passes with, joining those classes. ``ClassRules.min_support`` switches to average
-linkage (Sokal and Michener's UPGMA; the average-linkage agglomerative clustering of Duda,
-Hart and Stork, Sec. 10.9): a segment joins a class, and two classes become one, only when
-that share of the class pairs compared between them pass, so that a chain A ~ B ~ C does
-not join A and C through one loose pair. Measured, it is not the default: the views of
-one class pass in few of their pairs, and average linkage split classes far more than it
-kept confusers apart (docs/benchmarks.md, tenth stop)."""
+views, not a fixed tolerance, says how far another view or object may lie from it."""
 
 from __future__ import annotations
 
@@ -151,7 +142,17 @@ class InstanceRules:
 @dataclass(frozen=True)
 class ClassRules:
     """Same class (Mason 2014 Sec. VI-B; Sec. VII-A: H=0.21, V=0.84, F=121 on Willow
-    Garage, H=0.35, V=0.71, F=291 on Mobile Objects) and our additions."""
+    Garage, H=0.35, V=0.71, F=291 on Mobile Objects) and our additions.
+
+    Classes join by single linkage, as in the paper: a segment joins every class one of
+    its pairs passes with, joining those classes. ``ClassRules.min_support`` switches to
+    average linkage (Sokal and Michener's UPGMA; the average-linkage agglomerative
+    clustering of Duda, Hart and Stork, Sec. 10.9): a segment joins a class, and two
+    classes become one, only when that share of the class pairs compared between them
+    pass, so that a chain A ~ B ~ C does not join A and C through one loose pair.
+    Measured, it is not the default: the views of one class pass in few of their pairs,
+    and average linkage split classes far more than it kept confusers apart
+    (docs/benchmarks.md, tenth stop)."""
 
     histogram: float = 0.21
     dimension_ratio: float = 0.84

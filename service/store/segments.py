@@ -154,7 +154,7 @@ class SegmentRepository:
             doc = {**(self._descriptors.find_one({"_id": segment_id}) or {}), **doc}
         return self._out(doc)
 
-    def descriptor(self, segment_id: str, field: str) -> Any:
+    def descriptor(self, segment_id: str, field: str) -> bytes | None:
         """One descriptor field of a segment, encoded as stored (None if absent)."""
         doc = self._descriptors.find_one({"_id": segment_id}, {field: 1})
         return None if doc is None else doc.get(field)

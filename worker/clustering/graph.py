@@ -7,13 +7,7 @@ the instances joined by the class pairs whose stored scores pass the thresholds
 (histogram distance <= H, dimension ratio >= V, VFH chi-squared <= F) and whose two
 objects' heights agreed when the worker scored them: their connected
 components, or, asked for, by average linkage (``worker.decisions``), by the same rule
-as the worker.
-
-Limit (measured nowhere, inherent): the incremental pipeline only scored class pairs that
-its candidate search reached (shape index at the map's V, three per instance), so a
-threshold looser than the one the data was ingested with can add only edges that were
-scored, not every pair that would now pass.
-"""
+as the worker."""
 
 from __future__ import annotations
 
@@ -92,7 +86,12 @@ def rebuild(
     (``worker.decisions.ClassRules.min_support``): ``None``, the paper's connected
     components of the passing edges (single linkage); a share, average linkage
     (``worker.decisions.average_linkage``): two groups become one class when at least
-    that share of the class pairs scored between them pass."""
+    that share of the class pairs scored between them pass.
+
+    Limit (measured nowhere, inherent): the incremental pipeline only scored class pairs
+    that its candidate search reached (shape index at the map's V, three per instance),
+    so a threshold looser than the one the data was ingested with can add only edges
+    that were scored, not every pair that would now pass."""
     instances = components(edges.n, edges.instance)
     keep = passing(edges, histogram, dimension_ratio, vfh)
     if min_support is not None:

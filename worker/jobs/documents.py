@@ -172,7 +172,10 @@ class Candidate:
     def _field(self, name: str) -> bytes:
         if name not in self.blobs:  # not fetched with the candidate: load it now
             assert self.store is not None
-            self.blobs[name] = self.store.segments.descriptor(self.id, name)
+            blob = self.store.segments.descriptor(self.id, name)
+            if blob is None:
+                raise KeyError(f"segment {self.id} has no {name}")
+            self.blobs[name] = blob
         return bytes(self.blobs[name])
 
     @cached_property

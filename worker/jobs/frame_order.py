@@ -7,15 +7,7 @@ in six numbered its classes differently), so a frame waits at each until every e
 frame of its map has passed it or is finished; the rest (decoding, geometry, plane
 observations, segments, descriptors, stored segments) runs in parallel across frames. The
 result is the one a single worker gives taking the frames in stamp order, whatever the
-number of workers. (Which frames are keyframes is decided at ingest, ``service.ingest``.)
-
-Waiting holds the job's slot, so it is bounded: when an earlier frame's job is not running
-(queued, or due later after a failure) the job is deferred (given back, the attempt not
-counted) and the worker takes the earliest such frame's job instead, or, when that one is
-not due yet, the job is due again just after it; after
-``WAIT_S`` of waiting for running ones the job is deferred too. Frames whose job is gone,
-done, dead or cancelled do not hold the others back (they are failed, cancelled or stuck:
-nothing would end the wait)."""
+number of workers. (Which frames are keyframes is decided at ingest, ``service.ingest``.)"""
 
 from __future__ import annotations
 
@@ -44,8 +36,15 @@ GRAPH = "graph"
 def wait_turn(ctx: JobContext, frame: FrameDoc, stage: str) -> float:
     """Return once every earlier frame of ``frame``'s map has passed ``stage`` (PLANES: its
     plane update; FEATURES: its feature-map update; GRAPH: everything, it is processed) or
-    cannot; raises JobDeferred as the
-    module says. Returns the seconds waited."""
+    cannot. Returns the seconds waited.
+
+    Waiting holds the job's slot, so it is bounded: when an earlier frame's job is not
+    running (queued, or due later after a failure) the job is deferred (given back, the
+    attempt not counted) and the worker takes the earliest such frame's job instead, or,
+    when that one is not due yet, the job is due again just after it; after ``WAIT_S``
+    of waiting for running ones the job is deferred too. Frames whose job is gone, done,
+    dead or cancelled do not hold the others back (they are failed, cancelled or stuck:
+    nothing would end the wait)."""
     start = time.monotonic()
     deadline = start + WAIT_S
     while True:
