@@ -539,21 +539,15 @@ def _changes(
     }
 
 
-def format_table(r: dict[str, Any]) -> str:
-    """The figures as an aligned two-column table."""
-    a, seg, pw, ch, th = (
-        r["association"],
-        r["segmentation"],
-        r["pairwise"],
-        r["changes"],
-        r["throughput"],
-    )
+def _quality_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
+    """Segmentation, association and the graph's counts."""
+    a, seg, pw = r["association"], r["segmentation"], r["pairwise"]
     io, inst, cls, counts = a["instance_only"], pw["instances"], pw["classes"], r["counts"]
 
     def prf(p: dict[str, float]) -> str:
         return f"{p['precision']:.3f} / {p['recall']:.3f} / {p['f1']:.3f}"
 
-    rows = [
+    return [
         ("segments (bad: non-object/undersegmented)", f"{r['segments']} ({r['bad_segments']})"),
         ("segmentation precision (50-50 rule)", f"{seg['precision']:.3f}"),
         ("segmentation recall (50-50 rule)", f"{seg['recall']:.3f}"),
@@ -568,6 +562,13 @@ def format_table(r: dict[str, Any]) -> str:
         ("classes adjusted Rand index", f"{cls['ari']:.3f}"),
         ("instances true / found", f"{counts['true_instances']} / {counts['found_instances']}"),
         ("classes true / found", f"{counts['true_classes']} / {counts['found_classes']}"),
+    ]
+
+
+def _change_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
+    """Change detection, by kind and by method."""
+    ch = r["changes"]
+    return [
         (
             "changes precision / recall (same kind)",
             f"{ch['precision']:.3f} / {ch['recall']:.3f} ({ch['predicted']} found, "
@@ -610,6 +611,12 @@ def format_table(r: dict[str, Any]) -> str:
                 for k, v in r["changes_by_method"]["disappearance"]["by_kind"].items()
             ),
         ),
+    ]
+
+
+def _disappearance_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
+    """Discovery by disappearance (Mason 2012 Tables I and II)."""
+    return [
         (
             "disappearance segments P / R (Mason 2012 Table I)",
             f"{r['disappearance']['precision']:.3f} / {r['disappearance']['recall']:.3f} "
@@ -629,6 +636,13 @@ def format_table(r: dict[str, Any]) -> str:
             + f" over {r['disappearance']['tracker']['segments']} segments of "
             f"{r['disappearance']['tracker']['objects']} objects",
         ),
+    ]
+
+
+def _speed_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
+    """ICP, throughput and the workers' time a frame."""
+    th = r["throughput"]
+    return [
         (
             "ICP runs / cache hits (hit rate)",
             f"{r['icp']['runs']} / {r['icp']['cache_hits']} ({r['icp']['hit_rate']:.2f})",
@@ -658,6 +672,12 @@ def format_table(r: dict[str, Any]) -> str:
             f"{th['worker_s_per_frame_median_after_patrol']:.3f} ({th['jobs_after_patrol']} jobs)",
         ),
     ]
+
+
+def format_table(r: dict[str, Any]) -> str:
+    """The figures as an aligned two-column table."""
+    th = r["throughput"]
+    rows = [*_quality_rows(r), *_change_rows(r), *_disappearance_rows(r), *_speed_rows(r)]
     for mix in r.get("class_mixes", [])[:8]:
         rows.append(("  one class found held", " + ".join(f"{k} {n}" for k, n in mix.items())))
     if r["peak_memory_mb"]:
