@@ -98,7 +98,6 @@ class SegmentDoc(BaseModel):
         for name in ("instance_id", "class_id"):
             if name in fields:
                 fields[name] = int(fields[name] or 0)
-        fields.pop("updated_at", None)
         return cls.model_construct(**{k: v for k, v in fields.items() if k in cls.model_fields})
 
     def rle(self) -> dict[str, Any]:

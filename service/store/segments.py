@@ -1,6 +1,6 @@
 """Segments: per-frame object candidates with their current instance and class (0 until
 association has run: not null, see objects.LIVE). Documents are built by the worker (see
-worker/jobs/documents.py).
+worker/jobs/documents.py) and read back as ``models.segments.SegmentDoc``.
 
 The descriptors (voxel set, crop, VFH, ORB, points) live in ``segment_descriptors`` under
 the same id: nx-27017 reads a whole stored document even for a projection, so keeping
