@@ -31,7 +31,7 @@ from models.poses import pose_matrix
 from models.world import MapSettings
 from service import frame_jobs, keyframe_rule
 from service.errors import AlreadyExists, Conflict, PermissionDenied, QueueFull, ValidationFailed
-from service.images import decode_color, decode_depth
+from service.images import check_color, decode_depth
 from service.keyframe_rule import KEYFRAME_GRID_SHAPE
 from service.queue.manager import JobManager
 from service.settings import Settings
@@ -112,9 +112,9 @@ class IngestService:
             )
         limit = self.settings.max_image_pixels
         with self._decodes:  # a few frames decoded at a time: the API's memory stays bounded
-            color_rgb, color_fmt = decode_color(color, max_pixels=limit)
+            color_hw, color_fmt = check_color(color, max_pixels=limit)  # the worker decodes it
             depth_img = decode_depth(depth, max_pixels=limit)
-        self._check_sizes(meta, color_rgb.shape[:2], depth_img.shape[:2])
+        self._check_sizes(meta, color_hw, depth_img.shape[:2])
         height, width = depth_img.shape
         color_info = _info(color, color_fmt, width, height)
         depth_info = _info(depth, "png", width, height)

@@ -47,6 +47,39 @@ def _jpeg_depth() -> bytes:
     return cv2.imencode(".jpg", np.zeros((f.HEIGHT, f.WIDTH, 3), np.uint8))[1].tobytes()
 
 
+def _chunks(data: bytes) -> list[tuple[int, bytes]]:
+    """(offset, type) of each chunk of a PNG."""
+    out, pos = [], 8
+    while pos < len(data):
+        length = int.from_bytes(data[pos : pos + 4], "big")
+        out.append((pos, data[pos + 4 : pos + 8]))
+        pos += 12 + length
+    return out
+
+
+def _damaged_idat(*, fix_crc: bool) -> bytes:
+    """GOOD_COLOR with a byte of its image data changed: its CRC then fails, unless
+    ``fix_crc`` writes the CRC of the changed data (an encoder's bug, not the line's)."""
+    import zlib
+
+    data = bytearray(GOOD_COLOR)
+    pos = next(p for p, kind in _chunks(GOOD_COLOR) if kind == b"IDAT")
+    length = int.from_bytes(data[pos : pos + 4], "big")
+    data[pos + 8 : pos + 8 + length] = b"\xff" * length  # not a deflate stream
+    if fix_crc:
+        crc = zlib.crc32(bytes(data[pos + 4 : pos + 8 + length]))
+        data[pos + 8 + length : pos + 12 + length] = crc.to_bytes(4, "big")
+    return bytes(data)
+
+
+def _rgba_color() -> bytes:
+    return cv2.imencode(".png", np.zeros((f.HEIGHT, f.WIDTH, 4), np.uint8))[1].tobytes()
+
+
+def _color16() -> bytes:
+    return cv2.imencode(".png", np.zeros((f.HEIGHT, f.WIDTH, 3), np.uint16))[1].tobytes()
+
+
 def _jpeg_claiming(width: int, height: int) -> bytes:
     """A small JPEG whose frame header claims another size (a decompression bomb's
     header: decoding it would allocate width x height pixels)."""
@@ -83,6 +116,10 @@ CASES = {
     "integer stamp beyond any float": (_meta(stamp=10**30), GOOD_COLOR, GOOD_DEPTH, 422,
                                        "meta.stamp"),
     "grayscale color": (_meta(), _gray_color(), GOOD_DEPTH, 422, "color"),
+    "rgba color": (_meta(), _rgba_color(), GOOD_DEPTH, 422, "color"),
+    "16-bit color": (_meta(), _color16(), GOOD_DEPTH, 422, "color"),
+    "color png damaged on the way (CRC)": (_meta(), _damaged_idat(fix_crc=False), GOOD_DEPTH,
+                                           422, "color"),
     "8-bit depth": (_meta(), GOOD_COLOR, _png8_depth(), 422, "depth"),
     "jpeg depth": (_meta(), GOOD_COLOR, _jpeg_depth(), 422, "depth"),
     "truncated depth png": (_meta(), GOOD_COLOR, GOOD_DEPTH[: len(GOOD_DEPTH) // 2], 422, "depth"),
@@ -297,3 +334,23 @@ def test_an_unreadable_multipart_body_names_its_part(api):
     headers = {**api.headers("robot"), "content-type": "multipart/form-data"}  # no boundary
     r = api.http.post("/v1/frames", headers=headers, content=b"--x\r\n")
     assert r.status_code == 400 and r.json()["error"]["field"] == "content-type"
+
+
+def test_the_colour_is_checked_unopened_and_damage_only_a_decode_finds_fails_the_frame(api):
+    """Ingest checks a colour PNG's chunks and CRCs, not its pixels (service/images.py::
+    check_color). A PNG whose CRCs hold but whose image data is not a deflate stream is
+    accepted; the worker's decode fails it at once, without retries, saying why."""
+    from service.images import check_color, decode_color
+    from tests.helpers.app import process_all
+
+    assert check_color(GOOD_COLOR)[0] == decode_color(GOOD_COLOR)[0].shape[:2]
+    parts = f.multipart(_meta(), _damaged_idat(fix_crc=True), GOOD_DEPTH)
+    response = api.http.post("/v1/frames", headers=api.headers("robot"), **parts)
+    assert response.status_code == 202, response.text
+    accepted = response.json()
+    process_all(api)
+    frame = api.http.get(f"/v1/frames/{accepted['frame_id']}", headers=api.headers("operator"))
+    assert frame.json()["state"] == "failed", frame.json()
+    assert "color" in frame.json()["error"], frame.json()
+    job = api.ctx.jobs.get(accepted["job_id"])
+    assert job.state.value == "dead" and job.attempts == 1, job

@@ -27,7 +27,7 @@ from models.frames import FrameDoc, FrameState, FrameSummary
 from models.jobs import JobKind
 from models.poses import pose_matrix
 from models.world import MapSettings
-from service.errors import NotFound
+from service.errors import NotFound, ValidationFailed
 from service.images import decode_color, decode_depth
 from service.queue.jobs import Job, JobDeferred, PermanentJobError
 from service.queue.registry import JobContext
@@ -166,8 +166,11 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
     owner = f"{ctx.job.id}:{ctx.job.attempts}"
 
     with timer.stage("decode"):
-        color, _ = decode_color(load_blob(store, frame.color_blob))
-        depth = decode_depth(load_blob(store, frame.depth_blob))
+        try:
+            color, _ = decode_color(load_blob(store, frame.color_blob))
+            depth = decode_depth(load_blob(store, frame.depth_blob))
+        except ValidationFailed as exc:  # damaged past what ingest checks: no retry mends it
+            raise PermanentJobError(f"frame {frame.id}: {exc}") from exc
     with timer.stage("geometry"):
         intr = frame.intrinsics
         pose = pose_matrix(frame.pose.position.as_tuple(), frame.pose.orientation.as_tuple())
