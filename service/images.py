@@ -88,16 +88,17 @@ def check_color(
 
     A PNG is read chunk by chunk (PNG specification Sec. 5.3): every chunk whole and its
     CRC-32 right, IHDR first, image data present, IEND last; the colour type and bit depth
-    from IHDR must give 8-bit RGB. The CRCs find a file damaged on its way (a changed or
-    missing byte) at a thirtieth of a decode's cost (0.17 against 5.2 ms for a 640 x 480
-    frame), so that ingest does not decode a colour image only to throw it away; the worker
-    decodes it. A JPEG has no checksums and is decoded."""
+    from IHDR (and no tRNS chunk, which decodes as alpha) must give 8-bit RGB. The CRCs
+    find a file damaged on its way (a changed or missing byte) at a thirtieth of a
+    decode's cost (0.17 against 5.2 ms for a 640 x 480 frame), so that ingest does not
+    decode a colour image only to throw it away; the worker decodes it. A JPEG has no
+    checksums and is decoded."""
     if sniff_format(data) != "png":
         image, fmt = decode_color(data, field=field, max_pixels=max_pixels)
         return image.shape[:2], fmt
     _check_complete(data, "png", field)
     _check_size(data, "png", field, max_pixels)
-    pos, first, idat = len(PNG_SIGNATURE), True, False
+    pos, first, idat, transparent = len(PNG_SIGNATURE), True, False, False
     bits = color_type = -1
     width = height = 0
     while pos < len(data):
@@ -116,6 +117,7 @@ def check_color(
                 raise ValidationFailed(f"{field} PNG does not begin with IHDR", field=field)
             width, height, bits, color_type = struct.unpack(">IIBB", data[pos + 8 : pos + 18])
         idat |= kind == b"IDAT"
+        transparent |= kind == b"tRNS"  # OpenCV decodes it as an alpha channel
         first = False
         pos = end
         if kind == b"IEND":
@@ -123,6 +125,8 @@ def check_color(
     if pos != len(data) or not idat:
         raise ValidationFailed(f"{field} PNG has no image data before IEND", field=field)
     channels = _PNG_CHANNELS.get(color_type)
+    if channels is not None and transparent:
+        channels += 1
     if channels is None:
         raise ValidationFailed(f"{field} PNG has an unknown colour type {color_type}",
                                field=field)  # fmt: skip

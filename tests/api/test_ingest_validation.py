@@ -72,6 +72,35 @@ def _damaged_idat(*, fix_crc: bool) -> bytes:
     return bytes(data)
 
 
+def _png(width: int, height: int, color_type: int, rows: list[bytes], extra=()) -> bytes:
+    """A PNG written chunk by chunk (8-bit, filter 0), with ``extra`` (type, data) chunks
+    before its image data."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        crc = struct.pack(">I", zlib.crc32(kind + data))
+        return struct.pack(">I", len(data)) + kind + data + crc
+
+    header = struct.pack(">IIBBBBB", width, height, 8, color_type, 0, 0, 0)
+    body = zlib.compress(b"".join(b"\x00" + r for r in rows))
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header)
+            + b"".join(chunk(k, d) for k, d in extra) + chunk(b"IDAT", body)
+            + chunk(b"IEND", b""))  # fmt: skip
+
+
+def _rgb_with_transparency() -> bytes:
+    """RGB with a tRNS chunk: OpenCV decodes it with an alpha channel, 4 channels."""
+    rows = [bytes(3 * f.WIDTH)] * f.HEIGHT
+    return _png(f.WIDTH, f.HEIGHT, 2, rows, [(b"tRNS", bytes(6))])
+
+
+def _palette_color() -> bytes:
+    """A palette PNG: OpenCV expands it to RGB, so it is a colour image."""
+    rows = [bytes([k % 16] * f.WIDTH) for k in range(f.HEIGHT)]
+    return _png(f.WIDTH, f.HEIGHT, 3, rows, [(b"PLTE", bytes(range(48)))])
+
+
 def _rgba_color() -> bytes:
     return cv2.imencode(".png", np.zeros((f.HEIGHT, f.WIDTH, 4), np.uint8))[1].tobytes()
 
@@ -117,6 +146,8 @@ CASES = {
                                        "meta.stamp"),
     "grayscale color": (_meta(), _gray_color(), GOOD_DEPTH, 422, "color"),
     "rgba color": (_meta(), _rgba_color(), GOOD_DEPTH, 422, "color"),
+    "rgb color with a transparent colour": (_meta(), _rgb_with_transparency(), GOOD_DEPTH, 422,
+                                            "color"),
     "16-bit color": (_meta(), _color16(), GOOD_DEPTH, 422, "color"),
     "color png damaged on the way (CRC)": (_meta(), _damaged_idat(fix_crc=False), GOOD_DEPTH,
                                            422, "color"),
@@ -343,7 +374,8 @@ def test_the_colour_is_checked_unopened_and_damage_only_a_decode_finds_fails_the
     from service.images import check_color, decode_color
     from tests.helpers.app import process_all
 
-    assert check_color(GOOD_COLOR)[0] == decode_color(GOOD_COLOR)[0].shape[:2]
+    for good in (GOOD_COLOR, _palette_color()):  # what ingest checks, the worker decodes
+        assert check_color(good)[0] == decode_color(good)[0].shape[:2]
     parts = f.multipart(_meta(), _damaged_idat(fix_crc=True), GOOD_DEPTH)
     response = api.http.post("/v1/frames", headers=api.headers("robot"), **parts)
     assert response.status_code == 202, response.text
