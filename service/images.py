@@ -89,8 +89,8 @@ def check_color(
     A PNG is read chunk by chunk (PNG specification Sec. 5.3): every chunk whole and its
     CRC-32 right, IHDR first, image data present, IEND last; the colour type and bit depth
     from IHDR (and no tRNS chunk, which decodes as alpha) must give 8-bit RGB. The CRCs
-    find a file damaged on its way (a changed or missing byte) at a thirtieth of a
-    decode's cost (0.17 against 5.2 ms for a 640 x 480 frame), so that ingest does not
+    find a file damaged on its way (a changed or missing byte) at a tenth of a
+    decode's cost (0.5 against 5.2 ms for a 640 x 480 frame), so that ingest does not
     decode a colour image only to throw it away; the worker decodes it. A JPEG has no
     checksums and is decoded."""
     if sniff_format(data) != "png":
@@ -98,7 +98,8 @@ def check_color(
         return image.shape[:2], fmt
     _check_complete(data, "png", field)
     _check_size(data, "png", field, max_pixels)
-    pos, first, idat, transparent = len(PNG_SIGNATURE), True, False, False
+    view = memoryview(data)  # chunks checked in place, not copied
+    pos, first, idat, transparent, palette = len(PNG_SIGNATURE), True, False, False, False
     bits = color_type = -1
     width = height = 0
     while pos < len(data):
@@ -109,7 +110,7 @@ def check_color(
         if end > len(data):
             raise ValidationFailed(f"{field} PNG chunk {kind!r} runs past the end", field=field)
         (crc,) = struct.unpack(">I", data[end - 4 : end])
-        if zlib.crc32(data[pos + 4 : end - 4]) != crc:
+        if zlib.crc32(view[pos + 4 : end - 4]) != crc:
             raise ValidationFailed(f"{field} PNG is damaged (chunk {kind!r} fails its CRC)",
                                    field=field)  # fmt: skip
         if first:
@@ -118,12 +119,18 @@ def check_color(
             width, height, bits, color_type = struct.unpack(">IIBB", data[pos + 8 : pos + 18])
         idat |= kind == b"IDAT"
         transparent |= kind == b"tRNS"  # OpenCV decodes it as an alpha channel
+        palette |= kind == b"PLTE"
         first = False
         pos = end
         if kind == b"IEND":
             break
-    if pos != len(data) or not idat:
-        raise ValidationFailed(f"{field} PNG has no image data before IEND", field=field)
+    if pos != len(data):
+        raise ValidationFailed(f"{field} PNG has data after its IEND chunk", field=field)
+    if not idat:
+        raise ValidationFailed(f"{field} PNG has no image data (IDAT)", field=field)
+    if color_type == 3 and not palette:
+        raise ValidationFailed(f"{field} PNG is a palette image without a palette (PLTE)",
+                               field=field)  # fmt: skip
     channels = _PNG_CHANNELS.get(color_type)
     if channels is not None and transparent:
         channels += 1
