@@ -21,7 +21,8 @@ class EdgeDoc(BaseModel):
 
     @classmethod
     def from_mongo(cls, doc: dict[str, Any]) -> EdgeDoc:
-        return cls(
+        """Built without validation: reclustering reads every edge of a map."""
+        return cls.model_construct(
             kind=doc["kind"],
             a=doc["a"],
             b=doc["b"],

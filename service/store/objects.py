@@ -94,7 +94,7 @@ class _Aggregate:
         ops: dict[str, Any] = {"$inc": {"sightings": 1}}
         if update:
             ops["$set"] = update
-        after = doc.model_copy(update={**update, "sightings": doc.sightings + 1})
+        after = doc.but(**update, sightings=doc.sightings + 1)
         return Write({"_id": doc.id}, ops), after
 
     def add_sighting(self, obj_id: int, sighting: dict[str, Any], *, count: int = 1) -> None:

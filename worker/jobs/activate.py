@@ -103,7 +103,7 @@ def _objects(
         if oid in members:
             continue
         if oid in aliases:
-            d = d.model_copy(update={"alias_of": aliases[oid], "merged_at": now})
+            d = d.but(alias_of=aliases[oid], merged_at=now)
         docs.append(d)  # an alias stays one; an id with no segments stays as it was
     return docs
 
