@@ -8,6 +8,8 @@ from typing import Any
 
 from pydantic import BaseModel, Field
 
+from models.common import stored_fields
+
 
 class EdgeDoc(BaseModel):
     """One evaluated pair: segments ``a`` (the newer) and ``b``, ``kind`` instance or class,
@@ -47,5 +49,5 @@ class IcpAlignmentDoc(BaseModel):
 
     @classmethod
     def from_mongo(cls, doc: dict[str, Any]) -> IcpAlignmentDoc:
-        fields = {k: v for k, v in doc.items() if k in cls.model_fields and v is not None}
+        fields = stored_fields(doc, cls.model_fields)
         return cls(**{**fields, "accepted": bool(doc.get("accepted"))})

@@ -34,6 +34,11 @@ def from_ts(value: float | datetime) -> datetime:
     return datetime.fromtimestamp(float(value), tz=UTC)
 
 
+def from_optional_ts(value: float | datetime | None) -> datetime | None:
+    """``from_ts`` of a time that may be unset (None, or 0 in older documents)."""
+    return from_ts(value) if value else None
+
+
 def new_id(prefix: str) -> str:
     """A random string id such as ``f_3f9c...`` (96 random bits)."""
     return f"{prefix}_{secrets.token_hex(12)}"

@@ -9,8 +9,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, Strict, model_validator
 
-from models.clock import from_ts
-from models.common import Flag, StrictModel
+from models.clock import from_optional_ts, from_ts
+from models.common import Flag, StrictModel, stored_fields
 
 
 class Algorithm(StrEnum):
@@ -196,10 +196,6 @@ class ParameterSetPublic(BaseModel):
     activated_at: datetime | None = None
 
 
-def _at(value: Any) -> datetime | None:
-    return from_ts(float(value)) if value else None
-
-
 class ClusteringDoc(BaseModel):
     """A ``clusterings`` document as the repository reads it (``service/store/
     clusterings.py``): times in epoch seconds, ``input`` the window in epoch seconds and
@@ -226,7 +222,7 @@ class ClusteringDoc(BaseModel):
 
     @classmethod
     def from_mongo(cls, doc: dict[str, Any]) -> ClusteringDoc:
-        fields = {k: v for k, v in doc.items() if k in cls.model_fields and v is not None}
+        fields = stored_fields(doc, cls.model_fields)
         return cls(id=int(doc["_id"]), **fields)
 
     def to_public(self) -> ClusteringPublic:
@@ -246,8 +242,8 @@ class ClusteringDoc(BaseModel):
             job_id=self.job_id,
             error=self.error,
             created_at=from_ts(self.created_at),
-            computed_at=_at(self.computed_at),
-            activated_at=_at(self.activated_at),
+            computed_at=from_optional_ts(self.computed_at),
+            activated_at=from_optional_ts(self.activated_at),
         )
 
 
@@ -271,7 +267,7 @@ class ParameterSetDoc(BaseModel):
 
     @classmethod
     def from_mongo(cls, doc: dict[str, Any]) -> ParameterSetDoc:
-        fields = {k: v for k, v in doc.items() if k in cls.model_fields and v is not None}
+        fields = stored_fields(doc, cls.model_fields)
         return cls(id=int(doc["_id"]), **fields)
 
     def to_public(self) -> ParameterSetPublic:
@@ -286,8 +282,8 @@ class ParameterSetDoc(BaseModel):
             job_id=self.job_id,
             error=self.error,
             created_at=from_ts(self.created_at),
-            computed_at=_at(self.computed_at),
-            activated_at=_at(self.activated_at),
+            computed_at=from_optional_ts(self.computed_at),
+            activated_at=from_optional_ts(self.activated_at),
         )
 
 

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import math
-from typing import Annotated, Generic, TypeVar
+from collections.abc import Collection, Mapping
+from typing import Annotated, Any, Generic, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, Strict, model_validator
 
@@ -22,6 +23,12 @@ ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._:\-]{0,127}$"
 #: path, slashes included). Every client shows names as text, never as markup.
 NAME_PATTERN = r"^[^\s\x00-\x1f\x7f](?:[^\x00-\x1f\x7f]{0,126}[^\s\x00-\x1f\x7f])?$"
 ClientId = Annotated[str, Field(pattern=ID_PATTERN, max_length=128)]
+
+
+def stored_fields(doc: Mapping[str, Any], names: Collection[str]) -> dict[str, Any]:
+    """The fields of a stored document that a model has; those stored as null are left out,
+    so that the model's defaults stand for them (the repositories' ``from_mongo``)."""
+    return {k: v for k, v in doc.items() if k in names and v is not None}
 
 
 class StrictModel(BaseModel):

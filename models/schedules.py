@@ -7,7 +7,7 @@ from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, Strict, model_validator
 
-from models.clock import from_ts
+from models.clock import from_optional_ts, from_ts
 from models.common import Flag, StrictModel
 from models.jobs import JobKind
 
@@ -105,9 +105,6 @@ class ScheduleDoc(BaseModel):
         )
 
     def to_public(self) -> SchedulePublic:
-        def t(value: float | None) -> datetime | None:
-            return from_ts(value) if value else None
-
         return SchedulePublic(
             schedule_id=self.id,
             name=self.name,
@@ -116,8 +113,8 @@ class ScheduleDoc(BaseModel):
             cron=self.cron,
             interval_s=self.interval_s,
             enabled=self.enabled,
-            next_run_at=t(self.next_run_at),
-            last_run_at=t(self.last_run_at),
+            next_run_at=from_optional_ts(self.next_run_at),
+            last_run_at=from_optional_ts(self.last_run_at),
             last_job_id=self.last_job_id,
             runs=self.runs,
             created_at=from_ts(self.created_at),

@@ -10,7 +10,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, Field, Strict
 
-from models.common import FiniteFloat, Flag, StrictModel, Vec3
+from models.common import FiniteFloat, Flag, StrictModel, Vec3, stored_fields
 
 
 class MaskRle(BaseModel):
@@ -146,7 +146,7 @@ class ObjectDoc:
     @classmethod
     def from_mongo(cls, doc: dict[str, Any]) -> ObjectDoc:
         """The model of a stored document (the repository wrote it: not validated)."""
-        fields = {k: v for k, v in doc.items() if k in _OBJECT_FIELDS and v is not None}
+        fields = stored_fields(doc, _OBJECT_FIELDS)
         return cls(**{"seq": doc["_id"], **fields, "id": int(doc["_id"])})
 
     def to_mongo(self) -> dict[str, Any]:
@@ -184,7 +184,7 @@ class PlaneDoc(BaseModel):
 
     @classmethod
     def from_mongo(cls, doc: dict[str, Any]) -> PlaneDoc:
-        fields = {k: v for k, v in doc.items() if k in cls.model_fields and v is not None}
+        fields = stored_fields(doc, cls.model_fields)
         return cls(**{**fields, "id": int(doc["_id"]), "is_floor": bool(doc.get("is_floor"))})
 
     def to_public(self, map_id: str) -> PlanePublic:
