@@ -83,6 +83,17 @@ def peak_rss_mb(pid: int) -> float:
     return 0.0
 
 
+def stop_process(proc: subprocess.Popen[bytes], *, timeout_s: float) -> None:
+    """SIGTERM, as ``objectworld up`` expects to be stopped; SIGKILL if it has not exited
+    within ``timeout_s``."""
+    proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
 @contextmanager
 def running_service(
     *,
@@ -118,11 +129,7 @@ def running_service(
             client.wait_ready(timeout_s=120)
         yield RunningService(url, admin_key, proc, data_dir)
     finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(120)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_process(proc, timeout_s=120)
         log.close()
         if not keep:
             shutil.rmtree(data_dir, ignore_errors=True)

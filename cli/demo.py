@@ -10,7 +10,6 @@ from __future__ import annotations
 import os
 import secrets
 import shutil
-import signal
 import subprocess
 import sys
 import tempfile
@@ -18,6 +17,7 @@ import time
 from pathlib import Path
 
 from api.client import Client
+from bench.runner import stop_process
 from cli.tools import last_seen_sentence
 from service.embedded import free_port
 from service.settings import Settings
@@ -83,11 +83,7 @@ def run_demo(settings: Settings, *, keep_data: bool = False, port: int = 0) -> i
                 print("\n" + last_seen_sentence("class", busiest.class_id, admin))
         return 0 if not failed else 1
     finally:
-        service.send_signal(signal.SIGTERM)
-        try:
-            service.wait(60)
-        except subprocess.TimeoutExpired:
-            service.kill()
+        stop_process(service, timeout_s=60)
         log.close()
         print(f"\nservice stopped (exit {service.returncode})")
         if keep_data:

@@ -22,6 +22,7 @@ import pymongo
 import pytest
 
 from api.client import ApiError, Client
+from bench.runner import stop_process
 from service.embedded import free_port
 from sim.robot import Upload, render_uploads
 from sim.world import load_world
@@ -127,9 +128,4 @@ def test_killing_each_child_of_up_once_changes_nothing_in_the_end(
             now = killer._pid(name)
             assert now and now != pid, name
     finally:
-        up.send_signal(signal.SIGTERM)
-        try:
-            up.wait(60)
-        except subprocess.TimeoutExpired:
-            up.kill()
-            up.wait()
+        stop_process(up, timeout_s=60)
