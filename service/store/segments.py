@@ -163,10 +163,13 @@ class SegmentRepository:
         """{segment id: a model holding only its ``fields``} from the descriptor documents,
         for segments whose light fields were already read (the embedded database's cost is
         per document)."""
+        return {i: SegmentDoc.from_mongo(d) for i, d in self._descriptor_docs(ids, fields).items()}
+
+    def _descriptor_docs(self, ids: list[str], fields: tuple[str, ...]) -> dict[str, Any]:
+        """{segment id: its descriptor document with ``fields``}, in one query."""
         if not ids or not fields:
             return {}
-        found = find_ids(self._descriptors, ids, dict.fromkeys(fields, 1))
-        return {d["_id"]: SegmentDoc.from_mongo(d) for d in found}
+        return {d["_id"]: d for d in find_ids(self._descriptors, ids, dict.fromkeys(fields, 1))}
 
     def by_frame(self, frame_id: str, *, public: bool = True) -> list[SegmentDoc]:
         projection = PUBLIC_EXCLUDE if public else None
@@ -186,8 +189,7 @@ class SegmentRepository:
         docs = find_ids(self._col, ids)
         heavy = tuple(f for f in fields if f in DESCRIPTOR_FIELDS)
         if heavy and docs:
-            found = find_ids(self._descriptors, [d["_id"] for d in docs], dict.fromkeys(heavy, 1))
-            extra = {d["_id"]: d for d in found}
+            extra = self._descriptor_docs([d["_id"] for d in docs], heavy)
             docs = [{**extra.get(d["_id"], {}), **d} for d in docs]
         return [self._out(d) for d in docs]
 
