@@ -90,7 +90,8 @@ def test_killing_each_child_of_up_once_changes_nothing_in_the_end(
     finally:
         wire_client.drop_database(reference_db.name)
 
-    seed = random.randrange(10**6)
+    # OBJECTWORLD_CHAOS_SEED=N reruns the kill moments a failure printed
+    seed = int(os.environ.get("OBJECTWORLD_CHAOS_SEED") or random.randrange(10**6))
     rng = random.Random(seed)
     moments = {name: rng.uniform(3.0, POSTING_S - 3.0) for name in CHILDREN}
     data_dir, port = tmp_path / "data", free_port()
@@ -125,6 +126,11 @@ def test_killing_each_child_of_up_once_changes_nothing_in_the_end(
             db.client.close()
         assert got == expected, f"seed {seed}, kills at {moments}"
         for name, pid in killer.killed.items():  # each came back as another process
+            # the supervisor records a restarted database once it answers a ping, which
+            # can be a moment after the test's own reads have reached it
+            deadline = time.monotonic() + 30
+            while killer._pid(name) in (None, pid) and time.monotonic() < deadline:
+                time.sleep(0.1)
             now = killer._pid(name)
             assert now and now != pid, name
     finally:
