@@ -3,6 +3,7 @@ MongoDB when OBJECTWORLD_TEST_MONGODB_URI is set), settings, and an API test cli
 
 from __future__ import annotations
 
+import logging
 import os
 import uuid
 from collections.abc import Iterator
@@ -18,6 +19,17 @@ from service.settings import Settings
 
 REAL_URI = os.environ.get("OBJECTWORLD_TEST_MONGODB_URI", "")
 BACKENDS = ["mongomock", "wire"] + (["real"] if REAL_URI else [])
+
+
+@pytest.fixture(autouse=True)
+def _root_log_handlers() -> Iterator[None]:
+    """A CLI command run in-process points the root logger at the sys.stderr of its test;
+    put the handlers back, or later tests log into that closed stream."""
+    root = logging.getLogger()
+    handlers, level = root.handlers[:], root.level
+    yield
+    root.handlers[:] = handlers
+    root.setLevel(level)
 
 
 @pytest.fixture(scope="session")
