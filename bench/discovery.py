@@ -18,6 +18,7 @@ import numpy as np
 from tqdm import tqdm
 
 from api.client import Client
+from bench.change_causes import change_causes
 from bench.metrics import (
     association_score,
     change_score,
@@ -254,12 +255,19 @@ def score_map(
             if v.pixels >= min_px and v.median_depth_m <= MAX_OBJECT_DEPTH_M
         ]
         seg_frames.append(([tuple(s.pixel_box) for s in segments], objects))
+    visible: dict[int, set[int]] = defaultdict(set)
+    for truth in truths.values():
+        visible[truth.session] |= {
+            v.object_id
+            for v in truth.visible
+            if v.pixels >= min_px and v.median_depth_m <= MAX_OBJECT_DEPTH_M
+        }
     changes = {
-        method: _changes(admin, world, map_id, scenario, labelled, method)
+        method: _changes(admin, world, map_id, scenario, labelled, visible, method)
         for method in ("graph", "disappearance", "fused")
     }  # (without a feature map, disappearance finds nothing and fused is graph)
     changes["fused"]["confirmed_only"] = _changes(
-        admin, world, map_id, scenario, labelled, "fused", confirmed_only=True
+        admin, world, map_id, scenario, labelled, visible, "fused", confirmed_only=True
     )
     backtracked = disappearance_segments(admin, map_id, truths, scenario, min_px)
     good = [s for s in labelled if s.object_id is not None]
@@ -482,13 +490,15 @@ def _changes(
     map_id: str,
     scenario: Any,
     labelled: list[LabelledSegment],
+    visible: dict[int, set[int]],
     method: str = "fused",
     *,
     confirmed_only: bool = False,
 ) -> dict[str, Any]:
     """Service changes between consecutive sessions against the scenario's changes, by one
-    method; ``confirmed_only`` keeps of the fused answer's disappearances and moves those
-    both methods reported."""
+    method (``visible``: the objects in sight in each session, for ``change_causes``);
+    ``confirmed_only`` keeps of the fused answer's disappearances and moves those both
+    methods reported."""
     obj_of_instance: dict[int, Counter[int]] = defaultdict(Counter)
     for s in labelled:
         if s.object_id is not None and s.segment.instance_id is not None:
@@ -508,7 +518,7 @@ def _changes(
         for change in answer.data:
             if confirmed_only and change.kind != "appeared" and not change.confirmed:
                 continue
-            predicted.append((k, change.kind, obj(change.instance_id)))
+            predicted.append((k, change.kind, obj(change.instance_id), change.instance_id))
         gt = scenario.changes[k - 1]
         actual += [
             (k, kind, oid) for kind in ("moved", "disappeared", "appeared") for oid in gt[kind]
@@ -519,11 +529,16 @@ def _changes(
     lenient = change_score(
         [("changed", (p[0], p[2])) for p in predicted], [("changed", (a[0], a[2])) for a in actual]
     )
+
+    def session_of(stamp: datetime) -> int:
+        return max(k for k in range(world.sessions) if session_start(world, k) <= stamp)
+
+    causes = change_causes(predicted, actual, labelled, session_of, visible, scenario.sessions)
     truth = set(actual)
     by_kind = {
         kind: {
             "found": sum(1 for p in predicted if p[1] == kind),
-            "right": sum(1 for p in predicted if p[1] == kind and p in truth),
+            "right": sum(1 for p in predicted if p[1] == kind and p[:3] in truth),
             "true": sum(1 for a in actual if a[1] == kind),
         }
         for kind in ("appeared", "disappeared", "moved")
@@ -536,6 +551,11 @@ def _changes(
         "recall": strict.recall,
         "object_changed_precision": lenient.precision,
         "object_changed_recall": lenient.recall,
+        "causes": causes,
+        "observable": causes["observable"],
+        "object_changed_recall_observable": (
+            causes["observable_found"] / causes["observable"] if causes["observable"] else 0.0
+        ),
     }
 
 
@@ -577,6 +597,11 @@ def _change_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
         (
             "changes precision / recall (object changed)",
             f"{ch['object_changed_precision']:.3f} / {ch['object_changed_recall']:.3f}",
+        ),
+        (
+            "  recall of the changes in sight (object changed)",
+            f"{ch['object_changed_recall_observable']:.3f} ({ch['observable']} of "
+            f"{ch['actual']} in sight)",
         ),
         (
             "  changes found / right / true, by kind",

@@ -21,6 +21,7 @@ COLUMNS = [
     ("inter R", ("association", "inter_instance_recall")),
     ("changes P", ("changes", "object_changed_precision")),
     ("changes R", ("changes", "object_changed_recall")),
+    ("R in sight", ("changes", "object_changed_recall_observable")),
 ]
 
 

@@ -11,7 +11,8 @@ def _result(p: float, classwise: float) -> dict:
         "segmentation": {"precision": p, "recall": 0.9},
         "association": {"classwise_precision": classwise, "intra_instance_recall": 1.0,
                         "inter_instance_recall": 0.8},
-        "changes": {"object_changed_precision": 0.5, "object_changed_recall": 0.25},
+        "changes": {"object_changed_precision": 0.5, "object_changed_recall": 0.25,
+                    "object_changed_recall_observable": 0.5},
         "counts": {"found_classes": 3, "true_classes": 2, "found_instances": 4,
                    "true_instances": 4},
     }  # fmt: skip
