@@ -61,21 +61,11 @@ EMPTY_BEYOND_M = 0.02
 APPEARED_AROUND_CELLS = 2
 
 
-def saw_empty(
-    view: FrameView,
-    p: dict[str, float],
-    *,
-    max_range_m: float = 3.5,
-    around_cells: int = 0,
-) -> bool:
-    """Did a frame (pose + intrinsics) see the place ``p`` empty: inside its image, within
-    sensor range, and (frames with a depth grid, ``models.depth_grid``) with the
-    depth there at least EMPTY_BEYOND_M beyond ``p``, the object's centre? Where the object
-    still stands the reading is its front, nearer than its centre (it was only missed by
-    segmentation); behind something nearer or with no reading the place was not seen.
-    (Mason 2012 Sec. III: an object that should be seen but is not.) With
-    ``around_cells`` every reading within that many grid cells must lie beyond it too
-    (APPEARED_AROUND_CELLS)."""
+def _reading(
+    view: FrameView, p: dict[str, float], max_range_m: float
+) -> tuple[float, int, int] | None:
+    """Where ``p`` falls in the frame: (its depth in the camera, grid row, grid column),
+    or None when it is outside the image (less a 5 % margin) or sensor range."""
     pose, intr = view["pose"], view["intrinsics"]
     q = pose["orientation"]
     x, y, z, w = q["x"], q["y"], q["z"], q["w"]
@@ -92,7 +82,7 @@ def saw_empty(
     ]
     cam = [sum(r[i][k] * d[i] for i in range(3)) for k in range(3)]
     if not 0.3 < cam[2] <= max_range_m:
-        return False
+        return None
     u = intr["fx"] * cam[0] / cam[2] + intr["cx"]
     v = intr["fy"] * cam[1] / cam[2] + intr["cy"]
     margin = 0.05
@@ -100,18 +90,63 @@ def saw_empty(
         margin * intr["width"] <= u <= (1 - margin) * intr["width"]
         and margin * intr["height"] <= v <= (1 - margin) * intr["height"]
     )
+    if not inside:
+        return None
+    rows, cols = DEPTH_GRID_SHAPE
     grid = view.get("depth_grid")
-    if not inside or grid is None:
-        return inside
-    rows, cols = grid.shape
+    if grid is not None:
+        rows, cols = grid.shape
     row = min(int(v / intr["height"] * rows), rows - 1)
     col = min(int(u / intr["width"] * cols), cols - 1)
+    return cam[2], row, col
+
+
+def saw_empty(
+    view: FrameView,
+    p: dict[str, float],
+    *,
+    max_range_m: float = 3.5,
+    around_cells: int = 0,
+) -> bool:
+    """Did a frame (pose + intrinsics) see the place ``p`` empty: inside its image, within
+    sensor range, and (frames with a depth grid, ``models.depth_grid``) with the
+    depth there at least EMPTY_BEYOND_M beyond ``p``, the object's centre? Where the object
+    still stands the reading is its front, nearer than its centre (it was only missed by
+    segmentation); behind something nearer or with no reading the place was not seen.
+    (Mason 2012 Sec. III: an object that should be seen but is not.) With
+    ``around_cells`` every reading within that many grid cells must lie beyond it too
+    (APPEARED_AROUND_CELLS)."""
+    at = _reading(view, p, max_range_m)
+    grid = view.get("depth_grid")
+    if at is None or grid is None:
+        return at is not None
+    depth, row, col = at
     reading = float(grid[row, col]) / 1000.0
-    if not (reading > 0 and reading >= cam[2] + EMPTY_BEYOND_M):
+    if not (reading > 0 and reading >= depth + EMPTY_BEYOND_M):
         return False
     k = around_cells  # ... and so is every reading around it (cells with none do not count)
     window = grid[max(row - k, 0) : row + k + 1, max(col - k, 0) : col + k + 1] / 1000.0
-    return bool((window[window > 0] >= cam[2] + EMPTY_BEYOND_M).all())
+    return bool((window[window > 0] >= depth + EMPTY_BEYOND_M).all())
+
+
+#: a place is hidden from a frame when its depth reading there is nearer than the place by
+#: more than this: an object's front is at most its half-depth nearer than its centre
+#: (the simulator's and the tabletop sets' objects are up to about 30 cm across)
+HIDDEN_NEARER_M = 0.15
+
+
+def in_sight(view: FrameView, p: dict[str, float], *, max_range_m: float = 3.5) -> bool:
+    """Did the frame have the place ``p`` in sight: inside its image, within sensor range,
+    and (with a depth grid) a reading there no nearer than HIDDEN_NEARER_M before it, so
+    that an object standing at ``p`` would have been in the image, not behind another?
+    Empty or not: the question is whether it could have been segmented."""
+    at = _reading(view, p, max_range_m)
+    grid = view.get("depth_grid")
+    if at is None or grid is None:
+        return at is not None
+    depth, row, col = at
+    reading = float(grid[row, col]) / 1000.0
+    return reading > 0 and reading >= depth - HIDDEN_NEARER_M
 
 
 def saw_empty_many(

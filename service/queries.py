@@ -4,14 +4,14 @@ documents; routes and the CLI call it."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from datetime import datetime
 from itertools import takewhile
 from typing import Any
 
 from models.clock import from_ts, ts
 from models.common import Vec3
-from models.depth_grid import APPEARED_AROUND_CELLS, saw_empty
+from models.depth_grid import APPEARED_AROUND_CELLS, FrameView, in_sight, saw_empty
 from models.segments import SegmentDoc
 from models.world import (
     Change,
@@ -31,6 +31,11 @@ from service.store import Store
 #: An instance with the sighting a change test is about.
 _Seen = tuple[ObjectDoc, dict[str, Any]]
 
+#: An instance of fewer segments than this whose place a later frame had in sight without
+#: segmenting it again is noise to the graph's changes (a piece of furniture, two objects
+#: in one segment): a real object in sight is segmented again (Mason 2012 Sec. V asks a
+#: feature to be seen k times before it counts; docs/benchmarks.md, "Seventeenth stop").
+MIN_CHANGE_SIGHTINGS = 2
 #: A disappeared and an appeared instance of one class closer than this are one move.
 MOVE_MATCH_M = 10.0
 #: a newly seen instance's segments looked at for class pairs with a disappeared one (_alike)
@@ -284,7 +289,10 @@ class WorldQueries:
         # the window is [start, end): windows laid end to end share no frame, and a frame
         # stamped at ``start`` is in the window (a session's first frame at its start)
         before_t0, before_t1 = t0 - 1e-6, t1 - 1e-6
-        appeared, disappeared = self._first_seen_and_missed(map_id, t0, t1)
+        # frames read newest first, as far as a test needs them (each test stops at the
+        # first frame that answers it)
+        views = _Kept(self.store.frames.views(map_id, t0, before_t1))
+        appeared, disappeared = self._first_seen_and_missed(map_id, t0, t1, views)
         # the frames of as long a time before the window (for both tests below; a longer
         # look back would read every frame since an instance's last sighting)
         earlier = _Kept(self.store.frames.views(map_id, t0 - (t1 - t0), before_t0))
@@ -293,9 +301,13 @@ class WorldQueries:
             since = takewhile(lambda v: bool(v["stamp"] > before["stamp"]), earlier)
             return any(saw_empty(v, before["position"]) for v in since)
 
-        # ... unless its place was seen empty already before the window
-        disappeared = [(doc, before) for doc, before in disappeared
-                       if not seen_empty_since(before)]  # fmt: skip
+        # ... unless its place was seen empty already before the window, or it was noise
+        disappeared = [
+            (doc, before)
+            for doc, before in disappeared
+            if not seen_empty_since(before) and not noise(doc, before, earlier)
+        ]
+        appeared = [(doc, after) for doc, after in appeared if not noise(doc, after, views)]
         match = self._moves(map_id, disappeared, appeared, t0, before_t1)
         changes: list[Change] = []
         for gi, (gone, before) in enumerate(disappeared):
@@ -326,16 +338,13 @@ class WorldQueries:
         return changes
 
     def _first_seen_and_missed(
-        self, map_id: str, t0: float, t1: float
+        self, map_id: str, t0: float, t1: float, views: _Kept
     ) -> tuple[list[_Seen], list[_Seen]]:
         """The live instances of the map first seen in [t0, t1) (with that sighting), and
-        those seen before t0 and not in [t0, t1) whose place a frame of [t0, t1) saw empty
-        (with their last sighting before t0)."""
+        those seen before t0 and not in [t0, t1) whose place a frame of [t0, t1) (``views``)
+        saw empty (with their last sighting before t0)."""
         appeared: list[_Seen] = []
         disappeared: list[_Seen] = []
-        # frames read newest first, as far as a test needs them (each test stops at the
-        # first frame that answers it)
-        views = _Kept(self.store.frames.views(map_id, t0, t1 - 1e-6))
         seen_in_window: set[int] | None = None  # read once, when first needed
         for doc in self.store.instances.live_in_map(map_id):
             first, last = doc.first_seen, doc.last_seen
@@ -441,6 +450,16 @@ class WorldQueries:
         if seg is None:
             return None
         return seg.sighting(instance_id)
+
+
+def noise(doc: ObjectDoc, seen: dict[str, Any], frames: Iterable[FrameView]) -> bool:
+    """An instance of under MIN_CHANGE_SIGHTINGS segments whose place (its sighting
+    ``seen``) one of ``frames`` (newest first) after that sighting had in sight without
+    segmenting it again (``models.depth_grid.in_sight``)."""
+    if doc.sightings >= MIN_CHANGE_SIGHTINGS:
+        return False
+    since = takewhile(lambda v: bool(v["stamp"] > seen["stamp"]), frames)
+    return any(in_sight(v, seen["position"]) for v in since)
 
 
 class _Kept:

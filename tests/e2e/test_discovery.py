@@ -435,6 +435,26 @@ def test_a_removed_box_disappeared_and_a_hidden_one_did_not(api, monkeypatch, oc
     assert get(api, "/v1/maps/scene/changes", **{"from": "2026-12-14T10:30:00Z"})["count"] == 0
 
 
+@pytest.mark.parametrize("views", [1, 2])
+def test_a_box_seen_in_one_frame_that_no_other_had_in_sight_can_still_disappear(api, views):
+    """A box seen in one frame (or two) and its place seen empty an hour later: it
+    disappeared. The rule against one-segment noise (``service.queries.noise``) needs a
+    later frame that had the place in sight; here none did."""
+    world = table_world({"box": BOX})
+    for i in range(views):
+        shot = render(world, {1: (0, 2.2, 1.8, 10.0)}, eye=EYES[i], seed=i)
+        post_shot(api, shot, f"box_{i}", seconds=i)
+    post_shot(api, render(world, {}, eye=EYES[0], seed=5), "empty", 3600)
+    assert process_all(api) == views + 1
+    instances = get(api, "/v1/instances", map_id="scene")["data"]
+    assert [i["sightings"] for i in instances] == [views]
+    window = {"from": "2026-12-14T09:30:00Z", "to": "2026-12-14T10:30:00Z"}
+    changes = get(api, "/v1/maps/scene/changes", **window)["data"]
+    assert [(c["kind"], c["instance_id"]) for c in changes] == [
+        ("disappeared", instances[0]["instance_id"])
+    ]
+
+
 @pytest.mark.parametrize("looks", [5, 0])
 def test_a_moved_box_of_a_new_class_is_still_a_move(api, monkeypatch, looks):
     """The box moved 80 cm between two visits. With VFH's F set so strict that no two views

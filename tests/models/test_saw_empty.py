@@ -62,3 +62,19 @@ def test_many_points_at_once_agree_with_one_at_a_time() -> None:
                for p in points]  # fmt: skip
         assert many.tolist() == one
         assert 0 < many.sum() < len(points)
+
+
+def test_in_sight_is_inside_the_image_in_range_and_not_behind_something_nearer():
+    from models.depth_grid import HIDDEN_NEARER_M, in_sight
+
+    table = np.full((30, 40), 2000, np.uint16)  # the place's own depth: occupied or not
+    assert in_sight(view(table), PLACE) and not saw_empty(view(table), PLACE)
+    hidden = table.copy()
+    hidden[15, 20] = round((2.0 - HIDDEN_NEARER_M - 0.05) * 1000)  # something well in front
+    assert not in_sight(view(hidden), PLACE)
+    blind = table.copy()
+    blind[15, 20] = 0
+    assert not in_sight(view(blind), PLACE)
+    assert not in_sight(view(table), {"x": 3.0, "y": 0.0, "z": 2.0})  # outside the image
+    assert not in_sight(view(table), {"x": 0.0, "y": 0.0, "z": 4.0})  # beyond range
+    assert in_sight({"pose": POSE, "intrinsics": INTRINSICS}, PLACE)  # no grid: frustum only
