@@ -283,8 +283,10 @@ class WorldQueries:
         between its last sighting and start, looking as far back: it was gone before), and
         moved (a disappeared and a newly seen instance of one class, or of two classes
         whose views looked alike, ``_alike``; nearest pairs first: Mason 2014's instance is
-        an object at a place, so a moved object is a new instance). Why each test is there,
-        measured: docs/benchmarks.md, "Figures moved out of the code"."""
+        an object at a place, so a moved object is a new instance). Instances that were
+        ``noise`` (one segment, not segmented again by a later look) are left out. Why each
+        test is there, measured: docs/benchmarks.md, "Figures moved out of the code" and
+        "Seventeenth stop"."""
         t0, t1 = ts(start), ts(end)
         # the window is [start, end): windows laid end to end share no frame, and a frame
         # stamped at ``start`` is in the window (a session's first frame at its start)
@@ -455,11 +457,13 @@ class WorldQueries:
 def noise(doc: ObjectDoc, seen: dict[str, Any], frames: Iterable[FrameView]) -> bool:
     """An instance of under MIN_CHANGE_SIGHTINGS segments whose place (its sighting
     ``seen``) one of ``frames`` (newest first) after that sighting had in sight without
-    segmenting it again (``models.depth_grid.in_sight``)."""
+    segmenting it again (``models.depth_grid.in_sight``). The frames nearest after the
+    sighting are tried first: the robot's next look is the likeliest to have it in sight,
+    so a long window costs one read of its frames, not a test of each."""
     if doc.sightings >= MIN_CHANGE_SIGHTINGS:
         return False
-    since = takewhile(lambda v: bool(v["stamp"] > seen["stamp"]), frames)
-    return any(in_sight(v, seen["position"]) for v in since)
+    since = list(takewhile(lambda v: bool(v["stamp"] > seen["stamp"]), frames))
+    return any(in_sight(v, seen["position"]) for v in reversed(since))
 
 
 class _Kept:
