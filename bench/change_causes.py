@@ -15,8 +15,8 @@ first that holds:
 - ``not seen before`` (disappeared, moved): in sight, but no segment of it at that place
   (in any session before k), so the graph had nothing to lose;
 - ``not seen after`` (appeared, moved): in sight in k, but no segment of it in k;
-- ``old instance seen in k``: the instance that held it in k-1 also holds a segment of
-  session k (of another object, or of it at its new place): the instance never went;
+- ``old instance seen in k``: an instance that held it at that place before k also holds
+  a segment of session k (of another object, or of it at its new place): it never went;
 - ``joined an older instance`` (appeared, moved): its segments of session k went to an
   instance seen before k, so nothing was new;
 - ``test said no``: none of these; the change rule's own tests (place seen empty, ...) did
@@ -32,7 +32,8 @@ seen before`` (it was there, unseen, and the rule read the place as empty / as n
 from __future__ import annotations
 
 from collections import Counter, defaultdict
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
+from datetime import datetime
 from typing import Any, Protocol
 
 from models.world import SegmentPublic
@@ -44,7 +45,7 @@ class Labelled(Protocol):
 
 
 def sightings_by_session(
-    labelled: Iterable[Labelled], session_of: Any
+    labelled: Iterable[Labelled], session_of: Callable[[datetime], int]
 ) -> tuple[dict[int, dict[int, set[int]]], dict[int, set[int]]]:
     """({session: {object: its instances}}, {instance: sessions it holds a segment in}),
     over every segment with an instance (``session_of(stamp)`` gives a stamp's session)."""
@@ -82,7 +83,7 @@ def change_causes(
     predicted: list[tuple[int, str, int | None, int | None]],
     actual: list[tuple[int, str, int]],
     labelled: Iterable[Labelled],
-    session_of: Any,
+    session_of: Callable[[datetime], int],
     visible: dict[int, set[int]],
     placements: list[dict[int, Any]],
 ) -> dict[str, Any]:
@@ -90,8 +91,8 @@ def change_causes(
     found": m} for changes as (session, kind, object), ``predicted`` naming the majority
     object of the reported instance and that instance; ``visible``: {session: objects in sight},
     ``placements``: each session's {object: placement}."""
-    seen, held = sightings_by_session(labelled, session_of)
     labelled = list(labelled)
+    seen, held = sightings_by_session(labelled, session_of)
     reported = {(k, oid) for k, _, oid, _ in predicted}
     true_pairs = {(k, oid) for k, _, oid in actual}
     missed: Counter[str] = Counter()
