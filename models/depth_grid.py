@@ -63,9 +63,10 @@ APPEARED_AROUND_CELLS = 2
 
 def _reading(
     view: FrameView, p: dict[str, float], max_range_m: float
-) -> tuple[float, int, int] | None:
-    """Where ``p`` falls in the frame: (its depth in the camera, grid row, grid column),
-    or None when it is outside the image (less a 5 % margin) or sensor range."""
+) -> tuple[float, float | None, int, int] | None:
+    """Where ``p`` falls in the frame: (its depth in the camera, the depth grid's reading
+    there in metres or None for a frame without a grid, grid row, grid column), or None
+    when it is outside the image (less a 5 % margin) or sensor range."""
     pose, intr = view["pose"], view["intrinsics"]
     q = pose["orientation"]
     x, y, z, w = q["x"], q["y"], q["z"], q["w"]
@@ -98,7 +99,8 @@ def _reading(
         rows, cols = grid.shape
     row = min(int(v / intr["height"] * rows), rows - 1)
     col = min(int(u / intr["width"] * cols), cols - 1)
-    return cam[2], row, col
+    reading = None if grid is None else float(grid[row, col]) / 1000.0
+    return cam[2], reading, row, col
 
 
 def saw_empty(
@@ -117,11 +119,12 @@ def saw_empty(
     ``around_cells`` every reading within that many grid cells must lie beyond it too
     (APPEARED_AROUND_CELLS)."""
     at = _reading(view, p, max_range_m)
+    if at is None:
+        return False
+    depth, reading, row, col = at
     grid = view.get("depth_grid")
-    if at is None or grid is None:
-        return at is not None
-    depth, row, col = at
-    reading = float(grid[row, col]) / 1000.0
+    if reading is None or grid is None:
+        return True
     if not (reading > 0 and reading >= depth + EMPTY_BEYOND_M):
         return False
     k = around_cells  # ... and so is every reading around it (cells with none do not count)
@@ -141,12 +144,10 @@ def in_sight(view: FrameView, p: dict[str, float], *, max_range_m: float = 3.5) 
     that an object standing at ``p`` would have been in the image, not behind another?
     Empty or not: the question is whether it could have been segmented."""
     at = _reading(view, p, max_range_m)
-    grid = view.get("depth_grid")
-    if at is None or grid is None:
-        return at is not None
-    depth, row, col = at
-    reading = float(grid[row, col]) / 1000.0
-    return reading > 0 and reading >= depth - HIDDEN_NEARER_M
+    if at is None:
+        return False
+    depth, reading, _, _ = at
+    return reading is None or (reading > 0 and reading >= depth - HIDDEN_NEARER_M)
 
 
 def saw_empty_many(
