@@ -12,9 +12,11 @@ placing frame could not be aligned give no free-space evidence in this frame."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from itertools import islice
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -69,6 +71,18 @@ class FeatureStats:
     #: ``process_frame`` once the frame's own segments are associated, so that an appeared
     #: object's segments in this frame can lend their instance)
     backtrack: list[tuple[str, dict[str, Any]]]
+
+
+class StageTimer(Protocol):
+    """What ``process_frame``'s timer offers: a context manager adding to a named stage."""
+
+    def stage(self, name: str) -> Any: ...
+
+
+class _NoTimer:
+    @contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        yield
 
 
 def params_for(settings: MapSettings) -> FeatureMapParams:
@@ -172,87 +186,99 @@ def update(
     prepared: PreparedCloud | None,
     clouds: FrameClouds,
     settings: MapSettings,
+    timer: StageTimer | None = None,
 ) -> FeatureStats | None:
-    """Fold the frame into its map's feature map; None when it already was (a retry)."""
+    """Fold the frame into its map's feature map; None when it already was (a retry).
+    ``timer`` is given the parts' times (stages ``features_orb``, ``_load``, ``_icp``,
+    ``_sight``, ``_update``, ``_save``, ``_appeared``)."""
     store = ctx.store
     if frame.features_done:
         return None
+    t = timer or _NoTimer()
     params = params_for(settings)
     intr = frame.intrinsics
     intrinsics = (intr.fx, intr.fy, intr.cx, intr.cy)
-    features = detect_features(gray, depth_m, intrinsics, pose, n_features=params.n_features)
-    wanted = _cells_in_view(pose, points, features.points)
-    table = _Table()
-    cells = store.feature_cells.load(frame.map_id, wanted)
-    clusters = _decode(cells, table, params)
+    with t.stage("features_orb"):
+        features = detect_features(gray, depth_m, intrinsics, pose, n_features=params.n_features)
+    with t.stage("features_load"):
+        wanted = _cells_in_view(pose, points, features.points)
+        table = _Table()
+        cells = store.feature_cells.load(frame.map_id, wanted)
+        clusters = _decode(cells, table, params)
     key = table.key(frame.id)
     stamp = ts(frame.stamp)
 
     # clusters into this frame's coordinates, anchor by anchor (module docstring)
-    here = clusters.points.copy()
-    first = should_see(clusters.points, pose, intrinsics, depth_m, params, free_space=False)
-    aligned = np.zeros(len(clusters), bool)
-    runs = 0
-    in_sight = (first != HIDDEN) & (clusters.state != CANDIDATE)
-    if in_sight.any():
-        mine = prepared
-        counts = np.bincount(clusters.anchor[in_sight])
-        for anchor in np.argsort(counts)[::-1][:ANCHORS_PER_FRAME]:
-            if counts[anchor] < MIN_ANCHOR_CLUSTERS:
-                break
-            if int(anchor) == key:
-                continue
-            target = clouds.get(store, table.ids[int(anchor)])
-            if target is None:
-                continue
-            if mine is None:
-                mine = PreparedCloud(downsample(points, clouds.params.voxel_m), clouds.params)
-            group = clusters.anchor == anchor
-            moved = into_frame(mine, target, clouds.params, clusters.points[group],
-                               around=clusters.points[in_sight & group])  # fmt: skip
-            runs += 1
-            if moved is not None:
-                here[group] = moved
-                aligned |= group
-    aligned |= clusters.anchor == key
+    with t.stage("features_icp"):
+        here = clusters.points.copy()
+        first = should_see(clusters.points, pose, intrinsics, depth_m, params, free_space=False)
+        aligned = np.zeros(len(clusters), bool)
+        runs = 0
+        in_sight = (first != HIDDEN) & (clusters.state != CANDIDATE)
+        if in_sight.any():
+            mine = prepared
+            counts = np.bincount(clusters.anchor[in_sight])
+            for anchor in np.argsort(counts)[::-1][:ANCHORS_PER_FRAME]:
+                if counts[anchor] < MIN_ANCHOR_CLUSTERS:
+                    break
+                if int(anchor) == key:
+                    continue
+                target = clouds.get(store, table.ids[int(anchor)])
+                if target is None:
+                    continue
+                if mine is None:
+                    mine = PreparedCloud(downsample(points, clouds.params.voxel_m), clouds.params)
+                group = clusters.anchor == anchor
+                moved = into_frame(mine, target, clouds.params, clusters.points[group],
+                                   around=clusters.points[in_sight & group])  # fmt: skip
+                runs += 1
+                if moved is not None:
+                    here[group] = moved
+                    aligned |= group
+        aligned |= clusters.anchor == key
     view = replace(clusters, points=here)  # update_map copies what it changes
     # free-space evidence only where it was aligned, and where a miss can matter: a stable
     # cluster's (a candidate seen through is forgotten k looks later instead of at once)
-    sight = should_see(here, pose, intrinsics, depth_m, params,
-                       free_space=aligned & (clusters.state != CANDIDATE))  # fmt: skip
+    with t.stage("features_sight"):
+        sight = should_see(here, pose, intrinsics, depth_m, params,
+                           free_space=aligned & (clusters.state != CANDIDATE))  # fmt: skip
 
     def new_ids(n: int) -> np.ndarray:
         first_id = store.counters.next("feature_cluster", n) if n else 0
         return np.arange(first_id, first_id + n, dtype=np.int64)
 
-    result_map = update_map(view, features, sight, key, stamp, new_ids, params)
-    after = result_map.clusters
-    # put back the stored coordinates of the old clusters (new ones are in this frame's):
-    # update_map keeps their order and puts the new ones last
-    kept = np.isin(clusters.ids, after.ids)
-    after.points[: int(kept.sum())] = clusters.points[kept]
-    # only the cells where something changed are written again (a dropped cluster's cell
-    # is its stored one, a new cluster's its own)
-    where = cells_of(after.points)
-    touched = np.isin(clusters.ids, result_map.touched)
-    dirty = {(int(a), int(b)) for a, b in cells_of(clusters.points[touched])}
-    dirty |= {(int(a), int(b)) for a, b in where[np.isin(after.ids, result_map.added)]}
-    keep = np.array([(a, b) in dirty for a, b in where.tolist()], dtype=bool)
-    store.feature_cells.save(
-        frame.map_id, _encode(after.take(keep), where[keep], table, dirty), utcnow()
-    )
+    with t.stage("features_update"):
+        result_map = update_map(view, features, sight, key, stamp, new_ids, params)
+        after = result_map.clusters
+        # put back the stored coordinates of the old clusters (new ones are in this
+        # frame's): update_map keeps their order and puts the new ones last
+        kept = np.isin(clusters.ids, after.ids)
+        after.points[: int(kept.sum())] = clusters.points[kept]
+    with t.stage("features_save"):
+        # only the cells where something changed are written again (a dropped cluster's
+        # cell is its stored one, a new cluster's its own)
+        where = cells_of(after.points)
+        touched = np.isin(clusters.ids, result_map.touched)
+        dirty = {(int(a), int(b)) for a, b in cells_of(clusters.points[touched])}
+        dirty |= {(int(a), int(b)) for a, b in where[np.isin(after.ids, result_map.added)]}
+        keep = np.array([(a, b) in dirty for a, b in where.tolist()], dtype=bool)
+        store.feature_cells.save(
+            frame.map_id, _encode(after.take(keep), where[keep], table, dirty), utcnow()
+        )
     jobs = []
-    if result_map.disappeared.size:
-        recent = (after.state == GONE) & (after.state_at >= stamp - BACKTRACK_WINDOW_S)
-        jobs.append(_backtrack(frame, "disappeared", after, recent, table, stamp))
-    if result_map.stabilised.size >= MIN_APPEARED_CLUSTERS:
-        # a candidate's state_at is when it was first seen (until it enters the map)
-        first_seen = dict(zip(clusters.ids.tolist(), clusters.state_at.tolist(), strict=True))
-        new = np.isin(after.ids, result_map.stabilised)
-        came = _seen_empty_before(store, frame.map_id, after, new, first_seen, stamp)
-        if came.sum() >= MIN_APPEARED_CLUSTERS:
-            jobs.append(_backtrack(frame, "appeared", after, came, table, stamp))
-    store.frames.mark_features_done(frame.id)
+    with t.stage("features_appeared"):
+        if result_map.disappeared.size:
+            recent = (after.state == GONE) & (after.state_at >= stamp - BACKTRACK_WINDOW_S)
+            jobs.append(_backtrack(frame, "disappeared", after, recent, table, stamp))
+        if result_map.stabilised.size >= MIN_APPEARED_CLUSTERS:
+            # a candidate's state_at is when it was first seen (until it enters the map)
+            first_seen = dict(zip(clusters.ids.tolist(), clusters.state_at.tolist(), strict=True))
+            new = np.isin(after.ids, result_map.stabilised)
+            came = _seen_empty_before(store, frame.map_id, after, new, first_seen, stamp)
+            if came.sum() >= MIN_APPEARED_CLUSTERS:
+                jobs.append(_backtrack(frame, "appeared", after, came, table, stamp))
+    with t.stage("features_save"):
+        store.frames.mark_features_done(frame.id)
     return FeatureStats(
         features=len(features.points),
         clusters=len(clusters),

@@ -192,8 +192,9 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
         with timer.stage("features"):
             gray = cv2.cvtColor(color, cv2.COLOR_RGB2GRAY)
             found = feature_map.update(
-                ctx, frame, gray, depth_m, pose, geom.valid_points, prepared, CLOUDS, settings
-            )
+                ctx, frame, gray, depth_m, pose, geom.valid_points, prepared, CLOUDS, settings,
+                timer,
+            )  # fmt: skip
     ctx.progress(0.6, "association")
     stats = _associate(
         ctx, frame, geom, config, rules, descriptors, prepared, centres, owner, timer
