@@ -145,6 +145,7 @@ def run(
             after = then(admin, map_id, labelled) if then else None
     runs = sum(s.icp_runs for s in summaries if s)
     hits = sum(s.icp_cache_hits for s in summaries if s)
+    shared = sum(s.icp_shared for s in summaries if s)
     return {
         "world": world.name,
         "resolution": f"{camera.width}x{camera.height}",
@@ -156,6 +157,7 @@ def run(
             "runs": runs,
             "cache_hits": hits,
             "hit_rate": hits / (runs + hits) if runs + hits else 0.0,
+            "shared_with_features": shared,
         },
         "throughput": {
             "frames_per_s_end_to_end": len(truths) / elapsed if elapsed else 0.0,
@@ -220,6 +222,11 @@ def _throughput(jobs: list[Any], summaries: list[Any], patrol_done: datetime) ->
     for s in summaries:
         for k, v in (s.timings_ms if s else {}).items():
             stages[k].append(v)
+        if s and "features" in s.timings_ms:  # the feature map's own: less the ICP
+            shared = s.timings_ms.get("icp_shared", 0.0)  # association took over
+            stages["features_own"].append(s.timings_ms["features"] - shared)
+            if "features_cpu" in s.timings_ms:
+                stages["features_cpu_own"].append(s.timings_ms["features_cpu"] - shared)
     return {
         "worker_frames_per_s": len(spans) / busy if busy else 0.0,
         "worker_s_per_frame_median": statistics.median(durations) if durations else 0.0,
@@ -669,8 +676,9 @@ def _speed_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
     th = r["throughput"]
     return [
         (
-            "ICP runs / cache hits (hit rate)",
-            f"{r['icp']['runs']} / {r['icp']['cache_hits']} ({r['icp']['hit_rate']:.2f})",
+            "ICP runs / cache hits (hit rate); runs the feature map made",
+            f"{r['icp']['runs']} / {r['icp']['cache_hits']} ({r['icp']['hit_rate']:.2f}); "
+            f"{r['icp'].get('shared_with_features', 0)}",
         ),
         (
             "frames/s end to end, from the first POST",

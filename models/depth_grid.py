@@ -193,3 +193,66 @@ def saw_empty_many(
                 nearest = np.minimum(nearest, padded[dr : dr + rows, dc : dc + cols])
         beyond &= nearest[row, col] >= depth + EMPTY_BEYOND_M
     return beyond
+
+
+def saw_empty_views(
+    views: list[FrameView],
+    points: np.ndarray,
+    *,
+    max_range_m: float = 3.5,
+    around_cells: int = 0,
+) -> np.ndarray:
+    """``saw_empty_many`` of each view, for all of them at once: (len(views), N) verdicts.
+    One frame's call costs about 0.1 ms whatever its points; the feature map asks tens of
+    frames about the same few points (``worker.jobs.feature_map``)."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    out = np.zeros((len(views), len(pts)), bool)
+    grids = [v.get("depth_grid") for v in views]
+    shapes = [None if g is None else g.shape for g in grids]
+    for shape in set(shapes):  # one batch per grid shape (all but a few share one)
+        idx = [i for i, s in enumerate(shapes) if s == shape]
+        out[idx] = _saw_empty_batch([views[i] for i in idx], pts, max_range_m, around_cells)
+    return out
+
+
+def _saw_empty_batch(
+    views: list[FrameView], pts: np.ndarray, max_range_m: float, k: int
+) -> np.ndarray:
+    """``saw_empty_views`` of views whose grids share a shape (or that all have none)."""
+    rot = np.stack([
+        quaternion_to_matrix(tuple(v["pose"]["orientation"][a] for a in "xyzw")) for v in views
+    ])  # fmt: skip
+    t = np.array([[v["pose"]["position"][a] for a in "xyz"] for v in views])
+    intr = {
+        f: np.array([float(v["intrinsics"][f]) for v in views])[:, None]
+        for f in ("fx", "fy", "cx", "cy", "width", "height")
+    }
+    cam = np.einsum("vnj,vjk->vnk", pts[None, :, :] - t[:, None, :], rot)  # (V, N, 3)
+    depth = cam[..., 2]
+    near = (depth > 0.3) & (depth <= max_range_m)
+    safe = np.where(near, depth, 1.0)
+    u = intr["fx"] * cam[..., 0] / safe + intr["cx"]
+    v = intr["fy"] * cam[..., 1] / safe + intr["cy"]
+    margin = 0.05
+    inside = near & (margin * intr["width"] <= u) & (u <= (1 - margin) * intr["width"])
+    inside &= (margin * intr["height"] <= v) & (v <= (1 - margin) * intr["height"])
+    if views[0].get("depth_grid") is None:
+        return inside
+    grids = np.stack([np.asarray(x["depth_grid"]) for x in views]).astype(np.float64) / 1000.0
+    _, rows, cols = grids.shape
+    row = np.clip((v / intr["height"] * rows).astype(int), 0, rows - 1)
+    col = np.clip((u / intr["width"] * cols).astype(int), 0, cols - 1)
+    which = np.arange(len(views))[:, None]
+    reading = grids[which, row, col]
+    beyond = inside & (reading > 0) & (reading >= depth + EMPTY_BEYOND_M)
+    if k and beyond.any():
+        # the nearest reading within k cells of each candidate (cells with none do not count)
+        padded = np.pad(np.where(grids > 0, grids, np.inf), ((0, 0), (k, k), (k, k)),
+                        constant_values=np.inf)  # fmt: skip
+        vi, ni = np.nonzero(beyond)
+        offs = np.arange(2 * k + 1)
+        rr = row[vi, ni][:, None, None] + offs[None, :, None]
+        cc = col[vi, ni][:, None, None] + offs[None, None, :]
+        nearest = padded[vi[:, None, None], rr, cc].min(axis=(1, 2))
+        beyond[vi, ni] = nearest >= depth[vi, ni] + EMPTY_BEYOND_M
+    return beyond

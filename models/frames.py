@@ -123,6 +123,8 @@ class FrameSummary(BaseModel):
     segment_ids: list[str] = Field(default_factory=list)
     icp_runs: int = 0
     icp_cache_hits: int = 0
+    #: of ``icp_runs``, those the feature-map stage had made already (``FrameAlignments``)
+    icp_shared: int = 0
     timings_ms: dict[str, float] = Field(default_factory=dict)
     #: CPU time of the job's thread, start to summary; the rest of its wall time it waited
     #: (for the database, the map lock). None: processed before this was recorded.

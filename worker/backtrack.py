@@ -102,8 +102,8 @@ def backtrack_segments(
     # planes in the camera frame (the mask is all that is needed of them)
     mask = np.ones(h * w, bool)  # True: not to be filled
     free = np.ones(len(cam), bool)
+    tol = plane_distance_m + 3.0 * depth_sigma_m(z_all)  # once: it is most of a plane's cost
     for normal, offset in fit_planes(cam, rng=rng, distance_m=plane_distance_m):
-        tol = plane_distance_m + 3.0 * depth_sigma_m(z_all)
         free &= np.abs(cam @ normal + offset) >= tol
     mask[index[free]] = False
     mask |= depth_edges(depth_m).reshape(-1)
@@ -117,6 +117,7 @@ def backtrack_segments(
             uv[:, 1] < h - 0.5
         )
     seeds: dict[int, list[int]] = {}
+    slacks = seed_slack_m + 3.0 * depth_sigma_m(z)
     for k in np.flatnonzero(inside):
         u, v = int(round(uv[k, 0])), int(round(uv[k, 1]))
         # a corner keypoint sits on a silhouette: look for the region in a 3x3 neighbourhood
@@ -124,8 +125,7 @@ def backtrack_segments(
             uu, vv = min(max(u + du, 0), w - 1), min(max(v + dv, 0), h - 1)
             reading = float(depth_m[vv, uu])
             lab = int(labels[vv * w + uu])
-            slack = seed_slack_m + 3.0 * float(depth_sigma_m(np.array([z[k]]))[0])
-            if lab > 0 and reading > 0 and abs(reading - z[k]) <= slack:
+            if lab > 0 and reading > 0 and abs(reading - z[k]) <= slacks[k]:
                 seeds.setdefault(lab, []).append(int(k))
                 break
     if not seeds:

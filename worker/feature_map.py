@@ -245,23 +245,25 @@ def _nothing_near(
     reach = np.hypot(radius, half_height)
     _, uv = project(points, pose, intrinsics)
     window = np.ceil(fx * reach / np.maximum(z - reach, 0.05)).astype(int)
-    rot, t = pose[:3, :3], pose[:3, 3]
-    out = np.ones(len(points), bool)
-    for i in range(len(points)):
-        u, v, r = int(round(uv[i, 0])), int(round(uv[i, 1])), int(window[i])
-        u0, u1, v0, v1 = max(u - r, 0), min(u + r + 1, w), max(v - r, 0), min(v + r + 1, h)
-        d = depth_m[v0:v1, u0:u1]
-        vv, uu = np.nonzero(d > 0)
-        if vv.size == 0:
-            continue
-        zc = d[vv, uu].astype(np.float64)
-        cam = np.stack([(uu + u0 - cx) / fx * zc, (vv + v0 - cy) / fy * zc, zc], axis=1)
-        delta = cam @ rot.T + (t - points[i])
-        inside = (delta[:, 0] ** 2 + delta[:, 1] ** 2 < radius[i] ** 2) & (
-            np.abs(delta[:, 2]) < half_height[i]
-        )
-        out[i] = not inside.any()
-    return out
+    u, v = np.rint(uv[:, 0]).astype(int), np.rint(uv[:, 1]).astype(int)
+    u0, u1 = np.maximum(u - window, 0), np.minimum(u + window + 1, w)
+    v0, v1 = np.maximum(v - window, 0), np.minimum(v + window + 1, h)
+    cols, rows = np.maximum(u1 - u0, 0), np.maximum(v1 - v0, 0)
+    # every point's window at once: one row per (point, pixel)
+    sizes = cols * rows
+    owner = np.repeat(np.arange(len(points)), sizes)
+    local = np.arange(owner.size) - np.repeat(np.cumsum(sizes) - sizes, sizes)
+    uu = u0[owner] + local % np.maximum(cols[owner], 1)
+    vv = v0[owner] + local // np.maximum(cols[owner], 1)
+    zc = depth_m[vv, uu].astype(np.float64)
+    read = zc > 0
+    owner, uu, vv, zc = owner[read], uu[read], vv[read], zc[read]
+    cam = np.stack([(uu - cx) / fx * zc, (vv - cy) / fy * zc, zc], axis=1)
+    delta = cam @ pose[:3, :3].T + (pose[:3, 3] - points[owner])
+    inside = (delta[:, 0] ** 2 + delta[:, 1] ** 2 < radius[owner] ** 2) & (
+        np.abs(delta[:, 2]) < half_height[owner]
+    )
+    return np.bincount(owner[inside], minlength=len(points)) == 0
 
 
 def hamming_min(
@@ -275,6 +277,26 @@ def hamming_min(
     unused = np.arange(cluster_desc.shape[1])[None, :] >= n_desc[:, None]
     dist[unused] = 1 << 12
     return dist.min(axis=1) if dist.shape[1] else np.full(len(dist), 1 << 12)
+
+
+def match(
+    clusters: FeatureClusters, features: Features, params: FeatureMapParams
+) -> tuple[np.ndarray, np.ndarray]:
+    """(per cluster: a feature matches it, per feature: it matches a cluster) -- Sec. V:
+    within s, and a descriptor distance at most d to any of the cluster's descriptors."""
+    m, n = len(clusters), len(features.points)
+    matched, used = np.zeros(m, bool), np.zeros(n, bool)
+    if m and n:
+        near = cKDTree(features.points).query_ball_point(clusters.points, r=params.spatial_m)
+        ci = np.repeat(np.arange(m), [len(x) for x in near])
+        fi = np.fromiter((j for x in near for j in x), dtype=np.int64, count=ci.size)
+        if ci.size:
+            dist = hamming_min(clusters.descriptors[ci], clusters.n_descriptors[ci],
+                               features.descriptors[fi])  # fmt: skip
+            hit = dist <= params.descriptor_max
+            matched[ci[hit]] = True
+            used[fi[hit]] = True
+    return matched, used
 
 
 def update_map(
@@ -304,19 +326,9 @@ def update_map(
     if sight.shape != (m,):
         raise ValueError("sight must have one code per cluster")
     expected = sight != HIDDEN
-    matched = np.zeros(m, bool)
     joined = np.zeros(m, bool)
-    feature_used = np.zeros(n, bool)
+    matched, feature_used = match(c, features, p)
     if m and n:
-        tree = cKDTree(features.points)
-        near = tree.query_ball_point(c.points, r=p.spatial_m)
-        ci = np.repeat(np.arange(m), [len(x) for x in near])
-        fi = np.fromiter((j for x in near for j in x), dtype=np.int64, count=ci.size)
-        if ci.size:
-            dist = hamming_min(c.descriptors[ci], c.n_descriptors[ci], features.descriptors[fi])
-            hit = dist <= p.descriptor_max
-            matched[ci[hit]] = True
-            feature_used[fi[hit]] = True
         # integration: each feature within i of a cluster joins the nearest one
         dist_i, nearest = cKDTree(c.points).query(
             features.points, distance_upper_bound=p.integrate_m

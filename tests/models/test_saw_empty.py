@@ -64,6 +64,37 @@ def test_many_points_at_once_agree_with_one_at_a_time() -> None:
         assert 0 < many.sum() < len(points)
 
 
+def test_many_views_at_once_agree_with_one_at_a_time() -> None:
+    """``saw_empty_views`` gives each view's ``saw_empty_many``: views at other poses and
+    with other intrinsics, one without a grid, and one with a grid of another shape."""
+    from models.depth_grid import saw_empty_many, saw_empty_views
+
+    rng = np.random.default_rng(5)
+    points = np.column_stack([rng.uniform(-1.2, 1.2, 200), rng.uniform(-0.9, 0.9, 200),
+                              rng.uniform(-0.5, 3.0, 200)])  # fmt: skip
+    views = []
+    for n in range(6):
+        shape = (15, 20) if n == 4 else (30, 40)
+        grid = rng.integers(1500, 2600, size=shape).astype(np.uint16)
+        grid[rng.random(shape) < 0.1] = 0
+        v = view(None if n == 3 else grid)
+        v["pose"] = {"position": dict(zip("xyz", rng.normal(0, 0.05, 3), strict=True)),
+                     "orientation": {"x": 0.0, "y": 0.0, "z": float(rng.normal(0, 0.05)),
+                                     "w": 1.0}}  # fmt: skip
+        q = v["pose"]["orientation"]
+        norm = float(np.sqrt(q["z"] ** 2 + 1.0))
+        q["z"], q["w"] = q["z"] / norm, 1.0 / norm
+        if n == 5:
+            v["intrinsics"] = {**v["intrinsics"], "fx": 400.0, "fy": 400.0}
+        views.append(v)
+    for k in (0, 2):
+        together = saw_empty_views(views, points, around_cells=k)
+        apart = np.stack([saw_empty_many(v, points, around_cells=k) for v in views])
+        assert together.tolist() == apart.tolist()
+        assert 0 < together.sum() < together.size
+    assert saw_empty_views([], points).shape == (0, 200)
+
+
 def test_in_sight_is_inside_the_image_in_range_and_not_behind_something_nearer():
     from models.depth_grid import HIDDEN_NEARER_M, in_sight
 

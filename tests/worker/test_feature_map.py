@@ -20,6 +20,8 @@ from worker.feature_map import (
     should_see,
     update_map,
 )
+from worker.feature_map import _nothing_near as nothing_near
+from worker.planes import depth_sigma_m
 
 INTR = (500.0, 500.0, 80.0, 60.0)  # a 160 x 120 camera
 
@@ -207,6 +209,56 @@ def test_seen_through_needs_no_surface_within_the_pose_error() -> None:
     far = np.array([[1.5, -0.1, 0.0]])
     assert should_see(beside, pose, INTR, depth, p).tolist() == [SURFACE]
     assert should_see(far, pose, INTR, depth, p).tolist() == [THROUGH]
+
+
+def _nothing_near_everywhere(points, z, pose, depth, p) -> list[bool]:
+    """The cylinder test against every pixel of the image (no window): the reference."""
+    fx, fy, cx, cy = INTR
+    vv, uu = np.nonzero(depth > 0)
+    zc = depth[vv, uu].astype(np.float64)
+    cam = np.stack([(uu - cx) / fx * zc, (vv - cy) / fy * zc, zc], axis=1)
+    world = cam @ pose[:3, :3].T + pose[:3, 3]
+    radius = np.sqrt(2.0) * (p.pose_error_m + z * np.tan(np.radians(p.pose_error_deg)))
+    half = p.free_space_base_m + 3.0 * np.sqrt(2.0) * depth_sigma_m(z)
+    out = []
+    for i, point in enumerate(points):
+        delta = world - point
+        inside = (delta[:, 0] ** 2 + delta[:, 1] ** 2 < radius[i] ** 2) & (
+            np.abs(delta[:, 2]) < half[i]
+        )
+        out.append(not inside.any())
+    return out
+
+
+def test_nothing_near_matches_the_whole_image_reference() -> None:
+    """The windowed, batched cylinder test gives the whole-image answer on random scenes:
+    boxes at random depths, holes without readings, points near and far from them."""
+    rng = np.random.default_rng(7)
+    pose = _camera_at_origin_looking_x()
+    p = FeatureMapParams()
+    answers = []
+    for _ in range(20):
+        depth = np.full((120, 160), rng.uniform(1.5, 3.0), np.float32)
+        for _ in range(4):
+            r, c = rng.integers(0, 110), rng.integers(0, 150)
+            depth[r : r + rng.integers(2, 30), c : c + rng.integers(2, 30)] = rng.uniform(0.6, 3)
+        depth[rng.random(depth.shape) < 0.05] = 0.0
+        # points anywhere in view, and points a few cm in front of and beside a surface
+        n = 20
+        x = rng.uniform(0.6, 2.8, n)
+        free = np.stack([x, rng.uniform(-0.15, 0.15, n) * x, rng.uniform(-0.11, 0.11, n) * x], 1)
+        vv, uu = np.nonzero(depth > 0)
+        pick = rng.integers(0, vv.size, n)
+        d = depth[vv[pick], uu[pick]] - rng.uniform(0.0, 0.08, n)
+        fx, fy, cx, cy = INTR
+        cam = np.stack([(uu[pick] - cx) / fx * d, (vv[pick] - cy) / fy * d, d], axis=1)
+        near = cam @ pose[:3, :3].T + pose[:3, 3] + rng.normal(0.0, 0.02, (n, 3))
+        points = np.vstack([free, near])
+        cam_z = points[:, 0]
+        got = nothing_near(points, cam_z, pose, INTR, depth, p)
+        assert got.tolist() == _nothing_near_everywhere(points, cam_z, pose, depth, p)
+        answers += got.tolist()
+    assert 0.2 < np.mean(answers) < 0.8  # both answers are tested, often
 
 
 def test_update_map_checks_its_inputs() -> None:

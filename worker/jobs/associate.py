@@ -40,7 +40,7 @@ from worker.jobs.documents import Candidate, candidate, descriptor_candidate, si
 from worker.jobs.graph_updates import GraphWrites, IdPool, attach_segment
 from worker.pipeline import SegmentDescriptor
 from worker.polygons import expand_hull, hulls_overlap
-from worker.registration import IcpParams, PreparedCloud, register
+from worker.registration import IcpParams, IcpResult, PreparedCloud, register
 
 #: The most recent segments of each nearby instance that are tested for overlap.
 CANDIDATES_PER_INSTANCE = 3
@@ -129,6 +129,44 @@ class FrameClouds:
         return self.put(frame_id, decode_cloud(store.blobs.get(blob)))
 
 
+class FrameAlignments:
+    """ICP of one new frame with earlier frames (Mason 2014 Sec. VI-A), made the way
+    association makes them (the frame's ICP cloud onto the other's, around the frame's
+    segments) and kept for the frame: the feature-map stage, which runs first, aligns
+    with the frames that placed its clusters, and association takes those results instead
+    of running the same ICP again (each result is used, cached and counted by association
+    as its own: its decisions do not depend on which stage ran the ICP)."""
+
+    def __init__(
+        self, cloud: PreparedCloud | None, centres: np.ndarray, params: IcpParams,
+        clouds: FrameClouds,
+    ) -> None:  # fmt: skip
+        self.cloud = cloud
+        self.centres = centres
+        self.params = params
+        self.clouds = clouds
+        self._done: dict[str, tuple[IcpResult, float]] = {}
+        #: seconds of the ICP made before association asked and taken by it
+        self.shared_s = 0.0
+
+    def made(self, other_frame: str) -> bool:
+        """Whether the ICP with ``other_frame`` was made already."""
+        return other_frame in self._done
+
+    def align(self, store: Store, other_frame: str) -> tuple[IcpResult, float] | None:
+        """(result, seconds) of this frame onto ``other_frame``; None when either has no
+        ICP cloud (nothing to register: the poses are kept)."""
+        if other_frame in self._done:
+            return self._done[other_frame]
+        target = self.clouds.get(store, other_frame)
+        if target is None or self.cloud is None:
+            return None
+        start = time.perf_counter()
+        result = register(self.cloud, target, self.params, centres=self.centres)
+        self._done[other_frame] = (result, time.perf_counter() - start)
+        return self._done[other_frame]
+
+
 class DescriptorCache:
     """Descriptor fields (stored bytes) of earlier segments, least recently used dropped
     beyond ``max_bytes``. They never change once written, and a worker reads the same
@@ -177,6 +215,7 @@ class AssociationStats:
     candidates: int = 0
     icp_runs: int = 0
     icp_cache_hits: int = 0
+    icp_shared: int = 0  # of icp_runs, made by the feature-map stage (FrameAlignments)
     instance_edges: int = 0
     class_pairs: int = 0
     class_edges: int = 0
@@ -204,6 +243,7 @@ class Associator:
         matcher: HistogramMatcher | None = None,
         tolerance: int = DEFAULT_TOLERANCE_VOXELS,
         fx: float | None = None,
+        alignments: FrameAlignments | None = None,
     ) -> None:
         self.store = store
         self.frame = frame
@@ -213,6 +253,7 @@ class Associator:
         self.fx = fx  # focal length (px) the segments' points were measured at
         self.icp = icp
         self.clouds = clouds
+        self.alignments = alignments or FrameAlignments(cloud, centres, icp, clouds)
         self.descriptors = descriptors or DescriptorCache(max_bytes=0)
         self.stats = AssociationStats()
         self.matcher = matcher or HistogramMatcher()
@@ -254,12 +295,13 @@ class Associator:
             else:
                 self._registered.add(other_frame)
         else:
-            target = self.clouds.get(self.store, other_frame)
-            if target is None or self.cloud is None:  # nothing to register: keep the poses
+            shared = self.alignments.made(other_frame)
+            aligned = self.alignments.align(self.store, other_frame)
+            if aligned is None:  # nothing to register: keep the poses
                 return np.eye(4)
-            start = time.perf_counter()
-            result = register(self.cloud, target, self.icp, centres=self.centres)
-            seconds = time.perf_counter() - start
+            result, seconds = aligned
+            self.stats.icp_shared += shared
+            self.alignments.shared_s += seconds if shared else 0.0
             self.stats.icp_seconds += seconds
             self.stats.icp_runs += 1
             self._icp_new.append(

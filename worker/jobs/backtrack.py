@@ -30,8 +30,9 @@ from worker.backtrack import BacktrackSegment, backtrack_segments
 from worker.descriptors import mask_rle, pixel_box, rle_to_mask
 from worker.geometry import depth_to_metres
 from worker.graph import UnionFind
-from worker.jobs.feature_map import into_frame
+from worker.jobs.feature_map import CENTRE_STRIDE, into_frame
 from worker.jobs.process_frame import CLOUDS
+from worker.registration import register
 
 #: the most recent frames looked back at per job
 MAX_FRAMES = 12
@@ -72,7 +73,8 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
             target = CLOUDS.get(store, anchor)
             if mine is None or target is None:
                 continue
-            moved = into_frame(mine, target, CLOUDS.params, points[sel], around=points[sel])
+            result = register(mine, target, CLOUDS.params, centres=points[sel][::CENTRE_STRIDE])
+            moved = into_frame(result, points[sel])
             if moved is not None:
                 here[sel] = moved
         intr = frame.intrinsics

@@ -7,8 +7,12 @@ order.
 Before the clusters are tested, those placed by the frames that placed most of the ones in
 sight are moved into this frame's coordinates with ICP (``worker.registration``): a 2-D
 localizer's error between visits (3 cm / 1.5 deg in the simulator) moves a small object's
-features off it, and a place still occupied would look seen through. Clusters whose
-placing frame could not be aligned give no free-space evidence in this frame."""
+features off it, and a place still occupied would look seen through. The alignment is the
+one association makes of the same two frames (``FrameAlignments``: around the frame's
+segments), which association then takes instead of running it again; a frame without
+segments keeps no ICP cloud and aligns its whole view around the clusters.
+Clusters whose placing frame could not be aligned give no free-space evidence in this
+frame."""
 
 from __future__ import annotations
 
@@ -21,7 +25,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from models.clock import ts, utcnow
-from models.depth_grid import APPEARED_AROUND_CELLS, saw_empty_many
+from models.depth_grid import APPEARED_AROUND_CELLS, saw_empty_views
 from models.frames import FrameDoc
 from models.world import MapSettings
 from service.queue.registry import JobContext
@@ -36,8 +40,8 @@ from worker.feature_map import (
     should_see,
     update_map,
 )
-from worker.jobs.associate import FrameClouds
-from worker.registration import IcpParams, PreparedCloud, downsample, register
+from worker.jobs.associate import FrameAlignments, FrameClouds
+from worker.registration import IcpResult, PreparedCloud, downsample, register
 
 #: placing frames aligned per new frame (the ones that placed most clusters in sight) ...
 ANCHORS_PER_FRAME = 2
@@ -66,7 +70,7 @@ class FeatureStats:
     disappeared: int
     added: int
     stabilised: int
-    aligned: int
+    aligned: int  # ICP runs with the frames that placed clusters in sight
     #: backtrack jobs to queue, as (job id, params): what went, what came (queued by
     #: ``process_frame`` once the frame's own segments are associated, so that an appeared
     #: object's segments in this frame can lend their instance)
@@ -89,18 +93,10 @@ def params_for(settings: MapSettings) -> FeatureMapParams:
     return FeatureMapParams(stable_k=settings.feature_stability_k)
 
 
-def into_frame(
-    mine: PreparedCloud,
-    placer: PreparedCloud,
-    params: IcpParams,
-    points: np.ndarray,
-    *,
-    around: np.ndarray,
-) -> np.ndarray | None:
-    """Points placed from the frame of ``placer``'s cloud, moved into the coordinates of
-    the frame of ``mine`` (ICP of the two around every CENTRE_STRIDE-th of ``around``);
-    None when ICP's correction is not accepted."""
-    result = register(mine, placer, params, centres=around[::CENTRE_STRIDE])
+def into_frame(result: IcpResult, points: np.ndarray) -> np.ndarray | None:
+    """Points placed from another frame moved into this frame's coordinates with the ICP
+    of this frame onto that one (its inverse); None when ICP's correction was not
+    accepted."""
     if not result.accepted:
         return None
     back = np.linalg.inv(result.transform)
@@ -151,12 +147,16 @@ def _encode(
 ) -> list[FeatureCell]:
     """The clusters split into their cells (``where``: each one's, ``cells_of``); ``cells``
     are also written when left empty."""
-    rows: dict[tuple[int, int], list[int]] = {cell: [] for cell in cells}
-    for i, (cx, cy) in enumerate(where.tolist()):
-        rows.setdefault((cx, cy), []).append(i)
+    rows = {cell: np.zeros(0, np.int64) for cell in cells}
+    if len(where):
+        found, inverse = np.unique(where, axis=0, return_inverse=True)
+        order = np.argsort(inverse.reshape(-1), kind="stable")
+        bounds = np.searchsorted(inverse.reshape(-1)[order], np.arange(len(found) + 1))
+        for n, (cx, cy) in enumerate(found.tolist()):
+            rows[(cx, cy)] = order[bounds[n] : bounds[n + 1]]
     out = []
     for cell in sorted(rows):
-        part = clusters.take(np.array(rows[cell], dtype=np.int64))
+        part = clusters.take(rows[cell])
         used = np.unique(np.concatenate([part.frames.reshape(-1), part.anchor]))
         used = used[used >= 0]
         arrays = {
@@ -167,6 +167,20 @@ def _encode(
         arrays["anchor"] = _local(part.anchor, used)
         out.append(FeatureCell(cell, arrays, [table.ids[int(k)] for k in used]))
     return out
+
+
+def _in_cells(where: np.ndarray, cells: set[tuple[int, int]]) -> np.ndarray:
+    """Per row of ``where`` ((N, 2) cells): whether it is one of ``cells``."""
+    if not cells or not len(where):
+        return np.zeros(len(where), bool)
+    wanted = np.array(sorted(cells), dtype=np.int64)
+    return np.isin(_cell_codes(np.asarray(where, np.int64)), _cell_codes(wanted))
+
+
+def _cell_codes(cells: np.ndarray) -> np.ndarray:
+    """One int64 per (N, 2) cell (a cell index is under 2**30 either way: 1 m cells)."""
+    off = np.int64(1 << 30)
+    return (cells[:, 0] + off) * (2 * off) + (cells[:, 1] + off)
 
 
 def _local(keys: np.ndarray, used: np.ndarray) -> np.ndarray:
@@ -183,12 +197,13 @@ def update(
     depth_m: np.ndarray,
     pose: np.ndarray,
     points: np.ndarray,
-    prepared: PreparedCloud | None,
+    alignments: FrameAlignments,
     clouds: FrameClouds,
     settings: MapSettings,
     timer: StageTimer | None = None,
 ) -> FeatureStats | None:
     """Fold the frame into its map's feature map; None when it already was (a retry).
+    ``alignments``: the frame's ICP with earlier frames, shared with association.
     ``timer`` is given the parts' times (stages ``features_orb``, ``_load``, ``_icp``,
     ``_sight``, ``_update``, ``_save``, ``_appeared``)."""
     store = ctx.store
@@ -216,22 +231,29 @@ def update(
         runs = 0
         in_sight = (first != HIDDEN) & (clusters.state != CANDIDATE)
         if in_sight.any():
-            mine = prepared
+            mine = None
             counts = np.bincount(clusters.anchor[in_sight])
             for anchor in np.argsort(counts)[::-1][:ANCHORS_PER_FRAME]:
                 if counts[anchor] < MIN_ANCHOR_CLUSTERS:
                     break
                 if int(anchor) == key:
                     continue
-                target = clouds.get(store, table.ids[int(anchor)])
-                if target is None:
-                    continue
-                if mine is None:
-                    mine = PreparedCloud(downsample(points, clouds.params.voxel_m), clouds.params)
                 group = clusters.anchor == anchor
-                moved = into_frame(mine, target, clouds.params, clusters.points[group],
-                                   around=clusters.points[in_sight & group])  # fmt: skip
-                runs += 1
+                if alignments.cloud is not None:  # as association aligns (it reuses it)
+                    done = alignments.align(store, table.ids[int(anchor)])
+                    moved = None if done is None else into_frame(done[0], clusters.points[group])
+                    runs += done is not None
+                else:  # a frame without segments keeps no ICP cloud: its whole view
+                    target = clouds.get(store, table.ids[int(anchor)])
+                    if target is None:
+                        continue
+                    if mine is None:
+                        mine = PreparedCloud(downsample(points, clouds.params.voxel_m),
+                                             clouds.params)  # fmt: skip
+                    around = clusters.points[in_sight & group][::CENTRE_STRIDE]
+                    result = register(mine, target, clouds.params, centres=around)
+                    moved = into_frame(result, clusters.points[group])
+                    runs += 1
                 if moved is not None:
                     here[group] = moved
                     aligned |= group
@@ -261,7 +283,7 @@ def update(
         touched = np.isin(clusters.ids, result_map.touched)
         dirty = {(int(a), int(b)) for a, b in cells_of(clusters.points[touched])}
         dirty |= {(int(a), int(b)) for a, b in where[np.isin(after.ids, result_map.added)]}
-        keep = np.array([(a, b) in dirty for a, b in where.tolist()], dtype=bool)
+        keep = _in_cells(where, dirty)
         store.feature_cells.save(
             frame.map_id, _encode(after.take(keep), where[keep], table, dirty), utcnow()
         )
@@ -308,14 +330,13 @@ def _seen_empty_before(
     idx = np.flatnonzero(chosen)
     firsts = np.array([first_seen.get(int(clusters.ids[i]), stamp) for i in idx])
     start = float(firsts.min())
-    views = store.frames.views(map_id, start - APPEAR_LOOKBACK_S, start - 1e-6)
-    hit = np.zeros(idx.size, bool)
-    for view in islice(views, APPEAR_VIEWS):
-        hit |= saw_empty_many(view, clusters.points[idx], around_cells=APPEARED_AROUND_CELLS)
-        if hit.all():
-            break
+    # read a page of what is looked at, not the default page (whose depth grids are most
+    # of the cost when the window holds hundreds of frames)
+    views = store.frames.views(map_id, start - APPEAR_LOOKBACK_S, start - 1e-6, page=APPEAR_VIEWS)
+    looked = list(islice(views, APPEAR_VIEWS))
+    hit = saw_empty_views(looked, clusters.points[idx], around_cells=APPEARED_AROUND_CELLS)
     out = np.zeros(len(clusters), bool)
-    out[idx[hit]] = True
+    out[idx[hit.any(axis=0)]] = True
     return out
 
 

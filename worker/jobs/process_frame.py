@@ -39,7 +39,13 @@ from worker.cloud import bounding_box
 from worker.decisions import AssociationRules, ClassRules
 from worker.geometry import depth_to_metres
 from worker.jobs import feature_map, frame_order
-from worker.jobs.associate import Associator, DescriptorCache, FrameClouds, encode_cloud
+from worker.jobs.associate import (
+    Associator,
+    DescriptorCache,
+    FrameAlignments,
+    FrameClouds,
+    encode_cloud,
+)
 from worker.jobs.documents import plane_doc, plane_from_doc, segment_doc, segment_id
 from worker.pipeline import (
     PipelineConfig,
@@ -185,20 +191,27 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
     descriptors, prepared, centres, docs = _store_segments(
         store, frame, geom, config, observations, update, timer
     )
+    # the frame's ICP with earlier frames, made once for the feature map and association
+    alignments = FrameAlignments(prepared, centres, config.icp, CLOUDS)
     found = None
     if settings.disappearance:  # Mason 2012 Sec. V, in the map's frame order
         with timer.stage("wait"):
             _wait_turn(ctx, frame, frame_order.FEATURES)
+        cpu = time.thread_time()
         with timer.stage("features"):
             gray = cv2.cvtColor(color, cv2.COLOR_RGB2GRAY)
             found = feature_map.update(
-                ctx, frame, gray, depth_m, pose, geom.valid_points, prepared, CLOUDS, settings,
-                timer,
+                ctx, frame, gray, depth_m, pose, geom.valid_points, alignments, CLOUDS,
+                settings, timer,
             )  # fmt: skip
+        # the worker's core the stage took (the rest of its time it waited for the database)
+        timer.ms["features_cpu"] = round(1000 * (time.thread_time() - cpu), 2)
     ctx.progress(0.6, "association")
     stats = _associate(
-        ctx, frame, geom, config, rules, descriptors, prepared, centres, owner, timer
+        ctx, frame, geom, config, rules, descriptors, alignments, owner, timer
     )
+    if alignments.shared_s:  # of stage features_icp, what association took over
+        timer.ms["icp_shared"] = round(1000 * alignments.shared_s, 2)
     for job_id, job_params in found.backtrack if found else []:
         ctx.jobs.enqueue(JobKind.BACKTRACK.value, job_params, job_id=job_id)
     summary = _finish(store, frame, geom, update, docs, stats, grid, timer, cpu_start)
@@ -213,6 +226,7 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
         "class_edges": stats.class_edges,
         "icp_runs": stats.icp_runs,
         "icp_cache_hits": stats.icp_cache_hits,
+        "icp_shared": stats.icp_shared,
         "features": {**asdict(found), "backtrack": [j for j, _ in found.backtrack]}
         if found
         else None,
@@ -271,8 +285,8 @@ def _store_segments(
 
 def _associate(
     ctx: JobContext, frame: FrameDoc, geom: Any, config: PipelineConfig,
-    rules: AssociationRules, descriptors: list[SegmentDescriptor], prepared: Any,
-    centres: np.ndarray, owner: str, timer: Timer,
+    rules: AssociationRules, descriptors: list[SegmentDescriptor],
+    alignments: FrameAlignments, owner: str, timer: Timer,
 ) -> Any:  # fmt: skip
     """Instance and class association of the frame's segments (Mason 2014 Sec. VI), in the
     map's frame order, under the map's graph lock; the associator's statistics."""
@@ -284,14 +298,15 @@ def _associate(
             associator = Associator(
                 graph,
                 frame,
-                prepared,
-                centres,
+                alignments.cloud,
+                alignments.centres,
                 rules=rules,
                 icp=config.icp,
                 clouds=CLOUDS,
                 descriptors=_DESCRIPTORS,
                 matcher=_MATCHER,
                 fx=geom.fx,
+                alignments=alignments,
             )
             attached = {s.id for s in graph.segments.by_frame(frame.id) if s.instance_id}
             associator.associate_all(
@@ -320,6 +335,7 @@ def _finish(
         segment_ids=[d["_id"] for d in docs],
         icp_runs=stats.icp_runs,
         icp_cache_hits=stats.icp_cache_hits,
+        icp_shared=stats.icp_shared,
         timings_ms=timer.ms,
         cpu_ms=round(1000 * (time.thread_time() - cpu_start), 2),
     )
