@@ -77,6 +77,8 @@ class SegmentDoc(BaseModel):
     instance_id: int = 0
     class_id: int = 0
     position: dict[str, float] | None = None
+    #: voxels of the union ``position`` is the centre of (None: stored before it was kept)
+    position_voxels: int | None = None
     #: graph_rows only: (instance, class) in each graph slot, as stored
     slots: tuple[tuple[int, int], ...] | None = None
     # the descriptors, encoded (joined in where asked for)

@@ -211,8 +211,15 @@ def fused_position(
     the union is the object as far as it is known. Instances with sightings more than
     10 cm apart: 5 with centroids, 3 with the candidates alone (2 once the exposure gain
     joined a mug's views), 0 with the further views."""
+    return voxel_centres(fused_keys(own, matched, voxel_m), voxel_m).mean(axis=0)
+
+
+def fused_keys(
+    own: np.ndarray, matched: list[tuple[np.ndarray, np.ndarray]], voxel_m: float = 0.01
+) -> np.ndarray:
+    """The union ``fused_position`` takes the centre of: voxel keys, sorted, unique."""
     if not matched:
-        return voxel_centres(own, voxel_m).mean(axis=0)
+        return np.unique(own)
     parts, moved = [own], []
     for keys, correction in matched:
         back = np.linalg.inv(correction)
@@ -222,7 +229,7 @@ def fused_position(
             moved.append(moved_centres(keys, back, voxel_m))
     if moved:
         parts.append(point_keys(np.concatenate(moved), voxel_m))
-    return voxel_centres(np.unique(np.concatenate(parts)), voxel_m).mean(axis=0)
+    return np.unique(np.concatenate(parts))
 
 
 @dataclass(frozen=True)

@@ -34,6 +34,7 @@ SELECTION_FIELDS = (
     "pixels_per_metre",
     "flatness",
     "top_hidden",
+    "position_voxels",
 )
 #: Fields association reads from the chosen candidate segments.
 ASSOCIATION_FIELDS = (
@@ -199,16 +200,27 @@ class SegmentRepository:
         instance_id: int,
         class_id: int,
         position: dict[str, float] | None = None,
+        position_voxels: int | None = None,
     ) -> Write:
         """The write setting the segment's instance and class in this slot, and (live
-        association) the position its sighting gives the object."""
+        association) the position its sighting gives the object, from how many voxels."""
         update: dict[str, Any] = {
             self.slot.instance_field: instance_id,
             self.slot.class_field: class_id,
         }
         if position is not None:
             update["position"] = position
+        if position_voxels is not None:
+            update["position_voxels"] = int(position_voxels)
         return Write({"_id": segment_id}, {"$set": update})
+
+    def position_op(self, segment_id: str, position: dict[str, float], voxels: int) -> Write:
+        """The write giving the segment's sighting a position found from more of its object
+        (``voxels``); made only where its position came from fewer."""
+        return Write(
+            {"_id": segment_id, "position_voxels": {"$lt": int(voxels)}},
+            {"$set": {"position": position, "position_voxels": int(voxels)}},
+        )
 
     def bulk(self, writes: list[Write]) -> None:
         """Writes made by ``graph_op``, in order, in one command."""

@@ -30,13 +30,13 @@ from worker.association import (
     HistogramMatcher,
     class_scores,
     exposure_gain,
-    fused_position,
+    fused_keys,
     part_of,
     voxel_overlap,
     with_gain,
 )
-from worker.descriptors import transform_keys
-from worker.jobs.documents import Candidate, candidate, descriptor_candidate, sighting
+from worker.descriptors import transform_keys, voxel_centres
+from worker.jobs.documents import Candidate, candidate, descriptor_candidate, sighting, vec
 from worker.jobs.graph_updates import GraphWrites, IdPool, attach_segment
 from worker.pipeline import SegmentDescriptor
 from worker.polygons import expand_hull, hulls_overlap
@@ -127,6 +127,18 @@ class FrameClouds:
         if not blob:
             return None
         return self.put(frame_id, decode_cloud(store.blobs.get(blob)))
+
+
+@dataclass(frozen=True)
+class _Placed:
+    """A segment of the frame as attached: the voxels its sighting's position is the centre
+    of, and the earlier views of its instance its voxels overlapped."""
+
+    seg_id: str
+    keys: np.ndarray
+    views: list[Candidate]
+    instance_id: int
+    class_id: int
 
 
 class FrameAlignments:
@@ -268,6 +280,7 @@ class Associator:
         self._cells: dict[str, list[int]] = {}
         self._shapes: dict[str, ShapeEntry] = {}
         self._attached: list[Candidate] = []  # this frame's segments, once attached
+        self._placed: list[_Placed] = []  # ... all of them, with their sightings' union
         self._fusion: dict[str, list[SegmentDoc]] = {}  # further views, for positions
         #: the candidates' documents (SELECTION_FIELDS) read for the frame
         self._selection_docs: dict[str, SegmentDoc] = {}
@@ -511,7 +524,36 @@ class Associator:
         self._graph.preload("classes", classes | {d.class_id or 0 for d in instances})
         for seg_id, d in items:
             self._associate(seg_id, d, overlaps[seg_id], class_candidates[seg_id])
+        self._refine_positions()
         self.flush()
+
+    def _refine_positions(self) -> None:
+        """Sightings placed from more of their object (``fused_position``'s union):
+        the pieces of one object in this frame (an occluder or a transparent part cuts it)
+        make one sighting, at the union of their views; and an earlier view whose voxels
+        this one's overlapped, with a position from fewer voxels than this frame's union,
+        takes that one, moved into its frame -- the first, partial view of an object keeps
+        the centre of the corner it saw (kitchen: a magazine stack's first sighting 11 cm
+        from the stack's middle)."""
+        groups: dict[int, list[_Placed]] = {}
+        for p in self._placed:
+            found = self._graph.resolve("instances", p.instance_id)
+            groups.setdefault(found[0] if found else p.instance_id, []).append(p)
+        for iid, pieces in groups.items():
+            found = self._graph.resolve("instances", iid)
+            cid = int(found[1].class_id or 0) if found else pieces[0].class_id
+            keys = np.unique(np.concatenate([p.keys for p in pieces]))
+            centre = voxel_centres(keys).mean(axis=0)
+            if len(pieces) > 1:
+                for p in pieces:
+                    self._graph.set_position(p.seg_id, vec(centre), len(keys), iid, cid)
+            for c in {c.id: c for p in pieces for c in p.views}.values():
+                if c.frame_id == self.frame.id or c.position_voxels is None:
+                    continue  # older documents keep theirs
+                if c.position_voxels < len(keys):
+                    t = self.correction(c.frame_id)
+                    there = centre @ t[:3, :3].T + t[:3, 3]
+                    self._graph.set_position(c.id, vec(there), len(keys), iid, cid)
 
     def _associate(
         self,
@@ -536,17 +578,27 @@ class Associator:
             )
         own = [c for c, *_ in overlaps if c.instance_id in instance_neighbours]
         class_neighbours = self._classes_joined(votes, members, own)
+        keys = fused_keys(d.voxels, matched)
         attached = attach_segment(
             self.store,
             map_id=self.frame.map_id,
             segment_id=seg_id,
             height_view=None if found is not None else own_view,  # a part: not its height
-            sighting=sighting(self.frame, d, seg_id, fused_position(d.voxels, matched)),
+            sighting=sighting(self.frame, d, seg_id, voxel_centres(keys).mean(axis=0)),
             instance_neighbours=instance_neighbours,
             class_neighbours=class_neighbours,
             instance_ids=self._instance_ids,
             class_ids=self._class_ids,
             writes=self._graph,
+            position_voxels=len(keys),
+        )
+        # the views whose place this one's overlap confirmed (their ICP correction is then
+        # right at the object; another view of the instance may have been aligned badly)
+        overlapping = [
+            c for c, same, *_ in overlaps if same and c.instance_id in instance_neighbours
+        ]
+        self._placed.append(
+            _Placed(seg_id, keys, overlapping, attached.instance_id, attached.class_id)
         )
         self.stats.new_instances += int(attached.new_instance)
         self.stats.new_classes += int(attached.new_class)

@@ -168,6 +168,8 @@ class Candidate:
     #: descriptor fields read with it, encoded as stored (``SegmentDoc``)
     blobs: dict[str, bytes] = field(repr=False)
     store: Store | None = field(default=None, repr=False)
+    #: voxels behind its sighting's position (None: stored before it was kept)
+    position_voxels: int | None = None
 
     def _field(self, name: str) -> bytes:
         if name not in self.blobs:  # not fetched with the candidate: load it now
@@ -227,6 +229,7 @@ def candidate(
         top_hidden=bool(doc.top_hidden),
         blobs={**(blobs or {}), **held},
         store=store,
+        position_voxels=doc.position_voxels,
     )
 
 

@@ -81,10 +81,33 @@ class GraphWrites:
         self._writes[kind].append(write)
         self._docs[kind][doc.id] = after
 
-    def set_graph(self, segment_id: str, instance_id: int, class_id: int, position: Any) -> None:
+    def set_graph(
+        self, segment_id: str, instance_id: int, class_id: int, position: Any,
+        position_voxels: int | None = None,
+    ) -> None:  # fmt: skip
         self._writes["segments"].append(
-            self.store.segments.graph_op(segment_id, instance_id, class_id, position)
+            self.store.segments.graph_op(
+                segment_id, instance_id, class_id, position, position_voxels
+            )
         )
+
+    def set_position(
+        self, segment_id: str, position: dict[str, float], voxels: int, instance_id: int,
+        class_id: int,
+    ) -> None:  # fmt: skip
+        """A sighting's position found from more of its object (``voxels``), where it came
+        from fewer; the instance's and class's first and last sightings follow it."""
+        self._writes["segments"].append(
+            self.store.segments.position_op(segment_id, position, voxels)
+        )
+        for kind, obj_id in (("instances", instance_id), ("classes", class_id)):
+            for end in ("first_seen", "last_seen"):
+                self._writes[kind].append(
+                    Write(
+                        {"_id": obj_id, f"{end}.segment_id": segment_id},
+                        {"$set": {f"{end}.position": position}},
+                    )
+                )
 
     def direct(self) -> None:
         """Before writing to the database directly: send what is pending, forget what
@@ -123,6 +146,7 @@ def attach_segment(
     class_ids: IdPool,
     writes: GraphWrites | None = None,
     height_view: tuple[float, float] | None = None,
+    position_voxels: int | None = None,
 ) -> Attachment:
     """Give a segment its instance and class (Mason 2014 Sec. VI: components of the graph of
     instance edges, and of instance + class edges). With ``writes`` the graph writes wait
@@ -187,7 +211,7 @@ def attach_segment(
         doc = store.classes.get(class_id) if merged_classes else class_docs[class_id]
         assert doc is not None
         w.record_sighting("classes", doc, seen)
-    w.set_graph(segment_id, instance_id, class_id, sighting["position"])
+    w.set_graph(segment_id, instance_id, class_id, sighting["position"], position_voxels)
     if own:
         w.flush()
     return Attachment(
