@@ -63,8 +63,11 @@ def test_two_identical_boxes_are_two_instances_and_one_class(boxes):
 
 def test_sightings_put_the_object_where_its_fused_views_are(boxes):
     """The third eye looks at box 1 from the other end of the table: that view's centroid is
-    5 cm from the first two, but its sighting is the union of all three views, and stays
-    within about a centimetre of where the first two put the box."""
+    5 cm from the first two, but its sighting is the union of all three views. The first
+    view saw one side only (its centroid 4 cm off the box's centre, x = 2.2); once the
+    third view's union overlapped it, its sighting takes that union's centre, moved into
+    its own frame (within 1.5 cm of the centre; the frames' ICP corrections, not the
+    poses, which are exact here, keep the rest apart)."""
     api = boxes
     near = [i for i in get(api, "/v1/instances", map_id="scene")["data"]
             if abs(i["last_seen"]["position"]["x"] - 2.2) < 0.2]  # fmt: skip
@@ -75,8 +78,9 @@ def test_sightings_put_the_object_where_its_fused_views_are(boxes):
     positions = [xy(s["position"]) for s in history]
     centroids = [xy(get(api, f"/v1/segments/{s['segment_id']}")["centroid"]) for s in history]
     assert np.linalg.norm(centroids[2] - centroids[0]) > 0.04
-    assert np.linalg.norm(positions[2] - positions[0]) < 0.015
-    assert np.linalg.norm(positions[0] - centroids[0]) < 0.01  # the first: its own voxels
+    assert abs(centroids[0][0] - 2.2) > 0.035  # the first view: one side of the box
+    assert abs(positions[0][0] - 2.2) < 0.015  # ... its sighting: the union of all three
+    assert abs(positions[2][0] - 2.2) < 0.03  # the union, in the third view's frame
     last = get(api, f"/v1/instances/{near[0]['instance_id']}/last-seen")
     assert xy(last["position"]) == pytest.approx(positions[2])
 

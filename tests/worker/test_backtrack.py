@@ -101,3 +101,44 @@ def test_inputs_are_checked() -> None:
         backtrack_segments(depth, INTR, pose, np.zeros((2, 3)), np.array([1]))
     with pytest.raises(ValueError, match="points"):
         fit_planes(np.zeros((4, 2)))
+
+
+def test_backtracking_takes_cached_alignments_either_way_and_caches_what_it_makes(monkeypatch):
+    """``_alignments``: a pair aligned already (by association, or an earlier backtracking)
+    is taken from the ICP cache, inverted when it was made the other way; a rejected one
+    is the identity; only the pair not cached is registered, and it is cached."""
+    from types import SimpleNamespace
+
+    from models.association import IcpAlignmentDoc
+    from worker.jobs import backtrack as job
+    from worker.registration import IcpResult
+
+    shift = np.eye(4)
+    shift[0, 3] = 0.02
+
+    def doc(source: str, target: str, accepted: bool = True) -> IcpAlignmentDoc:
+        return IcpAlignmentDoc(source=source, target=target, params="k",
+                               transform=shift.reshape(-1).tolist(), fitness=0.9, rmse=0.01,
+                               accepted=accepted)  # fmt: skip
+
+    stored: list[dict] = []
+    cache = SimpleNamespace(
+        get_many=lambda frame, others, key: {"a": doc("f", "a"), "b": doc("b", "f"),
+                                             "c": doc("f", "c", accepted=False)},  # fmt: skip
+        put_many=stored.extend,
+    )
+    made = []
+
+    def register(mine, target, params, centres):
+        made.append(target)
+        return IcpResult(np.eye(4), 0.5, 0.02, True)
+
+    monkeypatch.setattr(job, "register", register)
+    monkeypatch.setattr(job.CLOUDS, "get", lambda store, frame_id: frame_id)
+    points = np.zeros((4, 3))
+    out = job._alignments(SimpleNamespace(icp_cache=cache), "f", ["a", "b", "c", "d"], points,
+                          ["a", "b", "c", "d"])  # fmt: skip
+    assert np.allclose(out["a"].transform, shift)
+    assert np.allclose(out["b"].transform, np.linalg.inv(shift))
+    assert not out["c"].accepted and np.allclose(out["c"].transform, np.eye(4))
+    assert made == ["d"] and [(e["source"], e["target"]) for e in stored] == [("f", "d")]

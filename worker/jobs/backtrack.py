@@ -13,6 +13,7 @@ instance (the most pixels win)."""
 
 from __future__ import annotations
 
+import time
 from collections import Counter
 from typing import Any
 
@@ -26,13 +27,14 @@ from models.world import FeatureEvent, FeatureSegment, MaskRle
 from service.errors import NotFound
 from service.images import decode_depth
 from service.queue.registry import JobContext
+from service.store.icp_cache import entry as icp_entry
 from worker.backtrack import BacktrackSegment, backtrack_segments
 from worker.descriptors import mask_rle, pixel_box, rle_to_mask
 from worker.geometry import depth_to_metres
 from worker.graph import UnionFind
 from worker.jobs.feature_map import CENTRE_STRIDE, into_frame
 from worker.jobs.process_frame import CLOUDS
-from worker.registration import register
+from worker.registration import IcpResult, register
 
 #: the most recent frames looked back at per job
 MAX_FRAMES = 12
@@ -67,13 +69,9 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
         depth_m = depth_to_metres(depth, frame.depth_scale)
         pose = pose_matrix(frame.pose.position.as_tuple(), frame.pose.orientation.as_tuple())
         here = points.copy()
-        mine = CLOUDS.get(store, frame.id)
-        for anchor in sorted(set(anchors) - {frame.id}):
+        others = sorted(set(anchors) - {frame.id})
+        for anchor, result in _alignments(store, frame.id, others, points, anchors).items():
             sel = np.array([a == anchor for a in anchors])
-            target = CLOUDS.get(store, anchor)
-            if mine is None or target is None:
-                continue
-            result = register(mine, target, CLOUDS.params, centres=points[sel][::CENTRE_STRIDE])
             moved = into_frame(result, points[sel])
             if moved is not None:
                 here[sel] = moved
@@ -93,6 +91,42 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
             store.feature_events.delete([e.id for e in old if e.id != merged.id])
             store.feature_events.save(merged)
     return {"events": len(events), "segments": len(found), "frames": [f.id for f in frames]}
+
+
+def _alignments(
+    store: Any, frame_id: str, others: list[str], points: np.ndarray, anchors: list[str]
+) -> dict[str, IcpResult]:
+    """ICP of the frame looked back at onto each frame that placed seeds in it: from the
+    ICP cache where the pair was aligned already (by association, or an earlier
+    backtracking: the same frames are looked back at again and again), else made around
+    the seeds it placed and cached. Pairs with a frame without an ICP cloud are left out."""
+    key = CLOUDS.params.key()
+    cached = store.icp_cache.get_many(frame_id, others, key)
+    out: dict[str, IcpResult] = {}
+    made = []
+    for anchor in others:
+        doc = cached.get(anchor)
+        if doc is not None:
+            t: np.ndarray = np.asarray(doc.transform, np.float64).reshape(4, 4)
+            if doc.source != frame_id:
+                t = np.asarray(np.linalg.inv(t))
+            accepted = bool(doc.accepted)
+            out[anchor] = IcpResult(t if accepted else np.eye(4), doc.fitness, doc.rmse, accepted)
+            continue
+        mine, target = CLOUDS.get(store, frame_id), CLOUDS.get(store, anchor)
+        if mine is None or target is None:
+            continue
+        start = time.perf_counter()
+        sel = np.array([a == anchor for a in anchors])
+        result = register(mine, target, CLOUDS.params, centres=points[sel][::CENTRE_STRIDE])
+        out[anchor] = result
+        made.append(
+            icp_entry(frame_id, anchor, key, transform=result.transform.reshape(-1).tolist(),
+                      fitness=result.fitness, rmse=result.rmse, accepted=result.accepted,
+                      seconds=time.perf_counter() - start)  # fmt: skip
+        )
+    store.icp_cache.put_many(made)
+    return out
 
 
 def _instance_of(

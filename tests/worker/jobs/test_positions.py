@@ -1,0 +1,96 @@
+"""Sightings placed from more of their object (``Associator._refine_positions``): a frame's
+pieces of one instance make one sighting at their union, and an earlier view the new one
+overlapped takes the larger union's centre, moved into its own frame."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from worker.descriptors import point_keys, voxel_centres
+from worker.jobs.associate import Associator, _Placed
+from worker.jobs.documents import Candidate
+
+
+class _Graph:
+    """What ``_refine_positions`` asks of ``GraphWrites``: merges resolved (7 into 5), and
+    the position writes recorded."""
+
+    def __init__(self) -> None:
+        self.writes: list[tuple[str, dict[str, float], int, int, int]] = []
+
+    def resolve(self, kind: str, obj_id: int):
+        survivor = 5 if obj_id == 7 else obj_id
+        return survivor, SimpleNamespace(class_id=50)
+
+    def set_position(self, seg_id, position, voxels, instance_id, class_id) -> None:
+        self.writes.append((seg_id, position, voxels, instance_id, class_id))
+
+
+def _keys(x0: float, n: int) -> np.ndarray:
+    """n voxels in a row along x from x0 (1 cm voxels), as sorted keys."""
+    x = x0 + 0.01 * np.arange(n) + 0.005
+    points = np.column_stack([x, np.full(n, 1.005), np.full(n, 0.505)])
+    return np.unique(point_keys(points))
+
+
+def _view(seg_id: str, frame_id: str, voxels: int | None) -> Candidate:
+    return Candidate(
+        id=seg_id, frame_id=frame_id, stamp=0.0, instance_id=5, class_id=50,
+        hull=np.zeros((0, 2)), dims=(0.1, 0.1, 0.1), top_z=None, view_depth_m=1.0,
+        pixels_per_metre=500.0, flatness=None, top_hidden=False, blobs={},
+        position_voxels=voxels,
+    )  # fmt: skip
+
+
+def _associator(placed: list[_Placed], transforms: dict[str, np.ndarray]) -> Associator:
+    a = Associator.__new__(Associator)  # only what _refine_positions reads
+    a._placed = placed
+    a._graph = _Graph()  # type: ignore[assignment]
+    a._transforms = transforms
+    a.frame = SimpleNamespace(id="now")  # type: ignore[assignment]
+    return a
+
+
+def test_pieces_of_one_object_in_a_frame_share_one_sighting_at_their_union() -> None:
+    left, right = _keys(1.0, 10), _keys(1.2, 30)  # cut in two by an occluder
+    placed = [_Placed("now:0", left, [], 5, 50), _Placed("now:1", right, [], 7, 70)]
+    a = _associator(placed, {})
+    a._refine_positions()
+    union = voxel_centres(np.unique(np.concatenate([left, right]))).mean(axis=0)
+    assert [(w[0], w[2], w[3], w[4]) for w in a._graph.writes] == [
+        ("now:0", 40, 5, 50), ("now:1", 40, 5, 50)
+    ]  # fmt: skip
+    for w in a._graph.writes:
+        assert [w[1][k] for k in "xyz"] == pytest.approx(union.tolist())
+    assert union[0] == pytest.approx((10 * 1.05 + 30 * 1.35) / 40)
+
+
+def test_an_earlier_view_from_fewer_voxels_takes_the_union_moved_into_its_frame() -> None:
+    """Only the views this one overlapped with fewer voxels behind their position, in
+    other frames, and stored with the count; each moved by its frame's correction."""
+    keys = _keys(1.0, 20)
+    shift = np.eye(4)
+    shift[0, 3] = 0.03  # this frame's points lie 3 cm further along x in frame "a"
+    views = [
+        _view("a:0", "a", 5),  # a partial first view: refined
+        _view("b:0", "b", 25),  # placed from more already: kept
+        _view("c:0", "c", None),  # stored before the count was kept: kept
+        _view("now:2", "now", 1),  # this frame's own: the union above handles it
+        _view("a:0", "a", 5),  # the same view through another piece: once
+    ]
+    a = _associator([_Placed("now:0", keys, views, 5, 50)], {"a": shift, "b": np.eye(4)})
+    a._refine_positions()
+    assert [(w[0], w[2], w[3], w[4]) for w in a._graph.writes] == [("a:0", 20, 5, 50)]
+    centre = voxel_centres(keys).mean(axis=0)
+    assert [a._graph.writes[0][1][k] for k in "xyz"] == pytest.approx(
+        (centre + [0.03, 0.0, 0.0]).tolist()
+    )
+
+
+def test_a_single_piece_without_earlier_views_writes_nothing() -> None:
+    a = _associator([_Placed("now:0", _keys(1.0, 5), [], 5, 50)], {})
+    a._refine_positions()
+    assert a._graph.writes == []
