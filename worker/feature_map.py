@@ -245,25 +245,23 @@ def _nothing_near(
     reach = np.hypot(radius, half_height)
     _, uv = project(points, pose, intrinsics)
     window = np.ceil(fx * reach / np.maximum(z - reach, 0.05)).astype(int)
-    u, v = np.rint(uv[:, 0]).astype(int), np.rint(uv[:, 1]).astype(int)
-    u0, u1 = np.maximum(u - window, 0), np.minimum(u + window + 1, w)
-    v0, v1 = np.maximum(v - window, 0), np.minimum(v + window + 1, h)
-    cols, rows = np.maximum(u1 - u0, 0), np.maximum(v1 - v0, 0)
-    # every point's window at once: one row per (point, pixel)
-    sizes = cols * rows
-    owner = np.repeat(np.arange(len(points)), sizes)
-    local = np.arange(owner.size) - np.repeat(np.cumsum(sizes) - sizes, sizes)
-    uu = u0[owner] + local % np.maximum(cols[owner], 1)
-    vv = v0[owner] + local // np.maximum(cols[owner], 1)
-    zc = depth_m[vv, uu].astype(np.float64)
-    read = zc > 0
-    owner, uu, vv, zc = owner[read], uu[read], vv[read], zc[read]
-    cam = np.stack([(uu - cx) / fx * zc, (vv - cy) / fy * zc, zc], axis=1)
-    delta = cam @ pose[:3, :3].T + (pose[:3, 3] - points[owner])
-    inside = (delta[:, 0] ** 2 + delta[:, 1] ** 2 < radius[owner] ** 2) & (
-        np.abs(delta[:, 2]) < half_height[owner]
-    )
-    return np.bincount(owner[inside], minlength=len(points)) == 0
+    rot, t = pose[:3, :3], pose[:3, 3]
+    out = np.ones(len(points), bool)
+    for i in range(len(points)):
+        u, v, r = int(round(uv[i, 0])), int(round(uv[i, 1])), int(window[i])
+        u0, u1, v0, v1 = max(u - r, 0), min(u + r + 1, w), max(v - r, 0), min(v + r + 1, h)
+        d = depth_m[v0:v1, u0:u1]
+        vv, uu = np.nonzero(d > 0)
+        if vv.size == 0:
+            continue
+        zc = d[vv, uu].astype(np.float64)
+        cam = np.stack([(uu + u0 - cx) / fx * zc, (vv + v0 - cy) / fy * zc, zc], axis=1)
+        delta = cam @ rot.T + (t - points[i])
+        inside = (delta[:, 0] ** 2 + delta[:, 1] ** 2 < radius[i] ** 2) & (
+            np.abs(delta[:, 2]) < half_height[i]
+        )
+        out[i] = not inside.any()
+    return out
 
 
 def hamming_min(

@@ -149,11 +149,12 @@ def _encode(
     are also written when left empty."""
     rows = {cell: np.zeros(0, np.int64) for cell in cells}
     if len(where):
-        found, inverse = np.unique(where, axis=0, return_inverse=True)
-        order = np.argsort(inverse.reshape(-1), kind="stable")
-        bounds = np.searchsorted(inverse.reshape(-1)[order], np.arange(len(found) + 1))
-        for n, (cx, cy) in enumerate(found.tolist()):
-            rows[(cx, cy)] = order[bounds[n] : bounds[n + 1]]
+        codes = _cell_codes(np.asarray(where, np.int64))
+        order = np.argsort(codes, kind="stable")  # each cell's rows together, in order
+        starts = np.flatnonzero(np.r_[True, codes[order][1:] != codes[order][:-1]])
+        for a, b in zip(starts.tolist(), [*starts[1:].tolist(), len(order)], strict=True):
+            cx, cy = where[order[a]]
+            rows[(int(cx), int(cy))] = order[a:b]
     out = []
     for cell in sorted(rows):
         part = clusters.take(rows[cell])
