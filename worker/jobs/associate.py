@@ -532,9 +532,8 @@ class Associator:
         the pieces of one object in this frame (an occluder or a transparent part cuts it)
         make one sighting, at the union of their views; and an earlier view whose voxels
         this one's overlapped, with a position from fewer voxels than this frame's union,
-        takes that one, moved into its frame -- the first, partial view of an object keeps
-        the centre of the corner it saw (kitchen: a magazine stack's first sighting 11 cm
-        from the stack's middle)."""
+        takes that one, moved into its frame (else the first, partial view of an object
+        keeps the centre of the corner it saw; docs/benchmarks.md, eighteenth stop)."""
         groups: dict[int, list[_Placed]] = {}
         for p in self._placed:
             found = self._graph.resolve("instances", p.instance_id)
