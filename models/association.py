@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 from pydantic import BaseModel, Field
 
 from models.common import stored_fields
@@ -51,3 +52,12 @@ class IcpAlignmentDoc(BaseModel):
     def from_mongo(cls, doc: dict[str, Any]) -> IcpAlignmentDoc:
         fields = stored_fields(doc, cls.model_fields)
         return cls(**{**fields, "accepted": bool(doc.get("accepted"))})
+
+    def correction_for(self, frame_id: str) -> np.ndarray:
+        """The 4x4 moving ``frame_id``'s map-frame points onto the pair's other frame's
+        (the transform, inverted when ``frame_id`` was the target); the identity when the
+        alignment was not accepted."""
+        if not self.accepted:
+            return np.eye(4)
+        transform: np.ndarray = np.asarray(self.transform, np.float64).reshape(4, 4)
+        return transform if self.source == frame_id else np.asarray(np.linalg.inv(transform))

@@ -245,27 +245,22 @@ class Associator:
         self,
         store: Store,
         frame: FrameDoc,
-        cloud: PreparedCloud | None,
-        centres: np.ndarray,
+        alignments: FrameAlignments,
         *,
         rules: decisions.AssociationRules,
-        icp: IcpParams,
-        clouds: FrameClouds,
         descriptors: DescriptorCache | None = None,
         matcher: HistogramMatcher | None = None,
         tolerance: int = DEFAULT_TOLERANCE_VOXELS,
         fx: float | None = None,
-        alignments: FrameAlignments | None = None,
     ) -> None:
         self.store = store
         self.frame = frame
-        self.cloud = cloud
-        self.centres = centres  # the new frame's segment centroids: ICP looks around them
+        # the frame's ICP cloud, segment centroids (ICP looks around them) and parameters,
+        # and its alignments made so far (the feature map's among them)
+        self.alignments = alignments
+        self.icp = alignments.params
         self.rules = rules
         self.fx = fx  # focal length (px) the segments' points were measured at
-        self.icp = icp
-        self.clouds = clouds
-        self.alignments = alignments or FrameAlignments(cloud, centres, icp, clouds)
         self.descriptors = descriptors or DescriptorCache(max_bytes=0)
         self.stats = AssociationStats()
         self.matcher = matcher or HistogramMatcher()
@@ -300,12 +295,8 @@ class Associator:
             cached = self.store.icp_cache.get(self.frame.id, other_frame, key)
         if cached is not None:
             self.stats.icp_cache_hits += 1
-            transform: np.ndarray = np.asarray(cached.transform, np.float64).reshape(4, 4)
-            if cached.source != self.frame.id:
-                transform = np.linalg.inv(transform)
-            if not cached.accepted:
-                transform = np.eye(4)
-            else:
+            transform = cached.correction_for(self.frame.id)
+            if cached.accepted:
                 self._registered.add(other_frame)
         else:
             shared = self.alignments.made(other_frame)

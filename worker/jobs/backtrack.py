@@ -104,16 +104,15 @@ def _alignments(
     cached = store.icp_cache.get_many(frame_id, others, key)
     out: dict[str, IcpResult] = {}
     made = []
+    # this frame's ICP cloud, read only when a pair is not cached
+    mine = CLOUDS.get(store, frame_id) if set(others) - set(cached) else None
     for anchor in others:
         doc = cached.get(anchor)
         if doc is not None:
-            t: np.ndarray = np.asarray(doc.transform, np.float64).reshape(4, 4)
-            if doc.source != frame_id:
-                t = np.asarray(np.linalg.inv(t))
-            accepted = bool(doc.accepted)
-            out[anchor] = IcpResult(t if accepted else np.eye(4), doc.fitness, doc.rmse, accepted)
+            out[anchor] = IcpResult(doc.correction_for(frame_id), doc.fitness, doc.rmse,
+                                    doc.accepted)  # fmt: skip
             continue
-        mine, target = CLOUDS.get(store, frame_id), CLOUDS.get(store, anchor)
+        target = CLOUDS.get(store, anchor)
         if mine is None or target is None:
             continue
         start = time.perf_counter()

@@ -298,15 +298,11 @@ def _associate(
             associator = Associator(
                 graph,
                 frame,
-                alignments.cloud,
-                alignments.centres,
+                alignments,
                 rules=rules,
-                icp=config.icp,
-                clouds=CLOUDS,
                 descriptors=_DESCRIPTORS,
                 matcher=_MATCHER,
                 fx=geom.fx,
-                alignments=alignments,
             )
             attached = {s.id for s in graph.segments.by_frame(frame.id) if s.instance_id}
             associator.associate_all(
