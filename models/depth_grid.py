@@ -160,39 +160,7 @@ def saw_empty_many(
     """``saw_empty`` for many map points (N, 3) at once: one frame's verdict on each.
     (``saw_empty`` stays plain Python: the changes query asks it of one place at a time,
     24 us a call against 215 us for this on one point.)"""
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    pose, intr = view["pose"], view["intrinsics"]
-    q = pose["orientation"]
-    rot = quaternion_to_matrix((q["x"], q["y"], q["z"], q["w"]))
-    t = np.array([pose["position"]["x"], pose["position"]["y"], pose["position"]["z"]])
-    cam = (pts - t) @ rot
-    depth = cam[:, 2]
-    near = (depth > 0.3) & (depth <= max_range_m)
-    safe = np.where(near, depth, 1.0)
-    u = intr["fx"] * cam[:, 0] / safe + intr["cx"]
-    v = intr["fy"] * cam[:, 1] / safe + intr["cy"]
-    margin = 0.05
-    inside = near & (margin * intr["width"] <= u) & (u <= (1 - margin) * intr["width"])
-    inside &= (margin * intr["height"] <= v) & (v <= (1 - margin) * intr["height"])
-    grid = view.get("depth_grid")
-    if grid is None:
-        return inside
-    rows, cols = grid.shape
-    row = np.clip((v / intr["height"] * rows).astype(int), 0, rows - 1)
-    col = np.clip((u / intr["width"] * cols).astype(int), 0, cols - 1)
-    metres = grid.astype(np.float64) / 1000.0
-    reading = metres[row, col]
-    beyond = inside & (reading > 0) & (reading >= depth + EMPTY_BEYOND_M)
-    k = around_cells
-    if k and beyond.any():
-        # the nearest reading within k cells (cells with none do not count)
-        padded = np.pad(np.where(metres > 0, metres, np.inf), k, constant_values=np.inf)
-        nearest = np.full_like(metres, np.inf)
-        for dr in range(2 * k + 1):
-            for dc in range(2 * k + 1):
-                nearest = np.minimum(nearest, padded[dr : dr + rows, dc : dc + cols])
-        beyond &= nearest[row, col] >= depth + EMPTY_BEYOND_M
-    return beyond
+    return saw_empty_views([view], points, max_range_m=max_range_m, around_cells=around_cells)[0]
 
 
 def saw_empty_views(
@@ -202,9 +170,10 @@ def saw_empty_views(
     max_range_m: float = 3.5,
     around_cells: int = 0,
 ) -> np.ndarray:
-    """``saw_empty_many`` of each view, for all of them at once: (len(views), N) verdicts.
-    One frame's call costs about 0.1 ms whatever its points; the feature map asks tens of
-    frames about the same few points (``worker.jobs.feature_map``)."""
+    """``saw_empty_many`` of each view, for all of them at once: (len(views), N) verdicts
+    (the feature map asks tens of frames about the same few points,
+    ``worker.jobs.feature_map``, and a frame's call costs about as much whatever its
+    points)."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     out = np.zeros((len(views), len(pts)), bool)
     grids = [v.get("depth_grid") for v in views]
