@@ -222,6 +222,11 @@ class SegmentRepository:
             {"$set": {"position": position, "position_voxels": int(voxels)}},
         )
 
+    def of_instance(self, instance_id: int) -> list[SegmentDoc]:
+        """The light documents of an instance's segments (no descriptors), by id."""
+        cursor = self._col.find({self.slot.instance_field: instance_id})
+        return [self._out(d) for d in cursor.sort("_id", 1)]
+
     def bulk(self, writes: list[Write]) -> None:
         """Writes made by ``graph_op``, in order, in one command."""
         apply_all(self._col, writes)

@@ -35,7 +35,7 @@ from worker.association import (
     voxel_overlap,
     with_gain,
 )
-from worker.descriptors import transform_keys, voxel_centres
+from worker.descriptors import decode_keys, transform_keys, voxel_centres
 from worker.jobs.documents import Candidate, candidate, descriptor_candidate, sighting, vec
 from worker.jobs.graph_updates import GraphWrites, IdPool, attach_segment
 from worker.pipeline import SegmentDescriptor
@@ -276,6 +276,7 @@ class Associator:
         self._shapes: dict[str, ShapeEntry] = {}
         self._attached: list[Candidate] = []  # this frame's segments, once attached
         self._placed: list[_Placed] = []  # ... all of them, with their sightings' union
+        self._merged_into: set[int] = set()  # instances others were merged into
         self._fusion: dict[str, list[SegmentDoc]] = {}  # further views, for positions
         #: the candidates' documents (SELECTION_FIELDS) read for the frame
         self._selection_docs: dict[str, SegmentDoc] = {}
@@ -544,6 +545,37 @@ class Associator:
                     t = self.correction(c.frame_id)
                     there = centre @ t[:3, :3].T + t[:3, 3]
                     self._graph.set_position(c.id, vec(there), len(keys), iid, cid)
+        merged = [self._graph.resolve("instances", i) for i in self._merged_into]
+        for iid, doc in {f[0]: f[1] for f in merged if f is not None}.items():
+            self._place_merged(iid, int(doc.class_id or 0))
+
+    def _place_merged(self, iid: int, cid: int) -> None:
+        """After instances were merged into ``iid``: an earlier frame that held views of
+        more than one of them has them as one sighting too (the rule ``_refine_positions``
+        applies to a frame's own pieces), at the position found from the most of the
+        object there: the union of the frame's pieces, or a piece's own position where
+        that came from more voxels (a view fused with further views of its instance).
+        The merge makes these pieces one object only now: placed apart when associated,
+        they left the instance's sightings of one frame apart (docs/benchmarks.md,
+        nineteenth stop)."""
+        by_frame: dict[str, list[SegmentDoc]] = {}
+        for doc in self.store.segments.of_instance(iid):
+            if doc.frame_id != self.frame.id:
+                by_frame.setdefault(doc.frame_id, []).append(doc)
+        shared = [docs for docs in by_frame.values() if len(docs) > 1]
+        if not shared:
+            return
+        ids = sorted(d.id for docs in shared for d in docs)
+        voxels = self.descriptors.fetch(self.store, ids, ("voxels",))
+        for docs in shared:
+            keys = np.unique(np.concatenate([decode_keys(voxels[d.id]["voxels"]) for d in docs]))
+            count, position = len(keys), vec(voxel_centres(keys).mean(axis=0))
+            for d in docs:
+                if d.position is not None and (d.position_voxels or 0) > count:
+                    count, position = int(d.position_voxels or 0), d.position
+            for d in docs:
+                if (d.position_voxels or 0) < count:  # as position_op's condition
+                    self._graph.set_position(d.id, position, count, iid, cid)
 
     def _associate(
         self,
@@ -593,6 +625,8 @@ class Associator:
         self.stats.new_instances += int(attached.new_instance)
         self.stats.new_classes += int(attached.new_class)
         self.stats.merged_instances += attached.merged_instances
+        if attached.merged_instances:
+            self._merged_into.add(attached.instance_id)
         self.stats.merged_classes += attached.merged_classes
         if found is None:
             self._cells[seg_id] = d.cells

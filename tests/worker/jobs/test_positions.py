@@ -1,6 +1,7 @@
 """Sightings placed from more of their object (``Associator._refine_positions``): a frame's
-pieces of one instance make one sighting at their union, and an earlier view the new one
-overlapped takes the larger union's centre, moved into its own frame."""
+pieces of one instance make one sighting at their union, an earlier view the new one
+overlapped takes the larger union's centre, moved into its own frame, and after a merge an
+earlier frame's pieces of the merged instances share one position (``_place_merged``)."""
 
 from __future__ import annotations
 
@@ -48,6 +49,7 @@ def _view(seg_id: str, frame_id: str, voxels: int | None) -> Candidate:
 def _associator(placed: list[_Placed], transforms: dict[str, np.ndarray]) -> Associator:
     a = Associator.__new__(Associator)  # only what _refine_positions reads
     a._placed = placed
+    a._merged_into = set()
     a._graph = _Graph()  # type: ignore[assignment]
     a._transforms = transforms
     a.frame = SimpleNamespace(id="now")  # type: ignore[assignment]
@@ -94,3 +96,67 @@ def test_a_single_piece_without_earlier_views_writes_nothing() -> None:
     a = _associator([_Placed("now:0", _keys(1.0, 5), [], 5, 50)], {})
     a._refine_positions()
     assert a._graph.writes == []
+
+
+def _stored(db, seg_id: str, frame_id: str, keys: np.ndarray, position, voxels) -> None:
+    """A segment of instance 5 (class 50) as stored: light document and voxels."""
+    from bson import Binary
+
+    from worker.descriptors import encode_keys
+
+    db["segments"].insert_one({
+        "_id": seg_id, "map_id": "m", "frame_id": frame_id, "stamp": 1.0,
+        "instance_id": 5, "class_id": 50, "position": position, "position_voxels": voxels,
+    })  # fmt: skip
+    db["segment_descriptors"].insert_one({"_id": seg_id, "voxels": Binary(encode_keys(keys))})
+
+
+def test_after_a_merge_an_earlier_frames_pieces_share_the_best_position(wire_db) -> None:
+    """Instances merged into 5 now: frame "f" held a piece of each (placed apart), so both
+    take their union's centre; in frame "g" one piece was placed from more voxels than the
+    union (fused with further views), so the other takes that; a frame with one piece, and
+    this frame's own pieces (``_refine_positions`` places them), are left alone. Through
+    the real store: the positions read back, and the instance's first sighting follows."""
+    from migrations.runner import apply_all
+    from service.store import Store
+    from worker.jobs.associate import DescriptorCache
+    from worker.jobs.graph_updates import GraphWrites
+
+    db = wire_db  # the bulk writes need a server (mongomock has no bulk_write of them)
+    apply_all(db)
+    store = Store(db)
+    left, right = _keys(1.0, 10), _keys(1.2, 30)
+    at = {"x": 9.0, "y": 9.0, "z": 9.0}
+    _stored(db, "f:0", "f", left, {"x": 1.05, "y": 1.0, "z": 0.5}, 10)
+    _stored(db, "f:1", "f", right, {"x": 1.35, "y": 1.0, "z": 0.5}, 30)
+    _stored(db, "g:0", "g", left, at, 90)
+    _stored(db, "g:1", "g", right, {"x": 1.35, "y": 1.0, "z": 0.5}, 30)
+    _stored(db, "h:0", "h", left, {"x": 1.05, "y": 1.0, "z": 0.5}, 10)
+    _stored(db, "now:0", "now", left, {"x": 1.05, "y": 1.0, "z": 0.5}, 10)
+    _stored(db, "now:1", "now", right, {"x": 1.35, "y": 1.0, "z": 0.5}, 30)
+    db["instances"].insert_one({"_id": 5, "map_id": "m", "class_id": 50,
+                                "first_seen": {"segment_id": "f:0", "position": {}}})  # fmt: skip
+    a = _associator([], {})
+    a.store, a.descriptors, a._graph = store, DescriptorCache(), GraphWrites(store)
+    a._place_merged(5, 50)
+    a._graph.flush()
+    got = {d["_id"]: d for d in db["segments"].find()}
+    union = voxel_centres(np.unique(np.concatenate([left, right]))).mean(axis=0)
+    for seg_id in ("f:0", "f:1"):
+        assert [got[seg_id]["position"][k] for k in "xyz"] == pytest.approx(union.tolist())
+        assert got[seg_id]["position_voxels"] == 40
+    assert got["g:0"]["position"] == at and got["g:1"]["position"] == at
+    assert got["g:1"]["position_voxels"] == 90
+    assert got["h:0"]["position_voxels"] == 10 and got["now:0"]["position_voxels"] == 10
+    first = db["instances"].find_one({"_id": 5})["first_seen"]["position"]
+    assert [first[k] for k in "xyz"] == pytest.approx(union.tolist())
+
+
+def test_refine_positions_places_the_merged_instances_earlier_frames(monkeypatch) -> None:
+    """Each instance merged into this frame is placed once, under its surviving id."""
+    a = _associator([], {})
+    a._merged_into = {7, 5, 9}  # 7 was merged into 5 since
+    calls: list[tuple[int, int]] = []
+    monkeypatch.setattr(a, "_place_merged", lambda iid, cid: calls.append((iid, cid)))
+    a._refine_positions()
+    assert sorted(calls) == [(5, 50), (9, 50)]
