@@ -285,6 +285,129 @@ def _continues_bend(
     return out
 
 
+def planar_cuts(
+    patches: Patches,
+    join: np.ndarray,
+    *,
+    tolerance_m: float,
+    reach_m: float,
+    min_score: float = 2.0 / 3.0,
+    max_cuts: int = 8,
+    min_part_pixels: int = 0,
+) -> np.ndarray:
+    """``join`` with the joins a plane through a component's creases cuts removed
+    (Constrained Planar Cuts: Schoeler, Papon, Woergoetter, CVPR 2015, Sec. 3).
+
+    LCCP joins two objects through any one convex or flat adjacency, so three cans in a
+    row whose lids touch are one component although the walls between them meet in
+    concave creases all the way down. CPC cuts such a component with a plane through its
+    creases: the creases inside a component (concave adjacencies its other joins go
+    around) vote for planes, each weighted by its concavity angle times the alignment of
+    the adjacency's direction with the plane's normal (their directional weighting, Sec.
+    3.2); the best plane cuts every adjacency that straddles it within ``reach_m`` of its
+    creases (their locally constrained cut, Sec. 3.3), if creases are at least
+    ``min_score`` of that cut's boundary pixels (the rest are the joins it removes: two
+    convex objects touch in creases and meet flat only where they are tangent) and the
+    cut separates the component into at least two parts of ``min_part_pixels`` (a sliver
+    cut off would join a neighbour again in ``convex_groups``). At most ``max_cuts``
+    planes are tried, best first.
+
+    Departures (measured in docs/benchmarks.md, nineteenth stop): the planes are grown
+    from each crease in turn (``_crease_plane``) instead of from random triples, because
+    the creases between two cylinders lie along one line, which a triple of points does
+    not orient; a cut is accepted by our own score, the creases' share of its boundary,
+    2/3 chosen on the labelled real scenes (at 1/2 both sets lost precision)."""
+    e = patches.edges
+    if not len(e):
+        return join
+    join = join.copy()
+    c = patches.centroid
+    mid = 0.5 * (c[e[:, 0]] + c[e[:, 1]])
+    d = c[e[:, 1]] - c[e[:, 0]]
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    ni, nj = patches.normal[e[:, 0]], patches.normal[e[:, 1]]
+    beta = np.degrees(np.arccos(np.clip(dot3(ni, nj), -1.0, 1.0)))
+    crease = ~join & (dot3(ni - nj, -d) <= 0)  # concave, not a step the sanity test cut
+    n = patches.count
+    for _ in range(max_cuts):
+        graph = coo_matrix((np.ones(int(join.sum())), (e[join, 0], e[join, 1])), shape=(n, n))
+        count, group = connected_components(graph, directed=False)
+        ga = group[e[:, 0]]
+        inside = ga == group[e[:, 1]]
+        voters = np.flatnonzero(crease & inside)
+        best: tuple[float, np.ndarray, np.ndarray] | None = None
+        for k in voters.tolist():
+            normal, centre, score = _crease_plane(k, voters[ga[voters] == ga[k]], mid, d,
+                                                  beta, tolerance_m)  # fmt: skip
+            if best is None or score > best[0]:
+                best = (score, normal, centre)
+        if best is None:
+            break
+        _, normal, centre = best
+        side = dot3(c - centre, np.broadcast_to(normal, c.shape)) > 0
+        straddle = inside & (side[e[:, 0]] != side[e[:, 1]])
+        near = np.abs(dot3(mid - centre, np.broadcast_to(normal, mid.shape))) <= tolerance_m
+        on_plane = np.flatnonzero(crease & straddle & near)
+        cut = np.zeros(len(e), dtype=bool)
+        if len(on_plane):
+            gap = np.linalg.norm(mid[:, None, :] - mid[None, on_plane, :], axis=2).min(axis=1)
+            cut = straddle & (gap <= reach_m)
+        weight = patches.contact.astype(float)
+        creased = float(weight[cut & crease].sum())
+        total = creased + float(weight[cut & join].sum())
+        crease[on_plane] = False  # a plane is tried once
+        if not total or creased < min_score * total:
+            continue
+        trial = join & ~cut
+        graph = coo_matrix((np.ones(int(trial.sum())), (e[trial, 0], e[trial, 1])), shape=(n, n))
+        parts, part = connected_components(graph, directed=False)
+        split = np.unique(part[np.isin(group, group[e[cut, 0]])])
+        large = np.bincount(part, patches.size)[split] >= min_part_pixels
+        if parts > count and int(large.sum()) >= 2:
+            join = trial
+            crease[cut] = False
+    return join
+
+
+def _crease_plane(
+    seed: int,
+    voters: np.ndarray,
+    mid: np.ndarray,
+    d: np.ndarray,
+    beta: np.ndarray,
+    tolerance_m: float,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """The plane through crease ``seed`` with its direction as the normal, refined three
+    times over the creases of ``voters`` within ``tolerance_m`` of it that cross it
+    (|n . d| > 0.5), weighted by beta |n . d|: centre their mean midpoint; normal their
+    mean direction, less its part along a line the midpoints spread along (a groove), or
+    the normal of the plane they spread in (a crease around a box on a box). Returns
+    (normal, centre, score: the summed weight)."""
+    normal, centre = d[seed].copy(), mid[seed].copy()
+    score = 0.0
+    for _ in range(3):
+        align = d[voters] @ normal
+        near = np.abs((mid[voters] - centre) @ normal) <= tolerance_m
+        use = near & (np.abs(align) > 0.5)
+        if not use.any():
+            break
+        w = beta[voters][use] * np.abs(align[use])
+        score = float(w.sum())
+        turned = d[voters][use] * np.sign(align[use])[:, None]
+        mean = (w[:, None] * turned).sum(axis=0)
+        centre = (w[:, None] * mid[voters][use]).sum(axis=0) / w.sum()
+        # the plane holds the creases: across the directions they spread in
+        q = mid[voters][use] - centre
+        spread, axes = np.linalg.eigh((w[:, None] * q).T @ q / w.sum())
+        along = axes[:, spread > (0.5 * tolerance_m) ** 2]
+        if along.shape[1] >= 2:
+            mean = axes[:, 0] * np.sign(float(axes[:, 0] @ mean) or 1.0)
+        elif along.shape[1] == 1:
+            mean = mean - float(mean @ along[:, 0]) * along[:, 0]
+        normal = mean / max(float(np.linalg.norm(mean)), 1e-12)
+    return normal, centre, score
+
+
 def convex_groups(patches: Patches, join: np.ndarray, *, min_size: int = 0) -> np.ndarray:
     """Group of each patch: the components of the graph of the ``join`` adjacencies
     (Sec. 3.3); then, as LCCP merges small segments, each group smaller than ``min_size``
@@ -425,6 +548,8 @@ def _split_batch(
                               seed_m=seed_m)  # fmt: skip
     join = convex_edges(patches, concavity_tolerance_deg=concavity_tolerance_deg,
                         noise_sigmas=noise_sigmas)  # fmt: skip
+    join = planar_cuts(patches, join, tolerance_m=seed_m, reach_m=2.0 * seed_m,
+                       min_part_pixels=min_part_pixels)  # fmt: skip
     group = convex_groups(patches, join, min_size=min_part_pixels)
     of_pixel = np.where(patches.filled >= 0, group[np.maximum(patches.filled, 0)], -1)
     out = []

@@ -13,6 +13,7 @@ from worker.convexity import (
     convex_edges,
     convex_groups,
     patch_size_m,
+    planar_cuts,
     split_concave,
     surface_patches,
 )
@@ -81,6 +82,52 @@ def test_a_smooth_concave_bowl_stays_joined_but_a_crease_between_flats_is_cut():
                       np.c_[-np.sin(flat), np.zeros(4), np.cos(flat)],
                       [[0, 1], [1, 2], [2, 3]])  # fmt: skip
     assert convex_edges(crease, noise_sigmas=0.0).tolist() == [True, False, True]
+
+
+def _two_cans(lid_contact: int = 5, creases: int = 3) -> tuple[Patches, np.ndarray]:
+    """Two objects side by side along x, touching at x = 0: each a lid patch at z = 0.10
+    (A at x = -0.02, B at +0.02, joined flat across the contact) over a column of wall
+    patches; the walls facing each other meet in a concave groove (``creases`` adjacencies
+    down it). Returns the patches and LCCP's joins: inside each object, and lid to lid."""
+    zs = [0.07, 0.05, 0.03][:creases]
+    centroids = [[-0.02, 0, 0.10], [0.02, 0, 0.10]]
+    normals = [[0, 0, 1], [0, 0, 1]]
+    for z in zs:
+        centroids += [[-0.01, 0, z], [0.01, 0, z]]
+        normals += [[1, 0, 1], [-1, 0, 1]]
+    edges, join, contact = [[0, 1]], [True], [lid_contact]  # the lids: a flat join
+    for k in range(len(zs)):
+        a, b = 2 + 2 * k, 3 + 2 * k
+        edges += [[a, b], [a - 2, a] if k else [0, a], [b - 2, b] if k else [1, b]]
+        join += [False, True, True]  # the groove; each object's wall joined upwards
+        contact += [5, 5, 5]
+    return _patches(centroids, normals, edges, contact=contact), np.array(join)
+
+
+def test_a_plane_through_the_groove_cuts_the_flat_join_of_two_touching_objects():
+    patches, join = _two_cans()
+    assert convex_edges(patches).tolist() == join.tolist()  # LCCP's own verdicts
+    assert len(set(convex_groups(patches, join).tolist())) == 1  # one object to LCCP
+    cut = planar_cuts(patches, join, tolerance_m=0.02, reach_m=0.04, min_part_pixels=100)
+    assert cut.tolist() == [False] + join[1:].tolist()  # only the lids' join is removed
+    group = convex_groups(patches, cut)
+    assert len(set(group[0::2].tolist())) == 1 and len(set(group[1::2].tolist())) == 1
+    assert group[0] != group[1]
+
+
+def test_a_planar_cut_needs_mostly_creases_and_two_large_parts():
+    # one crease against a join twice its length: the boundary is mostly joined
+    patches, join = _two_cans(lid_contact=10, creases=1)
+    assert planar_cuts(patches, join, tolerance_m=0.02, reach_m=0.04).tolist() == join.tolist()
+    # the parts (4 patches of 30 pixels each) smaller than asked: a sliver, not an object
+    patches, join = _two_cans()
+    kept = planar_cuts(patches, join, tolerance_m=0.02, reach_m=0.04, min_part_pixels=121)
+    assert kept.tolist() == join.tolist()
+    # a single convex object: no crease, nothing to cut
+    ridge = _patches([[-0.01, 0, -0.01], [0.01, 0, -0.01]], [[-1, 0, 1], [1, 0, 1]], [[0, 1]])
+    assert planar_cuts(ridge, np.array([True]), tolerance_m=0.02, reach_m=0.04).tolist() == [
+        True
+    ]
 
 
 def test_patches_grow_with_range_from_the_noise_model():
@@ -201,10 +248,9 @@ def test_a_pile_of_a_book_a_box_on_it_and_a_can_on_the_box_is_three_segments(eye
     assert all(s[max(s, key=s.get)] >= 0.85 * sum(s.values()) for s in segments)
 
 
-@pytest.mark.xfail(strict=True, reason="three cans of one height seen from above join at "
-                   "their touching lids, one flat adjacency against a concave groove: LCCP "
-                   "joins across any convex adjacency (docs/benchmarks.md)")  # fmt: skip
 def test_three_cans_touching_in_a_row_are_three_segments():
+    """Their lids touch at one height (a flat join LCCP keeps); the planar cut through the
+    grooves between their walls removes it (``planar_cuts``)."""
     world = table_world({"a": CAN, "b": CAN, "c": CAN})
     objects = {1: (0, X - 0.066, Y, 0.0), 2: (1, X, Y, 0.0), 3: (2, X + 0.066, Y, 0.0)}
     assert _one_object_each(_objects_per_segment(world, objects, FRONT), {1, 2, 3})
