@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 import open3d as o3d
 
+from worker.colour_cut import split_by_colour
 from worker.convexity import split_concave
 from worker.descriptors import (
     Dimensions,
@@ -81,6 +82,10 @@ class PipelineConfig:
     edge_reach_m: float = 0.1  # objects in front of a plane's hull (segment_frame)
     frame_plane_heights: bool = True  # segments measured against this frame's planes
     concave_split: bool = True  # cut pieces at concave creases (worker.convexity, LCCP)
+    # ... then where a vertical plane parts two palettes (worker.colour_cut): at most this
+    # share of colour in common (0.10 cut two real mOSD objects, docs/benchmarks.md)
+    colour_split: bool = True
+    colour_overlap: float = 0.05
     voxel_m: float = 0.01  # Mason 2014 Sec. VI-A
     cell_m: float = 0.2
     ply_voxel_m: float = 0.005
@@ -192,6 +197,20 @@ def frame_geometry(
         scale=scale,
         full_size=(full_h, full_w),
     )
+
+
+def _split_pieces(
+    pieces: list[np.ndarray], *, geom: FrameGeometry, config: PipelineConfig,
+    min_part_pixels: int,
+) -> list[np.ndarray]:  # fmt: skip
+    """Connected pieces cut at concave creases (``worker.convexity``), then where the two
+    sides of a vertical plane differ in colour (``worker.colour_cut``)."""
+    parts = split_concave(pieces, geom.points, geom.normals, geom.depth_m, geom.fx,
+                          min_part_pixels=min_part_pixels)  # fmt: skip
+    if not config.colour_split:
+        return parts
+    return split_by_colour(parts, geom.points, geom.color, min_part_pixels=min_part_pixels,
+                           max_overlap=config.colour_overlap)  # fmt: skip
 
 
 def observe_planes(geom: FrameGeometry, config: PipelineConfig) -> list[PlaneObservation]:
@@ -323,14 +342,8 @@ def find_segments(
         viewpoint=geom.viewpoint,
         edge_reach_m=config.edge_reach_m,
         seen_hulls=seen_hulls,
-        split=partial(
-            split_concave,
-            points=geom.points,
-            normals=geom.normals,
-            depth_m=geom.depth_m,
-            fx=geom.fx,
-            min_part_pixels=config.scaled_count(2 * config.min_segment_points, h * w),
-        )
+        split=partial(_split_pieces, geom=geom, config=config,
+                      min_part_pixels=config.scaled_count(2 * config.min_segment_points, h * w))
         if config.concave_split
         else None,
         trace=trace,

@@ -256,9 +256,8 @@ def test_three_cans_touching_in_a_row_are_three_segments():
     assert _one_object_each(_objects_per_segment(world, objects, FRONT), {1, 2, 3})
 
 
-@pytest.mark.xfail(strict=True, reason="two boxes of one size flush side by side are one "
-                   "box to the geometry; colour is not used (docs/benchmarks.md)")  # fmt: skip
 def test_two_boxes_flush_side_by_side_are_two_segments():
+    """One box to the geometry; their palettes part them (``worker.colour_cut``)."""
     other = {**TALL_BOX, "appearance": {"kind": "solid", "colors": [[50, 80, 190]]}}
     world = table_world({"a": TALL_BOX, "b": other})
     objects = {1: (0, X - 0.06, Y, 0.0), 2: (1, X + 0.06, Y, 0.0)}
