@@ -18,6 +18,8 @@ GREY_BINS = 3
 GREY_SATURATION = 0.25
 #: split positions tried along each axis, as quantiles of the piece's points
 POSITIONS = np.linspace(0.2, 0.8, 13)
+#: pixels of a piece the split is searched on (its histograms are shares, so a sample holds)
+SAMPLE = 1500
 
 
 def colour_bins(rgb: np.ndarray) -> np.ndarray:
@@ -38,37 +40,42 @@ def colour_bins(rgb: np.ndarray) -> np.ndarray:
 
 
 def best_vertical_split(
-    xy: np.ndarray, bins: np.ndarray, *, min_pixels: int
+    xy: np.ndarray, rgb: np.ndarray, *, min_pixels: int, sample: int = SAMPLE
 ) -> tuple[float, np.ndarray] | None:
-    """The vertical plane through a piece (points' horizontal coordinates ``xy``, colour
-    ``bins``) whose two sides' colour histograms overlap least (histogram intersection,
-    Swain & Ballard 1991), over the piece's two horizontal principal axes and POSITIONS
-    along each; sides of fewer than ``min_pixels`` are not tried. Returns (overlap,
-    boolean mask of one side), or None when no split leaves both sides large enough."""
+    """The vertical plane through a piece (points' horizontal coordinates ``xy``, colours
+    ``rgb`` binned by ``colour_bins``) whose two sides' colour histograms overlap least
+    (histogram intersection, Swain & Ballard 1991), over the piece's two horizontal
+    principal axes and POSITIONS along each, searched on at most ``sample`` of its pixels
+    (evenly spaced); sides of fewer than ``min_pixels`` are not tried. Returns (overlap,
+    boolean mask of one side over all the pixels), or None when no split leaves both
+    sides large enough."""
     n = len(xy)
     if n < 2 * min_pixels:
         return None
     centred = xy - xy.mean(axis=0)
     _, axes = np.linalg.eigh(centred.T @ centred)
-    onehot = np.zeros((n, HUE_BINS + GREY_BINS))
-    onehot[np.arange(n), bins] = 1.0
-    best: tuple[float, np.ndarray] | None = None
+    pick = np.linspace(0, n - 1, min(n, sample)).astype(np.int64)
+    m = len(pick)
+    onehot = np.zeros((m, HUE_BINS + GREY_BINS))
+    onehot[np.arange(m), colour_bins(rgb[pick])] = 1.0
+    best: tuple[float, np.ndarray, float] | None = None
     for axis in axes.T:
-        t = centred @ axis
+        t = centred[pick] @ axis
         order = np.argsort(t, kind="stable")
-        below = np.cumsum(onehot[order], axis=0)  # histogram of the first k+1 points
+        below = np.cumsum(onehot[order], axis=0)  # histogram of the first k+1 samples
         for q in POSITIONS:
-            k = int(q * n)
-            if k < min_pixels or n - k < min_pixels:
+            k = int(q * m)
+            if k < 1 or k >= m or q * n < min_pixels or (1 - q) * n < min_pixels:
                 continue
             left = below[k - 1] / k
-            right = (below[-1] - below[k - 1]) / (n - k)
+            right = (below[-1] - below[k - 1]) / (m - k)
             overlap = float(np.minimum(left, right).sum())
             if best is None or overlap < best[0]:
-                side = np.zeros(n, dtype=bool)
-                side[order[:k]] = True
-                best = (overlap, side)
-    return best
+                best = (overlap, axis, float(t[order[k - 1]]))
+    if best is None:
+        return None
+    overlap, axis, at = best
+    return overlap, centred @ axis <= at
 
 
 def split_by_colour(
@@ -91,8 +98,7 @@ def split_by_colour(
         p, left = todo.pop(0)
         found = None
         if left > 0:
-            found = best_vertical_split(xyz[p, :2], colour_bins(rgb[p]),
-                                        min_pixels=min_part_pixels)  # fmt: skip
+            found = best_vertical_split(xyz[p, :2], rgb[p], min_pixels=min_part_pixels)
         if found is None or found[0] >= max_overlap:
             out.append(p)
             continue

@@ -33,7 +33,7 @@ def _flush(left_colours, right_colours, n=200):
 
 def test_two_flush_boxes_of_disjoint_palettes_are_cut_at_their_seam():
     points, colours = _flush([RED, WHITE], [BLUE])  # a red-white print beside a blue box
-    found = best_vertical_split(points[0, :, :2], colour_bins(colours[0]), min_pixels=50)
+    found = best_vertical_split(points[0, :, :2], colours[0], min_pixels=50)
     assert found is not None and found[0] == 0.0
     one_side = np.flatnonzero(found[1]).tolist()
     assert one_side in (list(range(200)), list(range(200, 400)))  # cut at the seam
