@@ -307,7 +307,7 @@ class WorldQueries:
         disappeared = [
             (doc, before)
             for doc, before in disappeared
-            if not seen_empty_since(before) and not noise(doc, before, earlier)
+            if not seen_empty_since(before) and not noise(doc, before, earlier, before=True)
         ]
         appeared = [(doc, after) for doc, after in appeared if not noise(doc, after, views)]
         match = self._moves(map_id, disappeared, appeared, t0, before_t1)
@@ -454,16 +454,26 @@ class WorldQueries:
         return seg.sighting(instance_id)
 
 
-def noise(doc: ObjectDoc, seen: dict[str, Any], frames: Iterable[FrameView]) -> bool:
+def noise(
+    doc: ObjectDoc, seen: dict[str, Any], frames: Iterable[FrameView], *, before: bool = False
+) -> bool:
     """An instance of under MIN_CHANGE_SIGHTINGS segments whose place (its sighting
     ``seen``) one of ``frames`` (newest first) after that sighting had in sight without
-    segmenting it again (``models.depth_grid.in_sight``). The frames nearest after the
-    sighting are tried first: the robot's next look is the likeliest to have it in sight,
-    so a long window costs one read of its frames, not a test of each."""
+    segmenting it again (``models.depth_grid.in_sight``); with ``before``, also one of
+    them before it (an object that stood there was in sight then too: for a disappearance,
+    whose object was there all along, not for an appearance, whose object came). The
+    frames nearest after the sighting are tried first: the robot's next look is the
+    likeliest to have it in sight, so a long window costs one read of its frames, not a
+    test of each."""
     if doc.sightings >= MIN_CHANGE_SIGHTINGS:
         return False
-    since = list(takewhile(lambda v: bool(v["stamp"] > seen["stamp"]), frames))
-    return any(in_sight(v, seen["position"]) for v in reversed(since))
+    if not before:
+        frames = takewhile(lambda v: bool(v["stamp"] > seen["stamp"]), frames)
+    listed = list(frames)
+    since = [v for v in listed if v["stamp"] > seen["stamp"]]
+    if any(in_sight(v, seen["position"]) for v in reversed(since)):
+        return True
+    return any(in_sight(v, seen["position"]) for v in listed if v["stamp"] < seen["stamp"])
 
 
 class _Kept:

@@ -35,3 +35,12 @@ def test_seen_twice_or_not_looked_at_again_is_kept():
     assert not noise(_doc(1), SEEN, [_frame(160.0, AWAY)])  # looked elsewhere
     assert not noise(_doc(1), SEEN, [_frame(90.0)])  # only before its sighting
     assert not noise(_doc(1), SEEN, [])
+
+
+def test_for_a_disappearance_an_earlier_look_without_it_counts_too():
+    """An object that was there all along was in sight before its one sighting as well;
+    the sighting's own frame, and looks elsewhere, do not count."""
+    assert noise(_doc(1), SEEN, [_frame(90.0)], before=True)
+    assert noise(_doc(1), SEEN, [_frame(160.0, AWAY), _frame(90.0)], before=True)
+    assert not noise(_doc(1), SEEN, [_frame(100.0), _frame(90.0, AWAY)], before=True)
+    assert not noise(_doc(MIN_CHANGE_SIGHTINGS), SEEN, [_frame(90.0)], before=True)
