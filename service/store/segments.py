@@ -222,10 +222,11 @@ class SegmentRepository:
             {"$set": {"position": position, "position_voxels": int(voxels)}},
         )
 
-    def of_instance(self, instance_id: int) -> list[SegmentDoc]:
-        """The light documents of an instance's segments (no descriptors), by id."""
-        cursor = self._col.find({self.slot.instance_field: instance_id})
-        return [self._out(d) for d in cursor.sort("_id", 1)]
+    def of_instance_in_frame(self, instance_id: int, frame_id: str) -> list[SegmentDoc]:
+        """The light documents of an instance's segments in one frame (no descriptors)."""
+        return [
+            d for d in self.by_frame(frame_id, public=False) if d.instance_id == instance_id
+        ]
 
     def bulk(self, writes: list[Write]) -> None:
         """Writes made by ``graph_op``, in order, in one command."""
@@ -233,9 +234,10 @@ class SegmentRepository:
 
     # Lookups go value by value (an equality on an indexed field is fast on every backend, a
     # ``$in`` on it scans on nx-27017), updates by id (see ``update_matching``).
-    def reassign_instances(self, old_ids: list[int], instance_id: int) -> None:
+    def reassign_instances(self, old_ids: list[int], instance_id: int) -> list[str]:
+        """The segments of instances ``old_ids`` now of ``instance_id``; returns their ids."""
         i = self.slot.instance_field
-        update_matching(self._col, i, old_ids, {"$set": {i: instance_id}})
+        return update_matching(self._col, i, old_ids, {"$set": {i: instance_id}})
 
     def reassign_classes(self, old_ids: list[int], class_id: int) -> None:
         c = self.slot.class_field

@@ -38,17 +38,18 @@ def find_ids(
     return list(col.find({"_id": {"$in": ids}}, projection, batch_size=len(ids)))
 
 
-def update_matching(col: Any, field: str, values: list[Any], update: dict[str, Any]) -> int:
-    """``update_many`` on documents whose ``field`` equals one of ``values``, via their ids.
+def update_matching(col: Any, field: str, values: list[Any], update: dict[str, Any]) -> list[Any]:
+    """``update_many`` on documents whose ``field`` equals one of ``values``, via their ids;
+    returns those ids.
 
     nx-27017 0.8.1 answers a ``find`` on an indexed field from the index but scans the whole
     collection for an ``update_many`` with the same filter (~85 ms at 20,000 documents,
     measured); an update by ``_id`` uses the id index. So look the ids up first, then update
     by ids. Callers hold the map lock, so nothing joins the set between the two steps."""
     ids = [d["_id"] for v in values for d in col.find({field: v}, {"_id": 1})]
-    if not ids:
-        return 0
-    return int(col.update_many({"_id": {"$in": ids}}, update).modified_count)
+    if ids:
+        col.update_many({"_id": {"$in": ids}}, update)
+    return ids
 
 
 class Write(NamedTuple):

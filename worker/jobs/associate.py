@@ -276,7 +276,8 @@ class Associator:
         self._shapes: dict[str, ShapeEntry] = {}
         self._attached: list[Candidate] = []  # this frame's segments, once attached
         self._placed: list[_Placed] = []  # ... all of them, with their sightings' union
-        self._merged_into: set[int] = set()  # instances others were merged into
+        #: instances others were merged into: the segments those held
+        self._absorbed: dict[int, list[str]] = {}
         self._fusion: dict[str, list[SegmentDoc]] = {}  # further views, for positions
         #: the candidates' documents (SELECTION_FIELDS) read for the frame
         self._selection_docs: dict[str, SegmentDoc] = {}
@@ -545,24 +546,32 @@ class Associator:
                     t = self.correction(c.frame_id)
                     there = centre @ t[:3, :3].T + t[:3, 3]
                     self._graph.set_position(c.id, vec(there), len(keys), iid, cid)
-        merged = [self._graph.resolve("instances", i) for i in self._merged_into]
-        for iid, doc in {f[0]: f[1] for f in merged if f is not None}.items():
-            self._place_merged(iid, int(doc.class_id or 0))
+        absorbed: dict[int, tuple[int, list[str]]] = {}  # by the surviving id now
+        for into, seg_ids in self._absorbed.items():
+            found = self._graph.resolve("instances", into)
+            if found is not None:
+                cid, held = absorbed.setdefault(found[0], (int(found[1].class_id or 0), []))
+                held.extend(seg_ids)
+        for iid, (cid, seg_ids) in sorted(absorbed.items()):
+            self._place_merged(iid, cid, seg_ids)
 
-    def _place_merged(self, iid: int, cid: int) -> None:
-        """After instances were merged into ``iid``: an earlier frame that held views of
-        more than one of them has them as one sighting too (the rule ``_refine_positions``
-        applies to a frame's own pieces), at the position found from the most of the
-        object there: the union of the frame's pieces, or a piece's own position where
-        that came from more voxels (a view fused with further views of its instance).
-        The merge makes these pieces one object only now: placed apart when associated,
-        they left the instance's sightings of one frame apart (docs/benchmarks.md,
-        nineteenth stop)."""
-        by_frame: dict[str, list[SegmentDoc]] = {}
-        for doc in self.store.segments.of_instance(iid):
-            if doc.frame_id != self.frame.id:
-                by_frame.setdefault(doc.frame_id, []).append(doc)
-        shared = [docs for docs in by_frame.values() if len(docs) > 1]
+    def _place_merged(self, iid: int, cid: int, absorbed: list[str]) -> None:
+        """After instances were merged into ``iid`` (the segments they held:
+        ``absorbed``): an earlier frame that held views of more than one of them has them as
+        one sighting too (the rule ``_refine_positions`` applies to a frame's own pieces), at
+        the position found from the most of the object there: the union of the frame's
+        pieces, or a piece's own position where that came from more voxels (a view fused
+        with further views of its instance). The merge makes these pieces one object only
+        now: placed apart when associated, they left the instance's sightings of one frame
+        apart (docs/benchmarks.md, nineteenth stop). Reads the frames of the absorbed
+        segments only: the surviving instance may hold thousands."""
+        frames = {d.frame_id for d in self.store.segments.many(sorted(set(absorbed)), ())}
+        frames.discard(self.frame.id)
+        shared = [
+            docs
+            for f in sorted(frames)
+            if len(docs := self.store.segments.of_instance_in_frame(iid, f)) > 1
+        ]
         if not shared:
             return
         ids = sorted(d.id for docs in shared for d in docs)
@@ -625,8 +634,10 @@ class Associator:
         self.stats.new_instances += int(attached.new_instance)
         self.stats.new_classes += int(attached.new_class)
         self.stats.merged_instances += attached.merged_instances
-        if attached.merged_instances:
-            self._merged_into.add(attached.instance_id)
+        if attached.absorbed_segments:
+            self._absorbed.setdefault(attached.instance_id, []).extend(
+                attached.absorbed_segments
+            )
         self.stats.merged_classes += attached.merged_classes
         if found is None:
             self._cells[seg_id] = d.cells

@@ -132,6 +132,8 @@ class Attachment:
     new_class: bool
     merged_instances: list[int] = field(default_factory=list)
     merged_classes: list[int] = field(default_factory=list)
+    #: the segments the merged instances held (now of ``instance_id``)
+    absorbed_segments: list[str] = field(default_factory=list)
 
 
 def attach_segment(
@@ -181,9 +183,10 @@ def attach_segment(
 
     if merged_instances or merged_classes:
         w.direct()
+    absorbed: list[str] = []
     if merged_instances:
         store.instances.merge(instance_id, merged_instances)
-        store.segments.reassign_instances(merged_instances, instance_id)
+        absorbed = store.segments.reassign_instances(merged_instances, instance_id)
     if merged_classes:
         store.classes.merge(class_id, merged_classes)
         store.instances.reassign_class(merged_classes, class_id)
@@ -215,5 +218,6 @@ def attach_segment(
     if own:
         w.flush()
     return Attachment(
-        instance_id, class_id, new_instance, new_class, merged_instances, merged_classes
-    )
+        instance_id, class_id, new_instance, new_class, merged_instances, merged_classes,
+        absorbed,
+    )  # fmt: skip

@@ -49,7 +49,7 @@ def _view(seg_id: str, frame_id: str, voxels: int | None) -> Candidate:
 def _associator(placed: list[_Placed], transforms: dict[str, np.ndarray]) -> Associator:
     a = Associator.__new__(Associator)  # only what _refine_positions reads
     a._placed = placed
-    a._merged_into = set()
+    a._absorbed = {}
     a._graph = _Graph()  # type: ignore[assignment]
     a._transforms = transforms
     a.frame = SimpleNamespace(id="now")  # type: ignore[assignment]
@@ -104,8 +104,10 @@ def _stored(db, seg_id: str, frame_id: str, keys: np.ndarray, position, voxels) 
 
     from worker.descriptors import encode_keys
 
+    index = int(seg_id.split(":")[1])
+
     db["segments"].insert_one({
-        "_id": seg_id, "map_id": "m", "frame_id": frame_id, "stamp": 1.0,
+        "_id": seg_id, "map_id": "m", "frame_id": frame_id, "stamp": 1.0, "index": index,
         "instance_id": 5, "class_id": 50, "position": position, "position_voxels": voxels,
     })  # fmt: skip
     db["segment_descriptors"].insert_one({"_id": seg_id, "voxels": Binary(encode_keys(keys))})
@@ -114,9 +116,10 @@ def _stored(db, seg_id: str, frame_id: str, keys: np.ndarray, position, voxels) 
 def test_after_a_merge_an_earlier_frames_pieces_share_the_best_position(wire_db) -> None:
     """Instances merged into 5 now: frame "f" held a piece of each (placed apart), so both
     take their union's centre; in frame "g" one piece was placed from more voxels than the
-    union (fused with further views), so the other takes that; a frame with one piece, and
-    this frame's own pieces (``_refine_positions`` places them), are left alone. Through
-    the real store: the positions read back, and the instance's first sighting follows."""
+    union (fused with further views), so the other takes that; a frame with one piece,
+    this frame's own pieces (``_refine_positions`` places them) and a frame none of the
+    absorbed segments were in ("k") are left alone. Through the real store: the positions
+    read back, and the instance's first sighting follows."""
     from migrations.runner import apply_all
     from service.store import Store
     from worker.jobs.associate import DescriptorCache
@@ -134,11 +137,13 @@ def test_after_a_merge_an_earlier_frames_pieces_share_the_best_position(wire_db)
     _stored(db, "h:0", "h", left, {"x": 1.05, "y": 1.0, "z": 0.5}, 10)
     _stored(db, "now:0", "now", left, {"x": 1.05, "y": 1.0, "z": 0.5}, 10)
     _stored(db, "now:1", "now", right, {"x": 1.35, "y": 1.0, "z": 0.5}, 30)
+    _stored(db, "k:0", "k", left, {"x": 1.05, "y": 1.0, "z": 0.5}, 10)  # frames the merged
+    _stored(db, "k:1", "k", right, {"x": 1.35, "y": 1.0, "z": 0.5}, 30)  # one never held
     db["instances"].insert_one({"_id": 5, "map_id": "m", "class_id": 50,
                                 "first_seen": {"segment_id": "f:0", "position": {}}})  # fmt: skip
     a = _associator([], {})
     a.store, a.descriptors, a._graph = store, DescriptorCache(), GraphWrites(store)
-    a._place_merged(5, 50)
+    a._place_merged(5, 50, ["f:1", "g:0", "h:0"])  # what the merged instance had held
     a._graph.flush()
     got = {d["_id"]: d for d in db["segments"].find()}
     union = voxel_centres(np.unique(np.concatenate([left, right]))).mean(axis=0)
@@ -148,15 +153,19 @@ def test_after_a_merge_an_earlier_frames_pieces_share_the_best_position(wire_db)
     assert got["g:0"]["position"] == at and got["g:1"]["position"] == at
     assert got["g:1"]["position_voxels"] == 90
     assert got["h:0"]["position_voxels"] == 10 and got["now:0"]["position_voxels"] == 10
+    assert got["k:0"]["position_voxels"] == 10  # not read: not a frame the merge touched
     first = db["instances"].find_one({"_id": 5})["first_seen"]["position"]
     assert [first[k] for k in "xyz"] == pytest.approx(union.tolist())
 
 
 def test_refine_positions_places_the_merged_instances_earlier_frames(monkeypatch) -> None:
-    """Each instance merged into this frame is placed once, under its surviving id."""
+    """Each instance merged into this frame is placed once, under its surviving id, with
+    the segments every instance merged into it held."""
     a = _associator([], {})
-    a._merged_into = {7, 5, 9}  # 7 was merged into 5 since
-    calls: list[tuple[int, int]] = []
-    monkeypatch.setattr(a, "_place_merged", lambda iid, cid: calls.append((iid, cid)))
+    a._absorbed = {7: ["a:1"], 5: ["b:1"], 9: ["c:1", "c:2"]}  # 7 was merged into 5 since
+    calls: list[tuple[int, int, list[str]]] = []
+    monkeypatch.setattr(a, "_place_merged", lambda iid, cid, seg: calls.append((iid, cid, seg)))
     a._refine_positions()
-    assert sorted(calls) == [(5, 50), (9, 50)]
+    assert sorted((i, c, sorted(s)) for i, c, s in calls) == [
+        (5, 50, ["a:1", "b:1"]), (9, 50, ["c:1", "c:2"])
+    ]  # fmt: skip
