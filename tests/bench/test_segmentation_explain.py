@@ -15,7 +15,6 @@ from worker.segmentation import SegmentTrace
 CONFIG = PipelineConfig()
 TALL = {"shape": "box", "size": [0.12, 0.08, 0.22],
         "appearance": {"kind": "print", "colors": [[200, 40, 40], [245, 245, 240]]}}
-BLUE = {**TALL, "appearance": {"kind": "solid", "colors": [[50, 80, 190]]}}
 EYE, AT = (2.5, 1.0, 1.45), (2.5, 2.0, TABLE_HEIGHT + 0.05)
 
 
@@ -30,8 +29,10 @@ def _explain(world, objects):
     return explain_objects("scene", truth, SceneRun(geom, masks, trace, boxes))
 
 
-def test_two_boxes_flush_side_by_side_are_explained_as_merged():
-    world = table_world({"a": TALL, "b": BLUE})
+def test_two_boxes_of_one_print_flush_side_by_side_are_explained_as_merged():
+    # neither the geometry nor the colour tells them apart (two palettes would:
+    # ``worker.colour_cut``)
+    world = table_world({"a": TALL, "b": TALL})
     misses = _explain(world, {1: (0, 2.44, 2.0, 0.0), 2: (1, 2.56, 2.0, 0.0)})
     assert {m.label for m in misses} <= {1, 2} and misses
     assert all(m.cause in ("merged", "taken") for m in misses)
