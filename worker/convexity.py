@@ -3,7 +3,10 @@
 into small patches, classify each adjacency between patches as convex or concave from the
 patches' centroids and normals (Sec. 3.1-3.2), and join patches across convex adjacencies
 only (Sec. 3.3). Objects that touch meet at concave creases (a box on a box, a can against
-a can); each object is mostly convex. Departures from the paper: ``split_concave``."""
+a can); each object is mostly convex. Where two objects also meet flat (touching lids of one
+height), a plane through their creases cuts that join (``planar_cuts``, after CPC:
+Schoeler et al., CVPR 2015). Departures from the papers: ``split_concave``,
+``planar_cuts``."""
 
 from __future__ import annotations
 
