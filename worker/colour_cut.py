@@ -18,6 +18,8 @@ GREY_BINS = 3
 GREY_SATURATION = 0.25
 #: split positions tried along each axis, as quantiles of the piece's points
 POSITIONS = np.linspace(0.2, 0.8, 13)
+#: the largest share of colour the two sides of a cut may have in common
+MAX_OVERLAP = 0.05
 #: pixels of a piece the split is searched on (its histograms are shares, so a sample holds)
 SAMPLE = 1500
 
@@ -84,7 +86,7 @@ def split_by_colour(
     color: np.ndarray,
     *,
     min_part_pixels: int,
-    max_overlap: float = 0.05,
+    max_overlap: float = MAX_OVERLAP,
     depth: int = 2,
 ) -> list[np.ndarray]:
     """Cut each piece (flat pixel indices into (H, W, 3) map-frame ``points`` and RGB

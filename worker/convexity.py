@@ -331,6 +331,7 @@ def planar_cuts(
     ni, nj = patches.normal[e[:, 0]], patches.normal[e[:, 1]]
     beta = np.degrees(np.arccos(np.clip(dot3(ni, nj), -1.0, 1.0)))
     crease = ~join & (dot3(ni - nj, -d) <= 0)  # concave, not a step the sanity test cut
+    weight = patches.contact.astype(float)
     n = patches.count
     for _ in range(max_cuts):
         graph = coo_matrix((np.ones(int(join.sum())), (e[join, 0], e[join, 1])), shape=(n, n))
@@ -355,7 +356,6 @@ def planar_cuts(
         if len(on_plane):
             gap = np.linalg.norm(mid[:, None, :] - mid[None, on_plane, :], axis=2).min(axis=1)
             cut = straddle & (gap <= reach_m)
-        weight = patches.contact.astype(float)
         creased = float(weight[cut & crease].sum())
         total = creased + float(weight[cut & join].sum())
         crease[on_plane] = False  # a plane is tried once

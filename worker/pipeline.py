@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 import open3d as o3d
 
+from worker.colour_cut import MAX_OVERLAP as COLOUR_MAX_OVERLAP
 from worker.colour_cut import split_by_colour
 from worker.convexity import split_concave
 from worker.descriptors import (
@@ -82,10 +83,9 @@ class PipelineConfig:
     edge_reach_m: float = 0.1  # objects in front of a plane's hull (segment_frame)
     frame_plane_heights: bool = True  # segments measured against this frame's planes
     concave_split: bool = True  # cut pieces at concave creases (worker.convexity, LCCP)
-    # ... then where a vertical plane parts two palettes (worker.colour_cut): at most this
-    # share of colour in common (0.10 cut two real mOSD objects, docs/benchmarks.md)
+    # ... then where a vertical plane parts two palettes (worker.colour_cut)
     colour_split: bool = True
-    colour_overlap: float = 0.05
+    colour_overlap: float = COLOUR_MAX_OVERLAP
     voxel_m: float = 0.01  # Mason 2014 Sec. VI-A
     cell_m: float = 0.2
     ply_voxel_m: float = 0.005
