@@ -68,8 +68,54 @@ def fit_planes(
     return planes
 
 
-def backtrack_segments(
+@dataclass(frozen=True)
+class FrameRegions:
+    """The part of Sec. VI that depends on the frame alone, whatever the seeds: its depth and
+    the labels of the connected regions left when its planes and depth edges are masked.
+    A frame is looked back at by one backtracking after another, so a worker keeps these."""
+
+    depth_m: np.ndarray  # (H, W) metres, 0: no reading
+    labels: np.ndarray  # (H * W,) int32; 0: masked (a plane, a depth edge, no depth)
+    count: int  # labels are 1 .. count - 1
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.depth_m.nbytes + self.labels.nbytes)
+
+
+def frame_regions(
     depth_m: np.ndarray,
+    intrinsics: tuple[float, float, float, float],
+    *,
+    rng: np.random.Generator | int | None = None,
+    plane_distance_m: float = 0.01,
+) -> FrameRegions:
+    """Mask the frame's planes and depth edges and label what is left (4-connected).
+    Plane pixels are those within ``plane_distance_m`` (plus the noise at their depth) of a
+    RANSAC plane; depth edges are those of ``worker.segmentation.depth_edges``."""
+    if depth_m.ndim != 2:
+        raise ValueError("depth_m must be (H, W)")
+    h, w = depth_m.shape
+    fx, fy, cx, cy = intrinsics
+    cam, index = backproject(depth_m, fx, fy, cx, cy, min_depth_m=0.1)
+    if len(cam) == 0:
+        return FrameRegions(depth_m, np.zeros(h * w, np.int32), 1)
+    # planes in the camera frame (the mask is all that is needed of them)
+    mask = np.ones(h * w, bool)  # True: not to be filled
+    free = np.ones(len(cam), bool)
+    tol = plane_distance_m + 3.0 * depth_sigma_m(cam[:, 2])  # once: most of a plane's cost
+    for normal, offset in fit_planes(cam, rng=rng, distance_m=plane_distance_m):
+        free &= np.abs(cam @ normal + offset) >= tol
+    mask[index[free]] = False
+    mask |= depth_edges(depth_m).reshape(-1)
+    count, labels = cv2.connectedComponents(
+        (~mask).reshape(h, w).astype(np.uint8), connectivity=4, ltype=cv2.CV_32S
+    )
+    return FrameRegions(depth_m, labels.reshape(-1), int(count))
+
+
+def backtrack_segments(
+    depth_m: np.ndarray | FrameRegions,
     intrinsics: tuple[float, float, float, float],
     pose: np.ndarray,
     cluster_points: np.ndarray,
@@ -81,36 +127,26 @@ def backtrack_segments(
     plane_distance_m: float = 0.01,
     seed_slack_m: float = 0.03,
 ) -> list[BacktrackSegment]:
-    """Sec. VI on one earlier frame: the regions of the planes-and-edges mask's complement
-    that the disappeared clusters (map points ``cluster_points``) fall in.
+    """Sec. VI on one earlier frame (its depth, or its ``frame_regions`` made already): the
+    regions of the planes-and-edges mask's complement that the disappeared clusters (map
+    points ``cluster_points``) fall in.
 
     A cluster seeds only where this frame saw it: its projection lies in the image and the
     depth there agrees with it (within ``seed_slack_m`` plus the noise); a cluster hidden in
-    this frame says nothing about the region in front of it. Plane pixels are those within
-    ``plane_distance_m`` (plus the noise at their depth) of a RANSAC plane; depth edges are
-    those of ``worker.segmentation.depth_edges``."""
-    if depth_m.ndim != 2:
-        raise ValueError("depth_m must be (H, W)")
+    this frame says nothing about the region in front of it."""
     if cluster_points.shape != (len(cluster_ids), 3):
         raise ValueError("cluster_points must be (len(cluster_ids), 3)")
-    h, w = depth_m.shape
-    fx, fy, cx, cy = intrinsics
-    cam, index = backproject(depth_m, fx, fy, cx, cy, min_depth_m=0.1)
-    if len(cam) == 0 or len(cluster_ids) == 0:
+    if len(cluster_ids) == 0:
+        if not isinstance(depth_m, FrameRegions) and depth_m.ndim != 2:
+            raise ValueError("depth_m must be (H, W)")
         return []
-    z_all = cam[:, 2]
-    # planes in the camera frame (the mask is all that is needed of them)
-    mask = np.ones(h * w, bool)  # True: not to be filled
-    free = np.ones(len(cam), bool)
-    tol = plane_distance_m + 3.0 * depth_sigma_m(z_all)  # once: it is most of a plane's cost
-    for normal, offset in fit_planes(cam, rng=rng, distance_m=plane_distance_m):
-        free &= np.abs(cam @ normal + offset) >= tol
-    mask[index[free]] = False
-    mask |= depth_edges(depth_m).reshape(-1)
-    labels_n, labels = cv2.connectedComponents(
-        (~mask).reshape(h, w).astype(np.uint8), connectivity=4
+    regions = (
+        depth_m
+        if isinstance(depth_m, FrameRegions)
+        else frame_regions(depth_m, intrinsics, rng=rng, plane_distance_m=plane_distance_m)
     )
-    labels = labels.reshape(-1)
+    depth, labels = regions.depth_m, regions.labels
+    h, w = depth.shape
     z, uv = project(cluster_points, pose, intrinsics)
     with np.errstate(invalid="ignore"):
         inside = (z > 0.1) & (uv[:, 0] >= 0) & (uv[:, 0] < w - 0.5) & (uv[:, 1] >= 0) & (
@@ -123,23 +159,19 @@ def backtrack_segments(
         # a corner keypoint sits on a silhouette: look for the region in a 3x3 neighbourhood
         for dv, du in _NEIGHBOURHOOD:
             uu, vv = min(max(u + du, 0), w - 1), min(max(v + dv, 0), h - 1)
-            reading = float(depth_m[vv, uu])
+            reading = float(depth[vv, uu])
             lab = int(labels[vv * w + uu])
             if lab > 0 and reading > 0 and abs(reading - z[k]) <= slacks[k]:
                 seeds.setdefault(lab, []).append(int(k))
                 break
     if not seeds:
         return []
-    rot, t = pose[:3, :3], pose[:3, 3]
-    by_label = np.full(h * w, -1, np.int64)
-    by_label[index] = np.arange(len(index))
     out: list[BacktrackSegment] = []
     for lab, members in sorted(seeds.items()):
-        if len(set(members)) < min_clusters or lab >= labels_n:
+        if len(set(members)) < min_clusters or lab >= regions.count:
             continue
         pixels = np.flatnonzero(labels == lab)
-        rows = by_label[pixels]
-        pts = cam[rows[rows >= 0]] @ rot.T + t
+        pts = _map_points(depth, pixels, intrinsics, pose)
         if len(pts) == 0:
             continue
         extent = pts.max(axis=0) - pts.min(axis=0)
@@ -155,3 +187,21 @@ def backtrack_segments(
             )
         )
     return out
+
+
+def _map_points(
+    depth_m: np.ndarray, pixels: np.ndarray, intrinsics: tuple[float, float, float, float],
+    pose: np.ndarray,
+) -> np.ndarray:  # fmt: skip
+    """Map-frame points of those of ``pixels`` with a depth reading over 0.1 m (the points
+    ``backproject`` gives them)."""
+    fx, fy, cx, cy = intrinsics
+    z = depth_m.reshape(-1)[pixels].astype(np.float64)
+    keep = np.isfinite(z) & (z > 0.1)
+    v_int, u_int = np.divmod(pixels[keep], depth_m.shape[1])
+    z = z[keep]
+    cam = np.empty((z.size, 3))
+    cam[:, 0] = (u_int.astype(np.float64) - cx) * z / fx
+    cam[:, 1] = (v_int.astype(np.float64) - cy) * z / fy
+    cam[:, 2] = z
+    return cam @ pose[:3, :3].T + pose[:3, 3]

@@ -142,3 +142,42 @@ def test_backtracking_takes_cached_alignments_either_way_and_caches_what_it_make
     assert np.allclose(out["b"].transform, np.linalg.inv(shift))
     assert not out["c"].accepted and np.allclose(out["c"].transform, np.eye(4))
     assert made == ["d"] and [(e["source"], e["target"]) for e in stored] == [("f", "d")]
+
+
+def test_regions_made_once_give_the_same_segments_as_the_depth() -> None:
+    """A worker keeps a frame's regions (planes and edges masked, labelled) for the next
+    backtracking: segmenting from them is the same as from the depth image."""
+    from worker.backtrack import frame_regions
+
+    depth, pose = _scene()
+    seeds = np.array([[0.78, 0.02, 0.15], [0.82, -0.03, 0.15], [0.74, 0.0, 0.08]])
+    ids = np.array([7, 8, 9])
+    regions = frame_regions(depth, INTR, rng=0)
+    assert regions.labels.shape == (depth.size,) and regions.count >= 2
+    assert regions.nbytes == depth.nbytes + regions.labels.nbytes
+    direct = backtrack_segments(depth, INTR, pose, seeds, ids, rng=0)
+    reused = backtrack_segments(regions, INTR, pose, seeds, ids)
+    assert len(direct) == len(reused) == 1
+    assert np.array_equal(direct[0].pixels, reused[0].pixels)
+    assert direct[0].extent_m == reused[0].extent_m
+    assert direct[0].centroid == reused[0].centroid
+
+
+def test_the_region_cache_drops_the_least_recently_used_beyond_its_bytes() -> None:
+    from worker.backtrack import FrameRegions
+    from worker.jobs.backtrack import RegionCache
+
+    def regions() -> FrameRegions:  # 100 + 400 bytes
+        return FrameRegions(np.zeros((5, 5), np.float32), np.zeros(100, np.int32), 1)
+
+    cache = RegionCache(max_bytes=1000)
+    cache.put(("f1", "d1"), regions())
+    cache.put(("f2", "d2"), regions())
+    assert cache.get(("f1", "d1")) is not None  # f1 now the most recently used
+    cache.put(("f3", "d3"), regions())  # 1,500 bytes: f2 goes
+    assert cache.get(("f2", "d2")) is None
+    assert cache.get(("f1", "d1")) is not None and cache.get(("f3", "d3")) is not None
+    assert cache.get(("f1", "other blob")) is None  # another image under the same id
+    assert (cache.hits, cache.misses) == (3, 2)
+    cache.clear()
+    assert cache.get(("f1", "d1")) is None

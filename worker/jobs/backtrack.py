@@ -13,8 +13,9 @@ instance (the most pixels win)."""
 
 from __future__ import annotations
 
+import threading
 import time
-from collections import Counter
+from collections import Counter, OrderedDict
 from typing import Any
 
 import numpy as np
@@ -28,7 +29,7 @@ from service.errors import NotFound
 from service.images import decode_depth
 from service.queue.registry import JobContext
 from service.store.icp_cache import entry as icp_entry
-from worker.backtrack import BacktrackSegment, backtrack_segments
+from worker.backtrack import BacktrackSegment, FrameRegions, backtrack_segments, frame_regions
 from worker.descriptors import mask_rle, pixel_box, rle_to_mask
 from worker.geometry import depth_to_metres
 from worker.graph import UnionFind
@@ -41,6 +42,50 @@ MAX_FRAMES = 12
 #: share of a backtracked segment's pixels a pipeline segment must cover to lend its instance
 INSTANCE_OVERLAP = 0.5
 EVENT_LOCK_TTL_S = 60.0
+
+
+class RegionCache:
+    """The frames' masked regions (``worker.backtrack.frame_regions``: RANSAC planes, depth
+    edges, labels), least recently used dropped beyond ``max_bytes``. Consecutive
+    backtrackings look back at the same recent frames, and their regions do not depend on
+    the seeds. Keyed by frame and depth blob, which never change once written. About 2.5 MB
+    a 640 x 480 frame. Shared by a worker's job slots."""
+
+    def __init__(self, max_bytes: int = 64 << 20) -> None:
+        self.max_bytes = max_bytes
+        self._items: OrderedDict[tuple[str, str], FrameRegions] = OrderedDict()
+        self._bytes = 0
+        self._lock = threading.Lock()
+        self.hits = self.misses = 0
+
+    def clear(self) -> None:
+        with self._lock:
+            self._items.clear()
+            self._bytes = 0
+            self.hits = self.misses = 0
+
+    def get(self, key: tuple[str, str]) -> FrameRegions | None:
+        with self._lock:
+            found = self._items.get(key)
+            if found is None:
+                self.misses += 1
+                return None
+            self.hits += 1
+            self._items.move_to_end(key)
+            return found
+
+    def put(self, key: tuple[str, str], regions: FrameRegions) -> None:
+        with self._lock:
+            old = self._items.pop(key, None)
+            self._bytes -= old.nbytes if old is not None else 0
+            self._items[key] = regions
+            self._bytes += regions.nbytes
+            while self._bytes > self.max_bytes and len(self._items) > 1:
+                _, gone = self._items.popitem(last=False)
+                self._bytes -= gone.nbytes
+
+
+REGIONS = RegionCache()
 
 
 def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
@@ -58,15 +103,25 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
     anchors = [str(s["anchor"]) for s in seeds]
     frames = sorted(frames, key=lambda f: f.stamp, reverse=True)[:MAX_FRAMES]
     found: list[tuple[Any, BacktrackSegment, int | None]] = []
+    reused = 0  # frames whose regions this worker had made already
     for n, frame in enumerate(frames):
         ctx.progress(n / max(len(frames), 1), f"frame {frame.id}")
         if not frame.depth_blob or frame.images_dropped_at is not None:
             continue  # its images were dropped (never written, or by the retention policy)
-        try:
-            depth = decode_depth(store.blobs.get(frame.depth_blob))
-        except NotFound:
-            continue
-        depth_m = depth_to_metres(depth, frame.depth_scale)
+        intr = frame.intrinsics
+        regions = REGIONS.get((frame.id, frame.depth_blob))
+        reused += regions is not None
+        if regions is None:
+            try:
+                depth = decode_depth(store.blobs.get(frame.depth_blob))
+            except NotFound:
+                continue
+            regions = frame_regions(
+                depth_to_metres(depth, frame.depth_scale),
+                (intr.fx, intr.fy, intr.cx, intr.cy),
+                rng=0,
+            )
+            REGIONS.put((frame.id, frame.depth_blob), regions)
         pose = pose_matrix(frame.pose.position.as_tuple(), frame.pose.orientation.as_tuple())
         here = points.copy()
         others = sorted(set(anchors) - {frame.id})
@@ -75,9 +130,8 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
             moved = into_frame(result, points[sel])
             if moved is not None:
                 here[sel] = moved
-        intr = frame.intrinsics
         segments = backtrack_segments(
-            depth_m, (intr.fx, intr.fy, intr.cx, intr.cy), pose, here, ids, rng=0
+            regions, (intr.fx, intr.fy, intr.cx, intr.cy), pose, here, ids
         )
         width, height = intr.width, intr.height
         pipeline = store.segments.by_frame(frame.id)
@@ -90,7 +144,12 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
             merged = _merge(event, old)
             store.feature_events.delete([e.id for e in old if e.id != merged.id])
             store.feature_events.save(merged)
-    return {"events": len(events), "segments": len(found), "frames": [f.id for f in frames]}
+    return {
+        "events": len(events),
+        "segments": len(found),
+        "frames": [f.id for f in frames],
+        "regions_reused": reused,
+    }
 
 
 def _alignments(

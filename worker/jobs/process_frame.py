@@ -73,6 +73,9 @@ _DESCRIPTORS = DescriptorCache(max_bytes=64 << 20)
 def reset_caches() -> None:
     """Forget the cached clouds, crops and descriptors (a process that switches to another
     database, as the tests do, where frame ids repeat)."""
+    from worker.jobs.backtrack import REGIONS  # that module imports this one
+
+    REGIONS.clear()
     CLOUDS.clear()
     _MATCHER.clear()
     _DESCRIPTORS.clear()
