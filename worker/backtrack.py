@@ -89,10 +89,19 @@ def frame_regions(
     *,
     rng: np.random.Generator | int | None = None,
     plane_distance_m: float = 0.01,
+    support_pixels: np.ndarray | None = None,
 ) -> FrameRegions:
     """Mask the frame's planes and depth edges and label what is left (4-connected).
     Plane pixels are those within ``plane_distance_m`` (plus the noise at their depth) of a
-    RANSAC plane; depth edges are those of ``worker.segmentation.depth_edges``."""
+    RANSAC plane, and ``support_pixels`` (flat indices): the supporting surfaces the
+    pipeline found in the frame. Depth edges are those of
+    ``worker.segmentation.depth_edges``.
+
+    Deviation from Sec. VI: its RANSAC planes are the dominant ones (each at least 5% of
+    the frame); a shelf board or a small table top in a frame that also sees a wall and a
+    floor holds less, so the objects on it stayed joined to the furniture in one region
+    over 0.7 m, and were dropped. The supporting planes of Mason 2014 Sec. IV (horizontal,
+    found per frame by ``worker.planes.detect_horizontal_planes``) are masked as well."""
     if depth_m.ndim != 2:
         raise ValueError("depth_m must be (H, W)")
     h, w = depth_m.shape
@@ -107,6 +116,8 @@ def frame_regions(
     for normal, offset in fit_planes(cam, rng=rng, distance_m=plane_distance_m):
         free &= np.abs(cam @ normal + offset) >= tol
     mask[index[free]] = False
+    if support_pixels is not None:
+        mask[support_pixels] = True
     mask |= depth_edges(depth_m).reshape(-1)
     count, labels = cv2.connectedComponents(
         (~mask).reshape(h, w).astype(np.uint8), connectivity=4, ltype=cv2.CV_32S

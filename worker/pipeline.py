@@ -224,6 +224,23 @@ def observe_planes(geom: FrameGeometry, config: PipelineConfig) -> list[PlaneObs
     )
 
 
+def support_pixels(
+    depth: np.ndarray,
+    depth_scale: float,
+    intrinsics: tuple[float, float, float, float],
+    camera_to_map: np.ndarray,
+    config: PipelineConfig,
+) -> np.ndarray:
+    """Flat pixel indices (of the frame's own resolution) of the horizontal supporting
+    planes in a frame (steps 1 and 2a), for the backtracking segmenter (Mason 2012 Sec. VI)
+    to mask with its RANSAC planes. The planes need no colour: the frame is given a blank
+    one."""
+    blank = np.zeros((*depth.shape, 3), np.uint8)
+    geom = frame_geometry(blank, depth, depth_scale, intrinsics, camera_to_map, config)
+    found = [geom.full_pixels(o.pixels) for o in observe_planes(geom, config)]
+    return np.concatenate(found) if found else np.zeros(0, np.int64)
+
+
 @dataclass
 class PlaneUpdate:
     planes: list[PlaneState]  # the whole plane state after the update

@@ -35,6 +35,7 @@ from worker.geometry import depth_to_metres
 from worker.graph import UnionFind
 from worker.jobs.feature_map import CENTRE_STRIDE, into_frame
 from worker.jobs.process_frame import CLOUDS
+from worker.pipeline import PipelineConfig, support_pixels
 from worker.registration import IcpResult, register
 
 #: the most recent frames looked back at per job
@@ -116,13 +117,17 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
                 depth = decode_depth(store.blobs.get(frame.depth_blob))
             except NotFound:
                 continue
+            camera = (intr.fx, intr.fy, intr.cx, intr.cy)
             regions = frame_regions(
                 depth_to_metres(depth, frame.depth_scale),
-                (intr.fx, intr.fy, intr.cx, intr.cy),
+                camera,
                 rng=0,
+                support_pixels=support_pixels(
+                    depth, frame.depth_scale, camera, _pose(frame), PipelineConfig()
+                ),
             )
             REGIONS.put((frame.id, frame.depth_blob), regions)
-        pose = pose_matrix(frame.pose.position.as_tuple(), frame.pose.orientation.as_tuple())
+        pose = _pose(frame)
         here = points.copy()
         others = sorted(set(anchors) - {frame.id})
         for anchor, result in _alignments(store, frame.id, others, points, anchors).items():
@@ -150,6 +155,10 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
         "frames": [f.id for f in frames],
         "regions_reused": reused,
     }
+
+
+def _pose(frame: Any) -> np.ndarray:
+    return pose_matrix(frame.pose.position.as_tuple(), frame.pose.orientation.as_tuple())
 
 
 def _alignments(
