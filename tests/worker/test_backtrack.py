@@ -181,3 +181,25 @@ def test_the_region_cache_drops_the_least_recently_used_beyond_its_bytes() -> No
     assert (cache.hits, cache.misses) == (3, 2)
     cache.clear()
     assert cache.get(("f1", "d1")) is None
+
+
+def test_the_pipelines_supporting_planes_are_masked_as_well() -> None:
+    """``support_pixels`` gives the horizontal supporting planes the pipeline finds (here
+    the table), and ``frame_regions`` masks them with its RANSAC planes: a shelf board too
+    small to be a RANSAC plane must not join the objects on it to the furniture."""
+    from worker.backtrack import frame_regions
+    from worker.pipeline import PipelineConfig, support_pixels
+
+    depth, pose = _scene()
+    depth_mm = np.round(depth * 1000).astype(np.uint16)
+    support = support_pixels(depth_mm, 1000.0, INTR, pose, PipelineConfig())
+    pts = _map_points(depth, pose)
+    cam, index = backproject(depth, *INTR)
+    table = set(index[np.abs(pts[:, 2]) < 0.01].tolist())
+    got = set(support.tolist())
+    assert len(got & table) >= 0.8 * len(table)
+    assert len(got - table) <= 0.05 * len(got)
+    regions = frame_regions(depth, INTR, rng=0, support_pixels=support)
+    assert (regions.labels[support] == 0).all()  # masked, whatever RANSAC found
+    seeds = np.array([[0.78, 0.02, 0.15], [0.82, -0.03, 0.15], [0.74, 0.0, 0.08]])
+    assert len(backtrack_segments(regions, INTR, pose, seeds, np.array([7, 8, 9]))) == 1
