@@ -1,7 +1,9 @@
 """The backtracking segmenter of Mason, Marthi & Parr 2012 (Sec. VI): in an earlier frame
 that saw the features which have now gone, mask the planes (RANSAC) and the depth edges,
 and flood-fill from the features' pixels; a region that holds at least three of them and is
-no larger than 0.7 m on any side is the object that went away. Pure: arrays in, arrays out."""
+no larger than 0.7 m on any side is the object that went away. Where the frame was
+segmented (Mason 2014 Sec. IV), its segment holding three of them comes first
+(``backtrack_segments``). Pure: arrays in, arrays out."""
 
 from __future__ import annotations
 
@@ -137,6 +139,7 @@ def backtrack_segments(
     max_extent_m: float = 0.7,
     plane_distance_m: float = 0.01,
     seed_slack_m: float = 0.03,
+    pipeline_segments: list[np.ndarray] | None = None,
 ) -> list[BacktrackSegment]:
     """Sec. VI on one earlier frame (its depth, or its ``frame_regions`` made already): the
     regions of the planes-and-edges mask's complement that the disappeared clusters (map
@@ -144,7 +147,17 @@ def backtrack_segments(
 
     A cluster seeds only where this frame saw it: its projection lies in the image and the
     depth there agrees with it (within ``seed_slack_m`` plus the noise); a cluster hidden in
-    this frame says nothing about the region in front of it."""
+    this frame says nothing about the region in front of it.
+
+    ``pipeline_segments``: the frame's own segments (flat pixel indices), the pipeline's
+    (Mason 2014 Sec. IV: cut at depth edges, concavities and colour). Where given, a
+    segment holding ``min_clusters`` of the seeds (no larger than ``max_extent_m``) is
+    the object, and the flood fill takes the seeds left. Deviation from Sec. VI, whose
+    system had no segmentation of its own: its regions are parted only by planes and
+    depth edges, so an object touching its furniture or its neighbour was one region over
+    0.7 m (dropped), and an object parted by its own depth edges (a bowl's rim over its
+    inside) was pieces holding too few seeds each (dropped, or cut short).
+    """
     if cluster_points.shape != (len(cluster_ids), 3):
         raise ValueError("cluster_points must be (len(cluster_ids), 3)")
     if len(cluster_ids) == 0:
@@ -163,7 +176,7 @@ def backtrack_segments(
         inside = (z > 0.1) & (uv[:, 0] >= 0) & (uv[:, 0] < w - 0.5) & (uv[:, 1] >= 0) & (
             uv[:, 1] < h - 0.5
         )
-    seeds: dict[int, list[int]] = {}
+    seeds: dict[int, list[tuple[int, int]]] = {}  # region: (cluster row, seed pixel)
     slacks = seed_slack_m + 3.0 * depth_sigma_m(z)
     for k in np.flatnonzero(inside):
         u, v = int(round(uv[k, 0])), int(round(uv[k, 1]))
@@ -173,31 +186,51 @@ def backtrack_segments(
             reading = float(depth[vv, uu])
             lab = int(labels[vv * w + uu])
             if lab > 0 and reading > 0 and abs(reading - z[k]) <= slacks[k]:
-                seeds.setdefault(lab, []).append(int(k))
+                seeds.setdefault(lab, []).append((int(k), vv * w + uu))
                 break
-    if not seeds:
-        return []
     out: list[BacktrackSegment] = []
+    if pipeline_segments:  # the frame's own segments first
+        held = [(k, p, lab) for lab, members in seeds.items() for k, p in members]
+        at = np.array([p for _, p, _ in held])
+        used = np.zeros(len(held), bool)
+        for part in pipeline_segments:
+            hits = np.flatnonzero(np.isin(at, part) & ~used)
+            rows = [held[i][0] for i in hits]
+            if len(set(rows)) < min_clusters:
+                continue
+            seg = _segment(depth, part, rows, cluster_ids, intrinsics, pose)
+            if seg is not None and max(seg.extent_m) <= max_extent_m:
+                out.append(seg)
+                used[hits] = True
+        seeds = {}
+        for (row, p, region), taken in zip(held, used.tolist(), strict=True):
+            if not taken:
+                seeds.setdefault(region, []).append((row, p))
     for lab, members in sorted(seeds.items()):
-        if len(set(members)) < min_clusters or lab >= regions.count:
+        if len({k for k, _ in members}) < min_clusters or lab >= regions.count:
             continue
-        pixels = np.flatnonzero(labels == lab)
-        pts = _map_points(depth, pixels, intrinsics, pose)
-        if len(pts) == 0:
-            continue
-        extent = pts.max(axis=0) - pts.min(axis=0)
-        if (extent > max_extent_m).any():
-            continue
-        centre = pts.mean(axis=0)
-        out.append(
-            BacktrackSegment(
-                pixels=pixels,
-                cluster_ids=np.unique(cluster_ids[members]),
-                extent_m=(float(extent[0]), float(extent[1]), float(extent[2])),
-                centroid=(float(centre[0]), float(centre[1]), float(centre[2])),
-            )
-        )
+        rows = [k for k, _ in members]
+        seg = _segment(depth, np.flatnonzero(labels == lab), rows, cluster_ids, intrinsics, pose)
+        if seg is not None and max(seg.extent_m) <= max_extent_m:
+            out.append(seg)
     return out
+
+
+def _segment(
+    depth: np.ndarray, pixels: np.ndarray, rows: list[int], cluster_ids: np.ndarray,
+    intrinsics: tuple[float, float, float, float], pose: np.ndarray,
+) -> BacktrackSegment | None:  # fmt: skip
+    pts = _map_points(depth, pixels, intrinsics, pose)
+    if len(pts) == 0:
+        return None
+    extent = pts.max(axis=0) - pts.min(axis=0)
+    centre = pts.mean(axis=0)
+    return BacktrackSegment(
+        pixels=pixels,
+        cluster_ids=np.unique(cluster_ids[rows]),
+        extent_m=(float(extent[0]), float(extent[1]), float(extent[2])),
+        centroid=(float(centre[0]), float(centre[1]), float(centre[2])),
+    )
 
 
 def _map_points(

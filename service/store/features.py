@@ -119,6 +119,7 @@ class FeatureEventRepository:
 
     def save(self, event: FeatureEvent) -> None:
         doc = encode(event.model_dump(mode="python", exclude={"event_id"}))
+        doc["frame_ids"] = sorted({s.frame_id for s in event.segments})  # for ``seen_in``
         self._col.update_one({"_id": event.id}, {"$set": doc}, upsert=True)
 
     def delete(self, event_ids: list[str]) -> None:
@@ -136,6 +137,17 @@ class FeatureEventRepository:
             query["kind"] = kind
         cur = self._col.find(query)
         return [FeatureEvent.model_validate(d) for d in cur]
+
+    def seen_in(
+        self, map_id: str, frame_ids: list[str], *, kind: str | None = None
+    ) -> list[FeatureEvent]:
+        """Events of the map (of ``kind``) with a segment in any of these frames."""
+        if not frame_ids:
+            return []
+        query: dict[str, Any] = {"map_id": map_id, "frame_ids": {"$in": frame_ids}}
+        if kind:
+            query["kind"] = kind
+        return [FeatureEvent.model_validate(d) for d in self._col.find(query)]
 
     def between(
         self, map_id: str, start: float, end: float, *, kind: str | None = None

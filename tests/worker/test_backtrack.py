@@ -203,3 +203,98 @@ def test_the_pipelines_supporting_planes_are_masked_as_well() -> None:
     assert (regions.labels[support] == 0).all()  # masked, whatever RANSAC found
     seeds = np.array([[0.78, 0.02, 0.15], [0.82, -0.03, 0.15], [0.74, 0.0, 0.08]])
     assert len(backtrack_segments(regions, INTR, pose, seeds, np.array([7, 8, 9]))) == 1
+
+
+def test_the_frames_own_segment_holding_three_seeds_is_the_object() -> None:
+    """Sec. VI drops a region over the size limit (an object joined to what it touches);
+    given the frame's own segments (``pipeline_segments``), the one that holds three
+    seeds is the object, and one holding fewer gives nothing."""
+    depth, pose = _scene()
+    pts = _map_points(depth, pose)
+    _, index = backproject(depth, *INTR)
+    on_box = (np.abs(pts[:, 0] - 0.8) < 0.07) & (np.abs(pts[:, 1]) < 0.06) & (pts[:, 2] > 0.012)
+    upper = np.sort(index[on_box & (pts[:, 2] > 0.075)])
+    lower = np.sort(index[on_box & (pts[:, 2] <= 0.075)])
+    seeds = np.array([[0.78, 0.02, 0.15], [0.82, -0.03, 0.15], [0.74, 0.0, 0.11]])
+    ids = np.array([7, 8, 9])
+    # the box is 0.15 m tall: over a limit of 0.13 m it is dropped ...
+    assert backtrack_segments(depth, INTR, pose, seeds, ids, rng=0, max_extent_m=0.13) == []
+    # ... and the frame's segment that holds the seeds is taken instead
+    got = backtrack_segments(
+        depth, INTR, pose, seeds, ids, rng=0, max_extent_m=0.13, pipeline_segments=[lower, upper]
+    )
+    assert len(got) == 1
+    assert got[0].cluster_ids.tolist() == [7, 8, 9]
+    assert set(got[0].pixels.tolist()) <= set(upper.tolist())
+    assert len(got[0].pixels) >= 0.8 * len(upper)
+    assert max(got[0].extent_m) <= 0.13
+    # a segment holding only two of the seeds is not enough
+    top_only = np.sort(index[on_box & (pts[:, 2] > 0.14)])
+    assert backtrack_segments(
+        depth, INTR, pose, seeds, ids, rng=0, max_extent_m=0.13, pipeline_segments=[top_only]
+    ) == []
+
+
+def test_seeds_spread_over_small_regions_of_one_segment_are_joined() -> None:
+    """Regions holding fewer than three seeds each (here the box parted in two, as a depth
+    edge parts a bowl's rim from its inside) give nothing by Sec. VI's rule; the
+    pipeline's segment that holds all three is the object."""
+    from dataclasses import replace
+
+    from worker.backtrack import frame_regions
+
+    depth, pose = _scene()
+    pts = _map_points(depth, pose)
+    _, index = backproject(depth, *INTR)
+    on_box = (np.abs(pts[:, 0] - 0.8) < 0.07) & (np.abs(pts[:, 1]) < 0.06) & (pts[:, 2] > 0.012)
+    regions = frame_regions(depth, INTR, rng=0)
+    labels = regions.labels.copy()
+    lower = index[on_box & (pts[:, 2] <= 0.075)]
+    labels[lower] = regions.count  # a region of its own
+    parted = replace(regions, labels=labels, count=regions.count + 1)
+    seeds = np.array([[0.78, 0.02, 0.15], [0.82, -0.03, 0.15], [0.74, 0.0, 0.05]])
+    ids = np.array([7, 8, 9])
+    assert backtrack_segments(parted, INTR, pose, seeds, ids) == []
+    box = np.sort(index[on_box])
+    got = backtrack_segments(parted, INTR, pose, seeds, ids, pipeline_segments=[box])
+    assert len(got) == 1 and got[0].cluster_ids.tolist() == [7, 8, 9]
+    assert set(got[0].pixels.tolist()) <= set(box.tolist())
+    assert len(got[0].pixels) >= 0.8 * len(box)
+
+
+def test_two_backtrackings_that_cut_one_segment_make_one_event(db) -> None:
+    """Two backtrackings seeded with disjoint clusters of one object take the same segment
+    out of a frame: one event (its clusters joined, that frame's segment once); an event
+    cut elsewhere in the frame stays its own."""
+    from datetime import UTC, datetime
+
+    from models.common import Vec3
+    from models.world import FeatureEvent, FeatureSegment, MaskRle
+    from service.store import Store
+    from worker.jobs.backtrack import _merge, _same_object
+
+    store = Store(db)
+    def event(eid: str, clusters: list[int], cuts: list[tuple[str, tuple, int]]) -> FeatureEvent:
+        segs = [
+            FeatureSegment(frame_id=f, stamp=datetime(2026, 12, 25, 1, tzinfo=UTC), box=box,
+                           mask=MaskRle(box=list(box), counts=[0, 4]), pixels=4,
+                           centroid=Vec3(x=1.0, y=2.0, z=0.8), clusters=n, instance_id=None)
+            for f, box, n in cuts
+        ]  # fmt: skip
+        return FeatureEvent.model_validate({
+            "_id": eid, "map_id": "m", "kind": "disappeared",
+            "noticed_at": datetime(2026, 12, 25, 2, tzinfo=UTC), "noticed_frame": "f9",
+            "last_seen": segs[0].stamp, "position": Vec3(x=1.0, y=2.0, z=0.8),
+            "clusters": clusters, "segments": segs, "instance_id": None,
+        })  # fmt: skip
+
+    store.feature_events.save(event("m:1", [1, 2, 3], [("f1", (10, 10, 50, 50), 3)]))
+    store.feature_events.save(event("m:20", [20, 21, 22], [("f1", (100, 100, 140, 140), 3)]))
+    new = event("m:7", [7, 8, 9, 10], [("f1", (12, 10, 52, 50), 4), ("f2", (0, 0, 9, 9), 3)])
+    old = _same_object(store, "m", new)
+    assert [e.id for e in old] == ["m:1"]
+    merged = _merge(new, old)
+    assert merged.id == "m:1" and merged.clusters == [1, 2, 3, 7, 8, 9, 10]
+    assert sorted((s.frame_id, s.box) for s in merged.segments) == [
+        ("f1", (12, 10, 52, 50)), ("f2", (0, 0, 9, 9))
+    ]  # the f1 cut seeded by four clusters, once

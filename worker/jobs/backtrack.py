@@ -6,10 +6,10 @@ new object out of the frames that see it now.
 Seeds are the feature clusters gone around a frame (``worker.jobs.feature_map``). In each
 stored frame that observed one, the seeds are moved into that frame's coordinates (ICP
 against the frame that placed them, as in the feature-map stage) and handed to the
-segmenter (``worker.backtrack``). Segments that share clusters, in any frame, are one
-object: one event, merged with a stored event that holds any of its clusters. A segment
-that covers most of a pipeline segment of its frame gives the event that segment's
-instance (the most pixels win)."""
+segmenter (``worker.backtrack``) with the frame's pipeline segments. Segments that share
+clusters, in any frame, are one object: one event, merged with a stored event that holds
+any of its clusters. A pipeline segment of its frame that covers most of a segment gives
+the event its instance (the most pixels win)."""
 
 from __future__ import annotations
 
@@ -23,7 +23,6 @@ import numpy as np
 from models.clock import from_ts
 from models.common import Vec3
 from models.poses import pose_matrix
-from models.segments import SegmentDoc
 from models.world import FeatureEvent, FeatureSegment, MaskRle
 from service.errors import NotFound
 from service.images import decode_depth
@@ -92,60 +91,26 @@ REGIONS = RegionCache()
 def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
     store = ctx.store
     map_id, seeds = str(params["map_id"]), list(params["seeds"])
-    kind = str(params.get("kind", "disappeared"))
-    frame_ids = {f for s in seeds for f in s["frames"]}
-    if kind == "disappeared":  # cut out of the frames before the one that missed them
-        frame_ids -= {str(params["frame_id"])}
-    frames = [f for f in (store.frames.get(i) for i in sorted(frame_ids)) if f is not None]
     if not seeds:
         return {"events": 0, "segments": 0, "frames": []}
     ids = np.array([int(s["id"]) for s in seeds], dtype=np.int64)
     points = np.array([s["point"] for s in seeds], dtype=np.float64).reshape(-1, 3)
     anchors = [str(s["anchor"]) for s in seeds]
-    frames = sorted(frames, key=lambda f: f.stamp, reverse=True)[:MAX_FRAMES]
+    frames = look_back_frames(store, params)
     found: list[tuple[Any, BacktrackSegment, int | None]] = []
     reused = 0  # frames whose regions this worker had made already
     for n, frame in enumerate(frames):
         ctx.progress(n / max(len(frames), 1), f"frame {frame.id}")
-        if not frame.depth_blob or frame.images_dropped_at is not None:
+        cut = frame_segments(store, frame, points, ids, anchors)
+        if cut is None:
             continue  # its images were dropped (never written, or by the retention policy)
-        intr = frame.intrinsics
-        regions = REGIONS.get((frame.id, frame.depth_blob))
-        reused += regions is not None
-        if regions is None:
-            try:
-                depth = decode_depth(store.blobs.get(frame.depth_blob))
-            except NotFound:
-                continue
-            camera = (intr.fx, intr.fy, intr.cx, intr.cy)
-            regions = frame_regions(
-                depth_to_metres(depth, frame.depth_scale),
-                camera,
-                rng=0,
-                support_pixels=support_pixels(
-                    depth, frame.depth_scale, camera, _pose(frame), PipelineConfig()
-                ),
-            )
-            REGIONS.put((frame.id, frame.depth_blob), regions)
-        pose = _pose(frame)
-        here = points.copy()
-        others = sorted(set(anchors) - {frame.id})
-        for anchor, result in _alignments(store, frame.id, others, points, anchors).items():
-            sel = np.array([a == anchor for a in anchors])
-            moved = into_frame(result, points[sel])
-            if moved is not None:
-                here[sel] = moved
-        segments = backtrack_segments(
-            regions, (intr.fx, intr.fy, intr.cx, intr.cy), pose, here, ids
-        )
-        width, height = intr.width, intr.height
-        pipeline = store.segments.by_frame(frame.id)
-        for seg in segments:
-            found.append((frame, seg, _instance_of(seg, pipeline, width, height)))
+        segments, was_cached = cut
+        reused += was_cached
+        found.extend((frame, seg, instance) for seg, instance in segments)
     events = _events(map_id, params, found)
     with store.locks.hold(f"feature-events:{map_id}", f"{ctx.job.id}", ttl_s=EVENT_LOCK_TTL_S):
         for event in events:
-            old = store.feature_events.holding(map_id, event.clusters, kind=event.kind)
+            old = _same_object(store, map_id, event)
             merged = _merge(event, old)
             store.feature_events.delete([e.id for e in old if e.id != merged.id])
             store.feature_events.save(merged)
@@ -159,6 +124,61 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
 
 def _pose(frame: Any) -> np.ndarray:
     return pose_matrix(frame.pose.position.as_tuple(), frame.pose.orientation.as_tuple())
+
+
+def frame_segments(
+    store: Any, frame: Any, points: np.ndarray, ids: np.ndarray, anchors: list[str]
+) -> tuple[list[tuple[BacktrackSegment, int | None]], bool] | None:
+    """Sec. VI on one stored frame: the segments the seeds (map points ``points`` of the
+    clusters ``ids``, placed by the frames ``anchors``) cut out of it, each with the
+    instance of the pipeline segment it covers; and whether the frame's regions were
+    cached. None when the frame's depth image is gone."""
+    if not frame.depth_blob or frame.images_dropped_at is not None:
+        return None
+    intr = frame.intrinsics
+    camera = (intr.fx, intr.fy, intr.cx, intr.cy)
+    pose = _pose(frame)
+    regions = REGIONS.get((frame.id, frame.depth_blob))
+    was_cached = regions is not None
+    if regions is None:
+        try:
+            depth = decode_depth(store.blobs.get(frame.depth_blob))
+        except NotFound:
+            return None
+        support = support_pixels(depth, frame.depth_scale, camera, pose, PipelineConfig())
+        regions = frame_regions(
+            depth_to_metres(depth, frame.depth_scale), camera, rng=0, support_pixels=support
+        )
+        REGIONS.put((frame.id, frame.depth_blob), regions)
+    here = points.copy()
+    others = sorted(set(anchors) - {frame.id})
+    for anchor, result in _alignments(store, frame.id, others, points, anchors).items():
+        sel = np.array([a == anchor for a in anchors])
+        moved = into_frame(result, points[sel])
+        if moved is not None:
+            here[sel] = moved
+    width, height = intr.width, intr.height
+    pipeline = [
+        (doc.instance_id, np.flatnonzero(rle_to_mask(doc.rle(), width, height).reshape(-1)))
+        for doc in store.segments.by_frame(frame.id)
+        if doc.has("mask")
+    ]
+    segments = backtrack_segments(
+        regions, camera, pose, here, ids, pipeline_segments=[p for _, p in pipeline]
+    )
+    return [(seg, _instance_of(seg, pipeline)) for seg in segments], was_cached
+
+
+def look_back_frames(store: Any, params: dict[str, Any]) -> list[Any]:
+    """The stored frames to cut the seeds out of, newest first, at most MAX_FRAMES: those
+    that observed the seeds' clusters (Sec. VI: "the frames that contained the missing
+    clusters"; a cluster remembers its latest few); for ``disappeared``, less the frame
+    that missed them."""
+    frame_ids = {f for s in params["seeds"] for f in s["frames"]}
+    if str(params.get("kind", "disappeared")) == "disappeared":
+        frame_ids -= {str(params["frame_id"])}
+    frames = list(store.frames.get_many(sorted(frame_ids)).values())
+    return sorted(frames, key=lambda f: (f.stamp, f.id), reverse=True)[:MAX_FRAMES]
 
 
 def _alignments(
@@ -197,18 +217,17 @@ def _alignments(
 
 
 def _instance_of(
-    seg: BacktrackSegment, pipeline: list[SegmentDoc], width: int, height: int
+    seg: BacktrackSegment, pipeline: list[tuple[int | None, np.ndarray]]
 ) -> int | None:
-    mine = np.zeros(width * height, bool)
-    mine[seg.pixels] = True
+    """The instance of the frame's pipeline segment (instance, pixels) that covers most of
+    the segment, if it covers at least INSTANCE_OVERLAP of it."""
     best, best_overlap = None, 0
-    for doc in pipeline:
-        if not doc.instance_id or not doc.has("mask"):
+    for instance, pixels in pipeline:
+        if not instance:
             continue
-        mask = rle_to_mask(doc.rle(), width, height).reshape(-1)
-        overlap = int((mask & mine).sum())
+        overlap = int(np.intersect1d(pixels, seg.pixels, assume_unique=True).size)
         if overlap > best_overlap:
-            best, best_overlap = doc.instance_id, overlap
+            best, best_overlap = instance, overlap
     return best if best_overlap >= INSTANCE_OVERLAP * len(seg.pixels) else None
 
 
@@ -265,15 +284,49 @@ def _event(
     })  # fmt: skip
 
 
+def _same_object(store: Any, map_id: str, event: FeatureEvent) -> list[FeatureEvent]:
+    """The stored events of the event's kind that are its object: those holding any of its
+    clusters, and those that cut the same segment out of one of its frames (boxes that
+    each cover half of the other: another backtracking, seeded with other clusters of the
+    same object, took the same pipeline segment)."""
+    found = {e.id: e for e in store.feature_events.holding(map_id, event.clusters,
+                                                           kind=event.kind)}  # fmt: skip
+    mine: dict[str, list[tuple[int, int, int, int]]] = {}
+    for s in event.segments:
+        mine.setdefault(s.frame_id, []).append(s.box)
+    for other in store.feature_events.seen_in(map_id, sorted(mine), kind=event.kind):
+        if other.id not in found and any(
+            _boxes_agree(s.box, box) for s in other.segments for box in mine.get(s.frame_id, [])
+        ):
+            found[other.id] = other
+    return list(found.values())
+
+
+def _boxes_agree(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> bool:
+    """Each box covers at least half of the other (the 50-50 rule of Mason 2012)."""
+    w = min(a[2], b[2]) - max(a[0], b[0])
+    h = min(a[3], b[3]) - max(a[1], b[1])
+    inter = max(w, 0) * max(h, 0)
+    area_a = (a[2] - a[0]) * (a[3] - a[1])
+    area_b = (b[2] - b[0]) * (b[3] - b[1])
+    return inter > 0 and inter >= 0.5 * area_a and inter >= 0.5 * area_b
+
+
 def _merge(new: FeatureEvent, old: list[FeatureEvent]) -> FeatureEvent:
-    """One event from a new one and the stored events sharing its clusters: the earliest
-    notice keeps its id and time; segments and clusters are joined."""
+    """One event from a new one and the stored events of its object (``_same_object``):
+    the earliest notice keeps its id and time; clusters are joined, and segments, one of
+    those that cut the same thing out of a frame (the one seeded by most clusters)."""
     if not old:
         return new
     first = min(old, key=lambda e: (e.noticed_at, e.id))
-    segs = {(s.frame_id, s.box): s for e in [*old, new] for s in e.segments}
+    kept: dict[str, list[FeatureSegment]] = {}
+    every = [s for e in [*old, new] for s in e.segments]
+    for seg in sorted(every, key=lambda s: (-s.clusters, -s.pixels)):
+        here = kept.setdefault(seg.frame_id, [])
+        if not any(_boxes_agree(seg.box, k.box) for k in here):
+            here.append(seg)
     clusters = sorted({c for e in [*old, new] for c in e.clusters})
     merged = _event(new.map_id, {"stamp": first.noticed_at.timestamp(),
                                  "frame_id": first.noticed_frame, "kind": new.kind},
-                    list(segs.values()), clusters)  # fmt: skip
+                    [s for segs in kept.values() for s in segs], clusters)  # fmt: skip
     return merged.model_copy(update={"event_id": first.id})

@@ -85,3 +85,13 @@ def test_events_by_time_and_by_cluster(store):
     store.feature_events.delete(["m:1"])
     assert [e.id for e in store.feature_events.holding("m", [1, 2, 3, 7])] == ["m:7"]
     assert got[0].to_public().event_id == "m:1"
+
+
+def test_events_by_the_frames_they_cut_from(store):
+    t = NOW.timestamp()
+    store.feature_events.save(_event("m:1", t, [1, 2, 3]))  # a segment in f1
+    assert [e.id for e in store.feature_events.seen_in("m", ["f0", "f1"])] == ["m:1"]
+    assert store.feature_events.seen_in("m", ["f2"]) == []
+    assert store.feature_events.seen_in("m", ["f1"], kind="appeared") == []
+    assert store.feature_events.seen_in("other", ["f1"]) == []
+    assert store.feature_events.seen_in("m", []) == []
