@@ -63,6 +63,16 @@ class IcpCacheRepository:
         found = find_ids(self._col, list(keys))
         return {keys[d["_id"]]: IcpAlignmentDoc.from_mongo(d) for d in found}
 
+    def get_pairs(
+        self, pairs: list[tuple[str, str]], params_key: str
+    ) -> dict[tuple[str, str], IcpAlignmentDoc]:
+        """``get`` for many pairs in one query, by the pair as asked."""
+        keys = {cache_key(a, b, params_key): (a, b) for a, b in pairs}
+        if not keys:
+            return {}
+        found = find_ids(self._col, list(keys))
+        return {keys[d["_id"]]: IcpAlignmentDoc.from_mongo(d) for d in found}
+
     def put_many(self, entries: list[dict[str, Any]]) -> None:
         """Store alignments made by ``entry`` in one write (first writer wins)."""
         apply_all(

@@ -11,8 +11,11 @@ features off it, and a place still occupied would look seen through. The alignme
 one association makes of the same two frames (``FrameAlignments``: around the frame's
 segments), which association then takes instead of running it again; a frame without
 segments keeps no ICP cloud and aligns its whole view around the clusters.
-Clusters whose placing frame could not be aligned give no free-space evidence in this
-frame."""
+The other placing frames are aligned through one of those, with the ICP cached between
+the two (``_chained``): an object's clusters are placed by the few frames that first saw
+it, each placing a handful, and never rank among the frames that placed a room's walls and
+furniture. Clusters whose placing frame could not be aligned give no free-space evidence
+in this frame."""
 
 from __future__ import annotations
 
@@ -101,6 +104,36 @@ def into_frame(result: IcpResult, points: np.ndarray) -> np.ndarray | None:
         return None
     back = np.linalg.inv(result.transform)
     return np.asarray(points @ back[:3, :3].T + back[:3, 3])
+
+
+def _chained(
+    store: Any,
+    table: _Table,
+    anchors: np.ndarray,
+    corrections: dict[int, np.ndarray],
+    clouds: FrameClouds,
+) -> dict[int, np.ndarray]:
+    """For placing frames not aligned with this one: the 4x4 moving their points into
+    this frame's coordinates through an aligned placing frame A, with the accepted ICP
+    cached between the two (association's, made when the later of them was processed):
+    B -> A by the cache, then A -> this frame. Two ICP errors (median 7 mm each on office)
+    instead of two localization errors. One query for every pair; the first aligned frame
+    (in the order they were aligned) that has a pair with B is used."""
+    if not corrections or anchors.size == 0:
+        return {}
+    pkey = clouds.params.key()
+    ids = {int(b): table.ids[int(b)] for b in anchors}
+    docs = store.icp_cache.get_pairs(
+        [(ids[b], table.ids[a]) for b in ids for a in corrections], pkey
+    )
+    out: dict[int, np.ndarray] = {}
+    for b, frame_b in ids.items():
+        for a, to_here in corrections.items():
+            doc = docs.get((frame_b, table.ids[a]))
+            if doc is not None and doc.accepted:
+                out[b] = to_here @ doc.correction_for(frame_b)
+                break
+    return out
 
 
 def _cells_in_view(
@@ -231,6 +264,7 @@ def update(
         aligned = np.zeros(len(clusters), bool)
         runs = 0
         in_sight = (first != HIDDEN) & (clusters.state != CANDIDATE)
+        corrections: dict[int, np.ndarray] = {}  # anchor: its points -> this frame's
         if in_sight.any():
             mine = None
             counts = np.bincount(clusters.anchor[in_sight])
@@ -240,9 +274,10 @@ def update(
                 if int(anchor) == key:
                     continue
                 group = clusters.anchor == anchor
+                result: IcpResult | None = None
                 if alignments.cloud is not None:  # as association aligns (it reuses it)
                     done = alignments.align(store, table.ids[int(anchor)])
-                    moved = None if done is None else into_frame(done[0], clusters.points[group])
+                    result = None if done is None else done[0]
                     runs += done is not None
                 else:  # a frame without segments keeps no ICP cloud: its whole view
                     target = clouds.get(store, table.ids[int(anchor)])
@@ -253,11 +288,17 @@ def update(
                                              clouds.params)  # fmt: skip
                     around = clusters.points[in_sight & group][::CENTRE_STRIDE]
                     result = register(mine, target, clouds.params, centres=around)
-                    moved = into_frame(result, clusters.points[group])
                     runs += 1
-                if moved is not None:
+                moved = None if result is None else into_frame(result, clusters.points[group])
+                if result is not None and moved is not None:
                     here[group] = moved
                     aligned |= group
+                    corrections[int(anchor)] = np.linalg.inv(result.transform)
+            rest = np.unique(clusters.anchor[in_sight & ~aligned & (clusters.anchor != key)])
+            for anchor, chain in _chained(store, table, rest, corrections, clouds).items():
+                group = clusters.anchor == anchor
+                here[group] = clusters.points[group] @ chain[:3, :3].T + chain[:3, 3]
+                aligned |= group
         aligned |= clusters.anchor == key
     view = replace(clusters, points=here)  # update_map copies what it changes
     # free-space evidence only where it was aligned, and where a miss can matter: a stable
