@@ -7,8 +7,9 @@ Seeds are the feature clusters gone around a frame (``worker.jobs.feature_map``)
 stored frame that observed one, the seeds are moved into that frame's coordinates (ICP
 against the frame that placed them, as in the feature-map stage) and handed to the
 segmenter (``worker.backtrack``) with the frame's pipeline segments. Segments that share
-clusters, in any frame, are one object: one event, merged with a stored event that holds
-any of its clusters. A pipeline segment of its frame that covers most of a segment gives
+clusters, in any frame, are one object: one event, merged with the stored events that
+hold any of its clusters or cut the same segment out of one of its frames
+(``_same_object``). A pipeline segment of its frame that covers most of a segment gives
 the event its instance (the most pixels win)."""
 
 from __future__ import annotations
