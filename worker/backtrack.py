@@ -220,6 +220,8 @@ def _segment(
     depth: np.ndarray, pixels: np.ndarray, rows: list[int], cluster_ids: np.ndarray,
     intrinsics: tuple[float, float, float, float], pose: np.ndarray,
 ) -> BacktrackSegment | None:  # fmt: skip
+    """The segment of ``pixels`` seeded by the clusters at ``rows``: its map-frame box sides
+    and centroid; None when no pixel has a depth reading."""
     pts = _map_points(depth, pixels, intrinsics, pose)
     if len(pts) == 0:
         return None
