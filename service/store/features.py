@@ -130,21 +130,21 @@ class FeatureEventRepository:
         self, map_id: str, cluster_ids: list[int], *, kind: str | None = None
     ) -> list[FeatureEvent]:
         """Events of the map (of ``kind``) that hold any of these clusters."""
-        if not cluster_ids:
-            return []
-        query: dict[str, Any] = {"map_id": map_id, "clusters": {"$in": cluster_ids}}
-        if kind:
-            query["kind"] = kind
-        cur = self._col.find(query)
-        return [FeatureEvent.model_validate(d) for d in cur]
+        return self._any_of(map_id, "clusters", cluster_ids, kind)
 
     def seen_in(
         self, map_id: str, frame_ids: list[str], *, kind: str | None = None
     ) -> list[FeatureEvent]:
         """Events of the map (of ``kind``) with a segment in any of these frames."""
-        if not frame_ids:
+        return self._any_of(map_id, "frame_ids", frame_ids, kind)
+
+    def _any_of(
+        self, map_id: str, field: str, values: list[Any], kind: str | None
+    ) -> list[FeatureEvent]:
+        """Events of the map (of ``kind``) whose array ``field`` holds any of ``values``."""
+        if not values:
             return []
-        query: dict[str, Any] = {"map_id": map_id, "frame_ids": {"$in": frame_ids}}
+        query: dict[str, Any] = {"map_id": map_id, field: {"$in": values}}
         if kind:
             query["kind"] = kind
         return [FeatureEvent.model_validate(d) for d in self._col.find(query)]

@@ -57,11 +57,8 @@ class IcpCacheRepository:
         self, frame: str, others: list[str], params_key: str
     ) -> dict[str, IcpAlignmentDoc]:
         """``get`` for the pairs (frame, other) of several others in one query, by other."""
-        keys = {cache_key(frame, o, params_key): o for o in others}
-        if not keys:
-            return {}
-        found = find_ids(self._col, list(keys))
-        return {keys[d["_id"]]: IcpAlignmentDoc.from_mongo(d) for d in found}
+        pairs = self.get_pairs([(frame, o) for o in others], params_key)
+        return {other: doc for (_, other), doc in pairs.items()}
 
     def get_pairs(
         self, pairs: list[tuple[str, str]], params_key: str
