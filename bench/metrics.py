@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from worker.boxes import Box, box_area, box_intersection, fifty_fifty  # noqa: F401  (re-exported)
 from worker.clustering.metrics import (  # noqa: F401  (re-exported for the benchmarks)
     AssociationScore,
     PairwiseScore,
@@ -28,25 +29,9 @@ from worker.clustering.metrics import (  # noqa: F401  (re-exported for the benc
     pairwise_score,
 )
 
-Box = Sequence[float]  # u0, v0, u1, v1 (exclusive ends)
-
 
 def _pairs(n: int) -> int:
     return n * (n - 1) // 2
-
-
-def box_area(b: Box) -> float:
-    return max(0.0, b[2] - b[0]) * max(0.0, b[3] - b[1])
-
-
-def box_intersection(a: Box, b: Box) -> float:
-    return box_area((max(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), min(a[3], b[3])))
-
-
-def fifty_fifty(pred: Box, truth: Box) -> bool:
-    """Mason 2012: the overlap covers at least half of each box."""
-    inter = box_intersection(pred, truth)
-    return inter >= 0.5 * box_area(pred) and inter >= 0.5 * box_area(truth) and inter > 0
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,7 @@ from service.images import decode_depth
 from service.queue.registry import JobContext
 from service.store.icp_cache import entry as icp_entry
 from worker.backtrack import BacktrackSegment, FrameRegions, backtrack_segments, frame_regions
+from worker.boxes import fifty_fifty
 from worker.descriptors import mask_rle, pixel_box, rle_to_mask
 from worker.geometry import depth_to_metres
 from worker.graph import UnionFind
@@ -297,20 +298,10 @@ def _same_object(store: Any, map_id: str, event: FeatureEvent) -> list[FeatureEv
         mine.setdefault(s.frame_id, []).append(s.box)
     for other in store.feature_events.seen_in(map_id, sorted(mine), kind=event.kind):
         if other.id not in found and any(
-            _boxes_agree(s.box, box) for s in other.segments for box in mine.get(s.frame_id, [])
+            fifty_fifty(s.box, box) for s in other.segments for box in mine.get(s.frame_id, [])
         ):
             found[other.id] = other
     return list(found.values())
-
-
-def _boxes_agree(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> bool:
-    """Each box covers at least half of the other (the 50-50 rule of Mason 2012)."""
-    w = min(a[2], b[2]) - max(a[0], b[0])
-    h = min(a[3], b[3]) - max(a[1], b[1])
-    inter = max(w, 0) * max(h, 0)
-    area_a = (a[2] - a[0]) * (a[3] - a[1])
-    area_b = (b[2] - b[0]) * (b[3] - b[1])
-    return inter > 0 and inter >= 0.5 * area_a and inter >= 0.5 * area_b
 
 
 def _merge(new: FeatureEvent, old: list[FeatureEvent]) -> FeatureEvent:
@@ -324,7 +315,7 @@ def _merge(new: FeatureEvent, old: list[FeatureEvent]) -> FeatureEvent:
     every = [s for e in [*old, new] for s in e.segments]
     for seg in sorted(every, key=lambda s: (-s.clusters, -s.pixels)):
         here = kept.setdefault(seg.frame_id, [])
-        if not any(_boxes_agree(seg.box, k.box) for k in here):
+        if not any(fifty_fifty(seg.box, k.box) for k in here):
             here.append(seg)
     clusters = sorted({c for e in [*old, new] for c in e.clusters})
     merged = _event(new.map_id, {"stamp": first.noticed_at.timestamp(),
