@@ -27,7 +27,15 @@ change in k; its cause: ``no object`` (the instance holds no labelled segment: a
 furniture, two objects in one segment; with its count of segments), ``split``
 (the object was seen where it stayed under another instance, in k for a disappearance or a
 move, in k-1 for an appearance: one object, two instances), or ``not seen in k`` / ``not
-seen before`` (it was there, unseen, and the rule read the place as empty / as new)."""
+seen before`` (it was there, unseen, and the rule read the place as empty / as new).
+
+A reported change of an object that did change, but of another kind, is *of the wrong
+kind* (it counts for "object changed", not for the same kind): ``"moved as
+disappeared"`` and the like, with why, for a move reported as a disappearance or an
+appearance: ``not seen after`` / ``not seen before`` (no segment of it at the other
+place), ``joined an older instance`` (its segments of session k went to an instance
+seen before k), ``old instance seen in k``, ``also appeared`` / ``also disappeared``
+(the other side was reported on its own), or ``unpaired`` (none of these)."""
 
 from __future__ import annotations
 
@@ -87,7 +95,8 @@ def change_causes(
     visible: dict[int, set[int]],
     placements: list[dict[int, Any]],
 ) -> dict[str, Any]:
-    """{"missed": {cause: count}, "false": {cause: count}, "observable": n, "observable
+    """{"missed": {cause: count}, "false": {cause: count}, "wrong_kind": {"<true kind> as
+    <reported kind>[: why]": count}, "observable": n, "observable
     found": m} for changes as (session, kind, object), ``predicted`` naming the majority
     object of the reported instance and that instance; ``visible``: {session: objects in sight},
     ``placements``: each session's {object: placement}."""
@@ -124,9 +133,27 @@ def change_causes(
             cause = "test said no"
         missed[f"{kind}: {cause}"] += 1
     false: Counter[str] = Counter()
+    wrong_kind: Counter[str] = Counter()
+    true_kind = {(k, oid): kind for k, kind, oid in actual}
+    appeared = {(k, oid) for k, kind, oid, _ in predicted if kind == "appeared"}
+    gone = {(k, oid) for k, kind, oid, _ in predicted if kind == "disappeared"}
     segments = Counter(s.segment.instance_id for s in labelled)
     for k, kind, named, iid in predicted:
         if named is not None and (k, named) in true_pairs:
+            truth = true_kind[(k, named)]
+            if truth != kind:
+                why = ""
+                if truth == "moved" and kind == "disappeared":
+                    why = _unpaired_why(k, named, seen[k].get(named, set()), held, appeared)
+                elif truth == "moved" and kind == "appeared":
+                    old = seen[k - 1].get(named, set()) - {iid}
+                    if (k, named) in gone:
+                        why = ": also disappeared"
+                    elif any(k in held[i] for i in old):
+                        why = ": old instance seen in k"
+                    else:
+                        why = ": not seen before" if not old else ": unpaired"
+                wrong_kind[f"{truth} as {kind}{why}"] += 1
             continue
         other = k - 1 if kind == "appeared" else k  # where the object was, unchanged
         if named is None:
@@ -139,6 +166,20 @@ def change_causes(
     return {
         "missed": dict(sorted(missed.items())),
         "false": dict(sorted(false.items())),
+        "wrong_kind": dict(sorted(wrong_kind.items())),
         "observable": observable,
         "observable_found": found,
     }
+
+
+def _unpaired_why(
+    k: int, oid: int, after: set[int], held: dict[int, set[int]], appeared: set[tuple[int, int]]
+) -> str:
+    """Why a moved object read as a disappearance: what became of it at its new place."""
+    if not after:
+        return ": not seen after"
+    if all(min(held[i]) < k for i in after):
+        return ": joined an older instance"
+    if (k, oid) in appeared:
+        return ": also appeared"
+    return ": unpaired"

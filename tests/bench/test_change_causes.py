@@ -110,3 +110,37 @@ def test_in_sight_before_means_at_the_place_it_left_from():
     got = change_causes([], [(2, "disappeared", 1)], [], _session_of, {1: {1}}, placements)
     assert got["missed"] == {"disappeared: not seen before": 1}
     assert got["observable"] == 1
+
+
+def test_a_change_of_the_wrong_kind_says_what_became_of_the_object():
+    """Object 1 moved: its new instance 11 was reported as an appearance beside the old
+    instance's disappearance. Object 2 moved: its segments of session 1 joined instance
+    20, seen before. Object 3 moved, unseen at its new place. Object 4 disappeared and was
+    reported as a move."""
+    labelled = [
+        _seen(0, 1, 10),
+        _seen(1, 1, 11),
+        _seen(0, 2, 20),
+        _seen(1, 2, 20),
+        _seen(0, 3, 30),
+        _seen(0, 4, 40),
+    ]
+    predicted = [
+        (1, "disappeared", 1, 10),
+        (1, "appeared", 1, 11),
+        (1, "disappeared", 2, 20),
+        (1, "disappeared", 3, 30),
+        (1, "moved", 4, 40),
+    ]
+    actual = [(1, "moved", 1), (1, "moved", 2), (1, "moved", 3), (1, "disappeared", 4)]
+    visible = {0: {1, 2, 3, 4}, 1: {1, 2, 3}}
+    placements = [{o: "a" for o in (1, 2, 3, 4)}, {o: "b" for o in (1, 2, 3)}]
+    got = change_causes(predicted, actual, labelled, _session_of, visible, placements)
+    assert got["wrong_kind"] == {
+        "disappeared as moved": 1,
+        "moved as appeared: also disappeared": 1,
+        "moved as disappeared: also appeared": 1,
+        "moved as disappeared: joined an older instance": 1,
+        "moved as disappeared: not seen after": 1,
+    }
+    assert got["missed"] == {} and got["false"] == {}
