@@ -36,8 +36,10 @@ _Seen = tuple[ObjectDoc, dict[str, Any]]
 #: in one segment): a real object in sight is segmented again (Mason 2012 Sec. V asks a
 #: feature to be seen k times before it counts; docs/benchmarks.md, "Seventeenth stop").
 MIN_CHANGE_SIGHTINGS = 2
-#: A disappeared and an appeared instance of one class closer than this are one move.
-MOVE_MATCH_M = 10.0
+# A disappeared and a newly seen instance of one class are one move at any distance in
+# the map, nearest pairs first: an object is carried between rooms as easily as across a
+# table (a 10 m cap left 12 moves across the generated worlds' rooms, 10-13 m, as a
+# disappearance and an appearance; docs/benchmarks.md, "Twenty-first stop").
 #: a newly seen instance's segments looked at for class pairs with a disappeared one (_alike)
 MOVE_LOOKS = 5
 
@@ -378,10 +380,9 @@ class WorldQueries:
         (disappeared, newly seen) pairs first, of one class, then of two classes whose
         segments were compared in [t0, t1] and looked alike (``_alike``)."""
         near = [
-            (gi, ni, d)
+            (gi, ni, _dist(before["position"], after["position"]))
             for gi, (_, before) in enumerate(disappeared)
             for ni, (_, after) in enumerate(appeared)
-            if (d := _dist(before["position"], after["position"])) < MOVE_MATCH_M
         ]
 
         def same_class(gi: int, ni: int) -> bool:
@@ -506,7 +507,7 @@ FUSE_MATCH_M = 0.3
 
 def _moves(found: list[Change], events: list[FeatureEvent]) -> list[Change]:
     """A disappearance and an appearance of one class in the window are one move, nearest
-    pairs first within MOVE_MATCH_M (as the graph's moves: Mason 2014's instance is an
+    pairs first, at any distance (as the graph's moves: Mason 2014's instance is an
     object at a place, so a moved object is a new instance)."""
     gone = [k for k, c in enumerate(found) if c.kind == "disappeared" and c.class_id]
     came = [k for k, c in enumerate(found) if c.kind == "appeared" and c.class_id]
@@ -518,8 +519,8 @@ def _moves(found: list[Change], events: list[FeatureEvent]) -> list[Change]:
     )
     match: dict[int, int] = {}
     taken: set[int] = set()
-    for d, g, n in pairs:
-        if d < MOVE_MATCH_M and g not in match and n not in taken:
+    for _, g, n in pairs:
+        if g not in match and n not in taken:
             match[g] = n
             taken.add(n)
     out = []

@@ -1,5 +1,5 @@
 """The disappearance method's moves: a disappeared and an appeared event of one class are
-one move, nearest pairs first; other classes, no class, or too far apart stay apart."""
+one move, nearest pairs first, at any distance; other classes or no class stay apart."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ def test_a_disappearance_and_an_appearance_of_one_class_are_a_move_nearest_first
         _pair("appeared", "a-other", 4, 8, 0.1),  # another class
         _pair("disappeared", "g2", 5, None, 0.0),  # no class: stays a disappearance
         _pair("disappeared", "g3", 6, 9, 0.0),
-        _pair("appeared", "a-too-far", 9, 9, 30.0),  # beyond MOVE_MATCH_M
+        _pair("appeared", "a-other-room", 9, 9, 30.0),  # carried to another room
     ]
     found, events = [c for c, _ in rows], [e for _, e in rows]
     got = [(c.kind, c.event_id, c.new_instance_id) for c in _moves(found, events)]
@@ -40,6 +40,5 @@ def test_a_disappearance_and_an_appearance_of_one_class_are_a_move_nearest_first
         ("appeared", "a-far", None),
         ("appeared", "a-other", None),
         ("disappeared", "g2", None),
-        ("disappeared", "g3", None),
-        ("appeared", "a-too-far", None),
+        ("moved", "g3", 9),
     ]
