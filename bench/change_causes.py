@@ -173,7 +173,11 @@ def change_causes(
 
 
 def _unpaired_why(
-    k: int, oid: int, after: set[int], held: dict[int, set[int]], appeared: set[tuple[int, int]]
+    k: int,
+    oid: int,
+    after: set[int],
+    held: dict[int, set[int]],
+    appeared: set[tuple[int, int | None]],
 ) -> str:
     """Why a moved object read as a disappearance: what became of it at its new place."""
     if not after:
