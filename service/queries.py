@@ -279,13 +279,15 @@ class WorldQueries:
                       method="disappearance", event_id=event.id)  # fmt: skip
 
     def graph_changes(self, map_id: str, start: datetime, end: datetime) -> list[Change]:
-        """Instances that appeared (first seen in [start, end), where a frame saw the place
-        empty in as long a time before start), disappeared (seen before start, not in
+        """Instances that appeared (first seen in [start, end), or seen in it again after
+        no sighting in as long a time before it, where a frame saw the place empty in as
+        long a time before start), disappeared (seen before start, not in
         [start, end), although a frame in [start, end) saw the place empty, and none did
         between its last sighting and start, looking as far back: it was gone before), and
         moved (a disappeared and a newly seen instance of one class, or of two classes
         whose views looked alike, ``_alike``; nearest pairs first: Mason 2014's instance is
-        an object at a place, so a moved object is a new instance). Instances that were
+        an object at a place, so a moved object is a new instance, or the old one of the
+        place it was brought back to). Instances that were
         ``noise`` (one segment, not segmented again by a later look) are left out. Why each
         test is there, measured: docs/benchmarks.md, "Figures moved out of the code" and
         "Seventeenth stop"."""
@@ -344,11 +346,15 @@ class WorldQueries:
     def _first_seen_and_missed(
         self, map_id: str, t0: float, t1: float, views: _Kept
     ) -> tuple[list[_Seen], list[_Seen]]:
-        """The live instances of the map first seen in [t0, t1) (with that sighting), and
-        those seen before t0 and not in [t0, t1) whose place a frame of [t0, t1) (``views``)
-        saw empty (with their last sighting before t0)."""
+        """The live instances of the map first seen in [t0, t1), or seen in it again after
+        none of their sightings in as long a time before it (with their first sighting in
+        the window: an object brought back to a place it stood at before, whose instance
+        Mason 2014's association takes up again), and those seen before t0 and not in
+        [t0, t1) whose place a frame of [t0, t1) (``views``) saw empty (with their last
+        sighting before t0)."""
         appeared: list[_Seen] = []
         disappeared: list[_Seen] = []
+        again: list[ObjectDoc] = []  # seen in the window and before it
         seen_in_window: set[int] | None = None  # read once, when first needed
         for doc in self.store.instances.live_in_map(map_id):
             first, last = doc.first_seen, doc.last_seen
@@ -361,16 +367,39 @@ class WorldQueries:
             if first["stamp"] >= t1:
                 continue
             if t0 <= last["stamp"] < t1:
-                continue  # seen again in the window
+                again.append(doc)  # seen again in the window
+                continue
             if last["stamp"] >= t1:
                 if seen_in_window is None:
                     seen_in_window = self.store.segments.instances_between(map_id, t0, t1)
                 if iid in seen_in_window:
+                    again.append(doc)
                     continue
             before = last if last["stamp"] < t0 else self._stored_sighting(iid, t0 - 1e-6)
             if before and any(saw_empty(v, before["position"]) for v in views):
                 disappeared.append((doc, before))
+        appeared += self._returned(map_id, again, t0, t1)
         return appeared, disappeared
+
+    def _returned(
+        self, map_id: str, again: list[ObjectDoc], t0: float, t1: float
+    ) -> list[_Seen]:
+        """Of instances seen in [t0, t1) and before t0, those with no sighting in as long a
+        time before t0 (with their first sighting in the window)."""
+        if not again:
+            return []
+        previous = self.store.segments.last_before_each(
+            map_id, {d.id for d in again}, t0 - 1e-6
+        )
+        out: list[_Seen] = []
+        for doc in again:
+            prev = previous.get(doc.id)
+            if prev is None or prev.stamp >= t0 - (t1 - t0):
+                continue
+            seg = self.store.segments.first_at_or_after(doc.id, t0)
+            if seg is not None and seg.stamp < t1:
+                out.append((doc, seg.sighting(doc.id)))
+        return out
 
     def _moves(
         self, map_id: str, disappeared: list[_Seen], appeared: list[_Seen], t0: float,

@@ -161,19 +161,20 @@ def changes(
 ) -> ChangesPublic:
     """Changes in ``[from, to)``, each with the method that found it.
 
-    ``graph``: instances that appeared, disappeared or moved in ``[from, to)`` (a frame stamped at
-    ``from`` is in the window, one at ``to`` is not). An
-    instance disappeared when a frame in the window saw its place empty (the depth there
-    lies beyond the object) and none had before the window; it appeared when first seen in
-    the window at a place a frame had seen empty before it, with the depth beyond it all
-    around (within 2 cells of 16 px: allowing for the localization error). Each check
-    looks back as long a time before ``from`` as the window lasts. A disappeared instance
-    and a newly seen one of its class (or of a class whose views looked alike to it by
-    colour and dimensions) are one move, the nearest pairs first. ``disappearance``:
-    what the feature map saw go (features that should have been seen and were not, their
-    place seen through; Mason 2012) or come (seen now where frames had seen the place
-    empty), a disappearance and an appearance of one class paired into a move. ``fused``
-    (the default): the graph's changes, each ``confirmed`` where an event agrees."""
+    ``graph``: instances that appeared, disappeared or moved in ``[from, to)`` (a frame
+    stamped at ``from`` is in the window, one at ``to`` is not). An instance disappeared
+    when a frame in the window saw its place empty (the depth there lies beyond the object)
+    and none had before the window; it appeared when first seen in the window (or seen in it
+    again after no sighting in as long a time before it: an object brought back to its old
+    place) at a place a frame had seen empty before it, with the depth beyond it all around
+    (within 2 cells of 16 px: allowing for the localization error). Each check looks back as
+    long a time before ``from`` as the window lasts. A disappeared instance and a newly seen
+    one of its class (or of a class whose views looked alike to it by colour and dimensions)
+    are one move, the nearest pairs first, at any distance. ``disappearance``: what the
+    feature map saw go (features that should have been seen and were not, their place seen
+    through; Mason 2012) or come (seen now where frames had seen the place empty), a
+    disappearance and an appearance of one class paired into a move. ``fused`` (the
+    default): the graph's changes, each ``confirmed`` where an event agrees."""
     _map(store, map_id)
     start, end = _window(from_, to)
     found = world.changes(map_id, start, end, method)

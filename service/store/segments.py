@@ -298,6 +298,19 @@ class SegmentRepository:
         doc = next(iter(cursor), None)
         return None if doc is None else self._out(doc)
 
+    def first_at_or_after(self, instance_id: int, after: float) -> SegmentDoc | None:
+        """An instance's first segment at or after ``after``."""
+        cursor = (
+            self._col.find(
+                {self.slot.instance_field: instance_id, "stamp": {"$gte": after}},
+                self._proj(SIGHTING_FIELDS),
+            )
+            .sort("stamp", 1)
+            .limit(1)
+        )
+        doc = next(iter(cursor), None)
+        return None if doc is None else self._out(doc)
+
     def last_before_each(
         self, map_id: str, instance_ids: set[int], before: float, *, batch: int | None = None
     ) -> dict[int, SegmentDoc]:
