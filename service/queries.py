@@ -35,6 +35,8 @@ _Seen = tuple[ObjectDoc, dict[str, Any]]
 #: segmenting it again is noise to the graph's changes (a piece of furniture, two objects
 #: in one segment): a real object in sight is segmented again (Mason 2012 Sec. V asks a
 #: feature to be seen k times before it counts; docs/benchmarks.md, "Seventeenth stop").
+#: Nor is one segment enough for an appearance when no later frame looked: it pairs into a
+#: move only (docs/benchmarks.md, "Twenty-first stop").
 MIN_CHANGE_SIGHTINGS = 2
 # A disappeared and a newly seen instance of one class are one move at any distance in
 # the map, nearest pairs first: an object is carried between rooms as easily as across a
@@ -330,11 +332,12 @@ class WorldQueries:
                                       class_id=cid, before=self.sighting(before)))  # fmt: skip
         # ... and an instance first seen in the window appeared only if its place was seen
         # empty before it, within the window's length before the window (else it was there,
-        # unseen: the robot had not looked, or the view was blocked)
+        # unseen: the robot had not looked, or the view was blocked), and it was segmented
+        # more than once
         used = {appeared[ni][0].id for ni in match.values()}
         for new, after in appeared:
-            if new.id in used:
-                continue
+            if new.id in used or new.sightings < MIN_CHANGE_SIGHTINGS:
+                continue  # one segment is a move's new place, not an appearance on its own
             if any(
                 saw_empty(v, after["position"], around_cells=APPEARED_AROUND_CELLS) for v in earlier
             ):

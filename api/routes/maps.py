@@ -170,11 +170,12 @@ def changes(
     (within 2 cells of 16 px: allowing for the localization error). Each check looks back as
     long a time before ``from`` as the window lasts. A disappeared instance and a newly seen
     one of its class (or of a class whose views looked alike to it by colour and dimensions)
-    are one move, the nearest pairs first, at any distance. ``disappearance``: what the
-    feature map saw go (features that should have been seen and were not, their place seen
-    through; Mason 2012) or come (seen now where frames had seen the place empty), a
-    disappearance and an appearance of one class paired into a move. ``fused`` (the
-    default): the graph's changes, each ``confirmed`` where an event agrees."""
+    are one move, the nearest pairs first, at any distance; an instance of one segment is no
+    appearance on its own. ``disappearance``: what the feature map saw go (features that
+    should have been seen and were not, their place seen through; Mason 2012) or come (seen
+    now where frames had seen the place empty), a disappearance and an appearance of one
+    class paired into a move. ``fused`` (the default): the graph's changes, each
+    ``confirmed`` where an event agrees."""
     _map(store, map_id)
     start, end = _window(from_, to)
     found = world.changes(map_id, start, end, method)

@@ -1,6 +1,8 @@
-"""The graph's changes take an instance seen again after an absence as new in its window:
-an object brought back to where it stood before (Mason 2014's association takes its old
-instance up again) appeared, or, with another instance of its class gone, moved.
+"""The graph's changes (``service.queries.WorldQueries.graph_changes``): an instance seen
+again after an absence is new in its window (an object brought back to where it stood
+before, whose old instance Mason 2014's association takes up again): it appeared, or, with
+another instance of its class gone, moved; an instance of one segment does not appear on
+its own.
 
 Constructed on the real database, through the HTTP API: a camera at the origin looking
 along +z, place P at the image centre 2 m away, place Q 0.5 m to its right; windows of
@@ -120,3 +122,26 @@ def test_seen_in_the_window_before_is_not_new(api):
         assert _seen(api, f"f{k}", stamp, 0, P, instances=[a]) == a
     assert _changes(api, 1000.0, 2000.0) == []
     assert _changes(api, 2000.0, 3000.0) == []
+
+
+def test_one_segment_is_no_appearance_on_its_own(api):
+    _map(api)
+    _frame(api, "f1", 1100.0, [])  # window 1: P seen empty
+    _frame(api, "f2", 2100.0, [P])  # window 2: something new at P, segmented once
+    new = _seen(api, "f2", 2100.0, 0, P)
+    assert _changes(api, 2000.0, 3000.0) == []
+    _seen(api, "f2", 2150.0, 1, P, instances=[new])  # ... and again: it appeared
+    assert _changes(api, 2000.0, 3000.0) == [("appeared", new, None)]
+
+
+def test_one_segment_pairs_into_a_move(api):
+    _map(api)
+    _frame(api, "f1", 100.0, [Q])
+    b = _seen(api, "f1", 100.0, 0, Q)
+    _seen(api, "f1", 150.0, 1, Q, instances=[b])
+    cls = api.ctx.store.instances.get(b).class_id
+    _frame(api, "f2", 1100.0, [Q])  # window 1: P seen empty, B still at Q
+    _seen(api, "f2", 1100.0, 0, Q, instances=[b])
+    _frame(api, "f3", 2100.0, [P])  # window 2: Q empty, one of B's class at P, once
+    new = _seen(api, "f3", 2100.0, 0, P, classes=[cls])
+    assert _changes(api, 2000.0, 3000.0) == [("moved", b, new)]
