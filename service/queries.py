@@ -9,9 +9,17 @@ from datetime import datetime
 from itertools import takewhile
 from typing import Any
 
+import numpy as np
+
 from models.clock import from_ts, ts
 from models.common import Vec3
-from models.depth_grid import APPEARED_AROUND_CELLS, FrameView, in_sight, saw_empty
+from models.depth_grid import (
+    APPEARED_AROUND_CELLS,
+    FrameView,
+    in_sight,
+    saw_empty,
+    saw_empty_views,
+)
 from models.segments import SegmentDoc
 from models.world import (
     Change,
@@ -42,6 +50,8 @@ MIN_CHANGE_SIGHTINGS = 2
 # the map, nearest pairs first: an object is carried between rooms as easily as across a
 # table (a 10 m cap left 12 moves across the generated worlds' rooms, 10-13 m, as a
 # disappearance and an appearance; docs/benchmarks.md, "Twenty-first stop").
+#: frames of the look back tested at once for the places of instances brought back
+RETURNED_FRAMES_AT_ONCE = 64
 #: a newly seen instance's segments looked at for class pairs with a disappeared one (_alike)
 MOVE_LOOKS = 5
 
@@ -300,10 +310,10 @@ class WorldQueries:
         # frames read newest first, as far as a test needs them (each test stops at the
         # first frame that answers it)
         views = _Kept(self.store.frames.views(map_id, t0, before_t1))
-        appeared, disappeared = self._first_seen_and_missed(map_id, t0, t1, views)
-        # the frames of as long a time before the window (for both tests below; a longer
+        # the frames of as long a time before the window (for the tests below; a longer
         # look back would read every frame since an instance's last sighting)
         earlier = _Kept(self.store.frames.views(map_id, t0 - (t1 - t0), before_t0))
+        appeared, disappeared = self._first_seen_and_missed(map_id, t0, t1, views, earlier)
 
         def seen_empty_since(before: dict[str, Any]) -> bool:
             since = takewhile(lambda v: bool(v["stamp"] > before["stamp"]), earlier)
@@ -347,14 +357,12 @@ class WorldQueries:
         return changes
 
     def _first_seen_and_missed(
-        self, map_id: str, t0: float, t1: float, views: _Kept
+        self, map_id: str, t0: float, t1: float, views: _Kept, earlier: _Kept
     ) -> tuple[list[_Seen], list[_Seen]]:
-        """The live instances of the map first seen in [t0, t1), or seen in it again after
-        none of their sightings in as long a time before it (with their first sighting in
-        the window: an object brought back to a place it stood at before, whose instance
-        Mason 2014's association takes up again), and those seen before t0 and not in
-        [t0, t1) whose place a frame of [t0, t1) (``views``) saw empty (with their last
-        sighting before t0)."""
+        """The live instances of the map first seen in [t0, t1) (with that sighting) or
+        brought back (``_returned``), and those seen before t0 and not in [t0, t1) whose
+        place a frame of [t0, t1) (``views``) saw empty (with their last sighting before
+        t0)."""
         appeared: list[_Seen] = []
         disappeared: list[_Seen] = []
         again: list[ObjectDoc] = []  # seen in the window and before it
@@ -381,25 +389,40 @@ class WorldQueries:
             before = last if last["stamp"] < t0 else self._stored_sighting(iid, t0 - 1e-6)
             if before and any(saw_empty(v, before["position"]) for v in views):
                 disappeared.append((doc, before))
-        appeared += self._returned(map_id, again, t0, t1)
+        appeared += self._returned(map_id, again, t0, t1, earlier)
         return appeared, disappeared
 
     def _returned(
-        self, map_id: str, again: list[ObjectDoc], t0: float, t1: float
+        self, map_id: str, again: list[ObjectDoc], t0: float, t1: float, earlier: _Kept
     ) -> list[_Seen]:
-        """Of instances seen in [t0, t1) and before t0, those with no sighting in as long a
-        time before t0 (with their first sighting in the window)."""
+        """Of instances seen in [t0, t1) and before t0, those brought back to where they
+        stood (an object whose instance Mason 2014's association takes up again): no
+        sighting in as long a time before t0, and a frame of that time (``earlier``) saw
+        their place empty all around, as an appearance needs (not seen is not gone: a
+        robot that looks at a place less often than the window is long sees everything
+        again). With their first sighting in the window."""
         if not again:
             return []
         previous = self.store.segments.last_before_each(
             map_id, {d.id for d in again}, t0 - 1e-6
         )
+        absent = [
+            (doc, prev) for doc in again
+            if (prev := previous.get(doc.id)) is not None and prev.stamp < t0 - (t1 - t0)
+        ]  # fmt: skip
+        if not absent:
+            return []
+        places = np.array([[p["x"], p["y"], p["z"]]
+                           for p in (prev.sighting_position() for _, prev in absent)])  # fmt: skip
+        frames = list(earlier)
+        gone = np.zeros(len(absent), bool)
+        for i in range(0, len(frames), RETURNED_FRAMES_AT_ONCE):
+            batch = frames[i : i + RETURNED_FRAMES_AT_ONCE]
+            verdicts = saw_empty_views(batch, places, around_cells=APPEARED_AROUND_CELLS)
+            gone |= verdicts.any(axis=0)
         out: list[_Seen] = []
-        for doc in again:
-            prev = previous.get(doc.id)
-            if prev is None or prev.stamp >= t0 - (t1 - t0):
-                continue
-            seg = self.store.segments.first_at_or_after(doc.id, t0)
+        for (doc, _), went in zip(absent, gone, strict=True):
+            seg = self.store.segments.first_at_or_after(doc.id, t0) if went else None
             if seg is not None and seg.stamp < t1:
                 out.append((doc, seg.sighting(doc.id)))
         return out

@@ -145,3 +145,18 @@ def test_one_segment_pairs_into_a_move(api):
     _frame(api, "f3", 2100.0, [P])  # window 2: Q empty, one of B's class at P, once
     new = _seen(api, "f3", 2100.0, 0, P, classes=[cls])
     assert _changes(api, 2000.0, 3000.0) == [("moved", b, new)]
+
+
+def test_seen_again_where_nobody_looked_meanwhile_is_not_brought_back(api):
+    """No frame of the window before saw P: A was not seen there, not seen gone; another
+    of its class gone from Q is a disappearance, not A's move."""
+    _map(api)
+    _frame(api, "f1", 100.0, [P, Q])
+    a = _seen(api, "f1", 100.0, 0, P)
+    _seen(api, "f1", 150.0, 2, P, instances=[a])
+    cls = api.ctx.store.instances.get(a).class_id
+    b = _seen(api, "f1", 100.0, 1, Q, classes=[cls])
+    _seen(api, "f1", 150.0, 3, Q, instances=[b])
+    _frame(api, "f3", 2100.0, [P])  # window 2 (nothing in window 1): Q empty, A at P
+    _seen(api, "f3", 2100.0, 0, P, instances=[a])
+    assert _changes(api, 2000.0, 3000.0) == [("disappeared", b, None)]
