@@ -403,17 +403,12 @@ class WorldQueries:
         again). With their first sighting in the window."""
         if not again:
             return []
-        previous = self.store.segments.last_before_each(
-            map_id, {d.id for d in again}, t0 - 1e-6
-        )
-        absent = [
-            (doc, prev) for doc in again
-            if (prev := previous.get(doc.id)) is not None and prev.stamp < t0 - (t1 - t0)
-        ]  # fmt: skip
+        recent = self.store.segments.instances_between(map_id, t0 - (t1 - t0), t0)
+        absent = [doc for doc in again if doc.id not in recent]
         if not absent:
             return []
-        places = np.array([[p["x"], p["y"], p["z"]]
-                           for p in (prev.sighting_position() for _, prev in absent)])  # fmt: skip
+        # an instance is an object at a place (Mason 2014): its latest sighting is the place
+        places = np.array([[doc.last_seen["position"][a] for a in "xyz"] for doc in absent])
         frames = list(earlier)
         gone = np.zeros(len(absent), bool)
         for i in range(0, len(frames), RETURNED_FRAMES_AT_ONCE):
@@ -421,7 +416,7 @@ class WorldQueries:
             verdicts = saw_empty_views(batch, places, around_cells=APPEARED_AROUND_CELLS)
             gone |= verdicts.any(axis=0)
         out: list[_Seen] = []
-        for (doc, _), went in zip(absent, gone, strict=True):
+        for doc, went in zip(absent, gone, strict=True):
             seg = self.store.segments.first_at_or_after(doc.id, t0) if went else None
             if seg is not None and seg.stamp < t1:
                 out.append((doc, seg.sighting(doc.id)))
