@@ -52,6 +52,10 @@ MIN_CHANGE_SIGHTINGS = 2
 # disappearance and an appearance; docs/benchmarks.md, "Twenty-first stop").
 #: frames of the look back tested at once for the places of instances brought back
 RETURNED_FRAMES_AT_ONCE = 64
+#: up to this many instances seen again are asked one by one for a sighting in the look
+#: back, more with one ``distinct`` over its segments (embedded database, 100,000
+#: segments: a query each about 3 ms, the distinct over a day of 50,000 segments about 1 s)
+RETURNED_ONE_BY_ONE = 100
 #: a newly seen instance's segments looked at for class pairs with a disappeared one (_alike)
 MOVE_LOOKS = 5
 
@@ -403,8 +407,14 @@ class WorldQueries:
         again). With their first sighting in the window."""
         if not again:
             return []
-        recent = self.store.segments.instances_between(map_id, t0 - (t1 - t0), t0)
-        absent = [doc for doc in again if doc.id not in recent]
+        look_back = t0 - (t1 - t0)
+        if len(again) <= RETURNED_ONE_BY_ONE:
+            absent = [doc for doc in again
+                      if (prev := self.store.segments.last_before(doc.id, t0 - 1e-6)) is None
+                      or prev.stamp < look_back]  # fmt: skip
+        else:
+            recent = self.store.segments.instances_between(map_id, look_back, t0)
+            absent = [doc for doc in again if doc.id not in recent]
         if not absent:
             return []
         # an instance is an object at a place (Mason 2014): its latest sighting is the place

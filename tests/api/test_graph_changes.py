@@ -14,9 +14,11 @@ from __future__ import annotations
 from datetime import UTC, datetime
 
 import numpy as np
+import pytest
 
 from models.depth_grid import DEPTH_GRID_SHAPE
 from models.frames import FrameState
+from service import queries
 from service.store.frames import encode_depth_grid
 from worker.jobs.graph_updates import IdPool, attach_segment
 
@@ -85,7 +87,9 @@ def _map(api) -> None:
     assert r.status_code == 200, r.text
 
 
-def test_an_object_brought_back_to_its_old_place_appeared_again(api):
+@pytest.mark.parametrize("one_by_one", [100, 0])  # the look back asked per instance, at once
+def test_an_object_brought_back_to_its_old_place_appeared_again(api, monkeypatch, one_by_one):
+    monkeypatch.setattr(queries, "RETURNED_ONE_BY_ONE", one_by_one)
     _map(api)
     _frame(api, "f1", 100.0, [P])
     a = _seen(api, "f1", 100.0, 0, P)
@@ -97,7 +101,9 @@ def test_an_object_brought_back_to_its_old_place_appeared_again(api):
     assert _changes(api, 2000.0, 3000.0) == [("appeared", a, None)]
 
 
-def test_brought_back_while_another_of_its_class_went_is_a_move(api):
+@pytest.mark.parametrize("one_by_one", [100, 0])
+def test_brought_back_while_another_of_its_class_went_is_a_move(api, monkeypatch, one_by_one):
+    monkeypatch.setattr(queries, "RETURNED_ONE_BY_ONE", one_by_one)
     _map(api)
     _frame(api, "f1", 100.0, [P, Q])
     a = _seen(api, "f1", 100.0, 0, P)
