@@ -46,16 +46,16 @@ _Seen = tuple[ObjectDoc, dict[str, Any]]
 #: Nor is one segment enough for an appearance when no later frame looked: it pairs into a
 #: move only (docs/benchmarks.md, "Twenty-first stop").
 MIN_CHANGE_SIGHTINGS = 2
-# A disappeared and a newly seen instance of one class are one move at any distance in
-# the map, nearest pairs first: an object is carried between rooms as easily as across a
-# table (a 10 m cap left 12 moves across the generated worlds' rooms, 10-13 m, as a
-# disappearance and an appearance; docs/benchmarks.md, "Twenty-first stop").
 #: frames of the look back tested at once for the places of instances brought back
 RETURNED_FRAMES_AT_ONCE = 64
 #: up to this many instances seen again are asked one by one for a sighting in the look
 #: back, more with one ``distinct`` over its segments (embedded database, 100,000
 #: segments: a query each about 3 ms, the distinct over a day of 50,000 segments about 1 s)
 RETURNED_ONE_BY_ONE = 100
+# A disappeared and a newly seen instance of one class are one move at any distance in
+# the map, nearest pairs first: an object is carried between rooms as easily as across a
+# table (a 10 m cap split moves between the generated worlds' rooms, 10-13 m apart, into
+# a disappearance and an appearance; docs/benchmarks.md, "Twenty-first stop").
 #: a newly seen instance's segments looked at for class pairs with a disappeared one (_alike)
 MOVE_LOOKS = 5
 
