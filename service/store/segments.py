@@ -287,25 +287,20 @@ class SegmentRepository:
 
     def last_before(self, instance_id: int, before: float) -> SegmentDoc | None:
         """An instance's last segment at or before ``before``."""
-        cursor = (
-            self._col.find(
-                {self.slot.instance_field: instance_id, "stamp": {"$lte": before}},
-                self._proj(SIGHTING_FIELDS),
-            )
-            .sort("stamp", -1)
-            .limit(1)
-        )
-        doc = next(iter(cursor), None)
-        return None if doc is None else self._out(doc)
+        return self._nearest(instance_id, {"$lte": before}, -1)
 
     def first_at_or_after(self, instance_id: int, after: float) -> SegmentDoc | None:
         """An instance's first segment at or after ``after``."""
+        return self._nearest(instance_id, {"$gte": after}, 1)
+
+    def _nearest(self, instance_id: int, stamps: dict[str, float], order: int) -> SegmentDoc | None:
+        """An instance's segment within ``stamps``, the first in stamp ``order`` (1, -1)."""
         cursor = (
             self._col.find(
-                {self.slot.instance_field: instance_id, "stamp": {"$gte": after}},
+                {self.slot.instance_field: instance_id, "stamp": stamps},
                 self._proj(SIGHTING_FIELDS),
             )
-            .sort("stamp", 1)
+            .sort("stamp", order)
             .limit(1)
         )
         doc = next(iter(cursor), None)
