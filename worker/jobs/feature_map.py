@@ -100,10 +100,17 @@ def into_frame(result: IcpResult, points: np.ndarray) -> np.ndarray | None:
     """Points placed from another frame moved into this frame's coordinates with the ICP
     of this frame onto that one (its inverse); None when ICP's correction was not
     accepted."""
-    if not result.accepted:
-        return None
-    back = np.linalg.inv(result.transform)
-    return np.asarray(points @ back[:3, :3].T + back[:3, 3])
+    back = _back(result)
+    return None if back is None else _moved(back, points)
+
+
+def _back(result: IcpResult) -> np.ndarray | None:
+    """The 4x4 of ``into_frame``: the inverse of an accepted ICP correction, else None."""
+    return np.linalg.inv(result.transform) if result.accepted else None
+
+
+def _moved(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
+    return np.asarray(points @ transform[:3, :3].T + transform[:3, 3])
 
 
 def _chained(
@@ -289,15 +296,15 @@ def update(
                     around = clusters.points[in_sight & group][::CENTRE_STRIDE]
                     result = register(mine, target, clouds.params, centres=around)
                     runs += 1
-                moved = None if result is None else into_frame(result, clusters.points[group])
-                if result is not None and moved is not None:
-                    here[group] = moved
+                back = None if result is None else _back(result)
+                if back is not None:
+                    here[group] = _moved(back, clusters.points[group])
                     aligned |= group
-                    corrections[int(anchor)] = np.linalg.inv(result.transform)
+                    corrections[int(anchor)] = back
             rest = np.unique(clusters.anchor[in_sight & ~aligned & (clusters.anchor != key)])
             for anchor, chain in _chained(store, table, rest, corrections, clouds).items():
                 group = clusters.anchor == anchor
-                here[group] = clusters.points[group] @ chain[:3, :3].T + chain[:3, 3]
+                here[group] = _moved(chain, clusters.points[group])
                 aligned |= group
         aligned |= clusters.anchor == key
     view = replace(clusters, points=here)  # update_map copies what it changes
