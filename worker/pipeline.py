@@ -237,8 +237,21 @@ def support_pixels(
     one."""
     blank = np.zeros((*depth.shape, 3), np.uint8)
     geom = frame_geometry(blank, depth, depth_scale, intrinsics, camera_to_map, config)
-    found = [geom.full_pixels(o.pixels) for o in observe_planes(geom, config)]
+    return support_of(geom, observe_planes(geom, config))
+
+
+def support_of(geom: FrameGeometry, observations: list[PlaneObservation]) -> np.ndarray:
+    """``support_pixels`` of a frame whose planes were observed already (the worker's own
+    step 2a: the pixels do not depend on the colour)."""
+    found = [geom.full_pixels(o.pixels) for o in observations]
     return np.concatenate(found) if found else np.zeros(0, np.int64)
+
+
+def support_key(config: PipelineConfig) -> tuple[float, ...]:
+    """The parameters ``support_pixels`` depends on (steps 1 and 2a): support found under
+    one configuration stands for another only where these agree."""
+    return (config.processing_width, config.min_depth_m, config.max_depth_m,
+            config.min_plane_points)  # fmt: skip
 
 
 @dataclass

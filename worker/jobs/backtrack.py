@@ -35,8 +35,9 @@ from worker.descriptors import mask_rle, pixel_box, rle_to_mask
 from worker.geometry import depth_to_metres
 from worker.graph import UnionFind
 from worker.jobs.feature_map import CENTRE_STRIDE, into_frame
+from worker.jobs.frame_support import SUPPORT
 from worker.jobs.process_frame import CLOUDS
-from worker.pipeline import PipelineConfig, support_pixels
+from worker.pipeline import PipelineConfig, support_key, support_pixels
 from worker.registration import IcpResult, register
 
 #: the most recent frames looked back at per job
@@ -147,7 +148,10 @@ def frame_segments(
             depth = decode_depth(store.blobs.get(frame.depth_blob))
         except NotFound:
             return None
-        support = support_pixels(depth, frame.depth_scale, camera, pose, PipelineConfig())
+        config = PipelineConfig()
+        support = SUPPORT.get((frame.id, frame.depth_blob, support_key(config)))
+        if support is None:  # not processed by this worker, or dropped since
+            support = support_pixels(depth, frame.depth_scale, camera, pose, config)
         regions = frame_regions(
             depth_to_metres(depth, frame.depth_scale), camera, rng=0, support_pixels=support
         )

@@ -47,6 +47,7 @@ from worker.jobs.associate import (
     encode_cloud,
 )
 from worker.jobs.documents import plane_doc, plane_from_doc, segment_doc, segment_id
+from worker.jobs.frame_support import SUPPORT
 from worker.pipeline import (
     PipelineConfig,
     SegmentDescriptor,
@@ -56,6 +57,8 @@ from worker.pipeline import (
     icp_cloud,
     observe_planes,
     planes_as_seen,
+    support_key,
+    support_of,
     update_plane_state,
 )
 
@@ -76,6 +79,7 @@ def reset_caches() -> None:
     from worker.jobs.backtrack import REGIONS  # that module imports this one
 
     REGIONS.clear()
+    SUPPORT.clear()
     CLOUDS.clear()
     _MATCHER.clear()
     _DESCRIPTORS.clear()
@@ -190,6 +194,10 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
         grid = depth_grid(depth_m)  # for "in sight?" later
     ctx.progress(0.2, "planes")
     observations, update = _merge_planes(ctx, frame, geom, config, owner, timer)
+    if settings.disappearance:  # what the backtracking segmenter masks (frame_support)
+        h, w = geom.full_size
+        key = (frame.id, frame.depth_blob, support_key(config))
+        SUPPORT.put(key, support_of(geom, observations), h * w)
     ctx.progress(0.4, "segments")
     descriptors, prepared, centres, docs = _store_segments(
         store, frame, geom, config, observations, update, timer
