@@ -25,7 +25,7 @@ from bench.metrics import (
     pairwise_score,
     segmentation_score,
 )
-from bench.runner import RunningService, peak_rss_mb, running_service
+from bench.runner import RunningService, cpu_s, peak_rss_mb, running_service
 from models.frames import FrameAccepted
 from models.world import FeatureEventPublic, MapSettings, SegmentPublic
 from service.images import decode_color
@@ -140,6 +140,10 @@ def run(
             admin.wait_idle(timeout_s=3600.0)  # the backtrack jobs the frames queued
             elapsed = time.monotonic() - start
             memory = _memory(service) if service else {}
+            # every job's CPU (the frames', the backtrackings', the idle polling), which
+            # the wall-clock rate of a shared machine shows only with its noise
+            workers_now = service.child_pids("-m cli worker") if service else []
+            worker_cpu = sum(cpu_s(p) for p in workers_now)
             summaries = [admin.get_frame(fid).summary for fid in truths]
             labelled, scores = score_map(admin, world, scenario, map_id, truths, camera)
             after = then(admin, map_id, labelled) if then else None
@@ -162,6 +166,7 @@ def run(
         "throughput": {
             "frames_per_s_end_to_end": len(truths) / elapsed if elapsed else 0.0,
             **_throughput(jobs, summaries, patrol_done),
+            "worker_cpu_s_per_frame_all_jobs": worker_cpu / len(truths) if truths else 0.0,
             "worker_jobs": worker_jobs,
             "worker_cores": sorted(worker_cores) if worker_cores else None,
         },
@@ -699,6 +704,10 @@ def _speed_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
         (
             "  CPU s/frame of the job's thread (median)",
             f"{th['worker_cpu_s_per_frame_median']:.3f}",
+        ),
+        (
+            "  CPU s/frame of the worker processes, all jobs (mean)",
+            f"{th.get('worker_cpu_s_per_frame_all_jobs', 0.0):.3f}",
         ),
         (
             "  of the jobs begun after the last POST",

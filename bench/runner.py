@@ -83,6 +83,15 @@ def peak_rss_mb(pid: int) -> float:
     return 0.0
 
 
+def cpu_s(pid: int) -> float:
+    """User and system CPU seconds a process has used, all its threads (0 if it is gone)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+
+
 def stop_process(proc: subprocess.Popen[bytes], *, timeout_s: float) -> None:
     """SIGTERM, as ``objectworld up`` expects to be stopped; SIGKILL if it has not exited
     within ``timeout_s``."""
