@@ -176,20 +176,30 @@ def backtrack_segments(
         inside = (z > 0.1) & (uv[:, 0] >= 0) & (uv[:, 0] < w - 0.5) & (uv[:, 1] >= 0) & (
             uv[:, 1] < h - 0.5
         )
-    seeds: dict[int, list[tuple[int, int]]] = {}  # region: (cluster row, seed pixel)
+    # region (0: masked): (cluster row, seed pixel)
+    seeds: dict[int, list[tuple[int, int]]] = {}
     slacks = seed_slack_m + 3.0 * depth_sigma_m(z)
     for k in np.flatnonzero(inside):
         u, v = int(round(uv[k, 0])), int(round(uv[k, 1]))
         # a corner keypoint sits on a silhouette: look for the region in a 3x3 neighbourhood
+        masked = None  # the first pixel there that agrees but is masked
         for dv, du in _NEIGHBOURHOOD:
             uu, vv = min(max(u + du, 0), w - 1), min(max(v + dv, 0), h - 1)
             reading = float(depth[vv, uu])
+            if reading <= 0 or abs(reading - z[k]) > slacks[k]:
+                continue
             lab = int(labels[vv * w + uu])
-            if lab > 0 and reading > 0 and abs(reading - z[k]) <= slacks[k]:
+            if lab > 0:
                 seeds.setdefault(lab, []).append((int(k), vv * w + uu))
                 break
+            masked = vv * w + uu if masked is None else masked
+        else:
+            if masked is not None:
+                seeds.setdefault(0, []).append((int(k), masked))
     out: list[BacktrackSegment] = []
     if pipeline_segments:  # the frame's own segments first
+        # a seed on a masked pixel counts here: the mask bounds the flood fill, and a
+        # segment has its own bounds (a book lying flat: its top is a supporting plane)
         held = [(k, p, lab) for lab, members in seeds.items() for k, p in members]
         at = np.array([p for _, p, _ in held])
         used = np.zeros(len(held), bool)
@@ -207,7 +217,7 @@ def backtrack_segments(
             if not taken:
                 seeds.setdefault(region, []).append((row, p))
     for lab, members in sorted(seeds.items()):
-        if len({k for k, _ in members}) < min_clusters or lab >= regions.count:
+        if lab == 0 or len({k for k, _ in members}) < min_clusters or lab >= regions.count:
             continue
         rows = [k for k, _ in members]
         seg = _segment(depth, np.flatnonzero(labels == lab), rows, cluster_ids, intrinsics, pose)

@@ -205,6 +205,42 @@ def test_the_pipelines_supporting_planes_are_masked_as_well() -> None:
     assert len(backtrack_segments(regions, INTR, pose, seeds, np.array([7, 8, 9]))) == 1
 
 
+def test_the_support_the_worker_observed_is_the_support_found_again() -> None:
+    """``process_frame`` keeps the support of the planes it observed (``support_of``, with
+    the frame's colour) for the backtracking: the pixels ``support_pixels`` finds again
+    from the depth alone, so the cache changes no result; kept and given back exactly."""
+    from worker.jobs.frame_support import SupportCache
+    from worker.pipeline import (
+        PipelineConfig,
+        frame_geometry,
+        observe_planes,
+        support_key,
+        support_of,
+        support_pixels,
+    )
+
+    depth, pose = _scene()
+    depth_mm = np.round(depth * 1000).astype(np.uint16)
+    config = PipelineConfig(floor_z_m=None)  # a map's settings the planes do not read
+    colour = np.random.default_rng(1).integers(0, 255, (*depth.shape, 3), dtype=np.uint8)
+    geom = frame_geometry(colour, depth_mm, 1000.0, INTR, pose, config)
+    observed = support_of(geom, observe_planes(geom, config))
+    again = support_pixels(depth_mm, 1000.0, INTR, pose, PipelineConfig())
+    assert len(again) > 1000 and np.array_equal(np.sort(observed), np.sort(again))
+    assert support_key(config) == support_key(PipelineConfig())
+    assert support_key(PipelineConfig(min_plane_points=500)) != support_key(config)
+
+    cache = SupportCache(max_bytes=2 * (depth.size // 8))  # two frames' bits
+    key = ("f1", "d1", support_key(config))
+    cache.put(key, observed, depth.size)
+    assert np.array_equal(cache.get(key), np.unique(observed))
+    assert cache.get(("f1", "another blob", support_key(config))) is None
+    cache.put(("f2", "d2", key[2]), observed, depth.size)
+    cache.put(("f3", "d3", key[2]), observed[:10], depth.size)  # f1 goes
+    assert cache.get(key) is None and cache.get(("f3", "d3", key[2])) is not None
+    assert (cache.hits, cache.misses) == (2, 2)
+
+
 def test_the_frames_own_segment_holding_three_seeds_is_the_object() -> None:
     """Sec. VI drops a region over the size limit (an object joined to what it touches);
     given the frame's own segments (``pipeline_segments``), the one that holds three
@@ -233,6 +269,31 @@ def test_the_frames_own_segment_holding_three_seeds_is_the_object() -> None:
     assert backtrack_segments(
         depth, INTR, pose, seeds, ids, rng=0, max_extent_m=0.13, pipeline_segments=[top_only]
     ) == []
+
+
+def test_seeds_on_a_masked_top_count_for_the_frames_own_segment() -> None:
+    """A flat object's top is a supporting plane (masked, as the pipeline's support is):
+    seeds there start no flood fill, but the frame's segment of the object that holds
+    three of them is the object; seeds whose depth disagrees count for nothing."""
+    from worker.backtrack import frame_regions
+
+    depth, pose = _scene(box=(0.20, 0.16, 0.03))  # a book lying flat
+    pts = _map_points(depth, pose)
+    _, index = backproject(depth, *INTR)
+    book = np.sort(index[(np.abs(pts[:, 0] - 0.8) < 0.11) & (np.abs(pts[:, 1]) < 0.09)
+                         & (pts[:, 2] > 0.012)])  # fmt: skip
+    top = index[(np.abs(pts[:, 0] - 0.8) < 0.09) & (np.abs(pts[:, 1]) < 0.07)
+                & (np.abs(pts[:, 2] - 0.03) < 0.005)]  # fmt: skip
+    regions = frame_regions(depth, INTR, rng=0, support_pixels=top)
+    assert (regions.labels[top] == 0).all()
+    seeds = np.array([[0.76, 0.03, 0.03], [0.84, -0.04, 0.03], [0.80, 0.0, 0.03]])
+    ids = np.array([7, 8, 9])
+    assert backtrack_segments(regions, INTR, pose, seeds, ids) == []  # no region to fill
+    got = backtrack_segments(regions, INTR, pose, seeds, ids, pipeline_segments=[book])
+    assert len(got) == 1 and got[0].cluster_ids.tolist() == [7, 8, 9]
+    assert np.array_equal(got[0].pixels, book)
+    floating = seeds + np.array([0.0, 0.0, 0.25])  # above the book: seen through, not on it
+    assert backtrack_segments(regions, INTR, pose, floating, ids, pipeline_segments=[book]) == []
 
 
 def test_seeds_spread_over_small_regions_of_one_segment_are_joined() -> None:
