@@ -140,6 +140,7 @@ def backtrack_segments(
     plane_distance_m: float = 0.01,
     seed_slack_m: float = 0.03,
     pipeline_segments: list[np.ndarray] | None = None,
+    flood_fill: bool = True,
 ) -> list[BacktrackSegment]:
     """Sec. VI on one earlier frame (its depth, or its ``frame_regions`` made already): the
     regions of the planes-and-edges mask's complement that the disappeared clusters (map
@@ -156,7 +157,8 @@ def backtrack_segments(
     system had no segmentation of its own: its regions are parted only by planes and
     depth edges, so an object touching its furniture or its neighbour was one region over
     0.7 m (dropped), and an object parted by its own depth edges (a bowl's rim over its
-    inside) was pieces holding too few seeds each (dropped, or cut short).
+    inside) was pieces holding too few seeds each (dropped, or cut short). Without
+    ``flood_fill`` only the pipeline's segments are taken.
     """
     if cluster_points.shape != (len(cluster_ids), 3):
         raise ValueError("cluster_points must be (len(cluster_ids), 3)")
@@ -216,7 +218,7 @@ def backtrack_segments(
         for (row, p, region), taken in zip(held, used.tolist(), strict=True):
             if not taken:
                 seeds.setdefault(region, []).append((row, p))
-    for lab, members in sorted(seeds.items()):
+    for lab, members in sorted(seeds.items() if flood_fill else []):
         if lab == 0 or len({k for k, _ in members}) < min_clusters or lab >= regions.count:
             continue
         rows = [k for k, _ in members]

@@ -359,3 +359,46 @@ def test_two_backtrackings_that_cut_one_segment_make_one_event(db) -> None:
     assert sorted((s.frame_id, s.box) for s in merged.segments) == [
         ("f1", (12, 10, 52, 50)), ("f2", (0, 0, 9, 9))
     ]  # the f1 cut seeded by four clusters, once
+
+
+def test_the_instance_a_cut_lent_is_the_object_in_a_frame_with_one_seed() -> None:
+    """A frame that sees the object with one seed cuts nothing (Sec. VI: three clusters);
+    where a cut elsewhere lent the object its instance, that instance's own segment in the
+    frame holding the seed is taken (``min_clusters=1`` without the flood fill), and it is
+    the event of the cut that lent it, not an event of its own."""
+    from datetime import UTC, datetime
+    from types import SimpleNamespace
+
+    from worker.backtrack import BacktrackSegment
+    from worker.jobs.backtrack import _events
+
+    depth, pose = _scene()
+    pts = _map_points(depth, pose)
+    _, index = backproject(depth, *INTR)
+    box = np.sort(index[(np.abs(pts[:, 0] - 0.8) < 0.07) & (np.abs(pts[:, 1]) < 0.06)
+                        & (pts[:, 2] > 0.012)])  # fmt: skip
+    one = np.array([[0.78, 0.02, 0.15]])
+    assert backtrack_segments(depth, INTR, pose, one, np.array([7]), rng=0,
+                              pipeline_segments=[box]) == []  # fmt: skip
+    # one seed is enough for the segment, and the flood fill is not asked
+    got = backtrack_segments(depth, INTR, pose, one, np.array([7]), rng=0,
+                             pipeline_segments=[box], min_clusters=1, flood_fill=False)  # fmt: skip
+    assert len(got) == 1 and np.array_equal(got[0].pixels, box)
+    assert backtrack_segments(depth, INTR, pose, one, np.array([7]), rng=0, min_clusters=1,
+                              flood_fill=False) == []  # fmt: skip
+
+    def frame(fid: str) -> SimpleNamespace:
+        return SimpleNamespace(id=fid, stamp=datetime(2026, 12, 25, 1, tzinfo=UTC),
+                               intrinsics=SimpleNamespace(width=160))  # fmt: skip
+
+    def seg(clusters: list[int], pixels: np.ndarray) -> BacktrackSegment:
+        return BacktrackSegment(pixels, np.array(clusters), (0.1, 0.1, 0.1), (0.8, 0.0, 0.1))
+
+    params = {"stamp": datetime(2026, 12, 25, 2, tzinfo=UTC).timestamp(), "frame_id": "f9"}
+    cut = [(frame("f1"), seg([1, 2, 3], box), 5), (frame("f1"), seg([40, 41, 42], box[:9]), 6)]
+    elsewhere = [(frame("f2"), seg([9], box), 5)]
+    events = _events("m", params, cut, elsewhere)
+    by_instance = {e.instance_id: sorted(s.frame_id for s in e.segments) for e in events}
+    assert by_instance == {5: ["f1", "f2"], 6: ["f1"]}
+    # the same segment as a cut of its own seeds would be an event of its own
+    assert len(_events("m", params, cut + elsewhere)) == 3

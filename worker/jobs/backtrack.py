@@ -110,7 +110,9 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
         segments, was_cached = cut
         reused += was_cached
         found.extend((frame, seg, instance) for seg, instance in segments)
-    events = _events(map_id, params, found)
+    elsewhere = _instance_elsewhere(store, frames, found, points, ids, anchors)
+    events = _events(map_id, params, found, elsewhere)
+    found.extend(elsewhere)
     with store.locks.hold(f"feature-events:{map_id}", f"{ctx.job.id}", ttl_s=EVENT_LOCK_TTL_S):
         for event in events:
             old = _same_object(store, map_id, event)
@@ -130,12 +132,14 @@ def _pose(frame: Any) -> np.ndarray:
 
 
 def frame_segments(
-    store: Any, frame: Any, points: np.ndarray, ids: np.ndarray, anchors: list[str]
-) -> tuple[list[tuple[BacktrackSegment, int | None]], bool] | None:
+    store: Any, frame: Any, points: np.ndarray, ids: np.ndarray, anchors: list[str],
+    *, instances: set[int] | None = None,
+) -> tuple[list[tuple[BacktrackSegment, int | None]], bool] | None:  # fmt: skip
     """Sec. VI on one stored frame: the segments the seeds (map points ``points`` of the
     clusters ``ids``, placed by the frames ``anchors``) cut out of it, each with the
     instance of the pipeline segment it covers; and whether the frame's regions were
-    cached. None when the frame's depth image is gone."""
+    cached. None when the frame's depth image is gone. With ``instances``: only the
+    frame's own segments of those instances that hold a seed (``_instance_elsewhere``)."""
     if not frame.depth_blob or frame.images_dropped_at is not None:
         return None
     intr = frame.intrinsics
@@ -167,12 +171,39 @@ def frame_segments(
     pipeline = [
         (doc.instance_id, np.flatnonzero(rle_to_mask(doc.rle(), width, height).reshape(-1)))
         for doc in store.segments.by_frame(frame.id)
-        if doc.has("mask")
+        if doc.has("mask") and (instances is None or doc.instance_id in instances)
     ]
-    segments = backtrack_segments(
-        regions, camera, pose, here, ids, pipeline_segments=[p for _, p in pipeline]
-    )
+    if instances is not None and not pipeline:
+        return [], was_cached
+    parts = [p for _, p in pipeline]
+    if instances is None:
+        segments = backtrack_segments(regions, camera, pose, here, ids, pipeline_segments=parts)
+    else:  # one seed is enough: the instance has its clusters elsewhere
+        segments = backtrack_segments(regions, camera, pose, here, ids, pipeline_segments=parts,
+                                      min_clusters=1, flood_fill=False)  # fmt: skip
     return [(seg, _instance_of(seg, pipeline)) for seg in segments], was_cached
+
+
+def _instance_elsewhere(
+    store: Any, frames: list[Any], found: list[tuple[Any, BacktrackSegment, int | None]],
+    points: np.ndarray, ids: np.ndarray, anchors: list[str],
+) -> list[tuple[Any, BacktrackSegment, int | None]]:  # fmt: skip
+    """The object in the frames looked back at where nothing was cut for it: a segment the
+    seeds cut lent it an instance (``_instance_of``), and in another of the frames, that
+    instance's own segment (the same object at the same place, Mason 2014 Sec. VI) holding
+    one seed whose depth agrees is the object there. Deviation from Sec. VI, whose three
+    clusters a segment must hold: the object has them in the frame that lent the instance,
+    and a frame seeing it from elsewhere sees few of them (the rest hidden or out of the
+    image), so it was cut in fewer of the frames it was seen in."""
+    instances = {inst for _, _, inst in found if inst}
+    out: list[tuple[Any, BacktrackSegment, int | None]] = []
+    for frame in frames:
+        missing = instances - {inst for f, _, inst in found if f.id == frame.id}
+        if not missing:
+            continue
+        cut = frame_segments(store, frame, points, ids, anchors, instances=missing)
+        out.extend((frame, seg, inst) for seg, inst in (cut[0] if cut else []))
+    return out
 
 
 def look_back_frames(store: Any, params: dict[str, Any]) -> list[Any]:
@@ -238,15 +269,23 @@ def _instance_of(
 
 
 def _events(
-    map_id: str, params: dict[str, Any], found: list[tuple[Any, BacktrackSegment, int | None]]
+    map_id: str, params: dict[str, Any], cut: list[tuple[Any, BacktrackSegment, int | None]],
+    elsewhere: list[tuple[Any, BacktrackSegment, int | None]] | None = None,
 ) -> list[FeatureEvent]:
-    """Segments sharing a cluster are one object: one event each."""
+    """Segments sharing a cluster are one object: one event each; a segment found by its
+    instance (``_instance_elsewhere``) is the event of the first cut that lent it."""
+    found = cut + (elsewhere or [])
     uf: UnionFind[tuple[int, int]] = UnionFind()  # (0, segment) and (1, cluster) nodes
-    for k, (_, seg, _) in enumerate(found):
+    first_of: dict[int, int] = {}  # instance: its first cut segment
+    for k, (_, seg, instance) in enumerate(found):
         uf.add((0, k))
         for c in seg.cluster_ids.tolist():
             uf.add((1, int(c)))
             uf.union((0, k), (1, int(c)))
+        if instance and k >= len(cut):
+            uf.union((0, k), (0, first_of[instance]))
+        elif instance:
+            first_of.setdefault(instance, k)
     groups: dict[tuple[int, int], list[int]] = {}
     for k in range(len(found)):
         groups.setdefault(uf.find((0, k)), []).append(k)
