@@ -282,10 +282,10 @@ def _events(
         for c in seg.cluster_ids.tolist():
             uf.add((1, int(c)))
             uf.union((0, k), (1, int(c)))
-        if instance and k >= len(cut):
-            uf.union((0, k), (0, first_of[instance]))
-        elif instance:
+        if instance and k < len(cut):
             first_of.setdefault(instance, k)
+        elif instance in first_of:
+            uf.union((0, k), (0, first_of[instance]))
     groups: dict[tuple[int, int], list[int]] = {}
     for k in range(len(found)):
         groups.setdefault(uf.find((0, k)), []).append(k)

@@ -2,8 +2,9 @@
 2a), kept by a worker for the backtracking segmenter (Mason 2012 Sec. VI), which masks
 them. ``process_frame`` observes a frame's planes anyway; found again from the stored depth
 (``worker.pipeline.support_pixels``: back-projection, normals, plane fits), they were a
-quarter of the backtracking jobs' time on office. Kept as one bit a pixel (38 KB a 640 x 480
-frame); the least recently used dropped beyond ``max_bytes``. A frame not held (another
+large part of the backtracking's time (docs/benchmarks.md, twenty-second stop). Kept as
+one bit a pixel (38 KB a 640 x 480 frame); the least recently used dropped beyond
+``max_bytes``. A frame not held (another
 worker processed it, or it was dropped) has its support found again, with the same result.
 Shared by a worker's job slots."""
 
