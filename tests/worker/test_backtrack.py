@@ -402,3 +402,40 @@ def test_the_instance_a_cut_lent_is_the_object_in_a_frame_with_one_seed() -> Non
     assert by_instance == {5: ["f1", "f2"], 6: ["f1"]}
     # the same segment as a cut of its own seeds would be an event of its own
     assert len(_events("m", params, cut + elsewhere)) == 3
+
+
+def test_an_events_pieces_of_one_instance_in_a_frame_are_one_segment() -> None:
+    """Two pieces of one instance cut out of one frame (the pipeline parted the object at
+    a crease) are one segment: the union of their masks, its box, its pixels, the centroid
+    weighted by pixels; pieces of no instance, of another, or in another frame stay."""
+    from datetime import UTC, datetime
+
+    from models.common import Vec3
+    from models.world import FeatureSegment, MaskRle
+    from worker.descriptors import mask_rle, rle_to_mask
+    from worker.jobs.backtrack import _one_per_instance
+
+    width = 20
+
+    def piece(frame: str, pixels: list[int], instance: int | None, x: float) -> FeatureSegment:
+        px = np.array(pixels)
+        rle = mask_rle(px, width)
+        return FeatureSegment(frame_id=frame, stamp=datetime(2026, 12, 25, 1, tzinfo=UTC),
+                              box=tuple(rle["box"]), mask=MaskRle.model_validate(rle),
+                              pixels=len(px), centroid=Vec3(x=x, y=0.0, z=0.8), clusters=3,
+                              instance_id=instance)  # fmt: skip
+
+    left = piece("f1", [41, 42, 61, 62], 5, 1.0)  # rows 2-3, columns 1-2
+    right = piece("f1", [64, 65], 5, 4.0)  # row 3, columns 4-5
+    segs = [left, right, piece("f1", [100], None, 0.0), piece("f1", [120], 6, 0.0),
+            piece("f2", [41], 5, 0.0)]  # fmt: skip
+    out = _one_per_instance(segs)
+    assert len(out) == 4
+    joined = [s for s in out if s.frame_id == "f1" and s.instance_id == 5]
+    assert len(joined) == 1
+    one = joined[0]
+    assert one.box == (1, 2, 6, 4) and one.pixels == 6 and one.clusters == 6
+    mask = rle_to_mask(one.mask.model_dump(), width, 10).reshape(-1)
+    assert np.flatnonzero(mask).tolist() == [41, 42, 61, 62, 64, 65]
+    assert one.centroid.x == pytest.approx((4 * 1.0 + 2 * 4.0) / 6)
+    assert _one_per_instance([left]) == [left]

@@ -311,7 +311,7 @@ def _events(
 def _event(
     map_id: str, params: dict[str, Any], segs: list[FeatureSegment], clusters: list[int]
 ) -> FeatureEvent:
-    segs = sorted(segs, key=lambda s: (s.stamp, s.frame_id))
+    segs = sorted(_one_per_instance(segs), key=lambda s: (s.stamp, s.frame_id))
     votes = Counter(s.instance_id for s in segs if s.instance_id is not None)
     centre = np.mean([[s.centroid.x, s.centroid.y, s.centroid.z] for s in segs], axis=0)
     kind = str(params.get("kind", "disappeared"))
@@ -327,6 +327,41 @@ def _event(
         "segments": segs,
         "instance_id": votes.most_common(1)[0][0] if votes else None,
     })  # fmt: skip
+
+
+def _one_per_instance(segs: list[FeatureSegment]) -> list[FeatureSegment]:
+    """An event's segments of one instance in one frame joined into one: the pipeline's
+    pieces of an object (parted at a crease or a colour edge, each holding seeds) are one
+    object there, as they are one sighting (``worker.jobs.associate``). The centroid is
+    the pieces' weighted by their pixels (their points are not kept)."""
+    groups: dict[tuple[str, int], list[FeatureSegment]] = {}
+    out = []
+    for seg in segs:
+        if seg.instance_id is None:
+            out.append(seg)
+        else:
+            groups.setdefault((seg.frame_id, seg.instance_id), []).append(seg)
+    for pieces in groups.values():
+        if len(pieces) == 1:
+            out.extend(pieces)
+            continue
+        u0 = min(p.box[0] for p in pieces)
+        v0 = min(p.box[1] for p in pieces)
+        u1 = max(p.box[2] for p in pieces)
+        v1 = max(p.box[3] for p in pieces)
+        canvas = np.zeros((v1, u1), bool)  # the image up to the pieces' far corner
+        for p in pieces:
+            canvas |= rle_to_mask(p.mask.model_dump(), u1, v1)
+        pixels = np.flatnonzero(canvas)
+        weights = np.array([p.pixels for p in pieces], dtype=np.float64)
+        centre = np.array([[p.centroid.x, p.centroid.y, p.centroid.z] for p in pieces])
+        c = weights @ centre / weights.sum()
+        out.append(pieces[0].model_copy(update={
+            "box": (u0, v0, u1, v1), "mask": MaskRle.model_validate(mask_rle(pixels, u1)),
+            "pixels": int(pixels.size), "centroid": Vec3(x=float(c[0]), y=float(c[1]),
+            z=float(c[2])), "clusters": sum(p.clusters for p in pieces),
+        }))  # fmt: skip
+    return out
 
 
 def _same_object(store: Any, map_id: str, event: FeatureEvent) -> list[FeatureEvent]:
