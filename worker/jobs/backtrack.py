@@ -14,9 +14,8 @@ the event its instance (the most pixels win)."""
 
 from __future__ import annotations
 
-import threading
 import time
-from collections import Counter, OrderedDict
+from collections import Counter
 from typing import Any
 
 import numpy as np
@@ -34,6 +33,7 @@ from worker.boxes import fifty_fifty
 from worker.descriptors import mask_rle, pixel_box, rle_to_mask
 from worker.geometry import depth_to_metres
 from worker.graph import UnionFind
+from worker.jobs.byte_lru import ByteLru
 from worker.jobs.feature_map import CENTRE_STRIDE, into_frame
 from worker.jobs.frame_support import SUPPORT
 from worker.jobs.process_frame import CLOUDS
@@ -47,7 +47,7 @@ INSTANCE_OVERLAP = 0.5
 EVENT_LOCK_TTL_S = 60.0
 
 
-class RegionCache:
+class RegionCache(ByteLru[tuple[str, str], FrameRegions]):
     """The frames' masked regions (``worker.backtrack.frame_regions``: RANSAC planes, depth
     edges, labels), least recently used dropped beyond ``max_bytes``. Consecutive
     backtrackings look back at the same recent frames, and their regions do not depend on
@@ -55,37 +55,7 @@ class RegionCache:
     a 640 x 480 frame. Shared by a worker's job slots."""
 
     def __init__(self, max_bytes: int = 64 << 20) -> None:
-        self.max_bytes = max_bytes
-        self._items: OrderedDict[tuple[str, str], FrameRegions] = OrderedDict()
-        self._bytes = 0
-        self._lock = threading.Lock()
-        self.hits = self.misses = 0
-
-    def clear(self) -> None:
-        with self._lock:
-            self._items.clear()
-            self._bytes = 0
-            self.hits = self.misses = 0
-
-    def get(self, key: tuple[str, str]) -> FrameRegions | None:
-        with self._lock:
-            found = self._items.get(key)
-            if found is None:
-                self.misses += 1
-                return None
-            self.hits += 1
-            self._items.move_to_end(key)
-            return found
-
-    def put(self, key: tuple[str, str], regions: FrameRegions) -> None:
-        with self._lock:
-            old = self._items.pop(key, None)
-            self._bytes -= old.nbytes if old is not None else 0
-            self._items[key] = regions
-            self._bytes += regions.nbytes
-            while self._bytes > self.max_bytes and len(self._items) > 1:
-                _, gone = self._items.popitem(last=False)
-                self._bytes -= gone.nbytes
+        super().__init__(max_bytes, size=lambda regions: regions.nbytes)
 
 
 REGIONS = RegionCache()
