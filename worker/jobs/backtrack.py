@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import time
 from collections import Counter
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -71,16 +72,17 @@ def run(ctx: JobContext, params: dict[str, Any]) -> dict[str, Any]:
     anchors = [str(s["anchor"]) for s in seeds]
     frames = look_back_frames(store, params)
     found: list[tuple[Any, BacktrackSegment, int | None]] = []
+    views: list[tuple[Any, FrameView]] = []
     reused = 0  # frames whose regions this worker had made already
     for n, frame in enumerate(frames):
         ctx.progress(n / max(len(frames), 1), f"frame {frame.id}")
-        cut = frame_segments(store, frame, points, ids, anchors)
-        if cut is None:
+        view = frame_view(store, frame, points, anchors)
+        if view is None:
             continue  # its images were dropped (never written, or by the retention policy)
-        segments, was_cached = cut
-        reused += was_cached
-        found.extend((frame, seg, instance) for seg, instance in segments)
-    elsewhere = _instance_elsewhere(store, frames, found, points, ids, anchors)
+        views.append((frame, view))
+        reused += view.was_cached
+        found.extend((frame, seg, instance) for seg, instance in view.cut(ids))
+    elsewhere = _instance_elsewhere(views, found, ids)
     events = _events(map_id, params, found, elsewhere)
     found.extend(elsewhere)
     with store.locks.hold(f"feature-events:{map_id}", f"{ctx.job.id}", ttl_s=EVENT_LOCK_TTL_S):
@@ -101,15 +103,42 @@ def _pose(frame: Any) -> np.ndarray:
     return pose_matrix(frame.pose.position.as_tuple(), frame.pose.orientation.as_tuple())
 
 
-def frame_segments(
-    store: Any, frame: Any, points: np.ndarray, ids: np.ndarray, anchors: list[str],
-    *, instances: set[int] | None = None,
-) -> tuple[list[tuple[BacktrackSegment, int | None]], bool] | None:  # fmt: skip
-    """Sec. VI on one stored frame: the segments the seeds (map points ``points`` of the
-    clusters ``ids``, placed by the frames ``anchors``) cut out of it, each with the
-    instance of the pipeline segment it covers; and whether the frame's regions were
-    cached. None when the frame's depth image is gone. With ``instances``: only the
-    frame's own segments of those instances that hold a seed (``_instance_elsewhere``)."""
+@dataclass(frozen=True)
+class FrameView:
+    """A stored frame as the backtracking sees it: its regions, its camera, the seeds moved
+    into its coordinates, and its own segments (instance, flat pixels)."""
+
+    regions: FrameRegions
+    camera: tuple[float, float, float, float]
+    pose: np.ndarray
+    here: np.ndarray  # the seeds' map points, aligned with this frame
+    pipeline: list[tuple[int | None, np.ndarray]]
+    was_cached: bool  # its regions were made already by this worker
+
+    def cut(
+        self, ids: np.ndarray, *, instances: set[int] | None = None
+    ) -> list[tuple[BacktrackSegment, int | None]]:
+        """Sec. VI on the frame: the segments the seeds (of the clusters ``ids``) cut out of
+        it, each with the instance of the pipeline segment it covers. With ``instances``:
+        only the frame's own segments of those instances that hold a seed
+        (``_instance_elsewhere``)."""
+        pipeline = [p for p in self.pipeline if instances is None or p[0] in instances]
+        if instances is not None and not pipeline:
+            return []
+        parts = [p for _, p in pipeline]
+        if instances is None:
+            segments = backtrack_segments(self.regions, self.camera, self.pose, self.here, ids,
+                                          pipeline_segments=parts)  # fmt: skip
+        else:  # one seed is enough: the instance has its clusters elsewhere
+            segments = backtrack_segments(self.regions, self.camera, self.pose, self.here, ids,
+                                          pipeline_segments=parts, min_clusters=1,
+                                          flood_fill=False)  # fmt: skip
+        return [(seg, _instance_of(seg, pipeline)) for seg in segments]
+
+
+def frame_view(store: Any, frame: Any, points: np.ndarray, anchors: list[str]) -> FrameView | None:
+    """What Sec. VI needs of one stored frame for the seeds (map points ``points``, placed by
+    the frames ``anchors``); None when the frame's depth image is gone."""
     if not frame.depth_blob or frame.images_dropped_at is not None:
         return None
     intr = frame.intrinsics
@@ -141,22 +170,14 @@ def frame_segments(
     pipeline = [
         (doc.instance_id, np.flatnonzero(rle_to_mask(doc.rle(), width, height).reshape(-1)))
         for doc in store.segments.by_frame(frame.id)
-        if doc.has("mask") and (instances is None or doc.instance_id in instances)
+        if doc.has("mask")
     ]
-    if instances is not None and not pipeline:
-        return [], was_cached
-    parts = [p for _, p in pipeline]
-    if instances is None:
-        segments = backtrack_segments(regions, camera, pose, here, ids, pipeline_segments=parts)
-    else:  # one seed is enough: the instance has its clusters elsewhere
-        segments = backtrack_segments(regions, camera, pose, here, ids, pipeline_segments=parts,
-                                      min_clusters=1, flood_fill=False)  # fmt: skip
-    return [(seg, _instance_of(seg, pipeline)) for seg in segments], was_cached
+    return FrameView(regions, camera, pose, here, pipeline, was_cached)
 
 
 def _instance_elsewhere(
-    store: Any, frames: list[Any], found: list[tuple[Any, BacktrackSegment, int | None]],
-    points: np.ndarray, ids: np.ndarray, anchors: list[str],
+    views: list[tuple[Any, FrameView]], found: list[tuple[Any, BacktrackSegment, int | None]],
+    ids: np.ndarray,
 ) -> list[tuple[Any, BacktrackSegment, int | None]]:  # fmt: skip
     """The object in the frames looked back at where nothing was cut for it: a segment the
     seeds cut lent it an instance (``_instance_of``), and in another of the frames, that
@@ -167,12 +188,10 @@ def _instance_elsewhere(
     image), so it was cut in fewer of the frames it was seen in."""
     instances = {inst for _, _, inst in found if inst}
     out: list[tuple[Any, BacktrackSegment, int | None]] = []
-    for frame in frames:
+    for frame, view in views:
         missing = instances - {inst for f, _, inst in found if f.id == frame.id}
-        if not missing:
-            continue
-        cut = frame_segments(store, frame, points, ids, anchors, instances=missing)
-        out.extend((frame, seg, inst) for seg, inst in (cut[0] if cut else []))
+        if missing:
+            out.extend((frame, seg, inst) for seg, inst in view.cut(ids, instances=missing))
     return out
 
 
