@@ -55,6 +55,7 @@ from worker.segmentation import (
     vertical_structures,
 )
 from worker.sides import side_flatness
+from worker.stacking import split_stacked
 from worker.vfh import vfh
 
 REFERENCE_PIXELS = 640 * 480
@@ -83,6 +84,8 @@ class PipelineConfig:
     edge_reach_m: float = 0.1  # objects in front of a plane's hull (segment_frame)
     frame_plane_heights: bool = True  # segments measured against this frame's planes
     concave_split: bool = True  # cut pieces at concave creases (worker.convexity, LCCP)
+    # ... then above the small horizontal surfaces other objects rest on (worker.stacking)
+    stack_split: bool = True
     # ... then where a vertical plane parts two palettes (worker.colour_cut)
     colour_split: bool = True
     colour_overlap: float = COLOUR_MAX_OVERLAP
@@ -203,10 +206,16 @@ def _split_pieces(
     pieces: list[np.ndarray], *, geom: FrameGeometry, config: PipelineConfig,
     min_part_pixels: int,
 ) -> list[np.ndarray]:  # fmt: skip
-    """Connected pieces cut at concave creases (``worker.convexity``), then where the two
+    """Connected pieces cut at concave creases (``worker.convexity``), then above the small
+    horizontal surfaces other objects rest on (``worker.stacking``), then where the two
     sides of a vertical plane differ in colour (``worker.colour_cut``)."""
     parts = split_concave(pieces, geom.points, geom.normals, geom.depth_m, geom.fx,
                           min_part_pixels=min_part_pixels)  # fmt: skip
+    if config.stack_split:
+        parts = split_stacked(parts, geom.points, geom.normals, geom.depth_m,
+                              min_part_pixels=min_part_pixels,
+                              min_layer_pixels=max(1, min_part_pixels // 4),
+                              min_height_m=config.min_height_m)  # fmt: skip
     if not config.colour_split:
         return parts
     return split_by_colour(parts, geom.points, geom.color, min_part_pixels=min_part_pixels,
