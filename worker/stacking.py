@@ -83,9 +83,10 @@ def split_stacked(
 
 
 def layer_heights(z: np.ndarray, *, tol: float, min_pixels: int) -> list[float]:
-    """Heights of the horizontal layers among upward pixels at heights ``z``: runs of
-    histogram bins (tol / 2 wide) holding pixels, parted by empty bins; the runs of at least
-    ``min_pixels`` pixels, at their median height, lowest first."""
+    """Heights of the level layers among upward pixels at heights ``z``: runs of histogram
+    bins (tol / 2 wide) holding pixels, parted by empty bins, of at least ``min_pixels``
+    pixels, of which 80 % lie within ``tol`` of the run's median height (a tilted surface,
+    a book leaning on a box, spans more and is no layer); their medians, lowest first."""
     if len(z) < min_pixels:
         return []
     bins = np.floor((z - z.min()) / (tol / 2.0)).astype(np.int64)
@@ -94,9 +95,13 @@ def layer_heights(z: np.ndarray, *, tol: float, min_pixels: int) -> list[float]:
     run = np.cumsum(sparse)  # one id per run of occupied bins
     heights = []
     for r in np.unique(run[~sparse]):
-        members = np.isin(bins, np.flatnonzero((run == r) & ~sparse))
-        if members.sum() >= min_pixels:
-            heights.append(float(np.median(z[members])))
+        members = z[np.isin(bins, np.flatnonzero((run == r) & ~sparse))]
+        if len(members) < min_pixels:
+            continue
+        mid = float(np.median(members))
+        lo, hi = np.percentile(members, [10, 90])
+        if lo >= mid - tol and hi <= mid + tol:
+            heights.append(mid)
     return sorted(heights)
 
 
@@ -114,11 +119,11 @@ def _cut_once(
     cell_m: float,
 ) -> list[np.ndarray] | None:
     """The piece cut above its lowest layer that a part rests on: [lower, part, ...], or
-    None when no layer below its top carries one."""
+    None when no layer carries one."""
     z = pts[:, 2]
     up = np.isfinite(nrm).all(axis=1) & (np.nan_to_num(nrm[:, 2]) >= up_cos)
     layers = layer_heights(z[up], tol=tol, min_pixels=min_layer_pixels)
-    for height in layers[:-1]:  # nothing rests on the top layer within the piece
+    for height in layers:  # the top layer too: a mug's rim or a can's curve is no layer
         above = z > height + tol
         if above.sum() < min_part_pixels or (~above).sum() < min_part_pixels:
             continue

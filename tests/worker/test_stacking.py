@@ -88,6 +88,20 @@ def test_layers_are_runs_of_heights_parted_by_empty_bins():
     assert layer_heights(z, tol=0.01, min_pixels=25) == pytest.approx([0.1005, 0.20], abs=1e-3)
     assert layer_heights(z, tol=0.01, min_pixels=50) == pytest.approx([0.1005], abs=1e-3)
     assert layer_heights(z[:10], tol=0.01, min_pixels=25) == []
+    tilted = np.linspace(0.10, 0.14, 200)  # a book leaning on a box: one run, not level
+    assert layer_heights(tilted, tol=0.01, min_pixels=25) == []
+
+
+def test_a_mug_on_a_book_is_cut_though_its_rim_is_no_layer():
+    # the mug's wall (r 0.04 around x 0.06, y 0.06) from z 0.04 to 0.13 stands on the
+    # book's top (z 0.03), the book's front face below; the only layer is the book's top
+    angle = np.linspace(np.pi, 2 * np.pi, W)
+    wall = [(_row(0.06 + 0.04 * np.cos(angle), 0.06 + 0.04 * np.sin(angle), z), FRONT_N)
+            for z in np.linspace(0.13, 0.045, 10)]  # fmt: skip
+    top = [(_row(XS, y, 0.03), UP) for y in np.linspace(0.015, 0.0, 4)]
+    face = [(_row(XS, 0.0, z), FRONT_N) for z in np.linspace(0.025, 0.0, 6)]
+    parts = _split(*_cloud(wall + top + face))
+    assert sorted(len(p) for p in parts) == [10 * W, 10 * W]
 
 
 def test_bad_sizes_are_refused():
