@@ -56,6 +56,7 @@ from worker.segmentation import (
 )
 from worker.sides import side_flatness
 from worker.stacking import split_stacked
+from worker.tops import split_by_tops
 from worker.vfh import vfh
 
 REFERENCE_PIXELS = 640 * 480
@@ -86,6 +87,8 @@ class PipelineConfig:
     concave_split: bool = True  # cut pieces at concave creases (worker.convexity, LCCP)
     # ... then above the small horizontal surfaces other objects rest on (worker.stacking)
     stack_split: bool = True
+    # ... then where a top layer is the tops of objects side by side (worker.tops)
+    top_split: bool = True
     # ... then where a vertical plane parts two palettes (worker.colour_cut)
     colour_split: bool = True
     colour_overlap: float = COLOUR_MAX_OVERLAP
@@ -207,8 +210,9 @@ def _split_pieces(
     min_part_pixels: int,
 ) -> list[np.ndarray]:  # fmt: skip
     """Connected pieces cut at concave creases (``worker.convexity``), then above the small
-    horizontal surfaces other objects rest on (``worker.stacking``), then where the two
-    sides of a vertical plane differ in colour (``worker.colour_cut``)."""
+    horizontal surfaces other objects rest on (``worker.stacking``), then at the valleys
+    between objects of one height side by side (``worker.tops``), then where the two sides
+    of a vertical plane differ in colour (``worker.colour_cut``)."""
     parts = split_concave(pieces, geom.points, geom.normals, geom.depth_m, geom.fx,
                           min_part_pixels=min_part_pixels)  # fmt: skip
     if config.stack_split:
@@ -216,6 +220,10 @@ def _split_pieces(
                               min_part_pixels=min_part_pixels,
                               min_layer_pixels=max(1, min_part_pixels // 4),
                               min_height_m=config.min_height_m)  # fmt: skip
+    if config.top_split:
+        parts = split_by_tops(parts, geom.points, geom.normals, geom.depth_m,
+                              min_part_pixels=min_part_pixels,
+                              min_layer_pixels=max(1, min_part_pixels // 4))  # fmt: skip
     if not config.colour_split:
         return parts
     return split_by_colour(parts, geom.points, geom.color, min_part_pixels=min_part_pixels,

@@ -1,0 +1,104 @@
+"""Objects of one height touching side by side (worker.tops): constructed organized clouds
+with known answers, and a rendered row of cans through the real pipeline."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.helpers.scenes import TABLE_HEIGHT, geometry_and_planes, render, table_world
+from worker.pipeline import PipelineConfig, find_segments
+from worker.tops import split_by_tops
+
+PX = 0.005  # metres a pixel, across and up
+R = 0.033  # a can's radius
+CAMERA_Y = -1.0  # the camera looks along +y from here
+
+
+def _front(radii_and_centres: list[tuple[float, float]], width_m: float, height_m: float,
+           lid_rows: int = 4) -> tuple[np.ndarray, ...]:  # fmt: skip
+    """An organized cloud of upright cylinders (radius, centre x) standing in a row on
+    y = radius, seen from the front: ``lid_rows`` rows of their level tops (z = height_m),
+    then their sides down to z = 0. Returns (points, normals, depth, piece)."""
+    xs = np.arange(0.0, width_m, PX)
+    front = np.full(len(xs), np.nan)
+    nx = np.zeros(len(xs))
+    for r, cx in radii_and_centres:
+        inside = np.abs(xs - cx) < r
+        y = r - np.sqrt(np.maximum(r * r - (xs - cx) ** 2, 0.0))
+        take = inside & ~(front <= y)
+        front[take], nx[take] = y[take], ((xs - cx) / r)[take]
+    keep = np.isfinite(front)
+    xs, front, nx = xs[keep], front[keep], nx[keep]
+    ny = -np.sqrt(np.maximum(1.0 - nx**2, 0.0))
+    rows, normals = [], []
+    for k in range(lid_rows):  # the tops, receding from the front edge to the centre line
+        y = front + (R - front) * (lid_rows - k) / lid_rows
+        rows.append(np.column_stack([xs, y, np.full(len(xs), height_m)]))
+        normals.append(np.tile([0.0, 0.0, 1.0], (len(xs), 1)))
+    for z in np.arange(height_m - PX, 0.0, -PX):
+        rows.append(np.column_stack([xs, front, np.full(len(xs), z)]))
+        normals.append(np.column_stack([nx, ny, np.zeros(len(xs))]))
+    points, nrm = np.stack(rows), np.stack(normals)
+    depth = points[..., 1] - CAMERA_Y
+    return points, nrm, depth, np.arange(points.shape[0] * points.shape[1])
+
+
+def _split(points, normals, depth, piece):
+    return split_by_tops([piece], points, normals, depth, min_part_pixels=40,
+                         min_layer_pixels=20)  # fmt: skip
+
+
+def _x_ranges(points, parts) -> list[tuple[float, float]]:
+    x = points[..., 0].reshape(-1)
+    return sorted((float(x[p].min()), float(x[p].max())) for p in parts)
+
+
+def test_three_cans_touching_in_a_row_are_cut_along_their_valleys():
+    cloud = _front([(R, R), (R, 3 * R), (R, 5 * R)], 6 * R, 0.12)
+    parts = _split(*cloud)
+    assert len(parts) == 3
+    for (lo, hi), k in zip(_x_ranges(cloud[0], parts), range(3), strict=True):
+        assert lo >= 2 * k * R - PX and hi <= 2 * (k + 1) * R + PX  # one can each
+
+
+def test_one_wide_round_body_has_no_valley_and_is_not_cut():
+    cloud = _front([(0.1, 0.1)], 0.2, 0.12)
+    assert len(_split(*cloud)) == 1
+
+
+def test_a_flat_face_with_its_top_is_not_cut():
+    # a box's front (y 0) and its top; its top rows are one level layer as the cans' are
+    cloud = _front([(10.0, 0.1)], 0.2, 0.12)  # a cylinder so wide its front is flat
+    assert len(_split(*cloud)) == 1
+
+
+def test_bad_sizes_are_refused():
+    points, normals, depth, piece = _front([(R, R)], 2 * R, 0.12)
+    with pytest.raises(ValueError, match="min_part_pixels"):
+        split_by_tops([piece], points, normals, depth, min_part_pixels=0, min_layer_pixels=1)
+
+
+CAN = {"shape": "cylinder", "size": [0.066, 0.066, 0.12],
+       "appearance": {"kind": "label", "colors": [[200, 200, 205], [190, 30, 35]],
+                      "band": [0.15, 0.85]}}  # fmt: skip
+X, Y = 2.5, 2.0
+
+
+@pytest.mark.parametrize("side_m", [0.0, 0.5])
+def test_three_cans_in_a_row_seen_from_1_6_m_are_three_segments(side_m):
+    """From 1.6 m the row is under five patches tall and the convexity cut keeps it whole."""
+    world = table_world({"a": CAN, "b": CAN, "c": CAN})
+    objects = {1: (0, X - 0.066, Y, 0.0), 2: (1, X, Y, 0.0), 3: (2, X + 0.066, Y, 0.0)}
+    shot = render(world, objects, eye=(X + side_m, Y - 1.6, 1.45),
+                  target=(X, Y, TABLE_HEIGHT + 0.05))  # fmt: skip
+    config = PipelineConfig()
+    geom, planes = geometry_and_planes(shot, config)
+    truth = shot.rendered.object_ids[:: geom.scale, :: geom.scale].reshape(-1)
+    mains = []
+    for mask in find_segments(geom, planes, config):
+        values, counts = np.unique(truth[mask.pixels], return_counts=True)
+        counts = np.where(values > 0, counts, 0)
+        assert counts.max() >= 0.85 * counts.sum()
+        mains.append(int(values[np.argmax(counts)]))
+    assert sorted(mains) == [1, 2, 3]
