@@ -1,10 +1,11 @@
 """Segments (Mason 2014 Sec. V): points above a supporting plane and inside its hull, not on
 a depth edge or a large plane of another orientation, as connected components in the
-image, cut further at concave creases (``worker.convexity``, LCCP) and above the small horizontal
-surfaces other objects rest on (``worker.stacking``) and at the valleys between objects of
-one height side by side (``worker.tops``) so that touching and stacked objects come apart; components with too few points, larger than 0.7 m (Mason
-2012), that are furniture (shelf panels, strips, plates, pieces along a hull's edge) or
-that rest on nothing (floating noise, a board's underside) are dropped.
+image, cut further so that touching and stacked objects come apart: at concave creases
+(``worker.convexity``, LCCP), above the small horizontal surfaces other objects rest on
+(``worker.stacking``) and at the valleys between objects of one height side by side
+(``worker.tops``). Components with too few points, larger than 0.7 m (Mason 2012), that
+are furniture (shelf panels, strips, plates, pieces along a hull's edge) or that rest on
+nothing (floating noise, a board's underside) are dropped.
 
 Departures from the paper (each measured: docs/benchmarks.md) are named where they are
 made: far-side depth edges and vessels joined to their insides (``merge_nested``), bases
