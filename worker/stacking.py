@@ -1,12 +1,12 @@
 """Objects standing on other objects (issue 20: "the top of a box is a supporting surface
 too (small horizontal planes that are themselves on an object), and an object on it is a
-separate segment"). Mason 2014 Sec. IV segments what stands above a supporting plane; a box
+separate segment"). Mason 2014 Sec. V segments what stands above a supporting plane; a box
 whose top is too small or too hidden to be one of the map's planes still carries what
-stands on it. A piece is cut above a horizontal surface inside it (a layer of upward
-pixels below the piece's top) where a part above the layer rests on it: the part's points
-lie over none of the piece's points below the layer (its own body does not go on down, as
-a box beside a lower one does) and the part does not surround the layer (a mug's walls
-around its inside bottom).
+stands on it. A piece is cut above a horizontal surface inside it (a level layer of upward
+pixels) where a part above the layer rests on it: the part's points lie over none of the
+piece's points below the layer (its own body does not go on down, as a box beside a lower
+one does), the part does not surround the layer (a mug's walls around its inside bottom),
+and it is tall enough to be a segment of its own (a jar's lid is not).
 
 Departures: the layer is found per piece from its pixels' normals, not fitted as a plane
 of the map; two objects stacked flush (the upper's face straight above the lower's) have
@@ -64,22 +64,18 @@ def split_stacked(
     flat_nrm = normals.reshape(-1, 3)
     depth = depth_m.reshape(-1)
     up_cos = float(np.cos(np.radians(UP_MAX_TILT_DEG)))
-    out: list[np.ndarray] = []
-    todo = list(pieces)
-    while todo:
-        pix = todo.pop()
+
+    def cut(pix: np.ndarray) -> list[np.ndarray]:
+        """The piece's parts, each cut again (a stack of three), in the piece's place."""
         if len(pix) < 2 * min_part_pixels:
-            out.append(pix)
-            continue
+            return [pix]
         tol = max(min_tolerance_m, noise_sigmas * float(np.median(depth_sigma_m(depth[pix]))))
         parts = _cut_once(pix, flat_pts[pix], flat_nrm[pix], (h, w), up_cos=up_cos, tol=tol,
                           min_part_pixels=min_part_pixels, min_layer_pixels=min_layer_pixels,
                           min_height_m=min_height_m, cell_m=cell_m)  # fmt: skip
-        if parts is None:
-            out.append(pix)
-        else:
-            todo += parts
-    return out
+        return [pix] if parts is None else [q for part in parts for q in cut(part)]
+
+    return [part for pix in pieces for part in cut(pix)]
 
 
 def layer_heights(z: np.ndarray, *, tol: float, min_pixels: int) -> list[float]:
