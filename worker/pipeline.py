@@ -87,7 +87,7 @@ class PipelineConfig:
     concave_split: bool = True  # cut pieces at concave creases (worker.convexity, LCCP)
     # ... then above the small horizontal surfaces other objects rest on (worker.stacking)
     stack_split: bool = True
-    # ... then where a top layer is the tops of objects side by side (worker.tops)
+    # ... then at the valleys between objects of one height side by side (worker.tops)
     top_split: bool = True
     # ... then where a vertical plane parts two palettes (worker.colour_cut)
     colour_split: bool = True
