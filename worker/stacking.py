@@ -63,19 +63,46 @@ def split_stacked(
     flat_pts = points.reshape(-1, 3)
     flat_nrm = normals.reshape(-1, 3)
     depth = depth_m.reshape(-1)
-    up_cos = float(np.cos(np.radians(UP_MAX_TILT_DEG)))
 
     def cut(pix: np.ndarray) -> list[np.ndarray]:
         """The piece's parts, each cut again (a stack of three), in the piece's place."""
         if len(pix) < 2 * min_part_pixels:
             return [pix]
-        tol = max(min_tolerance_m, noise_sigmas * float(np.median(depth_sigma_m(depth[pix]))))
-        parts = _cut_once(pix, flat_pts[pix], flat_nrm[pix], (h, w), up_cos=up_cos, tol=tol,
+        tol = layer_band_m(depth[pix], min_tolerance_m=min_tolerance_m,
+                           noise_sigmas=noise_sigmas)  # fmt: skip
+        parts = _cut_once(pix, flat_pts[pix], flat_nrm[pix], w, tol=tol,
                           min_part_pixels=min_part_pixels, min_layer_pixels=min_layer_pixels,
                           min_height_m=min_height_m, cell_m=cell_m)  # fmt: skip
         return [pix] if parts is None else [q for part in parts for q in cut(part)]
 
     return [part for pix in pieces for part in cut(pix)]
+
+
+def layer_band_m(depth_m: np.ndarray, *, min_tolerance_m: float, noise_sigmas: float) -> float:
+    """How far a layer's points lie from its height, for a piece at these depths:
+    max(min_tolerance_m, noise_sigmas * the median sigma of the sensor's noise)."""
+    return max(min_tolerance_m, noise_sigmas * float(np.median(depth_sigma_m(depth_m))))
+
+
+def upward(normals: np.ndarray) -> np.ndarray:
+    """Which of (N, 3) unit normals (NaN unknown) are within UP_MAX_TILT_DEG of vertical."""
+    up_cos = float(np.cos(np.radians(UP_MAX_TILT_DEG)))
+    return np.isfinite(normals).all(axis=1) & (np.nan_to_num(normals[:, 2]) >= up_cos)
+
+
+def image_components(
+    pix: np.ndarray, mask: np.ndarray, width: int, min_pixels: int
+) -> list[np.ndarray]:
+    """Indices into ``pix`` (flat pixels of an image ``width`` wide) of the 4-connected
+    parts (in the image) of ``pix[mask]`` with at least ``min_pixels`` pixels."""
+    v, u = np.divmod(pix, width)
+    v0, u0 = int(v.min()), int(u.min())
+    img = np.zeros((int(v.max()) - v0 + 1, int(u.max()) - u0 + 1), dtype=np.uint8)
+    img[v[mask] - v0, u[mask] - u0] = 1
+    n, labels = cv2.connectedComponents(img, connectivity=4)
+    lab = np.where(mask, labels[v - v0, u - u0], 0)
+    counts = np.bincount(lab, minlength=n)
+    return [np.flatnonzero(lab == k) for k in range(1, n) if counts[k] >= min_pixels]
 
 
 def layer_heights(z: np.ndarray, *, tol: float, min_pixels: int) -> list[float]:
@@ -105,9 +132,8 @@ def _cut_once(
     pix: np.ndarray,
     pts: np.ndarray,
     nrm: np.ndarray,
-    shape: tuple[int, int],
+    width: int,
     *,
-    up_cos: float,
     tol: float,
     min_part_pixels: int,
     min_layer_pixels: int,
@@ -117,7 +143,7 @@ def _cut_once(
     """The piece cut above its lowest layer that a part rests on: [lower, part, ...], or
     None when no layer carries one."""
     z = pts[:, 2]
-    up = np.isfinite(nrm).all(axis=1) & (np.nan_to_num(nrm[:, 2]) >= up_cos)
+    up = upward(nrm)
     layers = layer_heights(z[up], tol=tol, min_pixels=min_layer_pixels)
     for height in layers:  # the top layer too: a mug's rim or a can's curve is no layer
         above = z > height + tol
@@ -127,7 +153,7 @@ def _cut_once(
         below = z < height - tol
         resting = [
             part
-            for part in _components(pix, above, shape, min_part_pixels)
+            for part in image_components(pix, above, width, min_part_pixels)
             if np.percentile(z[part], 95) >= height + tol + min_height_m
             and _rests_on(pts[part], pts[below], pts[layer], cell_m)
         ]
@@ -140,22 +166,6 @@ def _cut_once(
             continue
         return [pix[~taken]] + [pix[part] for part in resting]
     return None
-
-
-def _components(
-    pix: np.ndarray, mask: np.ndarray, shape: tuple[int, int], min_pixels: int
-) -> list[np.ndarray]:
-    """Indices into ``pix`` of the 4-connected parts (in the image) of ``pix[mask]`` with
-    at least ``min_pixels`` pixels."""
-    h, w = shape
-    v, u = np.divmod(pix, w)
-    v0, u0 = int(v.min()), int(u.min())
-    img = np.zeros((int(v.max()) - v0 + 1, int(u.max()) - u0 + 1), dtype=np.uint8)
-    img[v[mask] - v0, u[mask] - u0] = 1
-    n, labels = cv2.connectedComponents(img, connectivity=4)
-    lab = np.where(mask, labels[v - v0, u - u0], 0)
-    counts = np.bincount(lab, minlength=n)
-    return [np.flatnonzero(lab == k) for k in range(1, n) if counts[k] >= min_pixels]
 
 
 def _rests_on(part: np.ndarray, below: np.ndarray, layer: np.ndarray, cell_m: float) -> bool:

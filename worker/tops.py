@@ -15,12 +15,10 @@ cans seen end-on, one behind the other, have none the camera sees either."""
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from worker.planes import depth_sigma_m
-from worker.stacking import UP_MAX_TILT_DEG, layer_heights
+from worker.stacking import image_components, layer_band_m, layer_heights, upward
 
 #: pixels a valley is measured over on each side of the cut
 VALLEY_REACH_PX = 3
@@ -53,19 +51,19 @@ def split_by_tops(
     """
     if min_part_pixels < 1 or min_layer_pixels < 1:
         raise ValueError("min_part_pixels and min_layer_pixels must be positive")
-    h, w, _ = points.shape
+    _, w, _ = points.shape
     flat_pts = points.reshape(-1, 3)
     flat_nrm = normals.reshape(-1, 3)
     depth = depth_m.reshape(-1)
-    up_cos = float(np.cos(np.radians(UP_MAX_TILT_DEG)))
     out: list[np.ndarray] = []
     for pix in pieces:
         if len(pix) < 2 * min_part_pixels:
             out.append(pix)
             continue
-        tol = max(min_tolerance_m, noise_sigmas * float(np.median(depth_sigma_m(depth[pix]))))
-        parts = _cut(pix, flat_pts[pix], flat_nrm[pix], depth, (h, w), up_cos=up_cos,
-                     tol=tol, min_part_pixels=min_part_pixels,
+        tol = layer_band_m(depth[pix], min_tolerance_m=min_tolerance_m,
+                           noise_sigmas=noise_sigmas)  # fmt: skip
+        parts = _cut(pix, flat_pts[pix], flat_nrm[pix], depth[pix], w, tol=tol,
+                     min_part_pixels=min_part_pixels,
                      min_layer_pixels=min_layer_pixels)  # fmt: skip
         out += parts if parts is not None else [pix]
     return out
@@ -76,22 +74,22 @@ def _cut(
     pts: np.ndarray,
     nrm: np.ndarray,
     depth: np.ndarray,
-    shape: tuple[int, int],
+    width: int,
     *,
-    up_cos: float,
     tol: float,
     min_part_pixels: int,
     min_layer_pixels: int,
 ) -> list[np.ndarray] | None:
     """The piece's parts, one per body its valleys and its top layer part, or None."""
     z = pts[:, 2]
-    up = np.isfinite(nrm).all(axis=1) & (np.nan_to_num(nrm[:, 2]) >= up_cos)
+    up = upward(nrm)
     layers = layer_heights(z[up], tol=tol, min_pixels=min_layer_pixels)
     top = up & (np.abs(z - layers[-1]) <= tol) if layers else np.zeros(len(pix), dtype=bool)
-    valley = _valleys(pix, depth, shape, tol)
+    box = _Box(pix, width)
+    valley = _valleys(box, depth, tol)
     if not valley.any():
         return None
-    cores = _cores(pix, ~(valley | top), shape, min_part_pixels // 2)
+    cores = image_components(pix, ~(valley | top), width, min_part_pixels // 2)
     if len(cores) < 2:
         return None
     core_of = np.concatenate([np.full(len(c), k) for k, c in enumerate(cores)])
@@ -101,20 +99,29 @@ def _cut(
     counts = np.bincount(group, minlength=len(cores))
     if counts.min() < min_part_pixels:
         return None
-    if _valley_share(pix, group, valley, shape) < MIN_VALLEY_SHARE:
+    if _valley_share(box, group, valley) < MIN_VALLEY_SHARE:
         return None
     return [pix[group == k] for k in range(len(cores))]
 
 
-def _valley_share(pix: np.ndarray, group: np.ndarray, valley: np.ndarray,
-                  shape: tuple[int, int]) -> float:  # fmt: skip
+class _Box:
+    """A piece's bounding box in the image: ``image(values)`` lays per-pixel values of the
+    piece out on it, ``fill`` elsewhere (the valleys and the cut need only the piece)."""
+
+    def __init__(self, pix: np.ndarray, width: int) -> None:
+        v, u = np.divmod(pix, width)
+        self.v, self.u = v - v.min(), u - u.min()
+        self.shape = (int(self.v.max()) + 1, int(self.u.max()) + 1)
+
+    def image(self, values: np.ndarray, fill: float | int | bool) -> np.ndarray:
+        img = np.full(self.shape, fill, dtype=np.asarray(values).dtype)
+        img[self.v, self.u] = values
+        return img
+
+
+def _valley_share(box: _Box, group: np.ndarray, valley: np.ndarray) -> float:
     """The share of the 4-neighbour pairs across the cut with a valley pixel in them."""
-    h, w = shape
-    label = np.full(h * w, -1, dtype=np.int64)
-    label[pix] = group
-    is_valley = np.zeros(h * w, dtype=bool)
-    is_valley[pix] = valley
-    img, val = label.reshape(h, w), is_valley.reshape(h, w)
+    img, val = box.image(group, -1), box.image(valley, False)
     across = on = 0
     for a, b, va, vb in ((img[:, :-1], img[:, 1:], val[:, :-1], val[:, 1:]),
                          (img[:-1, :], img[1:, :], val[:-1, :], val[1:, :])):  # fmt: skip
@@ -124,34 +131,16 @@ def _valley_share(pix: np.ndarray, group: np.ndarray, valley: np.ndarray,
     return on / across if across else 0.0
 
 
-def _valleys(pix: np.ndarray, depth: np.ndarray, shape: tuple[int, int], min_depth_m: float
-             ) -> np.ndarray:  # fmt: skip
-    """Which of ``pix`` lie in a valley: farther, by more than ``min_depth_m``, than the
-    mean of the pixels VALLEY_REACH_PX to either side of it (along a row or a column), both
-    in the piece."""
-    h, w = shape
-    inside = np.zeros(h * w, dtype=bool)
-    inside[pix] = True
-    rng = np.where(inside.reshape(h, w), depth.reshape(h, w), np.nan)
+def _valleys(box: _Box, depth: np.ndarray, min_depth_m: float) -> np.ndarray:
+    """Which of the piece's pixels (camera ``depth`` each) lie in a valley: farther, by
+    more than ``min_depth_m``, than the mean of the pixels VALLEY_REACH_PX to either side
+    of it (along a row or a column), both in the piece."""
+    rng = box.image(depth, np.nan)
     k = VALLEY_REACH_PX
-    out = np.zeros((h, w), dtype=bool)
+    out = np.zeros(box.shape, dtype=bool)
     with np.errstate(invalid="ignore"):
         mid = rng[:, k:-k]
         out[:, k:-k] |= mid - 0.5 * (rng[:, : -2 * k] + rng[:, 2 * k :]) > min_depth_m
         mid = rng[k:-k, :]
         out[k:-k, :] |= mid - 0.5 * (rng[: -2 * k, :] + rng[2 * k :, :]) > min_depth_m
-    return out.reshape(-1)[pix]
-
-
-def _cores(pix: np.ndarray, keep: np.ndarray, shape: tuple[int, int], min_pixels: int) -> list:
-    """Indices into ``pix`` of the 4-connected parts (in the image) of its ``keep`` pixels
-    that hold at least ``min_pixels``."""
-    _, w = shape
-    v, u = np.divmod(pix, w)
-    v0, u0 = int(v.min()), int(u.min())
-    img = np.zeros((int(v.max()) - v0 + 3, int(u.max()) - u0 + 3), dtype=np.uint8)
-    img[v[keep] - v0 + 1, u[keep] - u0 + 1] = 1
-    n, labels = cv2.connectedComponents(img, connectivity=4)
-    lab = labels[v - v0 + 1, u - u0 + 1] * keep
-    counts = np.bincount(lab, minlength=n)
-    return [np.flatnonzero(lab == k) for k in range(1, n) if counts[k] >= min_pixels]
+    return out[box.v, box.u]
