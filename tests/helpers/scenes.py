@@ -19,6 +19,7 @@ from sim.world import CameraSpec, World, parse_world
 from worker.pipeline import (
     FrameGeometry,
     PipelineConfig,
+    find_segments,
     frame_geometry,
     observe_planes,
     update_plane_state,
@@ -107,6 +108,19 @@ def geometry_and_planes(
     ids = iter(range(1, 100))
     planes = update_plane_state([], observe_planes(geom, config), lambda: next(ids), config)
     return geom, planes.planes
+
+
+def segment_objects(shot: Shot, config: PipelineConfig | None = None) -> list[dict[int, int]]:
+    """Per segment the pipeline finds in a shot (from no planes), the pixels of each true
+    object it holds (the background left out)."""
+    config = config or PipelineConfig()
+    geom, planes = geometry_and_planes(shot, config)
+    truth = shot.rendered.object_ids[:: geom.scale, :: geom.scale].reshape(-1)
+    out = []
+    for mask in find_segments(geom, planes, config):
+        values, counts = np.unique(truth[mask.pixels], return_counts=True)
+        out.append({int(v): int(n) for v, n in zip(values, counts, strict=True) if v})
+    return out
 
 
 def frame_parts(

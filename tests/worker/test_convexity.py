@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.helpers.scenes import TABLE_HEIGHT, geometry_and_planes, render, table_world
+from tests.helpers.scenes import TABLE_HEIGHT, render, segment_objects, table_world
 from worker.convexity import (
     Patches,
     convex_edges,
@@ -19,7 +19,6 @@ from worker.convexity import (
 )
 from worker.pipeline import (
     PipelineConfig,
-    find_segments,
 )
 
 CONFIG = PipelineConfig()
@@ -195,13 +194,7 @@ FRONT, RIGHT, LEFT = (2.5, 1.0, 1.45), (3.2, 1.2, 1.4), (1.8, 1.2, 1.5)
 def _objects_per_segment(world, objects, eye) -> list[dict[int, int]]:
     """Per segment found, the pixels of each true object it holds."""
     shot = render(world, objects, eye=eye, target=(X, Y, TABLE_HEIGHT + 0.05))
-    geom, planes = geometry_and_planes(shot, CONFIG)
-    truth = shot.rendered.object_ids[:: geom.scale, :: geom.scale].reshape(-1)
-    out = []
-    for mask in find_segments(geom, planes, CONFIG):
-        values, counts = np.unique(truth[mask.pixels], return_counts=True)
-        out.append({int(v): int(n) for v, n in zip(values, counts, strict=True) if v})
-    return out
+    return segment_objects(shot, CONFIG)
 
 
 def _one_object_each(segments: list[dict[int, int]], objects: set[int]) -> bool:

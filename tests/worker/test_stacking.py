@@ -6,8 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.helpers.scenes import TABLE_HEIGHT, geometry_and_planes, render, table_world
-from worker.pipeline import PipelineConfig, find_segments
+from tests.helpers.scenes import TABLE_HEIGHT, render, segment_objects, table_world
 from worker.stacking import layer_heights, split_stacked
 
 UP, FRONT_N = (0.0, 0.0, 1.0), (0.0, -1.0, 0.0)
@@ -128,16 +127,10 @@ def _mains(world, objects, eye) -> list[int]:
     foot of an object cut off, within the noise band of the layer it rests on, stays with
     the object below."""
     shot = render(world, objects, eye=eye, target=(X, Y, TABLE_HEIGHT + 0.05))
-    config = PipelineConfig()
-    geom, planes = geometry_and_planes(shot, config)
-    truth = shot.rendered.object_ids[:: geom.scale, :: geom.scale].reshape(-1)
     out = []
-    for mask in find_segments(geom, planes, config):
-        values, counts = np.unique(truth[mask.pixels], return_counts=True)
-        keep = values > 0
-        values, counts = values[keep], counts[keep]
-        k = int(np.argmax(counts))
-        out.append(int(values[k]) if counts[k] >= 0.8 * counts.sum() else 0)
+    for held in segment_objects(shot):
+        main = max(held, key=held.__getitem__)
+        out.append(main if held[main] >= 0.8 * sum(held.values()) else 0)
     return sorted(out)
 
 

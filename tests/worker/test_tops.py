@@ -6,8 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.helpers.scenes import TABLE_HEIGHT, geometry_and_planes, render, table_world
-from worker.pipeline import PipelineConfig, find_segments
+from tests.helpers.scenes import TABLE_HEIGHT, render, segment_objects, table_world
 from worker.tops import split_by_tops
 
 PX = 0.005  # metres a pixel, across and up
@@ -92,13 +91,9 @@ def test_three_cans_in_a_row_seen_from_1_6_m_are_three_segments(side_m):
     objects = {1: (0, X - 0.066, Y, 0.0), 2: (1, X, Y, 0.0), 3: (2, X + 0.066, Y, 0.0)}
     shot = render(world, objects, eye=(X + side_m, Y - 1.6, 1.45),
                   target=(X, Y, TABLE_HEIGHT + 0.05))  # fmt: skip
-    config = PipelineConfig()
-    geom, planes = geometry_and_planes(shot, config)
-    truth = shot.rendered.object_ids[:: geom.scale, :: geom.scale].reshape(-1)
     mains = []
-    for mask in find_segments(geom, planes, config):
-        values, counts = np.unique(truth[mask.pixels], return_counts=True)
-        counts = np.where(values > 0, counts, 0)
-        assert counts.max() >= 0.85 * counts.sum()
-        mains.append(int(values[np.argmax(counts)]))
+    for held in segment_objects(shot):
+        main = max(held, key=held.__getitem__)
+        assert held[main] >= 0.85 * sum(held.values())
+        mains.append(main)
     assert sorted(mains) == [1, 2, 3]
