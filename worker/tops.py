@@ -3,8 +3,9 @@ tops are one level layer that joins them in the image, while their sides meet in
 along a row or a column of the image, the depth there is farther than a few pixels to
 either side, as between two convex bodies and never across one face or a convex edge.
 LCCP (``worker.convexity``) needs patches on both sides of a valley to see it, and a can
-1.5 m off is under five patches tall. Without its valley pixels and its top layer, such a
-piece falls apart into the bodies' sides; every pixel of it goes with the side nearest to
+1.5 m off is under five patches tall. Without its valley pixels (their gaps down a column
+closed) and its top (all of it at the top layer's height or over it), such a piece falls
+apart into the bodies' sides; every pixel of it goes with the side nearest to
 it across the floor (an upright object stands under its top), and the cut is kept when at
 least half of it runs along a valley (a stray noisy pixel parts nothing).
 
@@ -15,6 +16,7 @@ cans seen end-on, one behind the other, have none the camera sees either."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -84,12 +86,14 @@ def _cut(
     z = pts[:, 2]
     up = upward(nrm)
     layers = layer_heights(z[up], tol=tol, min_pixels=min_layer_pixels)
-    top = up & (np.abs(z - layers[-1]) <= tol) if layers else np.zeros(len(pix), dtype=bool)
+    # the top is all of the piece at the top layer's height and over it: the lids and the
+    # rims and back edges around them (whose normals are not upward) join the bodies too
+    top = z >= layers[-1] - tol if layers else np.zeros(len(pix), dtype=bool)
     box = _Box(pix, width)
     valley = _valleys(box, depth, tol)
     if not valley.any():
         return None
-    cores = image_components(pix, ~(valley | top), width, min_part_pixels // 2)
+    cores = image_components(pix, ~(_closed(box, valley) | top), width, min_part_pixels // 2)
     if len(cores) < 2:
         return None
     core_of = np.concatenate([np.full(len(c), k) for k, c in enumerate(cores)])
@@ -129,6 +133,15 @@ def _valley_share(box: _Box, group: np.ndarray, valley: np.ndarray) -> float:
         across += int(cut.sum())
         on += int((cut & (va | vb)).sum())
     return on / across if across else 0.0
+
+
+def _closed(box: _Box, valley: np.ndarray) -> np.ndarray:
+    """The valley pixels with the gaps of up to 2 * VALLEY_REACH_PX pixels along a column
+    between them filled: the crease between two upright bodies runs down the image, and
+    the sensor's noise leaves holes in it that would join the bodies' sides."""
+    img = box.image(valley, False).astype(np.uint8)
+    column = np.ones((2 * VALLEY_REACH_PX + 1, 1), np.uint8)
+    return cv2.morphologyEx(img, cv2.MORPH_CLOSE, column)[box.v, box.u] > 0
 
 
 def _valleys(box: _Box, depth: np.ndarray, min_depth_m: float) -> np.ndarray:

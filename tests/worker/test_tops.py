@@ -61,6 +61,31 @@ def test_three_cans_touching_in_a_row_are_cut_along_their_valleys():
         assert lo >= 2 * k * R - PX and hi <= 2 * (k + 1) * R + PX  # one can each
 
 
+def test_a_rim_at_the_tops_height_does_not_join_the_cans():
+    # the back edges of the lids: a row at the lids' height whose normals are not upward,
+    # joined across the seams; the top is all of the piece at that height
+    points, normals, depth, piece = _front([(R, R), (R, 3 * R), (R, 5 * R)], 6 * R, 0.12)
+    normals[0] = [0.0, 1.0, 0.0]
+    points[0, :, 2] = 0.12 + 0.002
+    parts = _split(points, normals, depth, piece)
+    assert len(parts) == 3
+
+
+def test_a_hole_in_a_valley_does_not_join_the_cans():
+    # the noise leaves four rows of the seams without their valley: the depth there is the
+    # mean of the pixels three to either side, as over a face
+    points, normals, depth, piece = _front([(R, R), (R, 3 * R), (R, 5 * R)], 6 * R, 0.12)
+    x = points[0, :, 0]
+    for seam in (2 * R, 4 * R):
+        u = int(np.argmin(np.abs(x - seam)))
+        for c in range(u - 2, u + 3):
+            depth[10:14, c] = 0.5 * (depth[10:14, c - 3] + depth[10:14, c + 3])
+    parts = _split(points, normals, depth, piece)
+    assert len(parts) == 3
+    for (lo, hi), k in zip(_x_ranges(points, parts), range(3), strict=True):
+        assert lo >= 2 * k * R - PX and hi <= 2 * (k + 1) * R + PX
+
+
 def test_one_wide_round_body_has_no_valley_and_is_not_cut():
     cloud = _front([(0.1, 0.1)], 0.2, 0.12)
     assert len(_split(*cloud)) == 1
