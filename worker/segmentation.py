@@ -352,24 +352,28 @@ def nested_pairs(
 ) -> list[tuple[int, int]]:
     """(holder, held) index pairs where a piece joins a nearer one that holds it: the inside of
     a mug or bowl seen over its front rim, which the rim's depth jump cuts from the outside.
-    Both: the farther piece's map-frame z range (widened by ``slack_m``) lies in the nearer
-    one's, and the two touch in the image. Then either the farther piece is not bigger and
-    ``min_overlap`` of its x-y box lies in the nearer one's, or, with the ``viewpoint``, it
-    lies behind the nearer one across the line of sight (``_behind_within``: seen from the
-    front, a vessel's outside covers only the front half of its footprint, so the x-y boxes
-    may not overlap) and its lowest point is in the lower ``max_floor`` of the nearer one's
-    height (a vessel's floor is seen near the table; a box standing behind another shows
-    only its part above the front one), and its image columns lie within the nearer one's,
-    give or take ``max_overhang`` of its width (an inside is seen over the rim, framed by
-    the outside; a box behind a box shows on both sides of it, learn0). Objects side by side
-    overlap in x-y only partly, one standing on another sits above it in z, and an object in
-    front of a panel is nearer than the panel, so none of these is joined. The holder must
-    be vessel-sized (``max_holder_m`` across in x-y): an object never joins a piece of
-    furniture behind it (docs/benchmarks.md has the figures of each test)."""
+    Both: the farther piece's map-frame z range (2nd to 98th percentile, widened by
+    ``slack_m``) lies in the nearer one's, and the two touch in the image. Then either the
+    farther piece is not bigger and ``min_overlap`` of its x-y box lies in the nearer one's,
+    or, with the ``viewpoint``, it lies behind the nearer one across the line of sight
+    (``_behind_within``: seen from the front, a vessel's outside covers only the front half
+    of its footprint, so the x-y boxes may not overlap) and its lowest point is in the lower
+    ``max_floor`` of the nearer one's height (a vessel's floor is seen near the table; a box
+    standing behind another shows only its part above the front one), and its image columns
+    lie within the nearer one's, give or take ``max_overhang`` of its width (an inside is
+    seen over the rim, framed by the outside; a box behind a box shows on both sides of it,
+    learn0). Objects side by side overlap in x-y only partly, one standing on another sits
+    above it in z, and an object in front of a panel is nearer than the panel, so none of
+    these is joined. The holder must be vessel-sized (``max_holder_m`` across in x-y): an
+    object never joins a piece of furniture behind it (docs/benchmarks.md has the figures of
+    each test)."""
     if len(pieces) < 2:
         return []
     lo = np.array([np.nanmin(flat_points[p], axis=0) for p in pieces])
     hi = np.array([np.nanmax(flat_points[p], axis=0) for p in pieces])
+    # the z ranges without the few pixels of a neighbour a cut left in a piece (the edge
+    # of a box under a box): 2nd to 98th percentile
+    lo[:, 2], hi[:, 2] = np.array([np.nanpercentile(flat_points[p, 2], [2, 98]) for p in pieces]).T
     box = np.array([pixel_box(p, width) for p in pieces])  # exclusive upper ends
     depth = np.array([np.nanmedian(flat_depth[p]) for p in pieces])
     joins: list[tuple[int, int]] = []

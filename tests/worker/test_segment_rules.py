@@ -84,6 +84,24 @@ def test_nested_piece_joins_only_a_nearer_piece_that_holds_it():
     assert len(merge_nested([outside, inside], points, depth, w)) == 2
 
 
+def test_a_box_on_a_box_with_a_few_pixels_of_the_other_is_not_nested():
+    # a cut left a few pixels of the upper box in the lower one's piece: its z range is
+    # still the lower box's, so the upper box (farther, over it) is not its inside
+    w = 10
+    points = np.full((200, 3), np.nan)
+    depth = np.full(200, np.nan)
+    lower = np.arange(0, 100)  # rows 0-9: the lower box's side and top, z 0 to 0.10
+    upper = np.arange(100, 160)  # rows 10-15: the upper box, z 0.10 to 0.18, behind
+    points[lower] = np.c_[np.tile(np.linspace(0, 0.18, 10), 10), np.repeat(
+        np.linspace(0, 0.13, 10), 10), np.repeat(np.linspace(0.0, 0.10, 10), 10)]  # fmt: skip
+    points[upper] = np.c_[np.tile(np.linspace(0.03, 0.14, 10), 6), np.linspace(0.04, 0.09, 60),
+                          np.repeat(np.linspace(0.10, 0.18, 6), 10)]  # fmt: skip
+    depth[lower], depth[upper] = 1.0, 1.05
+    assert len(merge_nested([lower, upper], points, depth, w)) == 2
+    points[lower[:1], 2] = 0.18  # one stray pixel of the upper box's top in the lower piece
+    assert len(merge_nested([lower, upper], points, depth, w)) == 2
+
+
 def test_base_hidden_by_a_nearer_occluder_but_not_over_free_space():
     depth = np.full((20, 10), 3.0)  # far background
     blob = np.array([v * 10 + u for v in range(5, 9) for u in range(3, 7)])
