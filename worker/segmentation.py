@@ -366,7 +366,7 @@ def nested_pairs(
     above it in z, and an object in front of a panel is nearer than the panel, so none of
     these is joined. The holder must be vessel-sized (``max_holder_m`` across in x-y): an
     object never joins a piece of furniture behind it (docs/benchmarks.md has the figures of
-    each test)."""
+    each test). A piece joins at most one holder, the one whose x-y box covers most of it."""
     if len(pieces) < 2:
         return []
     lo = np.array([np.nanmin(flat_points[p], axis=0) for p in pieces])
@@ -376,7 +376,7 @@ def nested_pairs(
     lo[:, 2], hi[:, 2] = np.array([np.nanpercentile(flat_points[p, 2], [2, 98]) for p in pieces]).T
     box = np.array([pixel_box(p, width) for p in pieces])  # exclusive upper ends
     depth = np.array([np.nanmedian(flat_depth[p]) for p in pieces])
-    joins: list[tuple[int, int]] = []
+    holder: dict[int, tuple[int, tuple[float, float]]] = {}  # held -> (holder, its fit)
     small = np.hypot(*(hi[:, :2] - lo[:, :2]).T) <= max_holder_m
     for a in np.flatnonzero(small):  # a holds, b is held
         for b in range(len(pieces)):
@@ -406,9 +406,12 @@ def nested_pairs(
                     flat_points[pieces[a]], flat_points[pieces[b]], viewpoint,
                     min_overlap=min_overlap, slack_m=slack_m, depth_factor=depth_factor,
                 )  # fmt: skip
-            if inside:
-                joins.append((int(a), b))
-    return joins
+            # an inside has one vessel: of two holders, the one whose x-y box covers more
+            # of it (then the nearer in depth); a sliver held by two would chain them
+            fit = (float(np.prod(over)) / area_b, -float(depth[b] - depth[a]))
+            if inside and (b not in holder or fit > holder[b][1]):
+                holder[b] = (int(a), fit)
+    return sorted((a, b) for b, (a, _) in holder.items())
 
 
 def is_panel_part(

@@ -84,6 +84,24 @@ def test_nested_piece_joins_only_a_nearer_piece_that_holds_it():
     assert len(merge_nested([outside, inside], points, depth, w)) == 2
 
 
+def test_a_piece_two_vessels_could_hold_joins_only_the_one_that_covers_more_of_it():
+    # a sliver behind two touching objects would chain them into one segment
+    w = 10
+    points = np.full((40, 3), np.nan)
+    depth = np.full(40, np.nan)
+    left = np.array([v * w + u for v in range(3) for u in range(5)])
+    right = left + 5
+    held = np.array([3 * w + u for u in range(3, 7)])
+    points[left] = np.c_[np.linspace(0, 0.08, 15), np.linspace(0, 0.08, 15), np.full(15, 0.05)]
+    points[right] = points[left] + [0.06, 0.0, 0.0]
+    points[held] = np.c_[np.linspace(0.04, 0.08, 4), np.linspace(0.02, 0.06, 4), np.full(4, 0.06)]
+    depth[left], depth[right], depth[held] = 1.0, 1.0, 1.05
+    merged = merge_nested([left, right, held], points, depth, w)
+    assert sorted(sorted(p.tolist()) for p in merged) == sorted(
+        [sorted(left.tolist() + held.tolist()), sorted(right.tolist())]
+    )
+
+
 def test_a_box_on_a_box_with_a_few_pixels_of_the_other_is_not_nested():
     # a cut left a few pixels of the upper box in the lower one's piece: its z range is
     # still the lower box's, so the upper box (farther, over it) is not its inside
