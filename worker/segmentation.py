@@ -352,8 +352,8 @@ def nested_pairs(
 ) -> list[tuple[int, int]]:
     """(holder, held) index pairs where a piece joins a nearer one that holds it: the inside of
     a mug or bowl seen over its front rim, which the rim's depth jump cuts from the outside.
-    Both: the farther piece's map-frame z range (2nd to 98th percentile, widened by
-    ``slack_m``) lies in the nearer one's, and the two touch in the image. Then either the
+    Both: the farther piece's map-frame z range (widened by ``slack_m``) lies in the nearer
+    one's (its top the 98th percentile), and the two touch in the image. Then either the
     farther piece is not bigger and ``min_overlap`` of its x-y box lies in the nearer one's,
     or, with the ``viewpoint``, it lies behind the nearer one across the line of sight
     (``_behind_within``: seen from the front, a vessel's outside covers only the front half
@@ -371,9 +371,9 @@ def nested_pairs(
         return []
     lo = np.array([np.nanmin(flat_points[p], axis=0) for p in pieces])
     hi = np.array([np.nanmax(flat_points[p], axis=0) for p in pieces])
-    # the z ranges without the few pixels of a neighbour a cut left in a piece (the edge
-    # of a box under a box): 2nd to 98th percentile
-    lo[:, 2], hi[:, 2] = np.array([np.nanpercentile(flat_points[p, 2], [2, 98]) for p in pieces]).T
+    # a holder's rim is its 98th percentile height: a few pixels of an object standing on
+    # it, which a cut left in its piece, do not raise it over the object
+    rim = np.array([np.nanpercentile(flat_points[p, 2], 98) for p in pieces])
     box = np.array([pixel_box(p, width) for p in pieces])  # exclusive upper ends
     depth = np.array([np.nanmedian(flat_depth[p]) for p in pieces])
     holder: dict[int, tuple[int, tuple[float, float]]] = {}  # held -> (holder, its fit)
@@ -382,7 +382,7 @@ def nested_pairs(
         for b in range(len(pieces)):
             if b == a or not depth[b] > depth[a]:
                 continue
-            within_z = lo[b, 2] >= lo[a, 2] - slack_m and hi[b, 2] <= hi[a, 2] + slack_m
+            within_z = lo[b, 2] >= lo[a, 2] - slack_m and hi[b, 2] <= rim[a] + slack_m
             touch = (  # the image boxes are at most 2 pixels apart
                 box[b, 0] <= box[a, 2] + 1
                 and box[a, 0] <= box[b, 2] + 1
