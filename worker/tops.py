@@ -5,9 +5,9 @@ either side, as between two convex bodies and never across one face or a convex 
 LCCP (``worker.convexity``) needs patches on both sides of a valley to see it, and a can
 1.5 m off is under five patches tall. Without its valley pixels (their gaps down a column
 closed) and its top (all of it at the top layer's height or over it), such a piece falls
-apart into the bodies' sides; every pixel of it goes with the side nearest to
-it across the floor (an upright object stands under its top), and the cut is kept when at
-least half of it runs along a valley (a stray noisy pixel parts nothing).
+apart into the bodies' sides; every pixel of it goes with the side nearest to it across
+the floor (an upright object stands under its top), and the cut is kept when at least
+half of it runs along a valley (a stray noisy pixel parts nothing).
 
 Departures: no paper (the per-pixel valley is the depth form of LCCP's concave crease,
 Stein et al. 2014 Sec. 3.1); the layer is the top of ``worker.stacking.layer_heights``.
