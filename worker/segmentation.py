@@ -484,13 +484,20 @@ def rests_on_other(
     reach_m: float = 0.03,
     slack_m: float = 0.03,
     min_points: int = 10,
+    depth_m: np.ndarray | None = None,
 ) -> bool:
     """Whether a component stands on another one: some other component's points under
     its footprint (its x-y hull grown by ``reach_m``) rise to within ``slack_m`` of its
     lowest points, and no higher. A box on a box, a cup on a tin: the lower object's top
     is a supporting surface too small for a plane (``detect_horizontal_planes``), and the
     upper one hides most of it. The side of a taller neighbour rises above the base, so
-    it does not count."""
+    it does not count.
+
+    With the (H, W) ``depth_m``, where the component hides the other one's top in the
+    image (``hides_top``: a tin wider than the cup it stands on), what the camera sees of
+    the other may end lower, by ``reach_m`` more: seen from above at up to 45 degrees, an
+    overhang of ``reach_m`` hides as much height. Not under a panel's edge (thin and long
+    across, ``is_panel_part``): boards rest on those."""
     pts = flat_points[pixels]
     pts = pts[finite3(pts)]
     if len(pts) < 3 or not others:
@@ -505,9 +512,51 @@ def rests_on_other(
         if len(q) < min_points:
             continue
         q = q[inside_convex(q[:, :2], hull, margin=-reach_m)]
-        if len(q) >= min_points and abs(float(np.percentile(q[:, 2], 98)) - z0) <= slack_m:
+        if len(q) < min_points:
+            continue
+        rise = float(np.percentile(q[:, 2], 98)) - z0
+        if abs(rise) <= slack_m:
+            return True
+        if (
+            depth_m is not None
+            and -(slack_m + reach_m) <= rise < -slack_m
+            and hides_top(pixels, other, depth_m)
+            and not _is_panel(flat_points[other], depth_m.reshape(-1)[other])
+        ):
             return True
     return False
+
+
+def hides_top(upper: np.ndarray, lower: np.ndarray, depth_m: np.ndarray, *, rows: int = 4) -> bool:
+    """Whether component ``upper`` hides the top of ``lower`` (flat pixels of the (H, W)
+    ``depth_m``): over half of the columns they share, one of the ``rows`` pixels above
+    ``lower``'s highest pixel is ``upper``'s and nearer."""
+    h, w = depth_m.shape
+    d = depth_m.reshape(-1)
+    v, u = np.divmod(lower, w)
+    top = np.full(w, h)
+    np.minimum.at(top, u, v)
+    cols = np.unique(upper % w)
+    cols = cols[top[cols] < h]
+    if not len(cols):
+        return False
+    mine = np.zeros(h * w, dtype=bool)
+    mine[upper] = True
+    highest = top[cols]
+    own = d[highest * w + cols]
+    hidden = np.zeros(len(cols), dtype=bool)
+    for k in range(1, rows + 1):
+        above = highest - k
+        idx = np.clip(above, 0, h - 1) * w + cols
+        with np.errstate(invalid="ignore"):
+            hidden |= (above >= 0) & mine[idx] & (d[idx] < own)
+    return bool(hidden.mean() > 0.5)
+
+
+def _is_panel(points: np.ndarray, depth_m: np.ndarray) -> bool:
+    """``is_panel_part`` of a piece's points, thin up to the sensor's noise at its depth."""
+    noise = float(np.median(depth_sigma_m(depth_m)))
+    return is_panel_part(footprint_sides(points), max_thin_m=0.03 + 4 * noise)
 
 
 def top_hidden(
@@ -835,8 +884,7 @@ def segment_frame(
             furniture_rules=furniture_rules, viewpoint=viewpoint,
         )  # fmt: skip
         if verdict is None and furniture_rules and cut[pix].mean() > 0.5:
-            noise = float(np.median(depth_sigma_m(depth_m.reshape(-1)[pix])))
-            if is_panel_part(footprint_sides(flat[pix]), max_thin_m=0.03 + 4 * noise):
+            if _is_panel(flat[pix], depth_m.reshape(-1)[pix]):
                 verdict = "panel_part"
         if verdict is None:
             if base_limit is None:  # one median for the frame, once a piece gets this far
@@ -846,7 +894,8 @@ def segment_frame(
                 base > base_limit
                 and base > max_base_fraction * top
                 and not base_hidden(pix, depth_m, occluder_m=occluder_m)
-                and not rests_on_other(pix, flat, [p for p in pieces if p is not pix])
+                and not rests_on_other(pix, flat, [p for p in pieces if p is not pix],
+                                       depth_m=depth_m)
             ):
                 verdict = "floating"  # noise, or a surface seen from below
         verdicts.append(verdict)

@@ -386,6 +386,34 @@ def test_a_box_on_a_box_rests_on_it_and_a_blob_over_nothing_does_not():
     assert not rests_on_other(np.arange(a, len(points)), points, [lo])
 
 
+def _tin_on_a_cup(cup_x: tuple[float, float], tin_depth: float = 1.0):
+    """A 12 x 12 image: a wide tin (rows 0-5, base at z 0.10) over a cup (rows 6-11,
+    columns 4-7) whose visible top is 4.5 cm lower, the rest hidden by the tin's overhang.
+    Returns (points, depth, tin pixels, cup pixels)."""
+    h = w = 12
+    points = np.full((h * w, 3), np.nan)
+    depth = np.full((h, w), 3.0)  # the room behind
+    tin = np.array([v * w + u for v in range(6) for u in range(w)])
+    cup = np.array([v * w + u for v in range(6, h) for u in range(4, 8)])
+    tv, tu = np.divmod(tin, w)
+    points[tin] = np.c_[tu / (w - 1) * 0.2, 0.05 + tv / 5 * 0.1, 0.18 - tv / 5 * 0.08]
+    cv, cu = np.divmod(cup, w)
+    points[cup] = np.c_[cup_x[0] + (cu - 4) / 3 * (cup_x[1] - cup_x[0]), np.full(len(cup), 0.1),
+                        0.055 - (cv - 6) / 5 * 0.055]  # fmt: skip
+    depth.reshape(-1)[tin], depth.reshape(-1)[cup] = tin_depth, 1.08
+    return points, depth, tin, cup
+
+
+def test_an_object_hiding_the_top_it_stands_on_rests_on_it():
+    points, depth, tin, cup = _tin_on_a_cup((0.08, 0.12))
+    assert not rests_on_other(tin, points, [cup])  # the cup's visible top is 4.5 cm lower
+    assert rests_on_other(tin, points, [cup], depth_m=depth)  # ... because the tin hides it
+    points, depth, tin, cup = _tin_on_a_cup((0.08, 0.12), tin_depth=1.2)
+    assert not rests_on_other(tin, points, [cup], depth_m=depth)  # behind it: hides nothing
+    points, depth, tin, cup = _tin_on_a_cup((-0.1, 0.3))  # a panel's edge, 40 cm long
+    assert not rests_on_other(tin, points, [cup], depth_m=depth)
+
+
 def test_thin_long_parts_of_a_cut_piece_are_panels():
     assert is_panel_part((0.02, 0.3))  # the top edge of a back panel
     assert not is_panel_part((0.02, 0.08))  # short: a handle, a lid's rim
