@@ -103,8 +103,9 @@ def test_a_piece_two_vessels_could_hold_joins_only_the_one_that_covers_more_of_i
 
 
 def test_a_box_on_a_box_with_a_few_pixels_of_the_other_is_not_nested():
-    # a cut left a few pixels of the upper box in the lower one's piece: its z range is
-    # still the lower box's, so the upper box (farther, over it) is not its inside
+    # a cut left a few pixels of the upper box in the lower one's piece: its rim (98th
+    # percentile) is still the lower box's top, so the upper box (farther, over it) is not
+    # its inside
     w = 10
     points = np.full((200, 3), np.nan)
     depth = np.full(200, np.nan)
