@@ -533,16 +533,13 @@ def hides_top(upper: np.ndarray, lower: np.ndarray, depth_m: np.ndarray, *, rows
     ``lower``'s highest pixel is ``upper``'s and nearer."""
     h, w = depth_m.shape
     d = depth_m.reshape(-1)
-    v, u = np.divmod(lower, w)
-    top = np.full(w, h)
-    np.minimum.at(top, u, v)
-    cols = np.unique(upper % w)
-    cols = cols[top[cols] < h]
+    cols, highest = _column_ends(lower, (h, w), -1)
+    shared = np.isin(cols, upper % w)
+    cols, highest = cols[shared], highest[shared]
     if not len(cols):
         return False
     mine = np.zeros(h * w, dtype=bool)
     mine[upper] = True
-    highest = top[cols]
     own = d[highest * w + cols]
     hidden = np.zeros(len(cols), dtype=bool)
     for k in range(1, rows + 1):
@@ -595,16 +592,7 @@ def _edge_hidden(
     whether the image ends there or one of the next ``rows`` pixels is nearer by
     ``occluder_m``; true when that holds for half of the columns or more."""
     h, w = depth_m.shape
-    v, u = np.divmod(pixels, w)
-    if step > 0:
-        edge = np.full(w, -1)
-        np.maximum.at(edge, u, v)
-        cols = np.flatnonzero(edge >= 0)
-    else:
-        edge = np.full(w, h)
-        np.minimum.at(edge, u, v)
-        cols = np.flatnonzero(edge < h)
-    vlast = edge[cols]
+    cols, vlast = _column_ends(pixels, (h, w), step)
     hidden = (vlast >= h - 1) if step > 0 else (vlast <= 0)
     own = depth_m[vlast, cols]
     for k in range(1, rows + 1):
@@ -614,6 +602,24 @@ def _edge_hidden(
         with np.errstate(invalid="ignore"):
             hidden |= inside & (beyond < own - occluder_m)
     return bool(hidden.mean() >= 0.5)
+
+
+def _column_ends(
+    pixels: np.ndarray, shape: tuple[int, int], step: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The image columns that hold ``pixels`` (flat), ascending, and in each the row of
+    their last pixel going ``step`` (+1 down: the lowest, -1 up: the highest)."""
+    h, w = shape
+    v, u = np.divmod(pixels, w)
+    if step > 0:
+        edge = np.full(w, -1)
+        np.maximum.at(edge, u, v)
+        cols = np.flatnonzero(edge >= 0)
+    else:
+        edge = np.full(w, h)
+        np.minimum.at(edge, u, v)
+        cols = np.flatnonzero(edge < h)
+    return cols, edge[cols]
 
 
 def reach_from_camera_side(
