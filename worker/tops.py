@@ -7,7 +7,10 @@ LCCP (``worker.convexity``) needs patches on both sides of a valley to see it, a
 closed) and its top (all of it at the top layer's height or over it), such a piece falls
 apart into the bodies' sides; every pixel of it goes with the side nearest to it across
 the floor (an upright object stands under its top), and the cut is kept when at least
-half of it runs along a valley (a stray noisy pixel parts nothing).
+half of it runs along a valley (a stray noisy pixel parts nothing). Where the sides of two
+bodies at a little different depths are already parted by a depth edge's mark below their
+tops, down to the feet of both, that gap counts as valley too (a can 1.4 m off, half
+behind the next one, shows no valley; the mark is what parts them).
 
 Departures: no paper (the per-pixel valley is the depth form of LCCP's concave crease,
 Stein et al. 2014 Sec. 3.1); the layer is the top of ``worker.stacking.layer_heights``.
@@ -24,6 +27,8 @@ from worker.stacking import image_components, layer_band_m, layer_heights, upwar
 
 #: pixels a valley is measured over on each side of the cut
 VALLEY_REACH_PX = 3
+#: the widest gap along a row (pixels not of the piece) that parts two bodies' sides
+GAP_PX = 2  # the depth of a depth edge's mark (worker.segmentation.depth_edges' far_width)
 #: the least share of the cut's length that runs along a valley
 MIN_VALLEY_SHARE = 0.5
 
@@ -103,7 +108,9 @@ def _cut(
     counts = np.bincount(group, minlength=len(cores))
     if counts.min() < min_part_pixels:
         return None
-    if _valley_share(box, group, valley) < MIN_VALLEY_SHARE:
+    floor = float(np.percentile(z, 2))  # each group stands on the piece's floor, or not
+    feet = np.array([np.percentile(z[group == k], 2) <= floor + tol for k in range(len(cores))])
+    if _valley_share(box, group, valley, top, feet) < MIN_VALLEY_SHARE:
         return None
     return [pix[group == k] for k in range(len(cores))]
 
@@ -123,15 +130,40 @@ class _Box:
         return img
 
 
-def _valley_share(box: _Box, group: np.ndarray, valley: np.ndarray) -> float:
-    """The share of the 4-neighbour pairs across the cut with a valley pixel in them."""
+def _valley_share(
+    box: _Box, group: np.ndarray, valley: np.ndarray, top: np.ndarray, feet: np.ndarray
+) -> float:
+    """The share of the 4-neighbour pairs across the cut with a valley pixel in them. Two
+    bodies side by side may also be parted along a row by a gap of up to GAP_PX pixels not
+    of the piece (a depth edge's mark): a pair of pixels of two groups across such a gap,
+    both under the ``top``, counts as a pair across the cut on a valley when both groups
+    reach down to the piece's floor (``feet``, per group) and the two meet in no lower row
+    (a mug's handle, parted from its body by gaps, ends above the table or meets the body
+    under them)."""
     img, val = box.image(group, -1), box.image(valley, False)
+    body = np.where(box.image(top, True), -1, img)  # the bodies' sides, under the top
     across = on = 0
-    for a, b, va, vb in ((img[:, :-1], img[:, 1:], val[:, :-1], val[:, 1:]),
-                         (img[:-1, :], img[1:, :], val[:-1, :], val[1:, :])):  # fmt: skip
+    lowest: dict[tuple[int, int], int] = {}  # per pair of groups, the lowest row they meet
+    for a, b, va, vb, dv in ((img[:, :-1], img[:, 1:], val[:, :-1], val[:, 1:], 0),
+                             (img[:-1, :], img[1:, :], val[:-1, :], val[1:, :], 1)):  # fmt: skip
         cut = (a >= 0) & (b >= 0) & (a != b)
         across += int(cut.sum())
         on += int((cut & (va | vb)).sum())
+        rows, _ = np.nonzero(cut)
+        for r, ga, gb in zip(rows.tolist(), a[cut].tolist(), b[cut].tolist(), strict=True):
+            key = (min(ga, gb), max(ga, gb))
+            lowest[key] = max(lowest.get(key, -1), r + dv)
+    for d in range(2, GAP_PX + 2):
+        a, b = body[:, :-d], body[:, d:]
+        gap = np.ones(a.shape, dtype=bool)
+        for k in range(1, d):
+            gap &= img[:, k : img.shape[1] - d + k] < 0
+        cut = (a >= 0) & (b >= 0) & (a != b) & gap
+        rows, _ = np.nonzero(cut)
+        for r, ga, gb in zip(rows.tolist(), a[cut].tolist(), b[cut].tolist(), strict=True):
+            if feet[ga] and feet[gb] and r > lowest.get((min(ga, gb), max(ga, gb)), -1):
+                across += 1
+                on += 1
     return on / across if across else 0.0
 
 

@@ -86,6 +86,49 @@ def test_a_hole_in_a_valley_does_not_join_the_cans():
         assert lo >= 2 * k * R - PX and hi <= 2 * (k + 1) * R + PX
 
 
+def _two_cans_parted_by_an_edge_mark(gap_rows: slice) -> tuple[np.ndarray, ...]:
+    """Two cans side by side whose seam shows a valley only in the three rows under the
+    lids (the rest smoothed as over a face), with the two columns at the seam left out of
+    the piece in ``gap_rows`` (a depth edge's mark: one can a little behind the other)."""
+    points, normals, depth, piece = _front([(R, R), (R, 3 * R)], 4 * R, 0.12)
+    u = int(np.argmin(np.abs(points[0, :, 0] - 2 * R)))
+    for c in range(u - 2, u + 3):
+        depth[7:, c] = 0.5 * (depth[7:, c - 3] + depth[7:, c + 3])
+    keep = np.ones(depth.shape, dtype=bool)
+    keep[gap_rows, u - 1 : u + 1] = False
+    return points, normals, depth, piece[keep.reshape(-1)]
+
+
+def test_cans_parted_by_a_depth_edge_down_to_their_feet_are_cut():
+    points, normals, depth, piece = _two_cans_parted_by_an_edge_mark(slice(4, None))
+    parts = _split(points, normals, depth, piece)
+    assert len(parts) == 2
+    x, z = points[..., 0].reshape(-1), points[..., 2].reshape(-1)
+    sides = [p[z[p] < 0.1] for p in parts]  # under the lids, each part is one can's side
+    assert sorted((x[s] > 2 * R).all() or (x[s] < 2 * R).all() for s in sides) == [True, True]
+    assert (x[sides[0]] < 2 * R).all() != (x[sides[1]] < 2 * R).all()
+
+
+def test_without_the_edge_mark_the_smoothed_seam_stays_whole():
+    # the control: the same cans, their seam smoothed and no gap, have too little valley
+    points, normals, depth, piece = _two_cans_parted_by_an_edge_mark(slice(0, 0))
+    assert len(_split(points, normals, depth, piece)) == 1
+
+
+def test_a_gap_that_ends_above_the_feet_parts_nothing():
+    # a mug's handle: the gaps beside it end and the body goes on under them
+    points, normals, depth, piece = _two_cans_parted_by_an_edge_mark(slice(4, 20))
+    assert len(_split(points, normals, depth, piece)) == 1
+
+
+def test_a_gap_beside_a_part_that_does_not_reach_the_floor_parts_nothing():
+    # the right-hand body ends 2 cm over the table (a handle's lower end): no feet
+    points, normals, depth, piece = _two_cans_parted_by_an_edge_mark(slice(4, None))
+    v, u = np.divmod(piece, depth.shape[1])
+    short = (points[v, u, 0] > 2 * R) & (points[v, u, 2] < 0.02)
+    assert len(_split(points, normals, depth, piece[~short])) == 1
+
+
 def test_one_wide_round_body_has_no_valley_and_is_not_cut():
     cloud = _front([(0.1, 0.1)], 0.2, 0.12)
     assert len(_split(*cloud)) == 1
