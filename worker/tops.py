@@ -10,7 +10,8 @@ the floor (an upright object stands under its top), and the cut is kept when at 
 half of it runs along a valley (a stray noisy pixel parts nothing). Where the sides of two
 bodies at a little different depths are already parted by a depth edge's mark below their
 tops, down to the feet of both, that gap counts as valley too (a can 1.4 m off, half
-behind the next one, shows no valley; the mark is what parts them).
+behind the next one, shows no valley; the mark is what parts them), unless one side is a
+strip in front of the body on both its sides (a mug's handle seen from the front).
 
 Departures: no paper (the per-pixel valley is the depth form of LCCP's concave crease,
 Stein et al. 2014 Sec. 3.1); the layer is the top of ``worker.stacking.layer_heights``.
@@ -110,7 +111,7 @@ def _cut(
         return None
     floor = float(np.percentile(z, 2))  # each group stands on the piece's floor, or not
     feet = np.array([np.percentile(z[group == k], 2) <= floor + tol for k in range(len(cores))])
-    if _valley_share(box, group, valley, top, feet) < MIN_VALLEY_SHARE:
+    if _valley_share(box, group, valley, top, feet, depth, tol) < MIN_VALLEY_SHARE:
         return None
     return [pix[group == k] for k in range(len(cores))]
 
@@ -131,15 +132,17 @@ class _Box:
 
 
 def _valley_share(
-    box: _Box, group: np.ndarray, valley: np.ndarray, top: np.ndarray, feet: np.ndarray
-) -> float:
+    box: _Box, group: np.ndarray, valley: np.ndarray, top: np.ndarray, feet: np.ndarray,
+    depth: np.ndarray, tol: float,
+) -> float:  # fmt: skip
     """The share of the 4-neighbour pairs across the cut with a valley pixel in them. Two
     bodies side by side may also be parted along a row by a gap of up to GAP_PX pixels not
     of the piece (a depth edge's mark): a pair of pixels of two groups across such a gap,
     both under the ``top``, counts as a pair across the cut on a valley when both groups
-    reach down to the piece's floor (``feet``, per group) and the two meet in no lower row
-    (a mug's handle, parted from its body by gaps, ends above the table or meets the body
-    under them)."""
+    reach down to the piece's floor (``feet``, per group), the two meet in no lower row,
+    and neither side is a strip in front of what lies beyond the gaps on both its sides
+    (``_gaps``: a mug's handle, parted by gaps from the body behind it, ends above the
+    table, meets the body under them, or stands in front of it)."""
     img, val = box.image(group, -1), box.image(valley, False)
     body = np.where(box.image(top, True), -1, img)  # the bodies' sides, under the top
     across = on = 0
@@ -153,18 +156,40 @@ def _valley_share(
         for r, ga, gb in zip(rows.tolist(), a[cut].tolist(), b[cut].tolist(), strict=True):
             key = (min(ga, gb), max(ga, gb))
             lowest[key] = max(lowest.get(key, -1), r + dv)
-    for d in range(2, GAP_PX + 2):
-        a, b = body[:, :-d], body[:, d:]
-        gap = np.ones(a.shape, dtype=bool)
-        for k in range(1, d):
-            gap &= img[:, k : img.shape[1] - d + k] < 0
-        cut = (a >= 0) & (b >= 0) & (a != b) & gap
-        rows, _ = np.nonzero(cut)
-        for r, ga, gb in zip(rows.tolist(), a[cut].tolist(), b[cut].tolist(), strict=True):
-            if feet[ga] and feet[gb] and r > lowest.get((min(ga, gb), max(ga, gb)), -1):
-                across += 1
-                on += 1
+    for r, left, right in _gaps(img, box.image(depth, np.nan), tol):
+        ga, gb = int(body[r, left]), int(body[r, right])
+        if ga < 0 or gb < 0 or ga == gb or not (feet[ga] and feet[gb]):
+            continue
+        if r > lowest.get((min(ga, gb), max(ga, gb)), -1):
+            across += 1
+            on += 1
     return on / across if across else 0.0
+
+
+def _gaps(img: np.ndarray, depth: np.ndarray, tol: float) -> list[tuple[int, int, int]]:
+    """(row, last column before, first column after) of each gap of 1 to GAP_PX pixels not
+    of the piece (``img`` < 0) between two runs of it along a row, but those beside a run
+    that has such gaps on both its sides and lies nearer (median camera ``depth``) than
+    both runs beyond them by more than ``tol``: a strip in front of one body."""
+    out = []
+    for r in range(img.shape[0]):
+        inside = np.flatnonzero(img[r] >= 0)
+        if len(inside) < 2:
+            continue
+        breaks = np.flatnonzero(np.diff(inside) > 1)
+        starts = np.concatenate([[inside[0]], inside[breaks + 1]])
+        ends = np.concatenate([inside[breaks], [inside[-1]]])  # inclusive
+        near = [float(np.nanmedian(depth[r, a : b + 1])) for a, b in zip(starts, ends, strict=True)]
+        small = [starts[k + 1] - ends[k] - 1 <= GAP_PX for k in range(len(starts) - 1)]
+        strip = [
+            0 < k < len(starts) - 1 and small[k - 1] and small[k]
+            and near[k] < min(near[k - 1], near[k + 1]) - tol
+            for k in range(len(starts))
+        ]  # fmt: skip
+        for k in range(len(starts) - 1):
+            if small[k] and not (strip[k] or strip[k + 1]):
+                out.append((r, int(ends[k]), int(starts[k + 1])))
+    return out
 
 
 def _closed(box: _Box, valley: np.ndarray) -> np.ndarray:

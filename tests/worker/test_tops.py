@@ -129,6 +129,23 @@ def test_a_gap_beside_a_part_that_does_not_reach_the_floor_parts_nothing():
     assert len(_split(points, normals, depth, piece[~short])) == 1
 
 
+@pytest.mark.parametrize(("offset_m", "parts"), [(-0.03, 1), (0.03, 3)])
+def test_a_strip_in_front_of_one_body_between_gaps_parts_nothing(offset_m, parts):
+    """A mug's handle seen from the front: a strip 3 cm nearer than the body on both its
+    sides, parted from it by edge marks, is no body of its own; the same strip 3 cm behind
+    them (a third can, half hidden by two) is cut off as the cans are."""
+    points, normals, depth, piece = _two_cans_parted_by_an_edge_mark(slice(4, None))
+    points, normals, depth = points.copy(), normals.copy(), depth.copy()
+    u = int(np.argmin(np.abs(points[0, :, 0] - 2 * R)))
+    strip = slice(u + 1, u + 5)
+    depth[4:, strip] += offset_m
+    points[4:, strip, 1] += offset_m
+    keep = np.ones(depth.shape, dtype=bool)
+    keep[4:, u + 5 : u + 7] = False
+    flat = keep.reshape(-1)[piece]
+    assert len(_split(points, normals, depth, piece[flat])) == parts
+
+
 def test_one_wide_round_body_has_no_valley_and_is_not_cut():
     cloud = _front([(0.1, 0.1)], 0.2, 0.12)
     assert len(_split(*cloud)) == 1
