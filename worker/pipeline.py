@@ -461,6 +461,8 @@ def describe_segment(
     full = geom.full_pixels(mask.pixels)
     full_w = geom.full_size[1] or w
     box = pixel_box(full, full_w)
+    # its box and mask are of its outline; its colour, crop and features of its own pixels
+    outline = full if mask.outline is None else geom.full_pixels(mask.outline)
     crop, crop_scale = color_crop(geom.color_full, full, box)
     view_depth = float(np.nanmean(geom.depth_m.reshape(-1)[mask.pixels]))
     orb_xy, orb_desc = orb_features(geom.color_full, full, box)
@@ -475,9 +477,9 @@ def describe_segment(
         index=index,
         plane_id=plane.id,
         pixels=mask.pixels,
-        pixel_box=box,
-        rle=mask_rle(full, full_w),
-        pixel_count=int(len(full)),
+        pixel_box=box if mask.outline is None else pixel_box(outline, full_w),
+        rle=mask_rle(outline, full_w),
+        pixel_count=int(len(outline)),
         centroid=pts.mean(axis=0),
         aabb_min=aabb_min,
         aabb_max=aabb_max,

@@ -15,7 +15,7 @@ of a hull's near edge (``reach_from_camera_side``)."""
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -43,6 +43,22 @@ class SegmentMask:
     pixels: np.ndarray  # flat pixel indices (v * width + u), sorted
     plane: int  # index into the planes given to segment_frame
     height_m: float  # top of the segment above its plane
+    # the pixels with the depth edges' marks on its side of them (``reclaim_marks``), sorted:
+    # its visible outline; None: the pixels
+    outline: np.ndarray | None = None
+
+
+#: how many pixels deep into the far side of a depth jump its mark goes (``depth_edges``)
+MARK_DEPTH_PX = 2
+
+
+def jump_threshold_m(
+    depth_m: np.ndarray, *, base_m: float = 0.01, sigmas: float = 3.0
+) -> np.ndarray:
+    """Per pixel, the least depth difference to a neighbour that is a jump: ``base_m`` plus
+    ``sigmas`` times the noise of a depth difference (sqrt(2) sigma of the sensor) at that
+    depth (0 or NaN: no reading)."""
+    return base_m + sigmas * np.sqrt(2.0) * depth_sigma_m(np.nan_to_num(depth_m, nan=0.0))
 
 
 def depth_edges(
@@ -51,7 +67,7 @@ def depth_edges(
     base_m: float = 0.01,
     sigmas: float = 3.0,
     far_side_only: bool = False,
-    far_width: int = 2,
+    far_width: int = MARK_DEPTH_PX,
 ) -> np.ndarray:
     """Pixels next to a depth jump larger than ``base_m`` plus ``sigmas`` times the noise of
     a depth difference (sqrt(2) sigma of the sensor); invalid pixels count as edges.
@@ -63,7 +79,7 @@ def depth_edges(
     the threshold (two objects a few centimetres apart in depth). Label the rest with
     4-connectivity so that a diagonal mark still separates."""
     d = np.where(np.isfinite(depth_m) & (depth_m > 0), depth_m, np.nan)
-    threshold = base_m + sigmas * np.sqrt(2.0) * depth_sigma_m(np.nan_to_num(d, nan=0.0))
+    threshold = jump_threshold_m(d, base_m=base_m, sigmas=sigmas)
     edges = ~np.isfinite(d)
     for axis in (0, 1):
         lo = (slice(None, -1), slice(None)) if axis == 0 else (slice(None), slice(None, -1))
@@ -719,6 +735,7 @@ class _Candidates:
     plane_of: np.ndarray  # int: plane index, -1 where none
     height_of: np.ndarray  # float: height above that plane
     threshold: np.ndarray  # per valid pixel: the noise-aware "above" threshold
+    marked: np.ndarray  # bool: above a plane, but on a depth edge's mark (not a structure)
 
 
 def _candidates(
@@ -760,13 +777,13 @@ def _candidates(
     plane_of[idx] = plane_idx
     height_of = np.full(h * w, np.nan)
     height_of[idx] = above
-    masked = depth_edges(depth_m, far_side_only=far_side_edges).reshape(-1)
-    if exclude is not None:
-        masked = masked | exclude.reshape(-1)
+    edges = depth_edges(depth_m, far_side_only=far_side_edges).reshape(-1)
+    masked = edges if exclude is None else edges | exclude.reshape(-1)
     if trace is not None:
         trace.plane_of, trace.height = plane_of, height_of
         trace.above, trace.masked = candidate.copy(), masked & candidate
-    return _Candidates(candidate & ~masked, plane_of, height_of, threshold)
+    marked = candidate & edges if exclude is None else candidate & edges & ~exclude.reshape(-1)
+    return _Candidates(candidate & ~masked, plane_of, height_of, threshold, marked)
 
 
 def _connected_pieces(candidate: np.ndarray, shape: tuple[int, int], *, connectivity: int,
@@ -909,7 +926,63 @@ def segment_frame(
             segments.append(SegmentMask(np.sort(pix), plane, top))
     if trace is not None:
         trace.merged, trace.verdicts = pieces, verdicts
+    if far_side_edges:
+        segments = reclaim_marks(segments, cand.marked, depth_m)
     return segments
+
+
+def reclaim_marks(
+    segments: list[SegmentMask], marked: np.ndarray, depth_m: np.ndarray, *,
+    steps: int = MARK_DEPTH_PX,
+) -> list[SegmentMask]:  # fmt: skip
+    """The segments' outlines grown into the far-side marks of the depth edges
+    (``depth_edges``): those pixels are the farther surface's, taken out only to part it
+    from the nearer one. A ``marked`` pixel (flat) joins the outline of a 4-neighbour's
+    segment with no jump between them (``jump_threshold_m``), one pixel a step, ``steps``
+    steps (the mark's depth); a pixel two segments reach in one step stays out. The far
+    object's visible outline then runs up to its occluder's, as in its image: its box and
+    mask are measured on it. Its descriptors keep the segment's own pixels: on an
+    occlusion boundary a pixel's colour is the occluder's as much as its own."""
+    if not segments or not marked.any():
+        return segments
+    h, w = depth_m.shape
+    owner = np.full((h, w), -1, dtype=np.int64)
+    for k, seg in enumerate(segments):
+        owner.reshape(-1)[seg.pixels] = k
+    depth = np.nan_to_num(depth_m, nan=0.0)
+    threshold = jump_threshold_m(depth)
+    free = marked.reshape(h, w) & (owner < 0)
+    for _ in range(steps):
+        claim = np.full((h, w), -1, dtype=np.int64)
+        clash = np.zeros((h, w), dtype=bool)
+        for dv, du in ((0, 1), (0, -1), (1, 0), (-1, 0)):
+            near = _shifted(owner, dv, du, -1)
+            step = np.abs(_shifted(depth, dv, du, 0.0) - depth)
+            no_jump = step <= np.minimum(_shifted(threshold, dv, du, 0.0), threshold)
+            ok = free & (near >= 0) & no_jump
+            clash |= ok & (claim >= 0) & (claim != near)
+            claim = np.where(ok & (claim < 0), near, claim)
+        take = (claim >= 0) & ~clash
+        if not take.any():
+            break
+        owner[take] = claim[take]
+        free &= ~take
+    flat_owner = owner.reshape(-1)
+    grown = flat_owner[marked & (flat_owner >= 0)]
+    return [
+        replace(seg, outline=np.flatnonzero(flat_owner == k)) if np.any(grown == k) else seg
+        for k, seg in enumerate(segments)
+    ]  # fmt: skip
+
+
+def _shifted(image: np.ndarray, dv: int, du: int, fill: float | int) -> np.ndarray:
+    """``out[v, u] = image[v + dv, u + du]``, ``fill`` where that is outside."""
+    h, w = image.shape
+    out = np.full_like(image, fill)
+    out[max(0, -dv) : h - max(0, dv), max(0, -du) : w - max(0, du)] = image[
+        max(0, dv) : h - max(0, -dv), max(0, du) : w - max(0, -du)
+    ]
+    return out
 
 
 def _split_unless_furniture(

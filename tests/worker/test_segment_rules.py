@@ -17,6 +17,7 @@ from worker.pipeline import (
 from worker.planes import PlaneState
 from worker.polygons import boundary_distance, convex_hull, inside_convex
 from worker.segmentation import (
+    SegmentMask,
     along_edge,
     base_hidden,
     counted_edges,
@@ -28,6 +29,7 @@ from worker.segmentation import (
     merge_nested,
     reach_from_camera_side,
     reaches_plane_above,
+    reclaim_marks,
     rests_on_other,
     segment_frame,
     thin_from_above,
@@ -51,6 +53,43 @@ def test_far_side_edges_mark_only_the_farther_pixel_of_a_jump():
     assert np.array_equal(mirrored, deep)
     depth[2, 1] = np.nan  # a dropout is an edge either way
     assert depth_edges(depth, far_side_only=True)[2, 1]
+
+
+def _segment_of(mask: np.ndarray) -> SegmentMask:
+    return SegmentMask(np.flatnonzero(mask.reshape(-1)), 0, 0.1)
+
+
+def test_a_far_segment_takes_back_the_mark_on_its_side_of_the_jump():
+    # a box at 1 m (columns 0-3) in front of a box at 1.5 m (columns 4-9): the far box's
+    # first two columns are the jump's mark; it gets them back, the near box none of them
+    depth = np.full((5, 10), 1.0)
+    depth[:, 4:] = 1.5
+    marked = depth_edges(depth, far_side_only=True)
+    near, far = np.zeros((5, 10), bool), np.zeros((5, 10), bool)
+    near[:, :4], far[:, 6:] = True, True
+    grown = reclaim_marks([_segment_of(near), _segment_of(far)], marked.reshape(-1), depth)
+    assert grown[0].outline is None  # the near box's side of the jump has no mark
+    expected = np.zeros((5, 10), bool)
+    expected[:, 4:] = True
+    assert np.array_equal(grown[1].outline, np.flatnonzero(expected.reshape(-1)))
+    assert np.array_equal(grown[1].pixels, _segment_of(far).pixels)  # its own pixels kept
+    # one step takes one column of the mark
+    one = reclaim_marks([_segment_of(far)], marked.reshape(-1), depth, steps=1)[0]
+    first = expected & (np.arange(10) != 4)
+    assert np.array_equal(one.outline, np.flatnonzero(first.reshape(-1)))
+
+
+def test_a_marked_pixel_two_segments_reach_at_once_stays_out():
+    depth = np.full((1, 5), 1.5)
+    marked = np.zeros(5, bool)
+    marked[2] = True
+    left, right = np.zeros((1, 5), bool), np.zeros((1, 5), bool)
+    left[0, :2], right[0, 3:] = True, True
+    grown = reclaim_marks([_segment_of(left), _segment_of(right)], marked, depth)
+    assert [g.outline for g in grown] == [None, None]
+    # a mark with a jump to the only segment beside it stays out too
+    depth[0, 2] = 1.2
+    assert reclaim_marks([_segment_of(right)], marked, depth)[0].outline is None
 
 
 @pytest.mark.parametrize("shape", ["mug", "bowl"])
