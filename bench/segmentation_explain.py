@@ -91,7 +91,10 @@ def segment_scene(scene: LabelledScene, config: PipelineConfig | None = None) ->
     masks = find_segments(geom, planes_as_seen(update, observations, config), config, seen,
                           trace=trace)  # fmt: skip
     width = depth.shape[1]
-    boxes = [pixel_box(geom.full_pixels(m.pixels), width) for m in masks]
+    boxes = [  # of the outlines, as the service's segments (``describe_segment``)
+        pixel_box(geom.full_pixels(m.pixels if m.outline is None else m.outline), width)
+        for m in masks
+    ]
     return SceneRun(geom, masks, trace, boxes)
 
 
