@@ -9,8 +9,9 @@ nothing (floating noise, a board's underside) are dropped.
 
 Departures from the paper (each measured: docs/benchmarks.md) are named where they are
 made: far-side depth edges and vessels joined to their insides (``merge_nested``), bases
-hidden by occluders or resting on other objects, the furniture rules, and objects in front
-of a hull's near edge (``reach_from_camera_side``)."""
+hidden by occluders or resting on other objects, the furniture rules, objects in front of
+a hull's near edge (``reach_from_camera_side``), and outlines that take back the depth
+edges' marks on their side (``reclaim_marks``)."""
 
 from __future__ import annotations
 
