@@ -87,8 +87,12 @@ def test_box_on_table_is_one_segment_with_its_dimensions(box_scene):
     # the mask is the box: nearly all of its pixels are the box in the ground truth
     ids = shot.rendered.object_ids.reshape(-1)
     assert (ids[geom.full_pixels(masks[0].pixels)] == 1).mean() > 0.9
+    # its outline (box, mask, pixel count) holds its pixels and is the box too
+    outline = masks[0].outline if masks[0].outline is not None else masks[0].pixels
+    assert np.isin(masks[0].pixels, outline).all()
+    assert (ids[geom.full_pixels(outline)] == 1).mean() > 0.9
     assert d.vfh.shape == (308,) and d.color_hist.sum() == pytest.approx(1.0)
-    assert len(d.voxels) > 100 and d.pixel_count == len(geom.full_pixels(masks[0].pixels))
+    assert len(d.voxels) > 100 and d.pixel_count == len(geom.full_pixels(outline))
 
 
 def test_empty_table_has_no_segments():
