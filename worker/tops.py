@@ -24,12 +24,14 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
+from worker.segmentation import MARK_DEPTH_PX
 from worker.stacking import image_components, layer_band_m, layer_heights, upward
 
 #: pixels a valley is measured over on each side of the cut
 VALLEY_REACH_PX = 3
-#: the widest gap along a row (pixels not of the piece) that parts two bodies' sides
-GAP_PX = 2  # the depth of a depth edge's mark (worker.segmentation.depth_edges' far_width)
+#: the widest gap along a row (pixels not of the piece) that parts two bodies' sides: the
+#: depth of a depth edge's mark
+GAP_PX = MARK_DEPTH_PX
 #: the least share of the cut's length that runs along a valley
 MIN_VALLEY_SHARE = 0.5
 
